@@ -1,0 +1,155 @@
+//! The one source trait every backend implements, and what a source yields.
+
+use std::time::Duration;
+
+use estimator::{PendulumState, RawSample};
+use serde::{Deserialize, Serialize};
+
+/// Coarse class of a source error, for generic code to act on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ErrorKind {
+    /// Nothing arrived in time (usually reported as `Ok(None)` instead).
+    Timeout,
+    /// The device or port went away.
+    Disconnected,
+    /// A bus-level problem (CAN error frames, bus off).
+    Bus,
+    /// Any other I/O error.
+    Io,
+    /// The source cannot do what was asked (e.g. a command on a replay).
+    Unsupported,
+    /// The source's configuration is wrong.
+    Config,
+}
+
+/// An error from a source, with a message that says what to check next.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{message}")]
+pub struct SourceError {
+    /// Coarse class.
+    pub kind: ErrorKind,
+    /// Human-readable message naming the port or file.
+    pub message: String,
+}
+
+impl SourceError {
+    /// A new error.
+    pub fn new(kind: ErrorKind, message: impl Into<String>) -> Self {
+        Self { kind, message: message.into() }
+    }
+
+    /// The coarse class.
+    pub fn kind(&self) -> ErrorKind {
+        self.kind
+    }
+}
+
+/// A named interval of a run (simulated scenarios know theirs).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Phase {
+    /// `rest`, `move`, `hold`, `free-swing`, `forced`, …
+    pub name: String,
+    /// Start, s of board time from the first sample, inclusive.
+    pub start_s: f64,
+    /// End, s, exclusive; `None` for open-ended.
+    pub end_s: Option<f64>,
+}
+
+impl Phase {
+    /// True when `t_s` lies in the phase.
+    pub fn contains(&self, t_s: f64) -> bool {
+        t_s >= self.start_s && self.end_s.is_none_or(|e| t_s < e)
+    }
+}
+
+/// What a source is.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct SourceInfo {
+    /// Backend name: `mock`, `serial`, `slcan`, `can`, `candump`, `mcap`.
+    pub backend: String,
+    /// The full source spec as the user gave it, e.g. `mock:free-swing`.
+    pub spec: String,
+    /// Port, interface or file, when there is one.
+    pub port: Option<String>,
+    /// Firmware version, once known.
+    pub firmware: Option<String>,
+    /// Nominal sample rate, Hz, when known.
+    pub sample_rate_hz: Option<f64>,
+    /// The run's phases, when the source knows them (simulated scenarios).
+    pub phases: Vec<Phase>,
+    /// Anything else worth recording (seed, scenario parameters, board file), as key → value.
+    pub details: Vec<(String, String)>,
+}
+
+/// Board heartbeat (ICD STATUS).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct BoardStatus {
+    /// Firmware major version.
+    pub fw_major: u8,
+    /// Firmware minor version.
+    pub fw_minor: u8,
+    /// Sample rate, Hz.
+    pub fs_hz: u16,
+    /// 0 init, 1 running, 2 fault.
+    pub state: u8,
+    /// Board's error counter.
+    pub error_count: u8,
+}
+
+/// One sample with what the host knows about it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SampleEvent {
+    /// The sample as the board sent it.
+    pub raw: RawSample,
+    /// Host receive time, ns since the Unix epoch (or the kernel's timestamp);
+    /// `None` for simulated and replayed sources that have no host clock.
+    pub host_time_ns: Option<u64>,
+    /// The true pendulum state at the sample instant (simulated sources only).
+    pub truth: Option<PendulumState>,
+}
+
+/// What a source yields.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SourceEvent {
+    /// A complete sample.
+    Sample(SampleEvent),
+    /// A board heartbeat.
+    Status(BoardStatus),
+    /// A file source reached its end; nothing more will come.
+    EndOfStream,
+}
+
+/// Host → board (and drive) commands.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum Command {
+    /// Resume streaming (UART).
+    Start,
+    /// Halt streaming (UART).
+    Stop,
+    /// Change the sample rate, Hz.
+    SetRate {
+        /// New rate, Hz (100..=2000).
+        fs_hz: u16,
+    },
+}
+
+/// A source of samples. Object safe: `rig` holds a `Box<dyn Source>` chosen at
+/// run time from `--source`.
+pub trait Source: Send {
+    /// Open and start streaming.
+    fn start(&mut self) -> Result<(), SourceError>;
+    /// The next event, waiting at most `timeout`; `Ok(None)` on timeout.
+    fn next_event(&mut self, timeout: Duration) -> Result<Option<SourceEvent>, SourceError>;
+    /// Stop streaming and release the device.
+    fn stop(&mut self) -> Result<(), SourceError>;
+    /// What this source is.
+    fn info(&self) -> SourceInfo;
+    /// Send a command. Sources that cannot take commands say so.
+    fn send(&mut self, command: &Command) -> Result<(), SourceError> {
+        Err(SourceError::new(
+            ErrorKind::Unsupported,
+            format!("{} does not take commands (asked: {command:?})", self.info().spec),
+        ))
+    }
+}

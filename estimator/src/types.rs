@@ -1,0 +1,319 @@
+//! The vocabulary types every crate shares: constants, the rig geometry, the
+//! channel layout, raw and calibrated samples, the pendulum state.
+
+use serde::{Deserialize, Serialize};
+
+/// Standard gravity, m/s² (ICD section 2).
+pub const G_MPS2: f64 = 9.80665;
+/// Number of accelerometer channels on the ACC8-R board.
+pub const N_CHANNELS: usize = 8;
+/// Nominal accelerometer scale, LSB per g (ICD section 3).
+pub const NOMINAL_LSB_PER_G: f64 = 4096.0;
+/// Resolver counts per revolution (ICD section 3).
+pub const RESOLVER_COUNTS_PER_REV: f64 = 65536.0;
+
+/// UART flag bits (ICD section 5), also used for samples assembled from CAN.
+pub mod flags {
+    /// Bit `n` (0..8) set: channel `n + 1` is overrange.
+    pub const OVERRANGE_MASK: u16 = 0x00FF;
+    /// Resolver loss of signal.
+    pub const LOS: u16 = 1 << 8;
+    /// Resolver degradation of signal.
+    pub const DOS: u16 = 1 << 9;
+    /// Resolver loss of tracking.
+    pub const LOT: u16 = 1 << 10;
+    /// Any resolver fault.
+    pub const RESOLVER_FAULT_MASK: u16 = LOS | DOS | LOT;
+}
+
+/// Which bar a site sits on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Bar {
+    /// Hip pivot to knee (bar 1, θ1).
+    Upper,
+    /// Knee to free end (bar 2, θ2).
+    Lower,
+}
+
+/// The sensitive axis of a channel in its bar's body frame (ICD section 2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Axis {
+    /// `y_i`: the bar axis turned +90° (counter-clockwise).
+    Tangential,
+    /// `z_i = u_i`: along the bar, distal.
+    Radial,
+}
+
+/// One of the four sensor sites S1..S4.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Site {
+    /// Lower bar, near the knee (ch1 tangential, ch3 radial).
+    S1,
+    /// Lower bar, far (ch2, ch4).
+    S2,
+    /// Upper bar, near the knee (ch5, ch7).
+    S3,
+    /// Upper bar, far (ch6, ch8).
+    S4,
+}
+
+impl Site {
+    /// All sites in order.
+    pub const ALL: [Site; 4] = [Site::S1, Site::S2, Site::S3, Site::S4];
+
+    /// The bar the site is on.
+    pub fn bar(self) -> Bar {
+        match self {
+            Site::S1 | Site::S2 => Bar::Lower,
+            Site::S3 | Site::S4 => Bar::Upper,
+        }
+    }
+
+    /// Zero-based channel indices `(tangential, radial)` of this site.
+    pub fn channels(self) -> (usize, usize) {
+        match self {
+            Site::S1 => (0, 2),
+            Site::S2 => (1, 3),
+            Site::S3 => (4, 6),
+            Site::S4 => (5, 7),
+        }
+    }
+}
+
+/// Site and axis of zero-based channel `index` (0 is `a1`). `None` past 7.
+pub fn channel_layout(index: usize) -> Option<(Site, Axis)> {
+    Some(match index {
+        0 => (Site::S1, Axis::Tangential),
+        1 => (Site::S2, Axis::Tangential),
+        2 => (Site::S1, Axis::Radial),
+        3 => (Site::S2, Axis::Radial),
+        4 => (Site::S3, Axis::Tangential),
+        5 => (Site::S4, Axis::Tangential),
+        6 => (Site::S3, Axis::Radial),
+        7 => (Site::S4, Axis::Radial),
+        _ => return None,
+    })
+}
+
+/// Why a geometry was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum GeometryError {
+    /// A length or distance is not a finite positive number.
+    #[error("{field} = {value} m: must be a finite number greater than zero")]
+    NotPositive {
+        /// Rig-file key of the offending value.
+        field: &'static str,
+        /// The value found.
+        value: f64,
+    },
+    /// The two sites of one bar coincide, so eq. 5 cannot extrapolate.
+    #[error("{near} and {far} are both {value} m: the two sites of a bar must differ (eq. 5 divides by their difference)")]
+    EqualSites {
+        /// Key of the near site.
+        near: &'static str,
+        /// Key of the far site.
+        far: &'static str,
+        /// The common value.
+        value: f64,
+    },
+    /// A site lies beyond the end of its bar.
+    #[error("{field} = {value} m lies beyond the bar ({bar_field} = {bar_length} m)")]
+    OffBar {
+        /// Key of the site.
+        field: &'static str,
+        /// Its distance from the knee.
+        value: f64,
+        /// Key of the bar length.
+        bar_field: &'static str,
+        /// The bar length.
+        bar_length: f64,
+    },
+}
+
+/// Rig geometry: bar lengths and site distances from the knee, metres
+/// (rig file `[geometry]` and `[sites]`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Geometry {
+    upper_length_m: f64,
+    lower_length_m: f64,
+    site_m: [f64; 4],
+}
+
+impl Geometry {
+    /// Validated constructor. Site distances `s1..s4` are measured from the knee
+    /// along the bar, away from the knee (ICD section 2); each must be positive
+    /// and on its bar, and the two sites of a bar must differ.
+    pub fn new(
+        upper_length_m: f64,
+        lower_length_m: f64,
+        s1_m: f64,
+        s2_m: f64,
+        s3_m: f64,
+        s4_m: f64,
+    ) -> Result<Self, GeometryError> {
+        let positive = |field: &'static str, value: f64| {
+            if value.is_finite() && value > 0.0 {
+                Ok(())
+            } else {
+                Err(GeometryError::NotPositive { field, value })
+            }
+        };
+        positive("geometry.upper_length", upper_length_m)?;
+        positive("geometry.lower_length", lower_length_m)?;
+        positive("sites.s1", s1_m)?;
+        positive("sites.s2", s2_m)?;
+        positive("sites.s3", s3_m)?;
+        positive("sites.s4", s4_m)?;
+        for (field, value, bar_field, bar_length) in [
+            ("sites.s1", s1_m, "geometry.lower_length", lower_length_m),
+            ("sites.s2", s2_m, "geometry.lower_length", lower_length_m),
+            ("sites.s3", s3_m, "geometry.upper_length", upper_length_m),
+            ("sites.s4", s4_m, "geometry.upper_length", upper_length_m),
+        ] {
+            if value > bar_length {
+                return Err(GeometryError::OffBar { field, value, bar_field, bar_length });
+            }
+        }
+        // Relative test: sites closer than 1 µm (or 1e-9 of the bar) are one site.
+        let same = |a: f64, b: f64| (a - b).abs() <= 1e-6_f64.max(1e-9 * a.max(b));
+        if same(s1_m, s2_m) {
+            return Err(GeometryError::EqualSites { near: "sites.s1", far: "sites.s2", value: s1_m });
+        }
+        if same(s3_m, s4_m) {
+            return Err(GeometryError::EqualSites { near: "sites.s3", far: "sites.s4", value: s3_m });
+        }
+        Ok(Self { upper_length_m, lower_length_m, site_m: [s1_m, s2_m, s3_m, s4_m] })
+    }
+
+    /// The nominal rig of the ICD: 0.40 m bars, sites at 0.10 m and 0.30 m.
+    pub fn nominal() -> Self {
+        Self { upper_length_m: 0.40, lower_length_m: 0.40, site_m: [0.10, 0.30, 0.10, 0.30] }
+    }
+
+    /// Hip pivot to knee, m.
+    pub fn upper_length_m(&self) -> f64 {
+        self.upper_length_m
+    }
+
+    /// Knee to the lower bar's end, m.
+    pub fn lower_length_m(&self) -> f64 {
+        self.lower_length_m
+    }
+
+    /// Distance of a site from the knee along its bar, m (always positive).
+    pub fn site_distance_m(&self, site: Site) -> f64 {
+        self.site_m[site as usize]
+    }
+
+    /// Signed position `r` of a site on the axis `u_i` of its bar, origin at the
+    /// knee: `+s` on the lower bar, `−s` on the upper bar (ICD section 2).
+    pub fn site_r_m(&self, site: Site) -> f64 {
+        match site.bar() {
+            Bar::Lower => self.site_distance_m(site),
+            Bar::Upper => -self.site_distance_m(site),
+        }
+    }
+}
+
+impl Default for Geometry {
+    fn default() -> Self {
+        Self::nominal()
+    }
+}
+
+/// A sample as the board sent it (after transport decoding and unwrapping).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RawSample {
+    /// Sequence number, unwrapped to 64 bits.
+    pub seq: u64,
+    /// Board time of the sample, µs, unwrapped to 64 bits.
+    pub board_time_us: u64,
+    /// The eight accelerometer channels, ADC counts (ch1 first).
+    pub counts: [i16; N_CHANNELS],
+    /// Resolver counts, 65536 per revolution, increasing with ψ.
+    pub resolver: u16,
+    /// The ICD's UART flag bits (see [`flags`]).
+    pub flags: u16,
+}
+
+impl RawSample {
+    /// True when channel `index` (0-based) has its overrange flag set or sits at a rail.
+    pub fn overrange(&self, index: usize) -> bool {
+        let c = self.counts[index];
+        (self.flags >> index) & 1 == 1 || c == i16::MIN || c == i16::MAX
+    }
+
+    /// True when the resolver reported any fault (LOS, DOS or LOT).
+    pub fn resolver_fault(&self) -> bool {
+        self.flags & flags::RESOLVER_FAULT_MASK != 0
+    }
+
+    /// Resolver angle without the zero offset, rad in [0, 2π).
+    pub fn resolver_raw_rad(&self) -> f64 {
+        f64::from(self.resolver) * std::f64::consts::TAU / RESOLVER_COUNTS_PER_REV
+    }
+}
+
+/// Nominal conversion from counts to m/s² (ICD section 3): `counts / 4096 · g`.
+pub fn nominal_counts_to_mps2(counts: i16) -> f64 {
+    f64::from(counts) / NOMINAL_LSB_PER_G * G_MPS2
+}
+
+/// Calibrated specific force along each channel's axis, m/s², with the ICD's
+/// signs, plus which channels must not be trusted.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct AccelSample {
+    /// Specific force along channel `a1..a8`'s sensitive axis, m/s².
+    pub accel_mps2: [f64; N_CHANNELS],
+    /// Bit `n` set: channel `n + 1` was overrange.
+    pub overrange: u8,
+    /// Bit `n` set: channel `n + 1` is missing.
+    pub missing: u8,
+}
+
+impl AccelSample {
+    /// A sample with every channel present and in range.
+    pub fn new(accel_mps2: [f64; N_CHANNELS]) -> Self {
+        Self { accel_mps2, overrange: 0, missing: 0 }
+    }
+
+    /// Nominal conversion of a raw sample (no calibration), carrying its overrange flags.
+    pub fn from_raw_nominal(raw: &RawSample) -> Self {
+        let mut accel_mps2 = [0.0; N_CHANNELS];
+        let mut overrange = 0u8;
+        for (i, a) in accel_mps2.iter_mut().enumerate() {
+            *a = nominal_counts_to_mps2(raw.counts[i]);
+            if raw.overrange(i) {
+                overrange |= 1 << i;
+            }
+        }
+        Self { accel_mps2, overrange, missing: 0 }
+    }
+}
+
+/// Kinematic state of the double pendulum: absolute segment angles from straight
+/// down (ICD section 2), their rates and accelerations.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct PendulumState {
+    /// θ1, rad.
+    pub theta1_rad: f64,
+    /// θ2, rad.
+    pub theta2_rad: f64,
+    /// dθ1/dt, rad/s.
+    pub omega1_radps: f64,
+    /// dθ2/dt, rad/s.
+    pub omega2_radps: f64,
+    /// d²θ1/dt², rad/s².
+    pub alpha1_radps2: f64,
+    /// d²θ2/dt², rad/s².
+    pub alpha2_radps2: f64,
+}
+
+impl PendulumState {
+    /// Knee angle ψ = θ2 − θ1, wrapped to (−π, π].
+    pub fn psi_rad(&self) -> f64 {
+        crate::angle::wrap_pi(self.theta2_rad - self.theta1_rad)
+    }
+}
