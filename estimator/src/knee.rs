@@ -146,8 +146,8 @@ pub fn extrapolate_to_knee(a_near: f64, r_near_m: f64, a_far: f64, r_far_m: f64)
 /// Eq. 8 as atan2: ψ from the upper and lower knee vectors, each `(tangential, radial)`
 /// in its own bar frame, wrapped to (−π, π]. Correct in every quadrant.
 pub fn knee_angle_rad(upper: [f64; 2], lower: [f64; 2]) -> f64 {
-    let (t1, r1) = (upper[0], upper[1]);
-    let (t2, r2) = (lower[0], lower[1]);
+    let (t1, r1) = rescaled(upper);
+    let (t2, r2) = rescaled(lower);
     // In the basis (z, y) the vector's angle is φ − θi + π/2, so ψ = θ2 − θ1 is
     // the angle turning the lower-frame vector (r2, t2) onto the upper-frame one.
     let cross = r2 * t1 - t2 * r1;
@@ -155,10 +155,25 @@ pub fn knee_angle_rad(upper: [f64; 2], lower: [f64; 2]) -> f64 {
     wrap_pi(cross.atan2(dot))
 }
 
+/// A vector whose largest component lies outside [1e-150, 1e150] divided by that
+/// component: the direction is unchanged, and the products in
+/// [`knee_angle_rad`] can neither overflow (`inf − inf = NaN` for huge finite
+/// input) nor underflow to `atan2(0, 0)`. Vectors in the normal range are
+/// returned bit for bit.
+fn rescaled(v: [f64; 2]) -> (f64, f64) {
+    let m = v[0].abs().max(v[1].abs());
+    if (m > 1e150 && m.is_finite()) || (m > 0.0 && m < 1e-150) {
+        (v[0] / m, v[1] / m)
+    } else {
+        (v[0], v[1])
+    }
+}
+
 /// θ1 from the specific force at the hip pivot, `(tangential, radial)` in the
 /// upper frame: there it is gravity alone, `g·Y`, so `t = g sin θ1`, `r = −g cos θ1`.
 pub fn hip_angle_rad(hip: [f64; 2]) -> f64 {
-    hip[0].atan2(-hip[1])
+    // atan2 returns −π for a tangential −0.0; wrap to the documented (−π, π].
+    wrap_pi(hip[0].atan2(-hip[1]))
 }
 
 /// The per-sample estimator for one geometry. Holds only precomputed weights:
@@ -216,6 +231,13 @@ impl KneeEstimator {
             invalid: None,
         };
         est.invalid = self.check(sample, upper, lower);
+        // Finite channels whose extrapolation overflowed (|a| near f64::MAX):
+        // a valid sample must never carry a non-finite angle.
+        if est.invalid.is_none()
+            && !(est.psi_rad.is_finite() && est.theta1_rad.is_finite() && est.theta2_rad.is_finite())
+        {
+            est.invalid = Some(Invalid::NonFinite { channel: 0 });
+        }
         if matches!(
             est.invalid,
             Some(Invalid::NonFinite { .. } | Invalid::MissingChannel { .. })
