@@ -8,5 +8,6 @@ pub mod mock;
 pub mod source;
 
 pub use source::{
-    BoardStatus, Command, ErrorKind, Phase, SampleEvent, Source, SourceError, SourceEvent, SourceInfo,
+    BoardStatus, Command, ErrorKind, Phase, SampleEvent, Source, SourceError, SourceEvent,
+    SourceInfo,
 };

@@ -36,7 +36,10 @@ pub struct SourceError {
 impl SourceError {
     /// A new error.
     pub fn new(kind: ErrorKind, message: impl Into<String>) -> Self {
-        Self { kind, message: message.into() }
+        Self {
+            kind,
+            message: message.into(),
+        }
     }
 
     /// The coarse class.
@@ -149,7 +152,10 @@ pub trait Source: Send {
     fn send(&mut self, command: &Command) -> Result<(), SourceError> {
         Err(SourceError::new(
             ErrorKind::Unsupported,
-            format!("{} does not take commands (asked: {command:?})", self.info().spec),
+            format!(
+                "{} does not take commands (asked: {command:?})",
+                self.info().spec
+            ),
         ))
     }
 }

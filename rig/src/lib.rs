@@ -1,1 +1,15 @@
-pub fn _x(){}
+//! # rig — the pendulum rig's command-line tool, as a library
+//!
+//! Recording ([`recording`]), the rig file ([`config`]), CSV I/O ([`csvio`]),
+//! the processing chain ([`pipeline`]), validation ([`validate`]) and reports
+//! ([`report`]). The `rig` binary is a thin `main` over [`commands`].
+
+pub mod cli;
+pub mod commands;
+pub mod config;
+pub mod csvio;
+pub mod pipeline;
+pub mod recording;
+pub mod report;
+pub mod sources;
+pub mod validate;

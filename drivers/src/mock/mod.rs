@@ -1,1 +1,1153 @@
-//! placeholder
+//! The simulated rig: a compound double pendulum and a simulated ACC8-R board,
+//! as a first-class [`Source`] backend (`mock:free-swing`, `mock:forced`).
+//!
+//! # Layers
+//!
+//! * [`dynamics`]: the rigid-body model (Lagrange equations of a compound
+//!   double pendulum with hip and knee damping and a hip torque), RK4.
+//! * [`scenario`]: what the rig does — a kinematic move, hold and release
+//!   (`free-swing`) or a hip position servo tracking a sine (`forced`) — and its
+//!   named phases.
+//! * [`board`]: per-channel gain, bias and white noise, the analog anti-alias
+//!   filter, sampling, quantisation and saturation; the resolver.
+//! * [`Simulation`]: all of it integrated together at a fine step `h` (at most
+//!   `1/(10 fs)`, smaller when the anti-alias filter, the servo or the pendulum
+//!   need it), producing one [`RawSample`] and the true [`PendulumState`] at each
+//!   sample instant `t_k = k/fs`.
+//! * [`MockSource`]: the simulation behind the [`Source`] trait. It never
+//!   blocks and runs as fast as the machine allows: the simulation owns its clock.
+//!
+//! # Integration
+//!
+//! One RK4 step advances the state `[θ1, θ2, θ̇1, θ̇2, (x_i, x'_i) for the eight
+//! filters]`. At every stage the pendulum state and its accelerations (from the
+//! dynamics, or the prescribed path while the rig is held) give the true specific
+//! forces via [`estimator::forward::ideal_channels`] — the forward model the
+//! estimator inverts — which drive the filters. Noise is constant over a step.
+//! A step is split at a regime switch (the release of `free-swing`), so the
+//! dynamics start exactly from the held state. The filters start in steady state
+//! for the initial (constant) input, with their noise drawn from its stationary
+//! distribution, so there is no start-up transient.
+//!
+//! # Determinism
+//!
+//! The noise comes from a ChaCha8 generator seeded with [`MockConfig::seed`]:
+//! the same configuration and seed give bit-identical samples. Eight normal
+//! deviates are drawn per fine step whatever the densities, so one channel's
+//! noise does not depend on another's setting.
+//!
+//! # Time alignment
+//!
+//! The counts of sample `k` are the anti-alias filter's output at `t_k`; the
+//! truth is the state at `t_k`. Slow signals therefore reach the counts
+//! [`BoardModel::anti_alias_delay_s`] (5.63 ms at 40 Hz) after the truth: a
+//! validation comparing the two must allow for it.
+//!
+//! ```
+//! use drivers::mock::{MockConfig, Scenario, Simulation};
+//!
+//! let config = MockConfig::new(Scenario::parse("free-swing")?);
+//! let mut sim = Simulation::new(&config)?;
+//! let (raw, truth) = sim.next_sample();
+//! assert_eq!((raw.seq, raw.board_time_us), (0, 0));
+//! // Hanging at rest, the radial channels point down and read −g = −4096 counts.
+//! assert!((raw.counts[2] + 4096).abs() <= 4);
+//! assert_eq!(truth.theta1_rad, 0.0);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+
+pub mod board;
+pub mod dynamics;
+mod ode;
+pub mod scenario;
+
+use std::time::Duration;
+
+use estimator::forward::ideal_channels;
+use estimator::{Geometry, PendulumState, RawSample, N_CHANNELS};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+
+pub use board::{BoardFileError, BoardModel, BoardModelError, ChannelModel, ResolverModel};
+pub use dynamics::{Dynamics, DynamicsError, DynamicsSpec};
+pub use scenario::{
+    ForcedParams, FreeSwingParams, HipServo, Scenario, ScenarioError, SCENARIO_NAMES,
+};
+
+use crate::source::{
+    BoardStatus, ErrorKind, Phase, SampleEvent, Source, SourceError, SourceEvent, SourceInfo,
+};
+use scenario::Regime;
+
+/// Lowest sample rate, Hz (ICD section 1).
+pub const MIN_FS_HZ: f64 = 100.0;
+/// Highest sample rate, Hz (ICD section 1).
+pub const MAX_FS_HZ: f64 = 2000.0;
+/// Default sample rate, Hz.
+pub const DEFAULT_FS_HZ: f64 = 500.0;
+/// Fewest fine integration steps per sample: `h ≤ 1/(10 fs)`.
+pub const MIN_SUBSTEPS: u32 = 10;
+/// Most fine steps per sample the simulator accepts (a stiffer configuration is refused).
+pub const MAX_SUBSTEPS: u32 = 2000;
+/// The fine step keeps `rate · h` at most this for the fastest rate in the
+/// system (anti-alias `ωc`, servo, pendulum): RK4 is then accurate to ~1e-5.
+pub const MAX_RATE_STEP: f64 = 0.2;
+/// Firmware version the simulated board reports.
+pub const MOCK_FIRMWARE: (u8, u8) = (1, 0);
+
+const N_STATE: usize = 4 + 2 * N_CHANNELS;
+
+/// Everything that defines a simulated run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MockConfig {
+    /// What the rig does.
+    pub scenario: Scenario,
+    /// Noise seed.
+    pub seed: u64,
+    /// Sample rate, Hz: a whole number from 100 to 2000.
+    pub fs_hz: f64,
+    /// Rig geometry (bar lengths, sensor sites).
+    pub geometry: Geometry,
+    /// Mass properties and damping; defaults filled from the geometry.
+    pub dynamics: DynamicsSpec,
+    /// The board's errors.
+    pub board: BoardModel,
+    /// Stop with [`SourceEvent::EndOfStream`] after this many seconds of samples
+    /// (`round(duration · fs)` samples); `None` streams for ever, like a board.
+    pub duration_s: Option<f64>,
+    /// Emit a [`SourceEvent::Status`] heartbeat every this many seconds of board
+    /// time (first before sample 0), like the ICD's 1 Hz STATUS; `None` for none.
+    pub status_interval_s: Option<f64>,
+}
+
+impl MockConfig {
+    /// Defaults for `scenario`: seed 0, 500 Hz, nominal geometry, default
+    /// dynamics and board, endless, 1 Hz status.
+    pub fn new(scenario: Scenario) -> Self {
+        Self {
+            scenario,
+            seed: 0,
+            fs_hz: DEFAULT_FS_HZ,
+            geometry: Geometry::nominal(),
+            dynamics: DynamicsSpec::default(),
+            board: BoardModel::default(),
+            duration_s: None,
+            status_interval_s: Some(1.0),
+        }
+    }
+}
+
+impl Default for MockConfig {
+    fn default() -> Self {
+        Self::new(Scenario::FreeSwing(FreeSwingParams::default()))
+    }
+}
+
+/// Why a simulated run could not be set up.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MockError {
+    /// Bad scenario name or parameter.
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    /// Bad mass properties or damping.
+    #[error(transparent)]
+    Dynamics(#[from] DynamicsError),
+    /// Bad board model.
+    #[error(transparent)]
+    Board(#[from] BoardModelError),
+    /// Sample rate not a whole number in range.
+    #[error(
+        "sample rate {fs_hz} Hz: must be a whole number of Hz from 100 to 2000 (ICD section 1)"
+    )]
+    SampleRate {
+        /// The rate given.
+        fs_hz: f64,
+    },
+    /// Anti-alias cut-off above the sample rate.
+    #[error(
+        "board anti_alias_cutoff_hz = {cutoff_hz} Hz: must not exceed the sample rate {fs_hz} Hz"
+    )]
+    AntiAliasCutoff {
+        /// The cut-off.
+        cutoff_hz: f64,
+        /// The sample rate.
+        fs_hz: f64,
+    },
+    /// A time setting is not a finite non-negative (duration) or positive (status) number.
+    #[error("{key} = {value} s: must be a finite number of seconds, {reason}")]
+    Time {
+        /// `duration_s` or `status_interval_s`.
+        key: &'static str,
+        /// The value found.
+        value: f64,
+        /// What it must be.
+        reason: &'static str,
+    },
+    /// The configuration is too stiff for the fixed-step integrator.
+    #[error(
+        "the configuration needs {substeps} integration steps per sample (fastest rate {rate_per_s:.0} 1/s), more than {MAX_SUBSTEPS}: check the dynamics' inertias and the servo bandwidth"
+    )]
+    TooStiff {
+        /// Steps per sample it would need.
+        substeps: f64,
+        /// The fastest rate, 1/s.
+        rate_per_s: f64,
+    },
+}
+
+/// The simulated rig and board, sample by sample. Deterministic from its seed.
+#[derive(Debug, Clone)]
+pub struct Simulation {
+    scenario: Scenario,
+    geometry: Geometry,
+    dynamics: Dynamics,
+    board: BoardModel,
+    servo: Option<HipServo>,
+    seed: u64,
+    fs_hz: f64,
+    substeps: u32,
+    h_s: f64,
+    wc_radps: f64,
+    breakpoints_s: Vec<f64>,
+    noise_step_std: [f64; N_CHANNELS],
+    rng: ChaCha8Rng,
+    y: [f64; N_STATE],
+    index: u64,
+    last_hip_torque_nm: f64,
+}
+
+impl Simulation {
+    /// Validate `config` and set up the run at t = 0.
+    pub fn new(config: &MockConfig) -> Result<Self, MockError> {
+        let fs_hz = config.fs_hz;
+        if !(fs_hz.is_finite() && (MIN_FS_HZ..=MAX_FS_HZ).contains(&fs_hz) && fs_hz.fract() == 0.0)
+        {
+            return Err(MockError::SampleRate { fs_hz });
+        }
+        config.scenario.validate()?;
+        let dynamics = config.dynamics.resolve(&config.geometry)?;
+        config.board.validate()?;
+        let cutoff_hz = config.board.anti_alias_cutoff_hz;
+        if cutoff_hz > fs_hz {
+            return Err(MockError::AntiAliasCutoff { cutoff_hz, fs_hz });
+        }
+        if let Some(d) = config.duration_s {
+            if !(d.is_finite() && d >= 0.0) {
+                return Err(MockError::Time {
+                    key: "duration_s",
+                    value: d,
+                    reason: "zero or more",
+                });
+            }
+        }
+        if let Some(s) = config.status_interval_s {
+            if !(s.is_finite() && s > 0.0) {
+                return Err(MockError::Time {
+                    key: "status_interval_s",
+                    value: s,
+                    reason: "greater than zero",
+                });
+            }
+        }
+        let servo = match &config.scenario {
+            Scenario::Forced(p) => Some(HipServo::new(p, &dynamics)),
+            Scenario::FreeSwing(_) => None,
+        };
+        let wc_radps = std::f64::consts::TAU * cutoff_hz;
+        let rate_per_s = wc_radps
+            .max(dynamics.max_linear_frequency_radps())
+            .max(servo.map_or(0.0, |s| s.fastest_rate_per_s(&dynamics)));
+        let needed = (rate_per_s / (MAX_RATE_STEP * fs_hz))
+            .ceil()
+            .max(f64::from(MIN_SUBSTEPS));
+        if needed.is_nan() || needed > f64::from(MAX_SUBSTEPS) {
+            return Err(MockError::TooStiff {
+                substeps: needed,
+                rate_per_s,
+            });
+        }
+        let substeps = needed as u32;
+        let h_s = 1.0 / (fs_hz * f64::from(substeps));
+        let mut noise_step_std = [0.0; N_CHANNELS];
+        for (s, c) in noise_step_std.iter_mut().zip(&config.board.channels) {
+            *s = c.noise_density_mps2_rthz / (2.0 * h_s).sqrt();
+        }
+        let mut sim = Self {
+            scenario: config.scenario,
+            geometry: config.geometry,
+            dynamics,
+            board: config.board,
+            servo,
+            seed: config.seed,
+            fs_hz,
+            substeps,
+            h_s,
+            wc_radps,
+            breakpoints_s: config.scenario.breakpoints_s(),
+            noise_step_std,
+            rng: ChaCha8Rng::seed_from_u64(config.seed),
+            y: [0.0; N_STATE],
+            index: 0,
+            last_hip_torque_nm: 0.0,
+        };
+        sim.initialise();
+        Ok(sim)
+    }
+
+    /// Pendulum at the scenario's initial state; each filter at steady state for
+    /// its initial input plus a draw from its stationary noise distribution
+    /// (`x` with variance `density²·ENBW`, `x'` with `ωc²` times that, uncorrelated).
+    fn initialise(&mut self) {
+        let s0 = self.scenario.initial_state();
+        self.y[..4].copy_from_slice(&[
+            s0.theta1_rad,
+            s0.theta2_rad,
+            s0.omega1_radps,
+            s0.omega2_radps,
+        ]);
+        let regime = self.scenario.regime(0.0);
+        let (state, _) = self.state_at(0.0, &self.y, regime);
+        let f = ideal_channels(&self.geometry, &state);
+        let enbw_hz = self.board.anti_alias_enbw_hz();
+        for (i, (c, f)) in self.board.channels.iter().zip(&f).enumerate() {
+            let u0 = c.gain * f + c.bias_mps2;
+            let sigma = c.noise_density_mps2_rthz * enbw_hz.sqrt();
+            let n1: f64 = self.rng.sample(StandardNormal);
+            let n2: f64 = self.rng.sample(StandardNormal);
+            self.y[4 + 2 * i] = u0 + sigma * n1;
+            self.y[5 + 2 * i] = self.wc_radps * sigma * n2;
+        }
+    }
+
+    /// Hip torque at `t_s` and joint state `s`, N·m (the servo, or none).
+    fn hip_torque_nm(&self, t_s: f64, s: &PendulumState) -> f64 {
+        match (&self.servo, &self.scenario) {
+            (Some(servo), Scenario::Forced(p)) => servo.torque_nm(p.reference(t_s), s),
+            _ => 0.0,
+        }
+    }
+
+    /// The full pendulum state (with accelerations) and hip torque at `t_s`.
+    fn state_at(&self, t_s: f64, y: &[f64; N_STATE], regime: Regime) -> (PendulumState, f64) {
+        match regime {
+            Regime::Prescribed => (self.scenario.prescribed(t_s), 0.0),
+            Regime::Dynamic => {
+                let s = dynamics::joint_state(&y[..4]);
+                let tau = self.hip_torque_nm(t_s, &s);
+                (self.dynamics.with_accelerations(&s, tau), tau)
+            }
+        }
+    }
+
+    fn derivative(
+        &self,
+        t_s: f64,
+        y: &[f64; N_STATE],
+        regime: Regime,
+        noise: &[f64; N_CHANNELS],
+    ) -> [f64; N_STATE] {
+        let (s, _) = self.state_at(t_s, y, regime);
+        let f = ideal_channels(&self.geometry, &s);
+        let mut dy = [0.0; N_STATE];
+        dy[0] = s.omega1_radps;
+        dy[1] = s.omega2_radps;
+        dy[2] = s.alpha1_radps2;
+        dy[3] = s.alpha2_radps2;
+        for (i, ((c, f), n)) in self.board.channels.iter().zip(&f).zip(noise).enumerate() {
+            let u = c.gain * f + c.bias_mps2 + n;
+            let (dx, dv) =
+                board::anti_alias_derivative(self.wc_radps, y[4 + 2 * i], y[5 + 2 * i], u);
+            dy[4 + 2 * i] = dx;
+            dy[5 + 2 * i] = dv;
+        }
+        dy
+    }
+
+    /// Integrate over `[ta, tb]`, which must not contain a regime switch.
+    fn integrate(&mut self, ta: f64, tb: f64, noise: &[f64; N_CHANNELS]) {
+        let regime = self.scenario.regime(0.5 * (ta + tb));
+        let y = ode::rk4_step(ta, &self.y, tb - ta, |t, y| {
+            self.derivative(t, y, regime, noise)
+        });
+        self.y = y;
+        if regime == Regime::Prescribed {
+            // Keep the pendulum exactly on its prescribed path (not the RK4 integral of it).
+            let s = self.scenario.prescribed(tb);
+            self.y[..4].copy_from_slice(&[
+                s.theta1_rad,
+                s.theta2_rad,
+                s.omega1_radps,
+                s.omega2_radps,
+            ]);
+        }
+    }
+
+    /// One fine step `[t0, t1]` with one noise draw, split at regime switches.
+    fn fine_step(&mut self, t0: f64, t1: f64) {
+        let mut noise = [0.0; N_CHANNELS];
+        for (n, s) in noise.iter_mut().zip(&self.noise_step_std) {
+            let z: f64 = self.rng.sample(StandardNormal);
+            *n = s * z;
+        }
+        let mut ta = t0;
+        for i in 0..self.breakpoints_s.len() {
+            let b = self.breakpoints_s[i];
+            if b > ta && b < t1 {
+                self.integrate(ta, b, &noise);
+                ta = b;
+            }
+        }
+        self.integrate(ta, t1, &noise);
+    }
+
+    /// The sample at the current instant `t_k = k/fs` and the true state there;
+    /// then advance to the next instant.
+    pub fn next_sample(&mut self) -> (RawSample, PendulumState) {
+        let k = self.index;
+        let t = self.time_s();
+        let (truth, tau) = self.state_at(t, &self.y, self.scenario.regime(t));
+        self.last_hip_torque_nm = tau;
+        let mut counts = [0i16; N_CHANNELS];
+        let mut flags = 0u16;
+        for (i, c) in counts.iter_mut().enumerate() {
+            let (q, over) = board::quantise_accel(self.y[4 + 2 * i]);
+            *c = q;
+            if over {
+                flags |= 1 << i;
+            }
+        }
+        let resolver = board::resolver_counts(
+            truth.theta2_rad - truth.theta1_rad,
+            self.board.resolver.zero_offset_rad,
+        );
+        let raw = RawSample {
+            seq: k,
+            board_time_us: (t * 1e6).round() as u64,
+            counts,
+            resolver,
+            flags,
+        };
+        let n = f64::from(self.substeps);
+        let kf = k as f64;
+        for j in 0..self.substeps {
+            let t0 = (kf + f64::from(j) / n) / self.fs_hz;
+            let t1 = (kf + f64::from(j + 1) / n) / self.fs_hz;
+            self.fine_step(t0, t1);
+        }
+        self.index += 1;
+        (raw, truth)
+    }
+
+    /// Time of the next sample, s of board time.
+    pub fn time_s(&self) -> f64 {
+        self.index as f64 / self.fs_hz
+    }
+
+    /// Sequence number of the next sample (= samples produced so far).
+    pub fn next_seq(&self) -> u64 {
+        self.index
+    }
+
+    /// Sample rate, Hz.
+    pub fn fs_hz(&self) -> f64 {
+        self.fs_hz
+    }
+
+    /// Fine integration steps per sample.
+    pub fn substeps(&self) -> u32 {
+        self.substeps
+    }
+
+    /// Fine integration step, s.
+    pub fn fine_step_s(&self) -> f64 {
+        self.h_s
+    }
+
+    /// The noise seed.
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+
+    /// The scenario.
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
+    }
+
+    /// The run's phases.
+    pub fn phases(&self) -> Vec<Phase> {
+        self.scenario.phases()
+    }
+
+    /// The rig geometry.
+    pub fn geometry(&self) -> &Geometry {
+        &self.geometry
+    }
+
+    /// The resolved dynamics.
+    pub fn dynamics(&self) -> &Dynamics {
+        &self.dynamics
+    }
+
+    /// The board model.
+    pub fn board(&self) -> &BoardModel {
+        &self.board
+    }
+
+    /// The hip servo (`forced` only).
+    pub fn hip_servo(&self) -> Option<&HipServo> {
+        self.servo.as_ref()
+    }
+
+    /// Hip torque at the last sample's instant, N·m (0 when nothing drives the hip).
+    pub fn last_hip_torque_nm(&self) -> f64 {
+        self.last_hip_torque_nm
+    }
+
+    /// Everything about the run as `key → value` pairs for [`SourceInfo::details`].
+    pub fn details(&self) -> Vec<(String, String)> {
+        let mut out = vec![
+            ("seed".to_owned(), self.seed.to_string()),
+            ("scenario".to_owned(), self.scenario.name().to_owned()),
+        ];
+        out.extend(self.scenario.details());
+        out.push(("fs_hz".to_owned(), format!("{}", self.fs_hz)));
+        out.push((
+            "integrator".to_owned(),
+            format!(
+                "RK4, {} steps per sample, h = {:e} s",
+                self.substeps, self.h_s
+            ),
+        ));
+        let g = &self.geometry;
+        out.push((
+            "geometry".to_owned(),
+            format!(
+                "L1 {} m · L2 {} m · s1..s4 {} {} {} {} m",
+                g.upper_length_m(),
+                g.lower_length_m(),
+                g.site_distance_m(estimator::Site::S1),
+                g.site_distance_m(estimator::Site::S2),
+                g.site_distance_m(estimator::Site::S3),
+                g.site_distance_m(estimator::Site::S4)
+            ),
+        ));
+        let d = &self.dynamics;
+        for (k, v) in [
+            ("upper_mass_kg", d.upper_mass_kg()),
+            ("lower_mass_kg", d.lower_mass_kg()),
+            ("upper_com_m", d.upper_com_m()),
+            ("lower_com_m", d.lower_com_m()),
+            ("upper_inertia_kgm2", d.upper_inertia_kgm2()),
+            ("lower_inertia_kgm2", d.lower_inertia_kgm2()),
+            ("hip_damping_nms", d.hip_damping_nms()),
+            ("knee_damping_nms", d.knee_damping_nms()),
+        ] {
+            out.push((format!("dynamics.{k}"), format!("{v}")));
+        }
+        if let Some(s) = &self.servo {
+            out.push((
+                "servo".to_owned(),
+                format!(
+                    "PD Kp {:.1} N·m/rad · Kd {:.2} N·m·s/rad · limit {} N·m",
+                    s.kp_nm_per_rad, s.kd_nms_per_rad, s.torque_limit_nm
+                ),
+            ));
+        }
+        out.extend(self.board.details());
+        out
+    }
+}
+
+/// The simulated rig as a [`Source`]: yields a sample per call (and a STATUS
+/// heartbeat each `status_interval_s`), never waits, ends only if a duration
+/// was set. Truth rides along in [`SampleEvent::truth`]. [`Source::stop`]
+/// pauses and [`Source::start`] resumes where it left off: the simulated clock
+/// only advances as samples are taken. Commands ([`Source::send`]) are refused.
+#[derive(Debug, Clone)]
+pub struct MockSource {
+    sim: Simulation,
+    started: bool,
+    end_seq: Option<u64>,
+    status_every: Option<u64>,
+    next_status_seq: u64,
+}
+
+impl MockSource {
+    /// A source for `config` (validated as by [`Simulation::new`]).
+    pub fn new(config: &MockConfig) -> Result<Self, MockError> {
+        let sim = Simulation::new(config)?;
+        let fs = sim.fs_hz();
+        Ok(Self {
+            end_seq: config.duration_s.map(|d| (d * fs).round() as u64),
+            status_every: config
+                .status_interval_s
+                .map(|s| ((s * fs).round() as u64).max(1)),
+            next_status_seq: 0,
+            started: false,
+            sim,
+        })
+    }
+
+    /// The spec string, e.g. `mock:free-swing`.
+    pub fn spec(&self) -> String {
+        format!("mock:{}", self.sim.scenario().name())
+    }
+
+    /// The simulation inside.
+    pub fn simulation(&self) -> &Simulation {
+        &self.sim
+    }
+
+    fn status(&self) -> BoardStatus {
+        BoardStatus {
+            fw_major: MOCK_FIRMWARE.0,
+            fw_minor: MOCK_FIRMWARE.1,
+            fs_hz: self.sim.fs_hz() as u16,
+            state: 1,
+            error_count: 0,
+        }
+    }
+}
+
+impl Source for MockSource {
+    fn start(&mut self) -> Result<(), SourceError> {
+        self.started = true;
+        Ok(())
+    }
+
+    fn next_event(&mut self, _timeout: Duration) -> Result<Option<SourceEvent>, SourceError> {
+        if !self.started {
+            return Err(SourceError::new(
+                ErrorKind::Unsupported,
+                format!("{} is not started: call start() first", self.spec()),
+            ));
+        }
+        let seq = self.sim.next_seq();
+        if self.end_seq.is_some_and(|end| seq >= end) {
+            return Ok(Some(SourceEvent::EndOfStream));
+        }
+        if let Some(every) = self.status_every {
+            if seq >= self.next_status_seq {
+                self.next_status_seq = seq.saturating_add(every);
+                return Ok(Some(SourceEvent::Status(self.status())));
+            }
+        }
+        let (raw, truth) = self.sim.next_sample();
+        Ok(Some(SourceEvent::Sample(SampleEvent {
+            raw,
+            host_time_ns: None,
+            truth: Some(truth),
+        })))
+    }
+
+    fn stop(&mut self) -> Result<(), SourceError> {
+        self.started = false;
+        Ok(())
+    }
+
+    fn info(&self) -> SourceInfo {
+        SourceInfo {
+            backend: "mock".to_owned(),
+            spec: self.spec(),
+            port: None,
+            firmware: Some(format!("mock {}.{}", MOCK_FIRMWARE.0, MOCK_FIRMWARE.1)),
+            sample_rate_hz: Some(self.sim.fs_hz()),
+            phases: self.sim.phases(),
+            details: self.sim.details(),
+        }
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+    use estimator::{angle::wrap_pi, G_MPS2};
+    use std::f64::consts::{PI, SQRT_2, TAU};
+
+    const LSB_MPS2: f64 = G_MPS2 / 4096.0;
+
+    fn free_swing(f: impl FnOnce(&mut FreeSwingParams)) -> MockConfig {
+        let mut p = FreeSwingParams::default();
+        f(&mut p);
+        MockConfig::new(Scenario::FreeSwing(p))
+    }
+
+    fn run(config: &MockConfig, n: usize) -> Vec<(RawSample, PendulumState)> {
+        let mut sim = Simulation::new(config).unwrap();
+        (0..n).map(|_| sim.next_sample()).collect()
+    }
+
+    fn std_dev(x: impl Iterator<Item = f64> + Clone) -> f64 {
+        let n = x.clone().count() as f64;
+        let mean = x.clone().sum::<f64>() / n;
+        (x.map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+    }
+
+    #[test]
+    fn step_is_at_most_a_tenth_of_the_sample_period() {
+        for fs in [100.0, 500.0, 2000.0] {
+            for scenario in ["free-swing", "forced"] {
+                let config = MockConfig {
+                    fs_hz: fs,
+                    ..MockConfig::new(Scenario::parse(scenario).unwrap())
+                };
+                let sim = Simulation::new(&config).unwrap();
+                assert!(sim.fine_step_s() <= 1.0 / (10.0 * fs) * (1.0 + 1e-12));
+                assert!(sim.fine_step_s() * TAU * 40.0 <= MAX_RATE_STEP);
+                assert!((sim.fine_step_s() * f64::from(sim.substeps()) * fs - 1.0).abs() < 1e-12);
+            }
+        }
+        assert_eq!(
+            Simulation::new(&MockConfig::default()).unwrap().substeps(),
+            10
+        );
+    }
+
+    #[test]
+    fn noise_free_board_at_rest_reads_minus_g_on_radial_axes() {
+        let config = MockConfig {
+            board: BoardModel::noise_free(),
+            ..MockConfig::default()
+        };
+        for (raw, truth) in run(&config, 1000) {
+            // Hanging at rest: z = (0, −1) reads −g, y = (1, 0) reads 0.
+            assert_eq!(
+                raw.counts,
+                [0, 0, -4096, -4096, 0, 0, -4096, -4096],
+                "seq {}",
+                raw.seq
+            );
+            assert_eq!(raw.flags, 0);
+            assert_eq!(truth, PendulumState::default());
+            // ψ = 0 with a zero offset of 0.3 rad: round(−0.3/2π · 65536) mod 65536.
+            assert_eq!(raw.resolver, (65536 - 3129) as u16);
+        }
+    }
+
+    #[test]
+    fn held_pose_reads_gravity_components() {
+        let config = MockConfig {
+            board: BoardModel::noise_free(),
+            ..MockConfig::default()
+        };
+        let samples = run(&config, 2000);
+        let (t1, t2) = (30f64.to_radians(), 50f64.to_radians());
+        // At angle θ the tangential axis (cos θ, sin θ) reads g sin θ and the
+        // radial axis (sin θ, −cos θ) reads −g cos θ.
+        let c = |x: f64| (x * 4096.0).round() as i16;
+        let want = [
+            c(t2.sin()),
+            c(t2.sin()),
+            c(-t2.cos()),
+            c(-t2.cos()),
+            c(t1.sin()),
+            c(t1.sin()),
+            c(-t1.cos()),
+            c(-t1.cos()),
+        ];
+        assert_eq!(want, [3138, 3138, -2633, -2633, 2048, 2048, -3547, -3547]);
+        // Held from 3 s to 4 s; the filter has settled 0.3 s in.
+        for (raw, truth) in &samples[1650..2000] {
+            assert_eq!(raw.counts, want, "seq {}", raw.seq);
+            assert!(
+                (truth.theta1_rad - t1).abs() < 1e-15
+                    && (truth.psi_rad() - 20f64.to_radians()).abs() < 1e-15
+            );
+        }
+    }
+
+    #[test]
+    fn move_is_smooth_and_release_starts_from_the_held_state() {
+        let config = MockConfig {
+            board: BoardModel::noise_free(),
+            ..MockConfig::default()
+        };
+        let samples = run(&config, 2100);
+        let (_, at_release) = samples[2000];
+        assert_eq!(at_release.theta1_rad, 30f64.to_radians());
+        assert_eq!(at_release.omega1_radps, 0.0);
+        // Released from rest, gravity pulls θ1 back: θ̈1 < 0.
+        assert!(at_release.alpha1_radps2 < -1.0);
+        // And the motion continues smoothly: θ1 decreases, starting quadratically.
+        let (_, s) = samples[2010];
+        let dt = 10.0 / 500.0;
+        let want = at_release.theta1_rad + 0.5 * at_release.alpha1_radps2 * dt * dt;
+        assert!(
+            (s.theta1_rad - want).abs() < 2e-4,
+            "{} vs {want}",
+            s.theta1_rad
+        );
+    }
+
+    #[test]
+    fn static_noise_matches_density_times_root_enbw() {
+        // Ten times the default density so that quantisation (q²/12) is a small
+        // correction. 50 s at rest: the filtered noise is correlated over about
+        // 4 samples (∫ρ² dτ = 0.34/fc), so the estimate's scatter is ≈ 0.9 %.
+        let mut config = free_swing(|p| p.rest_s = 60.0);
+        for c in &mut config.board.channels {
+            c.noise_density_mps2_rthz = 2.45e-3;
+        }
+        let samples = run(&config, 25_000);
+        let enbw = 40.0 * (PI / 4.0) / (PI / 4.0).sin();
+        let sigma = 2.45e-3 * enbw.sqrt() / LSB_MPS2;
+        let want = (sigma * sigma + 1.0 / 12.0).sqrt();
+        for ch in 0..8 {
+            let got = std_dev(samples.iter().map(|(r, _)| f64::from(r.counts[ch])));
+            assert!(
+                (got / want - 1.0).abs() < 0.04,
+                "ch{}: {got} LSB vs {want}",
+                ch + 1
+            );
+        }
+        // The default density: 0.68 LSB of noise, 0.74 LSB with quantisation.
+        let config = free_swing(|p| p.rest_s = 60.0);
+        let samples = run(&config, 25_000);
+        let sigma = 2.45e-4 * enbw.sqrt() / LSB_MPS2;
+        let want = (sigma * sigma + 1.0 / 12.0).sqrt();
+        let pooled: Vec<f64> = (0..8)
+            .map(|ch| std_dev(samples.iter().map(|(r, _)| f64::from(r.counts[ch]))))
+            .collect();
+        for (ch, got) in pooled.iter().enumerate() {
+            assert!(
+                (got / want - 1.0).abs() < 0.1,
+                "ch{}: {got} LSB vs {want}",
+                ch + 1
+            );
+        }
+    }
+
+    #[test]
+    fn noise_is_white_below_the_cutoff() {
+        // Averages of m consecutive samples (m/fs ≫ the filter's memory) have
+        // variance density²/2 / (m/fs) (one-sided density D², i.e. D²/2 two-sided).
+        let mut config = free_swing(|p| p.rest_s = 100.0);
+        for c in &mut config.board.channels {
+            c.noise_density_mps2_rthz = 2.45e-3;
+        }
+        let samples = run(&config, 40_000);
+        let m = 50;
+        let mut means = Vec::new();
+        for ch in 0..8 {
+            for block in samples.chunks(m) {
+                means.push(
+                    block
+                        .iter()
+                        .map(|(r, _)| f64::from(r.counts[ch]) * LSB_MPS2)
+                        .sum::<f64>()
+                        / m as f64,
+                );
+            }
+        }
+        // Remove each channel's mean before pooling.
+        let per = means.len() / 8;
+        let mut dev = Vec::new();
+        for ch in 0..8 {
+            let s = &means[ch * per..(ch + 1) * per];
+            let mu = s.iter().sum::<f64>() / per as f64;
+            dev.extend(s.iter().map(|v| v - mu));
+        }
+        let got = (dev.iter().map(|v| v * v).sum::<f64>() / dev.len() as f64).sqrt();
+        let want = (2.45e-3f64.powi(2) / 2.0 / (m as f64 / 500.0)).sqrt();
+        assert!((got / want - 1.0).abs() < 0.08, "{got} vs {want}");
+    }
+
+    #[test]
+    fn counts_lag_the_truth_by_the_anti_alias_delay() {
+        // Forced motion, noise-free board: regress (truth − counts) on the
+        // truth's rate; the slope is the low-frequency group delay √2/ωc.
+        let config = MockConfig {
+            board: BoardModel::noise_free(),
+            ..MockConfig::new(Scenario::parse("forced").unwrap())
+        };
+        let samples = run(&config, 7000);
+        let geometry = Geometry::nominal();
+        let ideal: Vec<[f64; 8]> = samples
+            .iter()
+            .map(|(_, s)| ideal_channels(&geometry, s))
+            .collect();
+        let dt = 1.0 / 500.0;
+        let (mut num, mut den) = (0.0, 0.0);
+        for k in 2000..6999 {
+            for (ch, x) in ideal[k].iter().enumerate() {
+                let rate = (ideal[k + 1][ch] - ideal[k - 1][ch]) / (2.0 * dt);
+                let y = f64::from(samples[k].0.counts[ch]) * LSB_MPS2;
+                num += (x - y) * rate;
+                den += rate * rate;
+            }
+        }
+        let tau = num / den;
+        let want = SQRT_2 / (TAU * 40.0);
+        assert!((tau / want - 1.0).abs() < 0.01, "delay {tau} s vs {want} s");
+    }
+
+    #[test]
+    fn same_seed_same_samples_other_seed_other_noise() {
+        let a = run(
+            &MockConfig {
+                seed: 42,
+                ..MockConfig::default()
+            },
+            3000,
+        );
+        let b = run(
+            &MockConfig {
+                seed: 42,
+                ..MockConfig::default()
+            },
+            3000,
+        );
+        assert_eq!(a, b);
+        let c = run(
+            &MockConfig {
+                seed: 43,
+                ..MockConfig::default()
+            },
+            3000,
+        );
+        let differing = a
+            .iter()
+            .zip(&c)
+            .filter(|(x, y)| x.0.counts != y.0.counts)
+            .count();
+        assert!(differing > 1000, "only {differing} samples differ");
+        // The truth does not depend on the noise.
+        assert!(a.iter().zip(&c).all(|(x, y)| x.1 == y.1));
+    }
+
+    #[test]
+    fn rails_set_the_overrange_flags() {
+        let mut board = BoardModel::noise_free();
+        board.channels[0].bias_mps2 = 100.0; // +10.2 g
+        board.channels[1].bias_mps2 = -100.0;
+        board.channels[6].gain = 9.0; // −9 g radial at rest
+        let config = MockConfig {
+            board,
+            ..MockConfig::default()
+        };
+        for (raw, _) in run(&config, 200) {
+            assert_eq!(raw.counts[0], i16::MAX);
+            assert_eq!(raw.counts[1], i16::MIN);
+            assert_eq!(raw.counts[6], i16::MIN);
+            assert_eq!(raw.flags, 0b0100_0011);
+            assert!(raw.overrange(0) && raw.overrange(1) && raw.overrange(6) && !raw.overrange(2));
+        }
+    }
+
+    #[test]
+    fn gain_and_bias_apply_to_the_true_specific_force() {
+        let mut board = BoardModel::noise_free();
+        board.channels[3].gain = 1.1;
+        board.channels[4].bias_mps2 = 0.5;
+        let config = MockConfig {
+            board,
+            ..MockConfig::default()
+        };
+        let (raw, _) = run(&config, 10)[9];
+        assert_eq!(raw.counts[3], (-1.1f64 * 4096.0).round() as i16);
+        assert_eq!(raw.counts[4], (0.5 / LSB_MPS2).round() as i16);
+    }
+
+    #[test]
+    fn forced_scenario_tracks_the_sine() {
+        let config = MockConfig {
+            board: BoardModel::noise_free(),
+            ..MockConfig::new(Scenario::parse("forced").unwrap())
+        };
+        let params = ForcedParams::default();
+        let mut sim = Simulation::new(&config).unwrap();
+        let (mut worst, mut max_torque, mut max_psi): (f64, f64, f64) = (0.0, 0.0, 0.0);
+        for _ in 0..10_000 {
+            let t = sim.time_s();
+            let (_, s) = sim.next_sample();
+            max_torque = max_torque.max(sim.last_hip_torque_nm().abs());
+            if t >= 3.0 {
+                worst = worst.max((s.theta1_rad - params.reference(t).0).abs());
+                max_psi = max_psi.max(s.psi_rad().abs());
+            }
+        }
+        // Needed hip torque ≲ a·A·ω² + (m1c1 + m2L1)g·sin A + knee reaction
+        // ≈ 2.9 + 2.0 + 2 N·m; over Kp ≈ 3370 N·m/rad that is ≈ 2 mrad.
+        assert!(worst < 5e-3, "worst θ1 error {worst} rad");
+        assert!(
+            max_torque < params.torque_limit_nm,
+            "servo saturated: {max_torque} N·m"
+        );
+        // The knee is free: the lower bar swings relative to the upper one.
+        assert!(max_psi > 0.1, "ψ stayed within {max_psi} rad");
+    }
+
+    #[test]
+    fn resolver_reads_psi_within_half_an_lsb() {
+        for (raw, truth) in run(&MockConfig::default(), 5000) {
+            let decoded = f64::from(raw.resolver) * TAU / 65536.0 + 0.3;
+            let err = wrap_pi(decoded - (truth.theta2_rad - truth.theta1_rad));
+            assert!(
+                err.abs() <= PI / 65536.0 * (1.0 + 1e-9),
+                "seq {}: {err}",
+                raw.seq
+            );
+        }
+    }
+
+    #[test]
+    fn energy_is_conserved_in_the_undamped_free_swing() {
+        let config = MockConfig {
+            dynamics: DynamicsSpec::undamped(),
+            board: BoardModel::noise_free(),
+            ..MockConfig::default()
+        };
+        let mut sim = Simulation::new(&config).unwrap();
+        let dynamics = *sim.dynamics();
+        let mut e0 = None;
+        let mut worst: f64 = 0.0;
+        for _ in 0..7000 {
+            let t = sim.time_s();
+            let (_, s) = sim.next_sample();
+            if t >= 4.0 {
+                let e = dynamics.energy_j(&s);
+                let e0 = *e0.get_or_insert(e);
+                worst = worst.max((e - e0).abs() / e0);
+            }
+        }
+        assert!(worst < 1e-6, "relative energy drift {worst}");
+    }
+
+    #[test]
+    fn sample_numbering_and_board_time() {
+        let config = MockConfig {
+            fs_hz: 300.0,
+            ..MockConfig::default()
+        };
+        for (k, (raw, _)) in run(&config, 1000).iter().enumerate() {
+            assert_eq!(raw.seq, k as u64);
+            assert_eq!(raw.board_time_us, (k as f64 * 1e6 / 300.0).round() as u64);
+        }
+    }
+
+    #[test]
+    fn bad_configurations_are_errors_not_panics() {
+        let bad = [
+            MockConfig {
+                fs_hz: 50.0,
+                ..MockConfig::default()
+            },
+            MockConfig {
+                fs_hz: 2001.0,
+                ..MockConfig::default()
+            },
+            MockConfig {
+                fs_hz: 500.5,
+                ..MockConfig::default()
+            },
+            MockConfig {
+                fs_hz: f64::NAN,
+                ..MockConfig::default()
+            },
+            MockConfig {
+                duration_s: Some(-1.0),
+                ..MockConfig::default()
+            },
+            MockConfig {
+                status_interval_s: Some(0.0),
+                ..MockConfig::default()
+            },
+            MockConfig {
+                dynamics: DynamicsSpec {
+                    upper_mass_kg: Some(-1.0),
+                    ..Default::default()
+                },
+                ..MockConfig::default()
+            },
+            // A 1 pm pendulum: ω² = g/(2c) ≈ 5e12 s⁻², far too stiff to integrate.
+            MockConfig {
+                dynamics: DynamicsSpec {
+                    lower_com_m: Some(1e-12),
+                    lower_inertia_kgm2: Some(1e-24),
+                    ..Default::default()
+                },
+                ..MockConfig::default()
+            },
+            MockConfig {
+                board: BoardModel {
+                    anti_alias_cutoff_hz: 0.0,
+                    ..Default::default()
+                },
+                ..MockConfig::default()
+            },
+            MockConfig {
+                board: BoardModel {
+                    anti_alias_cutoff_hz: 600.0,
+                    ..Default::default()
+                },
+                ..MockConfig::default()
+            },
+            free_swing(|p| p.theta1_rad = f64::INFINITY),
+        ];
+        for config in &bad {
+            let err = Simulation::new(config).unwrap_err();
+            assert!(!err.to_string().is_empty());
+        }
+        let msg = Simulation::new(&bad[0]).unwrap_err().to_string();
+        assert!(msg.contains("50") && msg.contains("100 to 2000"), "{msg}");
+    }
+
+    #[test]
+    fn source_streams_status_and_samples_and_ends() {
+        let config = MockConfig {
+            duration_s: Some(2.5),
+            ..MockConfig::default()
+        };
+        let mut src = MockSource::new(&config).unwrap();
+        assert!(src.next_event(Duration::ZERO).is_err());
+        src.start().unwrap();
+        let (mut samples, mut statuses) = (0u64, 0);
+        loop {
+            match src.next_event(Duration::ZERO).unwrap() {
+                Some(SourceEvent::Sample(e)) => {
+                    assert_eq!(e.raw.seq, samples);
+                    assert!(e.truth.is_some() && e.host_time_ns.is_none());
+                    samples += 1;
+                }
+                Some(SourceEvent::Status(s)) => {
+                    assert_eq!((s.fs_hz, s.state), (500, 1));
+                    assert_eq!(samples % 500, 0);
+                    statuses += 1;
+                }
+                Some(SourceEvent::EndOfStream) => break,
+                None => panic!("the mock never times out"),
+            }
+        }
+        assert_eq!((samples, statuses), (1250, 3));
+        assert_eq!(
+            src.next_event(Duration::ZERO).unwrap(),
+            Some(SourceEvent::EndOfStream)
+        );
+        src.stop().unwrap();
+        let info = src.info();
+        assert_eq!(
+            (info.backend.as_str(), info.spec.as_str()),
+            ("mock", "mock:free-swing")
+        );
+        assert_eq!(info.sample_rate_hz, Some(500.0));
+        assert_eq!(info.phases.len(), 4);
+        let keys: Vec<&str> = info.details.iter().map(|(k, _)| k.as_str()).collect();
+        for key in [
+            "seed",
+            "scenario",
+            "scenario.theta1_rad",
+            "dynamics.upper_mass_kg",
+            "board.anti_alias_cutoff_hz",
+            "board.channels.a8",
+        ] {
+            assert!(keys.contains(&key), "{key} missing from {keys:?}");
+        }
+        let forced = MockSource::new(&MockConfig::new(Scenario::parse("forced").unwrap())).unwrap();
+        assert_eq!(forced.info().spec, "mock:forced");
+        assert!(forced.info().details.iter().any(|(k, _)| k == "servo"));
+        // Object safe.
+        let _boxed: Box<dyn Source> = Box::new(forced);
+    }
+}

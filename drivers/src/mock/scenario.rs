@@ -1,0 +1,535 @@
+//! What the simulated rig does: the scenarios and their phases.
+//!
+//! * `free-swing` ([`FreeSwingParams`]): hanging at rest; then the rig is
+//!   brought kinematically — both bars on a minimum-jerk (quintic) path with
+//!   exact θ, θ̇ and θ̈, so the specific forces stay consistent — to a pose
+//!   `(θ1, ψ)`; held there; then released, and the dynamics take over from the
+//!   held state with zero rates. Phases `rest`, `move`, `hold`, `free-swing`.
+//! * `forced` ([`ForcedParams`]): at rest, then a hip position servo (PD on θ1
+//!   with a torque limit, [`HipServo`]) drives θ1 along a sine whose amplitude
+//!   ramps in smoothly (quintic envelope) over the first period; the knee is
+//!   free, so the lower bar swings under the dynamics. Phases `rest`, `forced`.
+//!   The servo acts for the whole run (with a zero reference during `rest`,
+//!   where the rig hangs in equilibrium and stays there).
+//!
+//! Times are seconds of simulated board time from the first sample; angles are
+//! radians, ICD conventions.
+
+use std::f64::consts::TAU;
+use std::str::FromStr;
+
+use estimator::PendulumState;
+use serde::{Deserialize, Serialize};
+
+use super::dynamics::Dynamics;
+use crate::source::Phase;
+
+/// The valid scenario names, as given after `mock:`.
+pub const SCENARIO_NAMES: [&str; 2] = ["free-swing", "forced"];
+
+/// Why a scenario was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ScenarioError {
+    /// Not one of [`SCENARIO_NAMES`].
+    #[error("unknown mock scenario `{name}`: valid scenarios are {}", SCENARIO_NAMES.join(", "))]
+    Unknown {
+        /// The name given.
+        name: String,
+    },
+    /// A parameter is out of range.
+    #[error("scenario parameter {key} = {value}: {reason}")]
+    Invalid {
+        /// Parameter key, e.g. `forced.frequency_hz`.
+        key: &'static str,
+        /// The value found.
+        value: f64,
+        /// What it must be.
+        reason: &'static str,
+    },
+}
+
+/// Parameters of the `free-swing` scenario.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FreeSwingParams {
+    /// Hanging at rest before the move, s (default 2).
+    pub rest_s: f64,
+    /// Duration of the minimum-jerk move to the release pose, s (default 1).
+    pub move_s: f64,
+    /// Time held at the release pose, s (default 1).
+    pub hold_s: f64,
+    /// Upper bar angle θ1 at release, rad (default 30°).
+    pub theta1_rad: f64,
+    /// Knee angle ψ = θ2 − θ1 at release, rad (default 20°).
+    pub psi_rad: f64,
+}
+
+impl Default for FreeSwingParams {
+    fn default() -> Self {
+        Self {
+            rest_s: 2.0,
+            move_s: 1.0,
+            hold_s: 1.0,
+            theta1_rad: 30f64.to_radians(),
+            psi_rad: 20f64.to_radians(),
+        }
+    }
+}
+
+impl FreeSwingParams {
+    /// Time of release, s.
+    pub fn release_s(&self) -> f64 {
+        self.rest_s + self.move_s + self.hold_s
+    }
+
+    fn validate(&self) -> Result<(), ScenarioError> {
+        at_least_zero("free-swing.rest_s", self.rest_s)?;
+        greater_than_zero("free-swing.move_s", self.move_s)?;
+        at_least_zero("free-swing.hold_s", self.hold_s)?;
+        finite("free-swing.theta1_rad", self.theta1_rad)?;
+        finite("free-swing.psi_rad", self.psi_rad)?;
+        Ok(())
+    }
+
+    /// The prescribed state at `t_s` (valid before release; the held pose after).
+    fn prescribed(&self, t_s: f64) -> PendulumState {
+        let tau = ((t_s - self.rest_s) / self.move_s).clamp(0.0, 1.0);
+        let (s, ds, dds) = min_jerk(tau);
+        let (th1, th2) = (self.theta1_rad, self.theta1_rad + self.psi_rad);
+        let (v, a) = (ds / self.move_s, dds / (self.move_s * self.move_s));
+        PendulumState {
+            theta1_rad: th1 * s,
+            theta2_rad: th2 * s,
+            omega1_radps: th1 * v,
+            omega2_radps: th2 * v,
+            alpha1_radps2: th1 * a,
+            alpha2_radps2: th2 * a,
+        }
+    }
+}
+
+/// Parameters of the `forced` scenario.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ForcedParams {
+    /// Hanging at rest before the drive starts, s (default 2).
+    pub rest_s: f64,
+    /// Frequency of the θ1 sine, Hz (default 1).
+    pub frequency_hz: f64,
+    /// Amplitude of the θ1 sine, rad (default 20°).
+    pub amplitude_rad: f64,
+    /// The amplitude ramps in over this many periods (quintic envelope; default 1).
+    pub ramp_periods: f64,
+    /// Hip motor torque limit, N·m (default 20).
+    pub torque_limit_nm: f64,
+    /// Position-loop bandwidth the PD gains are sized for, Hz (default 20), on
+    /// the hip inertia with the lower bar's mass at the knee.
+    pub servo_bandwidth_hz: f64,
+    /// Position-loop damping ratio (default 1, critical).
+    pub servo_damping_ratio: f64,
+}
+
+impl Default for ForcedParams {
+    fn default() -> Self {
+        Self {
+            rest_s: 2.0,
+            frequency_hz: 1.0,
+            amplitude_rad: 20f64.to_radians(),
+            ramp_periods: 1.0,
+            torque_limit_nm: 20.0,
+            servo_bandwidth_hz: 20.0,
+            servo_damping_ratio: 1.0,
+        }
+    }
+}
+
+/// Highest servo bandwidth accepted, Hz (the integration step follows it).
+pub const MAX_SERVO_BANDWIDTH_HZ: f64 = 200.0;
+
+impl ForcedParams {
+    fn validate(&self) -> Result<(), ScenarioError> {
+        at_least_zero("forced.rest_s", self.rest_s)?;
+        greater_than_zero("forced.frequency_hz", self.frequency_hz)?;
+        finite("forced.amplitude_rad", self.amplitude_rad)?;
+        at_least_zero("forced.ramp_periods", self.ramp_periods)?;
+        greater_than_zero("forced.torque_limit_nm", self.torque_limit_nm)?;
+        greater_than_zero("forced.servo_bandwidth_hz", self.servo_bandwidth_hz)?;
+        if self.servo_bandwidth_hz > MAX_SERVO_BANDWIDTH_HZ {
+            return Err(ScenarioError::Invalid {
+                key: "forced.servo_bandwidth_hz",
+                value: self.servo_bandwidth_hz,
+                reason: "must be at most 200 Hz",
+            });
+        }
+        greater_than_zero("forced.servo_damping_ratio", self.servo_damping_ratio)?;
+        if self.servo_damping_ratio > 10.0 {
+            return Err(ScenarioError::Invalid {
+                key: "forced.servo_damping_ratio",
+                value: self.servo_damping_ratio,
+                reason: "must be at most 10",
+            });
+        }
+        Ok(())
+    }
+
+    /// The servo's reference `(θ1, θ̇1)` at `t_s`, rad and rad/s.
+    pub fn reference(&self, t_s: f64) -> (f64, f64) {
+        let t = t_s - self.rest_s;
+        if t <= 0.0 {
+            return (0.0, 0.0);
+        }
+        let w = TAU * self.frequency_hz;
+        let ramp_s = self.ramp_periods / self.frequency_hz;
+        let (env, denv) = if ramp_s > 0.0 {
+            let (s, ds, _) = min_jerk((t / ramp_s).min(1.0));
+            (s, ds / ramp_s)
+        } else {
+            (1.0, 0.0)
+        };
+        let (sn, cs) = (w * t).sin_cos();
+        let a = self.amplitude_rad;
+        (a * env * sn, a * (denv * sn + env * w * cs))
+    }
+}
+
+/// The hip position servo of the `forced` scenario: `τ = clamp(Kp·(θr − θ1) +
+/// Kd·(θ̇r − θ̇1), ±limit)`, acting continuously (an analog or fast digital loop).
+/// Gains from the bandwidth `ω` and damping ratio `ζ` on the hip inertia `J = a`
+/// (upper bar plus the lower bar's mass at the knee): `Kp = J ω²`, `Kd = 2 ζ J ω`.
+/// No feed-forward: the tracking error is the needed torque over `Kp`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct HipServo {
+    /// Proportional gain, N·m/rad.
+    pub kp_nm_per_rad: f64,
+    /// Derivative gain, N·m·s/rad.
+    pub kd_nms_per_rad: f64,
+    /// Torque limit, N·m.
+    pub torque_limit_nm: f64,
+}
+
+impl HipServo {
+    /// Gains sized for `params` on `dynamics`.
+    pub fn new(params: &ForcedParams, dynamics: &Dynamics) -> Self {
+        let j = dynamics.hip_inertia_kgm2();
+        let w = TAU * params.servo_bandwidth_hz;
+        Self {
+            kp_nm_per_rad: j * w * w,
+            kd_nms_per_rad: 2.0 * params.servo_damping_ratio * j * w,
+            torque_limit_nm: params.torque_limit_nm,
+        }
+    }
+
+    /// Hip torque, N·m, for reference `(θr, θ̇r)` at `state`.
+    pub fn torque_nm(&self, reference: (f64, f64), state: &PendulumState) -> f64 {
+        let t = self.kp_nm_per_rad * (reference.0 - state.theta1_rad)
+            + self.kd_nms_per_rad * (reference.1 - state.omega1_radps);
+        t.clamp(-self.torque_limit_nm, self.torque_limit_nm)
+    }
+
+    /// An upper bound on the closed loop's fastest rate, 1/s, on the least hip
+    /// inertia (`Kd/J + √(Kp/J)`): the integration step must resolve it.
+    pub fn fastest_rate_per_s(&self, dynamics: &Dynamics) -> f64 {
+        let j = dynamics.min_hip_inertia_kgm2();
+        self.kd_nms_per_rad / j + (self.kp_nm_per_rad / j).sqrt()
+    }
+}
+
+/// A scenario with its parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[serde(tag = "scenario", rename_all = "kebab-case")]
+pub enum Scenario {
+    /// Move to a pose, hold, release.
+    FreeSwing(FreeSwingParams),
+    /// Hip servo drives θ1 along a sine.
+    Forced(ForcedParams),
+}
+
+/// How the pendulum moves over an interval.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Regime {
+    /// Kinematically prescribed: the state is a function of time.
+    Prescribed,
+    /// Integrated from the dynamics (with the servo torque, if any).
+    Dynamic,
+}
+
+impl Scenario {
+    /// The scenario named `name` (one of [`SCENARIO_NAMES`]) with default parameters.
+    pub fn parse(name: &str) -> Result<Self, ScenarioError> {
+        match name {
+            "free-swing" => Ok(Self::FreeSwing(FreeSwingParams::default())),
+            "forced" => Ok(Self::Forced(ForcedParams::default())),
+            _ => Err(ScenarioError::Unknown {
+                name: name.to_owned(),
+            }),
+        }
+    }
+
+    /// The scenario's name, as accepted by [`Scenario::parse`].
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::FreeSwing(_) => SCENARIO_NAMES[0],
+            Self::Forced(_) => SCENARIO_NAMES[1],
+        }
+    }
+
+    /// Check the parameters.
+    pub fn validate(&self) -> Result<(), ScenarioError> {
+        match self {
+            Self::FreeSwing(p) => p.validate(),
+            Self::Forced(p) => p.validate(),
+        }
+    }
+
+    /// The named phases of the run (zero-length phases left out).
+    pub fn phases(&self) -> Vec<Phase> {
+        let phase = |name: &str, start_s: f64, end_s: Option<f64>| Phase {
+            name: name.to_owned(),
+            start_s,
+            end_s,
+        };
+        let mut out = Vec::new();
+        match self {
+            Self::FreeSwing(p) => {
+                let (t1, t2, t3) = (p.rest_s, p.rest_s + p.move_s, p.release_s());
+                out.push(phase("rest", 0.0, Some(t1)));
+                out.push(phase("move", t1, Some(t2)));
+                out.push(phase("hold", t2, Some(t3)));
+                out.push(phase("free-swing", t3, None));
+            }
+            Self::Forced(p) => {
+                out.push(phase("rest", 0.0, Some(p.rest_s)));
+                out.push(phase("forced", p.rest_s, None));
+            }
+        }
+        out.retain(|ph| ph.end_s.is_none_or(|e| e > ph.start_s));
+        out
+    }
+
+    /// Parameters as `key → value` pairs for a source's details (keys prefixed
+    /// `scenario.`).
+    pub fn details(&self) -> Vec<(String, String)> {
+        let kv = |k: &str, v: f64| (format!("scenario.{k}"), format!("{v}"));
+        match self {
+            Self::FreeSwing(p) => vec![
+                kv("rest_s", p.rest_s),
+                kv("move_s", p.move_s),
+                kv("hold_s", p.hold_s),
+                kv("theta1_rad", p.theta1_rad),
+                kv("psi_rad", p.psi_rad),
+            ],
+            Self::Forced(p) => vec![
+                kv("rest_s", p.rest_s),
+                kv("frequency_hz", p.frequency_hz),
+                kv("amplitude_rad", p.amplitude_rad),
+                kv("ramp_periods", p.ramp_periods),
+                kv("torque_limit_nm", p.torque_limit_nm),
+                kv("servo_bandwidth_hz", p.servo_bandwidth_hz),
+                kv("servo_damping_ratio", p.servo_damping_ratio),
+            ],
+        }
+    }
+
+    /// Times at which the regime switches; the integrator never steps across one.
+    pub(crate) fn breakpoints_s(&self) -> Vec<f64> {
+        match self {
+            Self::FreeSwing(p) => vec![p.release_s()],
+            Self::Forced(_) => Vec::new(),
+        }
+    }
+
+    /// The regime at `t_s` (an interval's regime is that of its midpoint).
+    pub(crate) fn regime(&self, t_s: f64) -> Regime {
+        match self {
+            Self::FreeSwing(p) if t_s < p.release_s() => Regime::Prescribed,
+            _ => Regime::Dynamic,
+        }
+    }
+
+    /// The prescribed state at `t_s` (meaningful where the regime is prescribed;
+    /// continuous up to and including the end of that interval).
+    pub(crate) fn prescribed(&self, t_s: f64) -> PendulumState {
+        match self {
+            Self::FreeSwing(p) => p.prescribed(t_s),
+            Self::Forced(_) => PendulumState::default(),
+        }
+    }
+
+    /// The initial state at t = 0.
+    pub(crate) fn initial_state(&self) -> PendulumState {
+        self.prescribed(0.0)
+    }
+}
+
+impl FromStr for Scenario {
+    type Err = ScenarioError;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::parse(s)
+    }
+}
+
+/// Minimum-jerk profile `s(τ) = 10τ³ − 15τ⁴ + 6τ⁵` on τ ∈ [0, 1] with its first
+/// two derivatives in τ; zero rate and acceleration at both ends.
+pub fn min_jerk(tau: f64) -> (f64, f64, f64) {
+    let t = tau.clamp(0.0, 1.0);
+    let t2 = t * t;
+    (
+        t2 * t * (10.0 - 15.0 * t + 6.0 * t2),
+        30.0 * t2 * (1.0 - 2.0 * t + t2),
+        60.0 * t * (1.0 - 3.0 * t + 2.0 * t2),
+    )
+}
+
+fn finite(key: &'static str, value: f64) -> Result<(), ScenarioError> {
+    if value.is_finite() {
+        Ok(())
+    } else {
+        Err(ScenarioError::Invalid {
+            key,
+            value,
+            reason: "must be a finite number",
+        })
+    }
+}
+
+fn at_least_zero(key: &'static str, value: f64) -> Result<(), ScenarioError> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(())
+    } else {
+        Err(ScenarioError::Invalid {
+            key,
+            value,
+            reason: "must be a finite number, zero or more",
+        })
+    }
+}
+
+fn greater_than_zero(key: &'static str, value: f64) -> Result<(), ScenarioError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(ScenarioError::Invalid {
+            key,
+            value,
+            reason: "must be a finite number greater than zero",
+        })
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parse_names_and_refuse_others() {
+        assert_eq!(Scenario::parse("free-swing").unwrap().name(), "free-swing");
+        assert_eq!("forced".parse::<Scenario>().unwrap().name(), "forced");
+        let err = Scenario::parse("freeswing").unwrap_err().to_string();
+        assert!(
+            err.contains("freeswing") && err.contains("free-swing") && err.contains("forced"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn phases_are_as_documented() {
+        let p = Scenario::parse("free-swing").unwrap().phases();
+        let got: Vec<(&str, f64, Option<f64>)> = p
+            .iter()
+            .map(|p| (p.name.as_str(), p.start_s, p.end_s))
+            .collect();
+        assert_eq!(
+            got,
+            [
+                ("rest", 0.0, Some(2.0)),
+                ("move", 2.0, Some(3.0)),
+                ("hold", 3.0, Some(4.0)),
+                ("free-swing", 4.0, None)
+            ]
+        );
+        let p = Scenario::parse("forced").unwrap().phases();
+        let got: Vec<(&str, f64, Option<f64>)> = p
+            .iter()
+            .map(|p| (p.name.as_str(), p.start_s, p.end_s))
+            .collect();
+        assert_eq!(got, [("rest", 0.0, Some(2.0)), ("forced", 2.0, None)]);
+    }
+
+    #[test]
+    fn min_jerk_derivatives_are_consistent() {
+        // Central differences of s and s' against s' and s''.
+        let h = 1e-6;
+        for i in 1..100 {
+            let t = i as f64 / 100.0;
+            let (_, ds, dds) = min_jerk(t);
+            let fd1 = (min_jerk(t + h).0 - min_jerk(t - h).0) / (2.0 * h);
+            let fd2 = (min_jerk(t + h).1 - min_jerk(t - h).1) / (2.0 * h);
+            assert!(
+                (fd1 - ds).abs() < 1e-7 && (fd2 - dds).abs() < 1e-6,
+                "τ = {t}"
+            );
+        }
+        assert_eq!(min_jerk(0.0), (0.0, 0.0, 0.0));
+        assert_eq!(min_jerk(1.0), (1.0, 0.0, 0.0));
+    }
+
+    #[test]
+    fn prescribed_move_is_kinematically_consistent() {
+        let p = FreeSwingParams::default();
+        let h = 1e-6;
+        for i in 0..=400 {
+            let t = 1.9 + i as f64 * 0.0055;
+            let s = p.prescribed(t);
+            let (a, b) = (p.prescribed(t - h), p.prescribed(t + h));
+            assert!(((b.theta2_rad - a.theta2_rad) / (2.0 * h) - s.omega2_radps).abs() < 1e-6);
+            assert!(((b.omega1_radps - a.omega1_radps) / (2.0 * h) - s.alpha1_radps2).abs() < 1e-5);
+        }
+        let held = p.prescribed(3.5);
+        assert!((held.theta1_rad - p.theta1_rad).abs() < 1e-15);
+        assert!((held.psi_rad() - p.psi_rad).abs() < 1e-15);
+        assert_eq!(held.omega1_radps, 0.0);
+    }
+
+    #[test]
+    fn forced_reference_ramps_in_and_its_rate_matches() {
+        let p = ForcedParams::default();
+        assert_eq!(p.reference(1.0), (0.0, 0.0));
+        let h = 1e-6;
+        for i in 0..500 {
+            let t = 2.0 + i as f64 * 0.01;
+            let fd = (p.reference(t + h).0 - p.reference(t - h).0) / (2.0 * h);
+            assert!((fd - p.reference(t).1).abs() < 1e-6, "t = {t}");
+        }
+        // After the ramp, a full-amplitude sine: peak at a quarter period.
+        assert!((p.reference(3.25).0 - p.amplitude_rad).abs() < 1e-12);
+    }
+
+    #[test]
+    fn bad_parameters_are_refused_with_their_key() {
+        let s = Scenario::FreeSwing(FreeSwingParams {
+            move_s: 0.0,
+            ..Default::default()
+        });
+        assert!(s
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("free-swing.move_s"));
+        let s = Scenario::Forced(ForcedParams {
+            frequency_hz: f64::NAN,
+            ..Default::default()
+        });
+        assert!(s
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("forced.frequency_hz"));
+        let s = Scenario::Forced(ForcedParams {
+            servo_bandwidth_hz: 1e6,
+            ..Default::default()
+        });
+        assert!(s.validate().is_err());
+    }
+}

@@ -1,0 +1,183 @@
+//! From raw samples to what validation needs: nominal calibration, the
+//! estimator, the resolver zero offset from the rest phase, the reference.
+//!
+//! Until calibration lands: counts → m/s² by the nominal ICD scale
+//! (`counts / 4096 · g`), and the resolver zero offset is the circular mean of
+//! `estimate − resolver` over the valid samples of the rest phase at the start
+//! of the run (the scenario's `rest` phase, else the first 2 s).
+
+use estimator::angle::{circular_mean, wrap_pi};
+use estimator::{AccelSample, EstimatorConfig, Geometry, KneeEstimate, KneeEstimator, RawSample};
+use serde::Serialize;
+
+use drivers::Phase;
+
+/// Rest interval assumed when the source does not say, s.
+pub const DEFAULT_REST_S: (f64, f64) = (0.0, 2.0);
+
+/// The resolver zero offset as found from the rest phase.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ResolverZero {
+    /// Offset added to the raw resolver angle, rad.
+    pub offset_rad: f64,
+    /// Samples it was averaged over.
+    pub samples: usize,
+    /// Rest interval used, s.
+    pub rest_start_s: f64,
+    /// Rest interval end, s.
+    pub rest_end_s: f64,
+    /// Std of `estimate − resolver` over the rest samples, rad: large values
+    /// mean the rig was not at rest.
+    pub spread_rad: f64,
+}
+
+/// The rest interval of a run: its `rest` phase, else [`DEFAULT_REST_S`].
+pub fn rest_interval(phases: &[Phase]) -> (f64, f64) {
+    phases
+        .iter()
+        .find(|p| p.name == "rest")
+        .map(|p| (p.start_s, p.end_s.unwrap_or(p.start_s + DEFAULT_REST_S.1)))
+        .unwrap_or(DEFAULT_REST_S)
+}
+
+/// Circular mean of `estimate − raw resolver angle` over valid, fault-free
+/// samples with `t` in `[start, end)`.
+pub fn resolver_zero(
+    t_s: &[f64],
+    estimates: &[KneeEstimate],
+    raw: &[RawSample],
+    rest: (f64, f64),
+) -> Option<ResolverZero> {
+    let diffs: Vec<f64> = (0..t_s.len().min(estimates.len()).min(raw.len()))
+        .filter(|&i| t_s[i] >= rest.0 && t_s[i] < rest.1)
+        .filter(|&i| estimates[i].is_valid() && !raw[i].resolver_fault())
+        .map(|i| wrap_pi(estimates[i].psi_rad - raw[i].resolver_raw_rad()))
+        .collect();
+    let offset_rad = circular_mean(diffs.iter().copied())?;
+    let spread = (diffs
+        .iter()
+        .map(|d| wrap_pi(d - offset_rad).powi(2))
+        .sum::<f64>()
+        / diffs.len() as f64)
+        .sqrt();
+    Some(ResolverZero {
+        offset_rad,
+        samples: diffs.len(),
+        rest_start_s: rest.0,
+        rest_end_s: rest.1,
+        spread_rad: spread,
+    })
+}
+
+/// Reference knee angle of a raw sample: `None` on a resolver fault.
+pub fn reference_rad(raw: &RawSample, zero_offset_rad: f64) -> Option<f64> {
+    (!raw.resolver_fault()).then(|| wrap_pi(raw.resolver_raw_rad() + zero_offset_rad))
+}
+
+/// Sequence-number accounting of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+pub struct SequenceCheck {
+    /// Samples missing between the first and the last sequence number.
+    pub lost: u64,
+    /// Samples whose sequence number did not increase.
+    pub repeated_or_backwards: u64,
+}
+
+/// Count sequence gaps and repeats.
+pub fn check_sequence(raw: &[RawSample]) -> SequenceCheck {
+    let mut c = SequenceCheck::default();
+    for w in raw.windows(2) {
+        if w[1].seq > w[0].seq {
+            c.lost += w[1].seq - w[0].seq - 1;
+        } else {
+            c.repeated_or_backwards += 1;
+        }
+    }
+    c
+}
+
+/// A run of raw samples, estimated.
+#[derive(Debug, Clone)]
+pub struct RawRun {
+    /// Board time from the first sample, s.
+    pub t_s: Vec<f64>,
+    /// Per-sample estimates.
+    pub estimates: Vec<KneeEstimate>,
+    /// Reference (`None` on resolver faults or when no zero offset could be found).
+    pub reference_rad: Vec<Option<f64>>,
+    /// The zero offset used.
+    pub zero: Option<ResolverZero>,
+    /// Sequence accounting.
+    pub sequence: SequenceCheck,
+}
+
+/// Estimate every sample of a raw run with nominal calibration and derive the reference.
+pub fn analyze_raw(
+    raw: &[RawSample],
+    geometry: Geometry,
+    config: EstimatorConfig,
+    phases: &[Phase],
+) -> RawRun {
+    let estimator = KneeEstimator::new(geometry, config);
+    let t0 = raw.first().map(|r| r.board_time_us).unwrap_or(0);
+    let t_s: Vec<f64> = raw
+        .iter()
+        .map(|r| r.board_time_us.saturating_sub(t0) as f64 * 1e-6)
+        .collect();
+    let estimates: Vec<KneeEstimate> = raw
+        .iter()
+        .map(|r| estimator.estimate(&AccelSample::from_raw_nominal(r)))
+        .collect();
+    let zero = resolver_zero(&t_s, &estimates, raw, rest_interval(phases));
+    let reference_rad = raw
+        .iter()
+        .map(|r| zero.and_then(|z| reference_rad(r, z.offset_rad)))
+        .collect();
+    RawRun {
+        t_s,
+        estimates,
+        reference_rad,
+        zero,
+        sequence: check_sequence(raw),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sequence_gaps() {
+        let mk = |seq| RawSample {
+            seq,
+            board_time_us: 0,
+            counts: [0; 8],
+            resolver: 0,
+            flags: 0,
+        };
+        let c = check_sequence(&[mk(0), mk(1), mk(5), mk(5), mk(6)]);
+        assert_eq!(
+            c,
+            SequenceCheck {
+                lost: 3,
+                repeated_or_backwards: 1
+            }
+        );
+    }
+
+    #[test]
+    fn reference_refuses_faults() {
+        let r = RawSample {
+            seq: 0,
+            board_time_us: 0,
+            counts: [0; 8],
+            resolver: 16384,
+            flags: estimator::flags::LOT,
+        };
+        assert_eq!(reference_rad(&r, 0.0), None);
+        let r = RawSample { flags: 0, ..r };
+        assert!(
+            (reference_rad(&r, 0.1).unwrap() - (std::f64::consts::FRAC_PI_2 + 0.1)).abs() < 1e-12
+        );
+    }
+}

@@ -1,0 +1,77 @@
+//! Opening a source from its `--source` spec. Only this module knows the
+//! backends; the rest of `rig` holds a `Box<dyn Source>`.
+
+use anyhow::{anyhow, bail, Context, Result};
+use drivers::mock::{BoardModel, ForcedParams, FreeSwingParams, MockConfig, MockSource, Scenario};
+use drivers::Source;
+
+use crate::cli::RecordArgs;
+use crate::config::RigConfig;
+
+/// An opened source and what the recording must keep about how it was made.
+#[allow(missing_debug_implementations)]
+pub struct Opened {
+    /// The source.
+    pub source: Box<dyn Source>,
+    /// Board file text (simulated sources given `--board`).
+    pub board_toml: Option<String>,
+}
+
+/// Open the source `args.source`.
+pub fn open(args: &RecordArgs, rig: &RigConfig) -> Result<Opened> {
+    let (backend, rest) = args.source.split_once(':').ok_or_else(|| {
+        anyhow!(
+            "--source {}: expected BACKEND:WHAT, e.g. mock:free-swing",
+            args.source
+        )
+    })?;
+    match backend {
+        "mock" => {
+            let scenario = match rest {
+                "free-swing" => Scenario::FreeSwing(FreeSwingParams {
+                    theta1_rad: args.theta1_deg.to_radians(),
+                    psi_rad: args.psi_deg.to_radians(),
+                    ..FreeSwingParams::default()
+                }),
+                "forced" => Scenario::Forced(ForcedParams {
+                    frequency_hz: args.sine_hz,
+                    amplitude_rad: args.sine_amplitude_deg.to_radians(),
+                    ..ForcedParams::default()
+                }),
+                other => bail!(
+                    "--source mock:{other}: unknown scenario; use mock:free-swing or mock:forced"
+                ),
+            };
+            let (board, board_toml) = match &args.board {
+                Some(path) => {
+                    let text = std::fs::read_to_string(path)
+                        .with_context(|| format!("cannot read board file {}", path.display()))?;
+                    let board = BoardModel::from_toml_str(&text)
+                        .map_err(|e| anyhow!("board file {}: {e}", path.display()))?;
+                    (board, Some(text))
+                }
+                None => (BoardModel::default(), None),
+            };
+            let config = MockConfig {
+                scenario,
+                seed: args.seed,
+                fs_hz: args.rate,
+                geometry: rig.geometry,
+                dynamics: rig.dynamics.clone(),
+                board,
+                duration_s: None,
+                status_interval_s: Some(1.0),
+            };
+            let source =
+                MockSource::new(&config).map_err(|e| anyhow!("--source {}: {e}", args.source))?;
+            Ok(Opened {
+                source: Box::new(source),
+                board_toml,
+            })
+        }
+        other => bail!(
+            "--source {}: unknown backend `{other}`; this build has: mock:free-swing, mock:forced",
+            args.source
+        ),
+    }
+}

@@ -1,0 +1,372 @@
+//! Process-boundary tests of the `rig` binary: exit codes, `--json` shape,
+//! bad-input messages, and the acceptance checks of the foundation issue (#2).
+//! Tolerances come from the physics of the simulated board, not from the
+//! code's own output.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn rig() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_rig"))
+}
+
+fn run(args: &[&str]) -> Output {
+    rig().args(args).output().expect("rig runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../fixtures")
+        .join(name)
+}
+
+fn record(
+    dir: &Path,
+    name: &str,
+    source: &str,
+    seed: u64,
+    duration: &str,
+    extra: &[&str],
+) -> PathBuf {
+    let out = dir.join(name);
+    let seed = seed.to_string();
+    let mut args = vec![
+        "record",
+        "--source",
+        source,
+        "--duration",
+        duration,
+        "--seed",
+        &seed,
+    ];
+    args.extend_from_slice(extra);
+    let out_s = out.to_str().expect("utf-8 path");
+    args.extend_from_slice(&["--out", out_s]);
+    let o = run(&args);
+    assert!(o.status.success(), "record failed: {}", stderr(&o));
+    out
+}
+
+fn validate_json(file: &Path, dir: &Path) -> (Output, serde_json::Value) {
+    let json = dir.join("v.json");
+    let o = run(&[
+        "validate",
+        file.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    let text = std::fs::read_to_string(&json).unwrap_or_else(|_| panic!("no json: {}", stderr(&o)));
+    (o, serde_json::from_str(&text).expect("valid JSON"))
+}
+
+/// Delay of a 2nd-order Butterworth at low frequency, √2/ωc, for the board's 40 Hz filter.
+fn anti_alias_delay_s() -> f64 {
+    2f64.sqrt() / (2.0 * std::f64::consts::PI * 40.0)
+}
+
+fn check_acceptance(v: &serde_json::Value, phase: &str) {
+    let p = &v["phases"][phase];
+    let raw = p["aligned"]["raw"]["rms"]
+        .as_f64()
+        .expect("aligned raw rms");
+    let lp = p["aligned"]["lowpass"]["rms"]
+        .as_f64()
+        .expect("aligned lowpass rms");
+    let delay = v["aligned"]["delay_s"].as_f64().expect("delay");
+    assert!(
+        raw <= 0.2f64.to_radians(),
+        "{phase}: aligned raw rms {raw} rad"
+    );
+    assert!(
+        lp <= 0.05f64.to_radians(),
+        "{phase}: aligned low-pass rms {lp} rad"
+    );
+    assert!((0.004..=0.007).contains(&delay), "delay {delay} s");
+    // Tighter, from the filter's physics: within 0.3 ms of √2/ωc.
+    assert!(
+        (delay - anti_alias_delay_s()).abs() < 3e-4,
+        "delay {delay} s vs {}",
+        anti_alias_delay_s()
+    );
+    assert!(p["samples"].as_u64().unwrap() > 1000);
+}
+
+#[test]
+fn issue2_free_swing_meets_acceptance() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = record(dir.path(), "run.mcap", "mock:free-swing", 1, "20", &[]);
+    let (o, v) = validate_json(&f, dir.path());
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    check_acceptance(&v, "free-swing");
+    // JSON shape pinned by the issue.
+    for key in [
+        "samples",
+        "excluded",
+        "lowpass_hz",
+        "raw",
+        "lowpass",
+        "aligned",
+        "phases",
+    ] {
+        assert!(v.get(key).is_some(), "missing key {key}");
+    }
+    for key in ["mean", "std", "rms", "max_abs", "p95_abs"] {
+        assert!(v["raw"][key].is_number(), "raw.{key}");
+        assert!(v["lowpass"][key].is_number(), "lowpass.{key}");
+    }
+    assert_eq!(v["lowpass_hz"].as_f64(), Some(5.0));
+    assert!(v["phases"]["rest"]["samples"].as_u64().unwrap() > 900);
+    // The resolver zero found from the rest phase is the simulated board's 0.3 rad
+    // to within the rest-phase noise (1000 samples) and the resolver LSB.
+    let z = v["resolver_zero"]["offset_rad"].as_f64().unwrap();
+    assert!((z - 0.3).abs() < 2e-4, "zero offset {z}");
+    // The human report prints degrees and radians.
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("rms °") && text.contains("rms rad"), "{text}");
+}
+
+#[test]
+fn issue2_forced_meets_acceptance() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = record(dir.path(), "run.mcap", "mock:forced", 1, "20", &[]);
+    let (o, v) = validate_json(&f, dir.path());
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    check_acceptance(&v, "forced");
+}
+
+fn sample_messages(path: &Path) -> Vec<serde_json::Value> {
+    let rec = rig::recording::read_recording(path, false).expect("readable");
+    rec.samples
+        .iter()
+        .map(|(_, m)| serde_json::to_value(m).unwrap())
+        .collect()
+}
+
+#[test]
+fn issue2_same_seed_same_samples_other_seed_other_noise() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = record(dir.path(), "a.mcap", "mock:free-swing", 7, "3", &[]);
+    let b = record(dir.path(), "b.mcap", "mock:free-swing", 7, "3", &[]);
+    let c = record(dir.path(), "c.mcap", "mock:free-swing", 8, "3", &[]);
+    let (ma, mb, mc) = (
+        sample_messages(&a),
+        sample_messages(&b),
+        sample_messages(&c),
+    );
+    assert_eq!(ma.len(), 1500);
+    assert_eq!(ma, mb);
+    assert_eq!(ma.len(), mc.len());
+    let differing = ma
+        .iter()
+        .zip(&mc)
+        .filter(|(x, y)| x["counts"] != y["counts"])
+        .count();
+    assert!(differing > ma.len() / 2, "only {differing} samples differ");
+}
+
+#[test]
+fn estimate_recovers_independent_rigid_motion_csv() {
+    // fixtures/rigid_motion.csv: noise-free rigid-body motion computed by
+    // fixtures/gen_rigid_csv.py from its own kinematics (see fixtures/README.md).
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("est.csv");
+    let input = fixture("rigid_motion.csv");
+    let o = run(&[
+        "estimate",
+        "--input",
+        input.to_str().unwrap(),
+        "--output",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&out).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("t,knee,valid,reference,error"));
+    let (mut n, mut valid) = (0usize, 0usize);
+    for line in lines {
+        let f: Vec<&str> = line.split(',').collect();
+        n += 1;
+        if f[2] == "1" {
+            valid += 1;
+            let e: f64 = f[4].parse().unwrap();
+            assert!(e.abs() <= 1e-6, "error {e} at t = {}", f[0]);
+        } else {
+            assert_eq!(f[1], "NaN", "an invalid sample must not carry a number");
+        }
+    }
+    assert!(
+        n > 1000 && valid as f64 >= 0.99 * n as f64,
+        "{valid} of {n} valid"
+    );
+}
+
+#[test]
+fn usage_error_is_exit_2() {
+    assert_eq!(run(&["record", "--source"]).status.code(), Some(2));
+    assert_eq!(run(&["frobnicate"]).status.code(), Some(2));
+}
+
+#[test]
+fn bad_inputs_are_exit_1_with_a_message_naming_the_place() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // Missing file.
+    let o = run(&["validate", d.join("nope.mcap").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("nope.mcap"), "{}", stderr(&o));
+    // Rig file with a typo.
+    let rig_file = d.join("rig.toml");
+    std::fs::write(
+        &rig_file,
+        rig::config::NOMINAL_RIG_TOML.replace("s3 = 0.10", "s33 = 0.10"),
+    )
+    .unwrap();
+    let out = d.join("x.mcap");
+    let o = run(&[
+        "record",
+        "--source",
+        "mock:free-swing",
+        "--duration",
+        "1",
+        "--rig",
+        rig_file.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    let e = stderr(&o);
+    assert!(
+        e.contains("rig.toml") && e.contains("s33") && e.contains("line 8"),
+        "{e}"
+    );
+    // CSV with a bad cell.
+    let csv = d.join("bad.csv");
+    std::fs::write(
+        &csv,
+        "t,a1,a2,a3,a4,a5,a6,a7,a8,reference\n0,0,0,0,0,0,0,0,0,0\n0.1,0,0,x,0,0,0,0,0,0\n",
+    )
+    .unwrap();
+    let o = run(&["validate", csv.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    let e = stderr(&o);
+    assert!(
+        e.contains("bad.csv") && e.contains("line 3") && e.contains("a3"),
+        "{e}"
+    );
+    // A foreign file named .mcap.
+    let foreign = d.join("foreign.mcap");
+    std::fs::write(&foreign, b"PK\x03\x04 this is a zip, not a recording").unwrap();
+    let o = run(&["validate", foreign.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("not an MCAP file"), "{}", stderr(&o));
+    // Board file with an unknown key.
+    let board = d.join("board.toml");
+    std::fs::write(&board, "[channels.a1]\nbias = 0.1\ngian = 1.0\n").unwrap();
+    let o = run(&[
+        "record",
+        "--source",
+        "mock:free-swing",
+        "--duration",
+        "1",
+        "--board",
+        board.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    let e = stderr(&o);
+    assert!(e.contains("board.toml") && e.contains("gian"), "{e}");
+}
+
+#[test]
+fn truncated_recording_is_refused_then_recovered_with_exit_4() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = record(dir.path(), "run.mcap", "mock:free-swing", 3, "8", &[]);
+    let bytes = std::fs::read(&f).unwrap();
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let o = run(&["validate", cut.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("cut.mcap") && stderr(&o).contains("truncated"),
+        "{}",
+        stderr(&o)
+    );
+    let o = run(&["validate", cut.to_str().unwrap(), "--recover"]);
+    assert_eq!(o.status.code(), Some(4), "{}", stderr(&o));
+}
+
+#[test]
+fn accuracy_outside_limits_is_exit_3() {
+    // A board with a 0.5 m/s² bias on the near-knee tangential channel of the
+    // lower bar tilts the lower knee vector by about 1.5·0.5/g ≈ 0.076 rad,
+    // far outside a 0.01 rad limit (the rest-phase zero absorbs only the part
+    // at rest, and the error changes with the pose).
+    let dir = tempfile::tempdir().unwrap();
+    let board = dir.path().join("board.toml");
+    std::fs::write(&board, "[channels.a1]\nbias = 0.5\n").unwrap();
+    let f = record(
+        dir.path(),
+        "run.mcap",
+        "mock:free-swing",
+        1,
+        "10",
+        &["--board", board.to_str().unwrap()],
+    );
+    let o = run(&["validate", f.to_str().unwrap(), "--max-rms-rad", "0.0001"]);
+    assert_eq!(
+        o.status.code(),
+        Some(3),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+}
+
+#[test]
+fn python_mcap_reader_reads_the_recording() {
+    // An independent reader (the reference Python implementation) sees the
+    // four topics with JSON schemas and as many messages as we wrote.
+    let have = Command::new("python3")
+        .args(["-c", "import mcap"])
+        .status()
+        .map(|s| s.success())
+        .unwrap_or(false);
+    if !have {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI must have the Python mcap reader (.ci/run installs it)"
+        );
+        eprintln!("skipping: python3 with the mcap package is not installed (pip install mcap)");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let f = record(dir.path(), "run.mcap", "mock:forced", 2, "2", &[]);
+    let script = r#"
+import sys, json
+from mcap.reader import make_reader
+counts = {}
+with open(sys.argv[1], "rb") as fh:
+    r = make_reader(fh)
+    for schema, channel, message in r.iter_messages():
+        assert schema.encoding == "jsonschema", schema.encoding
+        assert channel.message_encoding == "json"
+        json.loads(message.data)
+        counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    meta = {m.name: m.metadata for m in r.iter_metadata()}
+print(json.dumps({"counts": counts, "has_rig": "rig_toml" in meta.get("rig.run", {})}))
+"#;
+    let o = Command::new("python3")
+        .args(["-c", script, f.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for topic in ["/acc8r/sample", "/knee", "/reference", "/truth"] {
+        assert_eq!(v["counts"][topic].as_u64(), Some(1000), "{topic}: {v}");
+    }
+    assert_eq!(v["has_rig"], serde_json::json!(true));
+}

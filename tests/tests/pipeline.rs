@@ -1,0 +1,124 @@
+//! Pipeline tests across crates: simulate → estimate → record → read back →
+//! validate, in process; and the source contract on every backend there is.
+
+use std::time::Duration;
+
+use drivers::mock::{MockConfig, MockSource, Scenario};
+use drivers::{Source, SourceEvent};
+use estimator::angle::wrap_pi;
+use estimator::{AccelSample, EstimatorConfig, Geometry, KneeEstimator};
+use rig::recording::{read_recording, Recorder, SampleMsg, TruthMsg, TOPIC_SAMPLE, TOPIC_TRUTH};
+
+fn mock(scenario: &str, seed: u64) -> MockSource {
+    let scenario = Scenario::parse(scenario).expect("known scenario");
+    let config = MockConfig {
+        scenario,
+        seed,
+        ..MockConfig::default()
+    };
+    MockSource::new(&config).expect("valid mock config")
+}
+
+fn samples(src: &mut dyn Source, n: usize) -> Vec<drivers::SampleEvent> {
+    src.start().expect("starts");
+    let mut out = Vec::with_capacity(n);
+    while out.len() < n {
+        match src
+            .next_event(Duration::from_millis(100))
+            .expect("no error")
+        {
+            Some(SourceEvent::Sample(s)) => out.push(s),
+            Some(SourceEvent::EndOfStream) => break,
+            _ => {}
+        }
+    }
+    src.stop().expect("stops");
+    out
+}
+
+/// The source contract, run against every backend this build has.
+fn contract(src: &mut dyn Source) {
+    let info = src.info();
+    assert!(!info.backend.is_empty() && !info.spec.is_empty());
+    let s = samples(src, 600);
+    assert_eq!(s.len(), 600);
+    // Sequence numbers increase by one, board time by 1/fs.
+    let fs = info
+        .sample_rate_hz
+        .expect("a simulated source knows its rate");
+    for w in s.windows(2) {
+        assert_eq!(w[1].raw.seq, w[0].raw.seq + 1);
+        let dt_us = (w[1].raw.board_time_us - w[0].raw.board_time_us) as f64;
+        assert!((dt_us - 1e6 / fs).abs() <= 1.0, "dt {dt_us} µs");
+    }
+    // Commands a source cannot take are refused, not ignored silently.
+    assert!(src.send(&drivers::Command::Start).is_err() || info.backend != "mock");
+}
+
+#[test]
+fn every_source_backend_meets_the_contract() {
+    contract(&mut mock("free-swing", 1));
+    contract(&mut mock("forced", 1));
+}
+
+#[test]
+fn estimate_follows_the_simulated_truth() {
+    // Independent of the resolver: the per-sample estimate against the true ψ
+    // delayed by the board's anti-alias filter (√2/ωc at 40 Hz). The residual
+    // bound is from noise (≈ 4e-4 rad per sample, see docs/theory.md) plus the
+    // filter's departure from a pure delay at the swing's few hertz.
+    let mut src = mock("free-swing", 5);
+    let s = samples(&mut src, 5000);
+    let est = KneeEstimator::new(Geometry::nominal(), EstimatorConfig::default());
+    let delay = 2f64.sqrt() / (2.0 * std::f64::consts::PI * 40.0);
+    let fs = 500.0;
+    let shift = delay * fs; // samples
+    let (k0, frac) = (shift.floor() as usize, shift.fract());
+    let mut sq = 0.0;
+    let mut n = 0;
+    for i in 2500..s.len() {
+        let e = est.estimate(&AccelSample::from_raw_nominal(&s[i].raw));
+        assert!(e.is_valid(), "sample {i}: {:?}", e.invalid);
+        let a = s[i - k0].truth.unwrap().psi_rad();
+        let b = s[i - k0 - 1].truth.unwrap().psi_rad();
+        let truth_delayed = a + frac * wrap_pi(b - a);
+        let err = wrap_pi(e.psi_rad - truth_delayed);
+        sq += err * err;
+        n += 1;
+    }
+    let rms = (sq / n as f64).sqrt();
+    assert!(rms < 2e-3, "rms {rms} rad");
+}
+
+#[test]
+fn record_read_back_round_trip_is_lossless() {
+    let mut src = mock("forced", 9);
+    let s = samples(&mut src, 1200);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("r.mcap");
+    let mut rec = Recorder::create(&path).unwrap();
+    let mut meta = std::collections::BTreeMap::new();
+    meta.insert(
+        "rig_toml".to_string(),
+        rig::config::NOMINAL_RIG_TOML.to_string(),
+    );
+    rec.metadata(rig::recording::META_RUN, meta).unwrap();
+    for ev in &s {
+        let t = ev.raw.board_time_us * 1000;
+        rec.write(TOPIC_SAMPLE, t, &SampleMsg::new(&ev.raw, None))
+            .unwrap();
+        rec.write(TOPIC_TRUTH, t, &TruthMsg::from(ev.truth.as_ref().unwrap()))
+            .unwrap();
+    }
+    rec.finish().unwrap();
+    let back = read_recording(&path, false).unwrap();
+    assert_eq!(back.samples.len(), s.len());
+    for (ev, (t, m)) in s.iter().zip(&back.samples) {
+        assert_eq!(m.raw(), ev.raw);
+        assert_eq!(*t, ev.raw.board_time_us * 1000);
+    }
+    // Truth survives JSON exactly (shortest round-trip floats).
+    for (ev, (_, m)) in s.iter().zip(&back.truth) {
+        assert_eq!(m.theta1, ev.truth.unwrap().theta1_rad);
+    }
+}
