@@ -69,13 +69,20 @@ fn benches(c: &mut Criterion) {
 
     let mut group = c.benchmark_group("batch");
     group.throughput(Throughput::Elements(N as u64));
-    group.bench_function("estimate_batch_10k", |b| b.iter(|| estimate_batch(&est, black_box(&data))));
+    group.bench_function("estimate_batch_10k", |b| {
+        b.iter(|| estimate_batch(&est, black_box(&data)))
+    });
     let psi: Vec<f64> = {
-        let mut v: Vec<f64> = estimate_batch(&est, &data).iter().map(|e| e.psi_rad).collect();
+        let mut v: Vec<f64> = estimate_batch(&est, &data)
+            .iter()
+            .map(|e| e.psi_rad)
+            .collect();
         estimator::angle::unwrap_in_place(&mut v);
         v
     };
-    group.bench_function("filtfilt_5hz_10k", |b| b.iter(|| filtfilt(&lowpass, black_box(&psi))));
+    group.bench_function("filtfilt_5hz_10k", |b| {
+        b.iter(|| filtfilt(&lowpass, black_box(&psi)))
+    });
     group.finish();
 }
 

@@ -16,7 +16,9 @@ pub enum FilterError {
     #[error("filter order {0} unsupported: use 1 to {MAX_ORDER}")]
     Order(usize),
     /// Cutoff not in (0, fs/2).
-    #[error("cutoff {cutoff_hz} Hz must lie strictly between 0 and half the sample rate {fs_hz} Hz")]
+    #[error(
+        "cutoff {cutoff_hz} Hz must lie strictly between 0 and half the sample rate {fs_hz} Hz"
+    )]
     Cutoff {
         /// Requested cutoff.
         cutoff_hz: f64,
@@ -70,10 +72,19 @@ impl Butterworth {
         }
         if order % 2 == 1 {
             let d = 1.0 + k;
-            sections[n_sections] = Biquad { b: [k / d, k / d, 0.0], a: [(k - 1.0) / d, 0.0] };
+            sections[n_sections] = Biquad {
+                b: [k / d, k / d, 0.0],
+                a: [(k - 1.0) / d, 0.0],
+            };
             n_sections += 1;
         }
-        Ok(Self { sections, n_sections, order, cutoff_hz, fs_hz })
+        Ok(Self {
+            sections,
+            n_sections,
+            order,
+            cutoff_hz,
+            fs_hz,
+        })
     }
 
     /// The sections in cascade order.
@@ -101,8 +112,14 @@ impl Butterworth {
         let w = 2.0 * PI * f_hz / self.fs_hz;
         let (c1, s1, c2, s2) = (w.cos(), w.sin(), (2.0 * w).cos(), (2.0 * w).sin());
         self.sections().iter().fold(1.0, |g, sec| {
-            let num = (sec.b[0] + sec.b[1] * c1 + sec.b[2] * c2, -sec.b[1] * s1 - sec.b[2] * s2);
-            let den = (1.0 + sec.a[0] * c1 + sec.a[1] * c2, -sec.a[0] * s1 - sec.a[1] * s2);
+            let num = (
+                sec.b[0] + sec.b[1] * c1 + sec.b[2] * c2,
+                -sec.b[1] * s1 - sec.b[2] * s2,
+            );
+            let den = (
+                1.0 + sec.a[0] * c1 + sec.a[1] * c2,
+                -sec.a[0] * s1 - sec.a[1] * s2,
+            );
             g * (num.0.hypot(num.1) / den.0.hypot(den.1))
         })
     }
@@ -114,10 +131,14 @@ impl Butterworth {
         let phase = |f: f64| {
             let w = 2.0 * PI * f / self.fs_hz;
             self.sections().iter().fold(0.0, |p, sec| {
-                let num = (sec.b[0] + sec.b[1] * w.cos() + sec.b[2] * (2.0 * w).cos(),
-                    -sec.b[1] * w.sin() - sec.b[2] * (2.0 * w).sin());
-                let den = (1.0 + sec.a[0] * w.cos() + sec.a[1] * (2.0 * w).cos(),
-                    -sec.a[0] * w.sin() - sec.a[1] * (2.0 * w).sin());
+                let num = (
+                    sec.b[0] + sec.b[1] * w.cos() + sec.b[2] * (2.0 * w).cos(),
+                    -sec.b[1] * w.sin() - sec.b[2] * (2.0 * w).sin(),
+                );
+                let den = (
+                    1.0 + sec.a[0] * w.cos() + sec.a[1] * (2.0 * w).cos(),
+                    -sec.a[0] * w.sin() - sec.a[1] * (2.0 * w).sin(),
+                );
                 p + num.1.atan2(num.0) - den.1.atan2(den.0)
             })
         };
@@ -136,7 +157,11 @@ pub struct CausalFilter {
 impl CausalFilter {
     /// A filter that starts in steady state at its first input (no start-up transient).
     pub fn new(design: Butterworth) -> Self {
-        Self { design, state: [[0.0; 2]; MAX_SECTIONS], primed: false }
+        Self {
+            design,
+            state: [[0.0; 2]; MAX_SECTIONS],
+            primed: false,
+        }
     }
 
     /// Put every section in the steady state for a constant input `x0`.
@@ -229,7 +254,9 @@ mod tests {
     use super::*;
 
     fn sine(f_hz: f64, fs: f64, n: usize) -> Vec<f64> {
-        (0..n).map(|i| (2.0 * PI * f_hz * i as f64 / fs).sin()).collect()
+        (0..n)
+            .map(|i| (2.0 * PI * f_hz * i as f64 / fs).sin())
+            .collect()
     }
 
     fn rms(x: &[f64]) -> f64 {
@@ -240,7 +267,10 @@ mod tests {
     fn gain_at_cutoff_is_minus_3db() {
         for order in 1..=MAX_ORDER {
             let f = Butterworth::lowpass(order, 5.0, 500.0).unwrap();
-            assert!((f.gain_at(5.0) - std::f64::consts::FRAC_1_SQRT_2).abs() < 1e-12, "order {order}");
+            assert!(
+                (f.gain_at(5.0) - std::f64::consts::FRAC_1_SQRT_2).abs() < 1e-12,
+                "order {order}"
+            );
             assert!((f.gain_at(0.0) - 1.0).abs() < 1e-12);
         }
     }
@@ -257,7 +287,11 @@ mod tests {
             let y: Vec<f64> = x.iter().map(|&v| c.step(v)).collect();
             let tail = &y[10_000..];
             let want = f.gain_at(f_hz) / std::f64::consts::SQRT_2;
-            assert!((rms(tail) - want).abs() < 1e-3 * want.max(1e-3), "{f_hz} Hz: {} vs {want}", rms(tail));
+            assert!(
+                (rms(tail) - want).abs() < 1e-3 * want.max(1e-3),
+                "{f_hz} Hz: {} vs {want}",
+                rms(tail)
+            );
         }
     }
 

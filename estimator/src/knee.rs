@@ -23,7 +23,11 @@ pub struct EstimatorConfig {
 
 impl Default for EstimatorConfig {
     fn default() -> Self {
-        Self { min_specific_force_mps2: 1.0, length_tolerance_mps2: 0.5, length_tolerance_rel: 0.05 }
+        Self {
+            min_specific_force_mps2: 1.0,
+            length_tolerance_mps2: 0.5,
+            length_tolerance_rel: 0.05,
+        }
     }
 }
 
@@ -65,8 +69,13 @@ pub enum Invalid {
 
 impl Invalid {
     /// All reason keys, in the order reports list them.
-    pub const KINDS: [&'static str; 5] =
-        ["missing_channel", "non_finite", "overrange", "low_specific_force", "length_mismatch"];
+    pub const KINDS: [&'static str; 5] = [
+        "missing_channel",
+        "non_finite",
+        "overrange",
+        "low_specific_force",
+        "length_mismatch",
+    ];
 
     /// A stable key for counting and reports.
     pub fn kind(&self) -> &'static str {
@@ -234,7 +243,9 @@ impl KneeEstimator {
         // Finite channels whose extrapolation overflowed (|a| near f64::MAX):
         // a valid sample must never carry a non-finite angle.
         if est.invalid.is_none()
-            && !(est.psi_rad.is_finite() && est.theta1_rad.is_finite() && est.theta2_rad.is_finite())
+            && !(est.psi_rad.is_finite()
+                && est.theta1_rad.is_finite()
+                && est.theta2_rad.is_finite())
         {
             est.invalid = Some(Invalid::NonFinite { channel: 0 });
         }
@@ -258,12 +269,16 @@ impl KneeEstimator {
         }
         for i in 0..N_CHANNELS {
             if !sample.accel_mps2[i].is_finite() {
-                return Some(Invalid::NonFinite { channel: (i + 1) as u8 });
+                return Some(Invalid::NonFinite {
+                    channel: (i + 1) as u8,
+                });
             }
         }
         for i in 0..N_CHANNELS {
             if sample.overrange >> i & 1 == 1 {
-                return Some(Invalid::Overrange { channel: (i + 1) as u8 });
+                return Some(Invalid::Overrange {
+                    channel: (i + 1) as u8,
+                });
             }
         }
         let upper_mps2 = upper[0].hypot(upper[1]);
@@ -274,16 +289,25 @@ impl KneeEstimator {
         }
         let min = self.config.min_specific_force_mps2;
         if upper_mps2 < min {
-            return Some(Invalid::LowSpecificForce { bar: Bar::Upper, magnitude_mps2: upper_mps2 });
+            return Some(Invalid::LowSpecificForce {
+                bar: Bar::Upper,
+                magnitude_mps2: upper_mps2,
+            });
         }
         if lower_mps2 < min {
-            return Some(Invalid::LowSpecificForce { bar: Bar::Lower, magnitude_mps2: lower_mps2 });
+            return Some(Invalid::LowSpecificForce {
+                bar: Bar::Lower,
+                magnitude_mps2: lower_mps2,
+            });
         }
         let tol = self.config.length_tolerance_mps2
             + self.config.length_tolerance_rel * 0.5 * (upper_mps2 + lower_mps2);
         // Written so that a NaN tolerance refuses rather than passes.
         if !((upper_mps2 - lower_mps2).abs() <= tol) {
-            return Some(Invalid::LengthMismatch { upper_mps2, lower_mps2 });
+            return Some(Invalid::LengthMismatch {
+                upper_mps2,
+                lower_mps2,
+            });
         }
         None
     }

@@ -28,12 +28,20 @@ pub struct StreamingEstimator {
 impl StreamingEstimator {
     /// Without a filter.
     pub fn new(estimator: KneeEstimator) -> Self {
-        Self { estimator, filter: None, last_unwrapped: None }
+        Self {
+            estimator,
+            filter: None,
+            last_unwrapped: None,
+        }
     }
 
     /// With a causal low-pass on ψ (e.g. the paper's 5 Hz).
     pub fn with_lowpass(estimator: KneeEstimator, design: Butterworth) -> Self {
-        Self { estimator, filter: Some(CausalFilter::new(design)), last_unwrapped: None }
+        Self {
+            estimator,
+            filter: Some(CausalFilter::new(design)),
+            last_unwrapped: None,
+        }
     }
 
     /// Process one sample.
@@ -50,7 +58,10 @@ impl StreamingEstimator {
             }
             _ => None,
         };
-        StreamOutput { estimate, filtered_psi_rad }
+        StreamOutput {
+            estimate,
+            filtered_psi_rad,
+        }
     }
 
     /// The underlying per-sample estimator.

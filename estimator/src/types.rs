@@ -173,23 +173,44 @@ impl Geometry {
             ("sites.s4", s4_m, "geometry.upper_length", upper_length_m),
         ] {
             if value > bar_length {
-                return Err(GeometryError::OffBar { field, value, bar_field, bar_length });
+                return Err(GeometryError::OffBar {
+                    field,
+                    value,
+                    bar_field,
+                    bar_length,
+                });
             }
         }
         // Relative test: sites closer than 1 µm (or 1e-9 of the bar) are one site.
         let same = |a: f64, b: f64| (a - b).abs() <= 1e-6_f64.max(1e-9 * a.max(b));
         if same(s1_m, s2_m) {
-            return Err(GeometryError::EqualSites { near: "sites.s1", far: "sites.s2", value: s1_m });
+            return Err(GeometryError::EqualSites {
+                near: "sites.s1",
+                far: "sites.s2",
+                value: s1_m,
+            });
         }
         if same(s3_m, s4_m) {
-            return Err(GeometryError::EqualSites { near: "sites.s3", far: "sites.s4", value: s3_m });
+            return Err(GeometryError::EqualSites {
+                near: "sites.s3",
+                far: "sites.s4",
+                value: s3_m,
+            });
         }
-        Ok(Self { upper_length_m, lower_length_m, site_m: [s1_m, s2_m, s3_m, s4_m] })
+        Ok(Self {
+            upper_length_m,
+            lower_length_m,
+            site_m: [s1_m, s2_m, s3_m, s4_m],
+        })
     }
 
     /// The nominal rig of the ICD: 0.40 m bars, sites at 0.10 m and 0.30 m.
     pub fn nominal() -> Self {
-        Self { upper_length_m: 0.40, lower_length_m: 0.40, site_m: [0.10, 0.30, 0.10, 0.30] }
+        Self {
+            upper_length_m: 0.40,
+            lower_length_m: 0.40,
+            site_m: [0.10, 0.30, 0.10, 0.30],
+        }
     }
 
     /// Hip pivot to knee, m.
@@ -276,7 +297,11 @@ pub struct AccelSample {
 impl AccelSample {
     /// A sample with every channel present and in range.
     pub fn new(accel_mps2: [f64; N_CHANNELS]) -> Self {
-        Self { accel_mps2, overrange: 0, missing: 0 }
+        Self {
+            accel_mps2,
+            overrange: 0,
+            missing: 0,
+        }
     }
 
     /// Nominal conversion of a raw sample (no calibration), carrying its overrange flags.
@@ -289,7 +314,11 @@ impl AccelSample {
                 overrange |= 1 << i;
             }
         }
-        Self { accel_mps2, overrange, missing: 0 }
+        Self {
+            accel_mps2,
+            overrange,
+            missing: 0,
+        }
     }
 }
 

@@ -36,8 +36,16 @@ fn exact_zero_is_low_specific_force() {
 fn tiny_and_subnormal_channels_are_low_specific_force() {
     for v in [f64::MIN_POSITIVE, 5e-324, -5e-324, 1e-300, 1e-12] {
         let est = nominal().estimate(&AccelSample::new([v, -v, v, v, -v, v, -v, -v]));
-        assert!(matches!(est.invalid, Some(Invalid::LowSpecificForce { .. })), "{v:e}: {:?}", est.invalid);
-        assert!(est.psi_rad.is_nan() || (est.psi_rad > -PI && est.psi_rad <= PI), "{v:e}: ψ {}", est.psi_rad);
+        assert!(
+            matches!(est.invalid, Some(Invalid::LowSpecificForce { .. })),
+            "{v:e}: {:?}",
+            est.invalid
+        );
+        assert!(
+            est.psi_rad.is_nan() || (est.psi_rad > -PI && est.psi_rad <= PI),
+            "{v:e}: ψ {}",
+            est.psi_rad
+        );
     }
 }
 
@@ -63,7 +71,9 @@ fn noisy_free_fall_is_never_valid() {
         let est = nominal().estimate(&AccelSample::new(a));
         assert!(!est.is_valid(), "sample {i}: {a:?} valid");
         match est.invalid {
-            Some(Invalid::LowSpecificForce { magnitude_mps2, .. }) => assert!(magnitude_mps2 <= 0.1 * 2f64.sqrt()),
+            Some(Invalid::LowSpecificForce { magnitude_mps2, .. }) => {
+                assert!(magnitude_mps2 <= 0.1 * 2f64.sqrt())
+            }
             other => panic!("sample {i}: {other:?}"),
         }
     }
@@ -75,7 +85,14 @@ fn noisy_free_fall_is_never_valid() {
 #[test]
 fn shrinking_specific_force_crosses_the_threshold() {
     let g = Geometry::nominal();
-    let s = PendulumState { theta1_rad: 0.7, theta2_rad: 2.1, omega1_radps: 1.0, omega2_radps: -2.0, alpha1_radps2: 3.0, alpha2_radps2: -4.0, };
+    let s = PendulumState {
+        theta1_rad: 0.7,
+        theta2_rad: 2.1,
+        omega1_radps: 1.0,
+        omega2_radps: -2.0,
+        alpha1_radps2: 3.0,
+        alpha2_radps2: -4.0,
+    };
     let base = forward::ideal_channels(&g, &s);
     let full = nominal().estimate(&AccelSample::new(base));
     assert!(full.is_valid());
@@ -85,7 +102,11 @@ fn shrinking_specific_force_crosses_the_threshold() {
         let est = nominal().estimate(&AccelSample::new(a));
         let kk = k * scale;
         if kk < 0.999 {
-            assert!(matches!(est.invalid, Some(Invalid::LowSpecificForce { .. })), "K = {kk}: {:?}", est.invalid);
+            assert!(
+                matches!(est.invalid, Some(Invalid::LowSpecificForce { .. })),
+                "K = {kk}: {:?}",
+                est.invalid
+            );
         } else if kk > 1.001 {
             assert!(est.is_valid(), "K = {kk}: {:?}", est.invalid);
             // ψ does not depend on the scale.
@@ -114,7 +135,8 @@ fn radial_vibration_on_lower_bar_trips_length_mismatch() {
             theta1_rad: 0.5 * (2.0 * PI * 0.5 * t).sin(),
             theta2_rad: 0.5 * (2.0 * PI * 0.5 * t).sin() + 0.8 * (2.0 * PI * 0.3 * t).sin(),
             omega1_radps: 0.5 * PI * (2.0 * PI * 0.5 * t).cos(),
-            omega2_radps: 0.5 * PI * (2.0 * PI * 0.5 * t).cos() + 0.48 * PI * (2.0 * PI * 0.3 * t).cos(),
+            omega2_radps: 0.5 * PI * (2.0 * PI * 0.5 * t).cos()
+                + 0.48 * PI * (2.0 * PI * 0.3 * t).cos(),
             alpha1_radps2: -0.5 * PI * PI * (2.0 * PI * 0.5 * t).sin(),
             alpha2_radps2: -0.5 * PI * PI * (2.0 * PI * 0.5 * t).sin()
                 - 0.288 * PI * PI * (2.0 * PI * 0.3 * t).sin(),
@@ -142,7 +164,11 @@ fn radial_vibration_on_lower_bar_trips_length_mismatch() {
             assert_eq!(e.invalid.map(|r| r.kind()), Some("length_mismatch"));
         } else if mismatch < 0.99 * tol {
             checked_valid += 1;
-            assert!(e.is_valid(), "t = {t}: mismatch {mismatch} < tol {tol} but {:?}", e.invalid);
+            assert!(
+                e.is_valid(),
+                "t = {t}: mismatch {mismatch} < tol {tol} but {:?}",
+                e.invalid
+            );
         }
         if matches!(e.invalid, Some(Invalid::LengthMismatch { .. })) {
             tripped += 1;
@@ -152,8 +178,14 @@ fn radial_vibration_on_lower_bar_trips_length_mismatch() {
         }
     }
     // Both regimes occur: 0.5·6 = 3 m/s² peak against a tolerance ≈ 1 m/s².
-    assert!(checked_trip > 1000, "only {checked_trip} samples clearly over the tolerance");
-    assert!(checked_valid > 500, "only {checked_valid} samples clearly under it");
+    assert!(
+        checked_trip > 1000,
+        "only {checked_trip} samples clearly over the tolerance"
+    );
+    assert!(
+        checked_valid > 500,
+        "only {checked_valid} samples clearly under it"
+    );
     assert!(tripped >= checked_trip && valid >= checked_valid);
 }
 
@@ -163,14 +195,25 @@ fn radial_vibration_on_lower_bar_trips_length_mismatch() {
 #[test]
 fn static_vibration_threshold() {
     let est = nominal();
-    for (v, trips) in [(0.0, false), (1.0, false), (-1.5, false), (3.0, true), (-3.0, true), (10.0, true)] {
+    for (v, trips) in [
+        (0.0, false),
+        (1.0, false),
+        (-1.5, false),
+        (3.0, true),
+        (-3.0, true),
+        (10.0, true),
+    ] {
         let mut a = [0.0, 0.0, -G_MPS2, -G_MPS2, 0.0, 0.0, -G_MPS2, -G_MPS2];
         a[3] += v;
         let e = est.estimate(&AccelSample::new(a));
         let lower = e.knee_lower_mps2;
         assert!((lower[1] - (-G_MPS2 - 0.5 * v)).abs() < 1e-12, "{lower:?}");
         if trips {
-            assert!(matches!(e.invalid, Some(Invalid::LengthMismatch { .. })), "v = {v}: {:?}", e.invalid);
+            assert!(
+                matches!(e.invalid, Some(Invalid::LengthMismatch { .. })),
+                "v = {v}: {:?}",
+                e.invalid
+            );
         } else {
             assert!(e.is_valid(), "v = {v}: {:?}", e.invalid);
         }
@@ -178,13 +221,22 @@ fn static_vibration_threshold() {
     // A vibration on the upper bar trips it too; the reason is symmetric.
     let mut a = [0.0, 0.0, -G_MPS2, -G_MPS2, 0.0, 0.0, -G_MPS2, -G_MPS2];
     a[7] += 5.0;
-    assert!(matches!(est.estimate(&AccelSample::new(a)).invalid, Some(Invalid::LengthMismatch { .. })));
+    assert!(matches!(
+        est.estimate(&AccelSample::new(a)).invalid,
+        Some(Invalid::LengthMismatch { .. })
+    ));
     // And a vibration so large that one bar's vector vanishes reads as free fall of that bar.
     let mut a = [0.0, 0.0, -G_MPS2, -G_MPS2, 0.0, 0.0, -G_MPS2, -G_MPS2];
     a[3] -= 2.0 * G_MPS2; // lower radial: −g + g = 0
     let e = est.estimate(&AccelSample::new(a));
     assert!(
-        matches!(e.invalid, Some(Invalid::LowSpecificForce { bar: Bar::Lower, .. })),
+        matches!(
+            e.invalid,
+            Some(Invalid::LowSpecificForce {
+                bar: Bar::Lower,
+                ..
+            })
+        ),
         "{:?}",
         e.invalid
     );

@@ -41,9 +41,9 @@ use std::f64::consts::PI;
 use estimator::angle::wrap_pi;
 use estimator::knee::{extrapolate_to_knee, extrapolation_weights, knee_angle_rad};
 use estimator::{
-    estimate_batch, forward, AccelSample, Bar, Butterworth, CausalFilter, EstimatorConfig, Geometry,
-    GeometryError, Invalid, KneeEstimate, KneeEstimator, PendulumState, Site, StreamingEstimator,
-    G_MPS2, N_CHANNELS,
+    estimate_batch, forward, AccelSample, Bar, Butterworth, CausalFilter, EstimatorConfig,
+    Geometry, GeometryError, Invalid, KneeEstimate, KneeEstimator, PendulumState, Site,
+    StreamingEstimator, G_MPS2, N_CHANNELS,
 };
 use proptest::prelude::*;
 
@@ -114,7 +114,14 @@ fn geometry() -> impl Strategy<Value = Geometry> {
 
 /// Any geometry `Geometry::new` accepts, sites anywhere in (0, L] (ill-conditioned ones too).
 fn any_geometry() -> impl Strategy<Value = Geometry> {
-    (0.2..=1.0f64, 0.2..=1.0f64, 1e-6..=1.0f64, 1e-6..=1.0f64, 1e-6..=1.0f64, 1e-6..=1.0f64)
+    (
+        0.2..=1.0f64,
+        0.2..=1.0f64,
+        1e-6..=1.0f64,
+        1e-6..=1.0f64,
+        1e-6..=1.0f64,
+        1e-6..=1.0f64,
+    )
         .prop_filter_map("sites too close", |(l1, l2, u1, u2, u3, u4)| {
             Geometry::new(l1, l2, l2 * u1, l2 * u2, l1 * u3, l1 * u4).ok()
         })
@@ -206,7 +213,10 @@ fn knee_force_inertial(g: &Geometry, s: &PendulumState) -> (f64, f64) {
     let (s1, c1) = s.theta1_rad.sin_cos();
     let (w, a) = (s.omega1_radps, s.alpha1_radps2);
     // p = L1 (sin θ1, −cos θ1); p̈ = L1 (α cos θ1 − ω² sin θ1, α sin θ1 + ω² cos θ1).
-    (l1 * (a * c1 - w * w * s1), l1 * (a * s1 + w * w * c1) + G_MPS2)
+    (
+        l1 * (a * c1 - w * w * s1),
+        l1 * (a * s1 + w * w * c1) + G_MPS2,
+    )
 }
 
 /// Body-frame `(tangential, radial)` specific force on each bar as an explicit
@@ -227,7 +237,10 @@ struct LinearField {
 
 impl LinearField {
     fn at(&self, r: f64) -> [f64; 2] {
-        [self.at_knee[0] + self.slope[0] * r, self.at_knee[1] + self.slope[1] * r]
+        [
+            self.at_knee[0] + self.slope[0] * r,
+            self.at_knee[1] + self.slope[1] * r,
+        ]
     }
 }
 
@@ -284,25 +297,39 @@ fn check_rigid(
     channels: [f64; N_CHANNELS],
     extra_channel_error: f64,
 ) -> Result<(f64, f64, f64, f64, f64, f64), TestCaseError> {
-    let est = KneeEstimator::new(*g, EstimatorConfig::default()).estimate(&AccelSample::new(channels));
+    let est =
+        KneeEstimator::new(*g, EstimatorConfig::default()).estimate(&AccelSample::new(channels));
     let (kx, ky) = knee_force_inertial(g, s);
     let k = kx.hypot(ky);
     let b = bounds(g, s);
     // Extra channel error (from a second forward model) goes through the same weights.
     let m = force_scale(g, s);
     let scale = |d: f64| d * (1.0 + extra_channel_error / (KAPPA * U * m));
-    let (du, dl, dh) = (scale(b.delta_upper), scale(b.delta_lower), scale(b.delta_hip));
+    let (du, dl, dh) = (
+        scale(b.delta_upper),
+        scale(b.delta_lower),
+        scale(b.delta_hip),
+    );
 
     let psi_err = wrap_pi(est.psi_rad - s.psi_rad()).abs();
     let psi_tol = turn_bound(du, k) + turn_bound(dl, k) + ANGLE_SLACK;
-    prop_assert!(psi_err <= psi_tol, "ψ error {psi_err:e} > bound {psi_tol:e} (K = {k})");
+    prop_assert!(
+        psi_err <= psi_tol,
+        "ψ error {psi_err:e} > bound {psi_tol:e} (K = {k})"
+    );
 
     let th1_err = wrap_pi(est.theta1_rad - s.theta1_rad).abs();
     let th1_tol = turn_bound(dh, G_MPS2) + ANGLE_SLACK;
-    prop_assert!(th1_err <= th1_tol, "θ1 error {th1_err:e} > bound {th1_tol:e}");
+    prop_assert!(
+        th1_err <= th1_tol,
+        "θ1 error {th1_err:e} > bound {th1_tol:e}"
+    );
 
     let th2_err = wrap_pi(est.theta2_rad - s.theta2_rad).abs();
-    prop_assert!(th2_err <= psi_tol + th1_tol + ANGLE_SLACK, "θ2 error {th2_err:e}");
+    prop_assert!(
+        th2_err <= psi_tol + th1_tol + ANGLE_SLACK,
+        "θ2 error {th2_err:e}"
+    );
 
     let lu = est.knee_upper_mps2[0].hypot(est.knee_upper_mps2[1]);
     let ll = est.knee_lower_mps2[0].hypot(est.knee_lower_mps2[1]);
@@ -311,7 +338,11 @@ fn check_rigid(
     prop_assert!(len_err <= len_tol, "A4: |{lu} − {ll}| > {len_tol:e}");
     let mean = 0.5 * (lu + ll);
     let len_rel = if mean > 0.0 { len_err / mean } else { 0.0 };
-    let len_rel_tol = if k > du.max(dl) { len_tol / (k - du.max(dl)) } else { f64::INFINITY };
+    let len_rel_tol = if k > du.max(dl) {
+        len_tol / (k - du.max(dl))
+    } else {
+        f64::INFINITY
+    };
 
     // Each knee vector is within δ of K in length, so validity is decided exactly
     // by the default threshold unless K is within δ of it.
@@ -326,7 +357,14 @@ fn check_rigid(
             est.invalid
         );
     }
-    Ok((k, psi_err, psi_tol.max(th1_tol), th1_err, len_rel, len_rel_tol))
+    Ok((
+        k,
+        psi_err,
+        psi_tol.max(th1_tol),
+        th1_err,
+        len_rel,
+        len_rel_tol,
+    ))
 }
 
 // ---------------------------------------------------------------------------
@@ -647,7 +685,11 @@ proptest! {
 #[test]
 fn psi_at_exactly_pi_is_pi_not_minus_pi() {
     // Knee vectors exactly opposite in the two frames: ψ = π, never −π.
-    for (u, l) in [([1.0, 0.0], [-1.0, 0.0]), ([0.0, 1.0], [0.0, -1.0]), ([-0.0, 2.0], [0.0, -2.0])] {
+    for (u, l) in [
+        ([1.0, 0.0], [-1.0, 0.0]),
+        ([0.0, 1.0], [0.0, -1.0]),
+        ([-0.0, 2.0], [0.0, -2.0]),
+    ] {
         let psi = knee_angle_rad(u, l);
         assert_eq!(psi, PI, "{u:?} {l:?}");
     }
@@ -667,8 +709,9 @@ fn huge_finite_channels_are_not_valid_with_nan_psi() {
 fn theta1_never_minus_pi() {
     // Regression: a tangential hip component of −0.0 with the bar pointing up made
     // atan2 return −π, outside the documented (−π, π].
-    let est = KneeEstimator::new(Geometry::nominal(), EstimatorConfig::default())
-        .estimate(&AccelSample::new([0.0, 0.0, -9.8, -9.8, 0.0, -0.0, 9.8, 9.8]));
+    let est = KneeEstimator::new(Geometry::nominal(), EstimatorConfig::default()).estimate(
+        &AccelSample::new([0.0, 0.0, -9.8, -9.8, 0.0, -0.0, 9.8, 9.8]),
+    );
     assert!(in_half_open_pi(est.theta1_rad), "{est:?}");
     assert!(in_half_open_pi(est.theta2_rad), "{est:?}");
 }

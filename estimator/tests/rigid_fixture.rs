@@ -35,17 +35,31 @@ fn read_fixture() -> Table {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../fixtures/rigid_motion.csv");
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{path}: {e}"));
     let mut lines = text.lines();
-    let header: Vec<String> =
-        lines.next().expect("header line").split(',').map(|h| h.trim().to_string()).collect();
+    let header: Vec<String> = lines
+        .next()
+        .expect("header line")
+        .split(',')
+        .map(|h| h.trim().to_string())
+        .collect();
     let rows = lines
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
         .map(|(i, l)| {
             let cells: Vec<f64> = l
                 .split(',')
-                .map(|c| c.trim().parse::<f64>().unwrap_or_else(|e| panic!("line {}: `{c}`: {e}", i + 2)))
+                .map(|c| {
+                    c.trim()
+                        .parse::<f64>()
+                        .unwrap_or_else(|e| panic!("line {}: `{c}`: {e}", i + 2))
+                })
                 .collect();
-            assert_eq!(cells.len(), header.len(), "line {}: {} cells", i + 2, cells.len());
+            assert_eq!(
+                cells.len(),
+                header.len(),
+                "line {}: {} cells",
+                i + 2,
+                cells.len()
+            );
             cells
         })
         .collect();
@@ -74,7 +88,10 @@ fn rigid_fixture_matches_reference() {
         assert!(t > prev_t, "t not increasing at {t}");
         prev_t = t;
         let reference = row[ref_col];
-        assert!(reference > -PI && reference <= PI, "reference {reference} outside (−π, π]");
+        assert!(
+            reference > -PI && reference <= PI,
+            "reference {reference} outside (−π, π]"
+        );
         if let Some(p) = prev_ref {
             if (reference - p).abs() > PI {
                 wraps += 1;
@@ -95,8 +112,14 @@ fn rigid_fixture_matches_reference() {
                     worst = err;
                     worst_t = t;
                 }
-                assert!(err <= 1e-6, "t = {t}: ψ̂ = {psi}, reference {reference}, error {err:e}");
-                assert!(k_fixture >= min_force * (1.0 - 1e-9), "t = {t}: valid at |K| = {k_fixture}");
+                assert!(
+                    err <= 1e-6,
+                    "t = {t}: ψ̂ = {psi}, reference {reference}, error {err:e}"
+                );
+                assert!(
+                    k_fixture >= min_force * (1.0 - 1e-9),
+                    "t = {t}: valid at |K| = {k_fixture}"
+                );
             }
             None => {
                 let reason = e.invalid.expect("invalid");
@@ -106,7 +129,10 @@ fn rigid_fixture_matches_reference() {
                     matches!(reason, Invalid::LowSpecificForce { .. }),
                     "t = {t}: excluded for {reason}"
                 );
-                assert!(k_fixture <= min_force * (1.0 + 1e-9), "t = {t}: excluded at |K| = {k_fixture}");
+                assert!(
+                    k_fixture <= min_force * (1.0 + 1e-9),
+                    "t = {t}: excluded at |K| = {k_fixture}"
+                );
             }
         }
     }
@@ -115,8 +141,15 @@ fn rigid_fixture_matches_reference() {
         "rigid fixture: {} samples, worst error {worst:e} rad at t = {worst_t} s, excluded {excluded:?}, {wraps} wraps",
         table.rows.len()
     );
-    assert!(n_excluded * 100 <= table.rows.len(), "{n_excluded} of {} excluded (> 1 %)", table.rows.len());
+    assert!(
+        n_excluded * 100 <= table.rows.len(),
+        "{n_excluded} of {} excluded (> 1 %)",
+        table.rows.len()
+    );
     // The fixture exercises what it claims (fixtures/README.md).
-    assert!(n_excluded >= 1, "the near-free-fall segment excluded nothing");
+    assert!(
+        n_excluded >= 1,
+        "the near-free-fall segment excluded nothing"
+    );
     assert!(wraps >= 1, "ψ never crosses ±π");
 }
