@@ -27,9 +27,13 @@ pub enum Command {
 /// `rig record`.
 #[derive(Debug, Args)]
 pub struct RecordArgs {
-    /// Source: `mock:free-swing` or `mock:forced` (the simulated rig).
+    /// Source: `mock:free-swing` or `mock:forced` (the simulated rig), or
+    /// `mcap:FILE` (replay a recording's raw samples).
     #[arg(long)]
     pub source: String,
+    /// File sources: pace by board time instead of running as fast as possible.
+    #[arg(long)]
+    pub realtime: bool,
     /// How long to record, s of board time.
     #[arg(long, value_name = "S")]
     pub duration: f64,

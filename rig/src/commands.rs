@@ -18,7 +18,7 @@ use crate::csvio::{self, EstimateRow};
 use crate::pipeline::{self, ResolverZero};
 use crate::recording::{
     self, KneeMsg, Recorder, Recording, ReferenceMsg, SampleMsg, TruthMsg, META_RESOLVER_ZERO,
-    META_RUN, META_SUMMARY, TOPIC_KNEE, TOPIC_REFERENCE, TOPIC_SAMPLE, TOPIC_TRUTH,
+    META_RUN, META_SUMMARY, TOPIC_KNEE, TOPIC_REFERENCE, TOPIC_SAMPLE, TOPIC_STATUS, TOPIC_TRUTH,
 };
 use crate::report::{self, Verdict};
 use crate::validate::{validate, ValidationOptions};
@@ -42,8 +42,11 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
             args.duration
         );
     }
-    let rig = RigConfig::load_or_nominal(args.rig.as_deref())?;
+    let mut rig = RigConfig::load_or_nominal(args.rig.as_deref())?;
     let opened = crate::sources::open(args, &rig)?;
+    if let (None, Some(text)) = (&args.rig, &opened.rig_toml) {
+        rig = RigConfig::parse(text, &format!("{} (stored rig file)", args.source))?;
+    }
     let mut source = opened.source;
     source
         .start()
@@ -96,6 +99,7 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
     let mut last_seq: Option<u64> = None;
     let (mut n_samples, mut n_valid, mut lost) = (0u64, 0u64, 0u64);
     let mut status_seen = 0u64;
+    let mut last_log_ns = 0u64;
     let wall_start = Instant::now();
     let mut last_progress = Instant::now();
     let timeout = Duration::from_millis(500);
@@ -124,8 +128,10 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
             };
             let ev = match event {
                 SourceEvent::Sample(ev) => ev,
-                SourceEvent::Status(_) => {
+                SourceEvent::Status(status) => {
                     status_seen += 1;
+                    // Stamp it at the latest sample's time (board STATUS carries none of its own).
+                    rec.write(TOPIC_STATUS, last_log_ns, &status)?;
                     continue;
                 }
                 SourceEvent::EndOfStream => {
@@ -147,6 +153,7 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
             let log_ns = ev
                 .host_time_ns
                 .unwrap_or(raw.board_time_us.saturating_mul(1000));
+            last_log_ns = log_ns;
             rec.write(TOPIC_SAMPLE, log_ns, &SampleMsg::new(&raw, ev.host_time_ns))?;
             let out = streaming.update(&AccelSample::from_raw_nominal(&raw));
             let est = out.estimate;

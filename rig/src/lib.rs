@@ -10,6 +10,7 @@ pub mod config;
 pub mod csvio;
 pub mod pipeline;
 pub mod recording;
+pub mod replay;
 pub mod report;
 pub mod sources;
 pub mod validate;

@@ -24,6 +24,8 @@ pub const TOPIC_KNEE: &str = "/knee";
 pub const TOPIC_REFERENCE: &str = "/reference";
 /// Topic of the simulated truth.
 pub const TOPIC_TRUTH: &str = "/truth";
+/// Topic of the board's STATUS heartbeats.
+pub const TOPIC_STATUS: &str = "/acc8r/status";
 /// Name of the metadata record describing the run.
 pub const META_RUN: &str = "rig.run";
 /// Name of the metadata record with the resolver zero offset used.
@@ -140,6 +142,12 @@ const KNEE_SCHEMA: &str = r#"{"type":"object","title":"rig.Knee","properties":{
 const REFERENCE_SCHEMA: &str = r#"{"type":"object","title":"rig.Reference","properties":{
 "psi":{"type":["number","null"],"description":"resolver knee angle with zero offset, rad"},
 "valid":{"type":"boolean","description":"false on a resolver fault"}},"required":["psi","valid"]}"#;
+const STATUS_SCHEMA: &str = r#"{"type":"object","title":"acc8r.Status","properties":{
+"fw_major":{"type":"integer"},"fw_minor":{"type":"integer"},
+"fs_hz":{"type":"integer","description":"sample rate, Hz"},
+"state":{"type":"integer","description":"0 init, 1 running, 2 fault"},
+"error_count":{"type":"integer","description":"board error counter"}},
+"required":["fw_major","fw_minor","fs_hz","state","error_count"]}"#;
 const TRUTH_SCHEMA: &str = r#"{"type":"object","title":"rig.Truth","properties":{
 "theta1":{"type":"number","description":"rad"},"theta2":{"type":"number","description":"rad"},
 "psi":{"type":"number","description":"rad"},"omega1":{"type":"number","description":"rad/s"},
@@ -190,6 +198,7 @@ impl<W: Write + Seek> Recorder<W> {
             (TOPIC_KNEE, "rig.Knee", KNEE_SCHEMA),
             (TOPIC_REFERENCE, "rig.Reference", REFERENCE_SCHEMA),
             (TOPIC_TRUTH, "rig.Truth", TRUTH_SCHEMA),
+            (TOPIC_STATUS, "acc8r.Status", STATUS_SCHEMA),
         ] {
             let schema_id = writer.add_schema(title, "jsonschema", schema.as_bytes())?;
             let id = writer.add_channel(schema_id, topic, "json", &BTreeMap::new())?;
@@ -268,6 +277,8 @@ pub struct Recording {
     pub reference: Vec<(u64, ReferenceMsg)>,
     /// `/truth` messages.
     pub truth: Vec<(u64, TruthMsg)>,
+    /// `/acc8r/status` messages.
+    pub status: Vec<(u64, drivers::BoardStatus)>,
     /// Set when the file ended early; says where and what was recovered.
     pub truncated: Option<String>,
 }

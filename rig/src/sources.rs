@@ -15,7 +15,13 @@ pub struct Opened {
     pub source: Box<dyn Source>,
     /// Board file text (simulated sources given `--board`).
     pub board_toml: Option<String>,
+    /// The rig file the source itself carries (a replayed recording's), used when
+    /// `--rig` is not given.
+    pub rig_toml: Option<String>,
 }
+
+/// The source specs this build understands, for messages.
+pub const SOURCES: &str = "mock:free-swing, mock:forced, mcap:FILE";
 
 /// Open the source `args.source`.
 pub fn open(args: &RecordArgs, rig: &RigConfig) -> Result<Opened> {
@@ -67,10 +73,22 @@ pub fn open(args: &RecordArgs, rig: &RigConfig) -> Result<Opened> {
             Ok(Opened {
                 source: Box::new(source),
                 board_toml,
+                rig_toml: None,
+            })
+        }
+        "mcap" => {
+            let replay =
+                crate::replay::McapReplay::open(std::path::Path::new(rest), args.realtime, false)
+                    .with_context(|| format!("--source {}", args.source))?;
+            let rig_toml = replay.rig_toml().map(str::to_string);
+            Ok(Opened {
+                source: Box::new(replay),
+                board_toml: None,
+                rig_toml,
             })
         }
         other => bail!(
-            "--source {}: unknown backend `{other}`; this build has: mock:free-swing, mock:forced",
+            "--source {}: unknown backend `{other}`; this build has: {SOURCES}",
             args.source
         ),
     }

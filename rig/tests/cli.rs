@@ -370,3 +370,24 @@ print(json.dumps({"counts": counts, "has_rig": "rig_toml" in meta.get("rig.run",
     }
     assert_eq!(v["has_rig"], serde_json::json!(true));
 }
+
+#[test]
+fn issue3_mcap_replay_reproduces_raw_samples_and_figures() {
+    // `--source mcap:FILE` feeds a recording's raw samples through the whole
+    // chain again: same raw samples out, same validation.
+    let dir = tempfile::tempdir().unwrap();
+    let a = record(dir.path(), "a.mcap", "mock:forced", 4, "6", &[]);
+    let spec = format!("mcap:{}", a.display());
+    let b = record(dir.path(), "b.mcap", &spec, 0, "100", &[]);
+    assert_eq!(sample_messages(&a), sample_messages(&b));
+    let (_, va) = validate_json(&a, dir.path());
+    let (_, vb) = validate_json(&b, dir.path());
+    assert_eq!(va["phases"], vb["phases"]);
+    assert_eq!(va["aligned"], vb["aligned"]);
+    // A replay carries only the raw samples (no heartbeats); the new recording
+    // says where they came from.
+    let rec = rig::recording::read_recording(&b, false).unwrap();
+    let run = &rec.metadata[rig::recording::META_RUN];
+    assert_eq!(run["source"], spec);
+    assert!(rec.status.is_empty());
+}

@@ -1,0 +1,125 @@
+//! `mcap:FILE`: replay a recording's raw samples through the whole chain.
+//!
+//! The samples are yielded exactly as recorded on `/acc8r/sample` (with their
+//! host receive times, when recorded), followed by [`SourceEvent::EndOfStream`].
+//! The original run's phases are carried over, so a re-recording validates the
+//! same way. As fast as the machine allows, or paced by board time with
+//! `--realtime`.
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use drivers::{ErrorKind, Phase, SampleEvent, Source, SourceError, SourceEvent, SourceInfo};
+
+use crate::recording::{read_recording, SampleMsg, META_RUN};
+
+/// A replay of a recording.
+#[derive(Debug)]
+pub struct McapReplay {
+    path: String,
+    samples: Vec<SampleMsg>,
+    next: usize,
+    phases: Vec<Phase>,
+    sample_rate_hz: Option<f64>,
+    realtime: bool,
+    started: Option<(Instant, u64)>,
+    original_source: Option<String>,
+    rig_toml: Option<String>,
+}
+
+impl McapReplay {
+    /// Open a recording. A truncated file is refused unless `recover`.
+    pub fn open(path: &Path, realtime: bool, recover: bool) -> anyhow::Result<Self> {
+        let rec = read_recording(path, recover)?;
+        let run = rec.metadata.get(META_RUN);
+        let phases = run
+            .and_then(|m| m.get("phases"))
+            .and_then(|p| serde_json::from_str(p).ok())
+            .unwrap_or_default();
+        let sample_rate_hz = run
+            .and_then(|m| m.get("source_info"))
+            .and_then(|s| serde_json::from_str::<SourceInfo>(s).ok())
+            .and_then(|i| i.sample_rate_hz);
+        Ok(Self {
+            path: path.display().to_string(),
+            samples: rec.samples.into_iter().map(|(_, m)| m).collect(),
+            next: 0,
+            phases,
+            sample_rate_hz,
+            realtime,
+            started: None,
+            original_source: run.and_then(|m| m.get("source").cloned()),
+            rig_toml: run.and_then(|m| m.get("rig_toml").cloned()),
+        })
+    }
+}
+
+impl McapReplay {
+    /// The rig file stored in the recording, if any.
+    pub fn rig_toml(&self) -> Option<&str> {
+        self.rig_toml.as_deref()
+    }
+}
+
+impl Source for McapReplay {
+    fn start(&mut self) -> Result<(), SourceError> {
+        Ok(())
+    }
+
+    fn next_event(&mut self, timeout: Duration) -> Result<Option<SourceEvent>, SourceError> {
+        let Some(msg) = self.samples.get(self.next) else {
+            return Ok(Some(SourceEvent::EndOfStream));
+        };
+        if self.realtime {
+            let (t0_wall, t0_board) = *self
+                .started
+                .get_or_insert((Instant::now(), msg.board_time_us));
+            let due = t0_wall + Duration::from_micros(msg.board_time_us.saturating_sub(t0_board));
+            let now = Instant::now();
+            if due > now {
+                let wait = due - now;
+                if wait > timeout {
+                    std::thread::sleep(timeout);
+                    return Ok(None);
+                }
+                std::thread::sleep(wait);
+            }
+        }
+        self.next += 1;
+        Ok(Some(SourceEvent::Sample(SampleEvent {
+            raw: msg.raw(),
+            host_time_ns: msg.host_time_ns,
+            truth: None,
+        })))
+    }
+
+    fn stop(&mut self) -> Result<(), SourceError> {
+        Ok(())
+    }
+
+    fn info(&self) -> SourceInfo {
+        let mut details = vec![("samples".to_string(), self.samples.len().to_string())];
+        if let Some(s) = &self.original_source {
+            details.push(("original_source".into(), s.clone()));
+        }
+        SourceInfo {
+            backend: "mcap".into(),
+            spec: format!("mcap:{}", self.path),
+            port: Some(self.path.clone()),
+            firmware: None,
+            sample_rate_hz: self.sample_rate_hz,
+            phases: self.phases.clone(),
+            details,
+        }
+    }
+
+    fn send(&mut self, command: &drivers::Command) -> Result<(), SourceError> {
+        Err(SourceError::new(
+            ErrorKind::Unsupported,
+            format!(
+                "mcap:{} is a replay and takes no commands (asked: {command:?})",
+                self.path
+            ),
+        ))
+    }
+}
