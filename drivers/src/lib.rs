@@ -5,6 +5,8 @@
 //! board model that turns the true specific forces into ICD counts.
 
 pub mod mock;
+pub mod proto;
+pub mod replay;
 pub mod source;
 
 pub use source::{

@@ -148,6 +148,20 @@ pub trait Source: Send {
     fn stop(&mut self) -> Result<(), SourceError>;
     /// What this source is.
     fn info(&self) -> SourceInfo;
+    /// Decode problems counted so far, one entry per decoding layer (e.g.
+    /// `slcan` and `can`). Sources that decode nothing return none.
+    fn decode_stats(&self) -> Vec<(String, crate::proto::stats::DecodeStats)> {
+        Vec::new()
+    }
+    /// CAN sources: keep every raw frame received from now on, for
+    /// [`Source::drain_can_frames`] (`--candump-out`). Returns false when the
+    /// source has no CAN frames.
+    fn tap_can_frames(&mut self) -> bool {
+        false
+    }
+    /// Move the frames kept since the last call into `out`, each with its
+    /// receive time (ns since the epoch, or the log's clock) when known.
+    fn drain_can_frames(&mut self, _out: &mut Vec<(Option<u64>, crate::proto::CanFrame)>) {}
     /// Send a command. Sources that cannot take commands say so.
     fn send(&mut self, command: &Command) -> Result<(), SourceError> {
         Err(SourceError::new(

@@ -27,13 +27,17 @@ pub enum Command {
 /// `rig record`.
 #[derive(Debug, Args)]
 pub struct RecordArgs {
-    /// Source: `mock:free-swing` or `mock:forced` (the simulated rig), or
-    /// `mcap:FILE` (replay a recording's raw samples).
+    /// Source: `mock:free-swing` or `mock:forced` (the simulated rig),
+    /// `candump:FILE` (replay a `candump -L` log), or `mcap:FILE` (replay a
+    /// recording's raw samples).
     #[arg(long)]
     pub source: String,
     /// File sources: pace by board time instead of running as fast as possible.
     #[arg(long)]
     pub realtime: bool,
+    /// CAN sources: also log every raw frame received, in `candump -L` format.
+    #[arg(long, value_name = "FILE")]
+    pub candump_out: Option<PathBuf>,
     /// How long to record, s of board time.
     #[arg(long, value_name = "S")]
     pub duration: f64,

@@ -18,7 +18,7 @@ use crate::csvio::{self, EstimateRow};
 use crate::pipeline::{self, ResolverZero};
 use crate::recording::{
     self, KneeMsg, Recorder, Recording, ReferenceMsg, SampleMsg, TruthMsg, META_RESOLVER_ZERO,
-    META_RUN, META_SUMMARY, TOPIC_KNEE, TOPIC_REFERENCE, TOPIC_SAMPLE, TOPIC_STATUS, TOPIC_TRUTH,
+    META_DECODE, META_RUN, META_SUMMARY, TOPIC_KNEE, TOPIC_REFERENCE, TOPIC_SAMPLE, TOPIC_STATUS, TOPIC_TRUTH,
 };
 use crate::report::{self, Verdict};
 use crate::validate::{validate, ValidationOptions};
@@ -52,6 +52,21 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
         .start()
         .with_context(|| format!("cannot start source {}", args.source))?;
     let info = source.info();
+    let mut tap = match &args.candump_out {
+        Some(path) => {
+            if !source.tap_can_frames() {
+                bail!("--candump-out: {} has no CAN frames to log", args.source);
+            }
+            let file = std::fs::File::create(path)
+                .with_context(|| format!("cannot create {}", path.display()))?;
+            let iface = match info.backend.as_str() {
+                "can" => info.port.clone().unwrap_or_else(|| "can0".into()),
+                _ => "can0".to_string(),
+            };
+            Some(FrameLog { out: std::io::BufWriter::new(file), iface, buf: Vec::new(), path: path.clone() })
+        }
+        None => None,
+    };
 
     let stop = Arc::new(AtomicBool::new(false));
     {
@@ -126,6 +141,10 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
                 }
                 Err(e) => return Err(anyhow!("source {} failed: {e}", args.source)),
             };
+            if let Some(log) = tap.as_mut() {
+                source.drain_can_frames(&mut log.buf);
+                log.write()?;
+            }
             let ev = match event {
                 SourceEvent::Sample(ev) => ev,
                 SourceEvent::Status(status) => {
@@ -182,6 +201,17 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
     })();
     // Whatever happened, finish the file so it stays readable.
     let _ = source.stop();
+    if let Some(log) = tap.as_mut() {
+        source.drain_can_frames(&mut log.buf);
+        log.write()?;
+        std::io::Write::flush(&mut log.out).with_context(|| format!("cannot write {}", log.path.display()))?;
+    }
+    let decode = source.decode_stats();
+    let mut dmeta = BTreeMap::new();
+    for (layer, stats) in &decode {
+        dmeta.insert(layer.clone(), serde_json::to_string(stats)?);
+    }
+    rec.metadata(META_DECODE, dmeta)?;
     let mut zmeta = BTreeMap::new();
     match zero {
         Some(z) => {
@@ -233,6 +263,21 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
             None => "; no valid rest samples: reference unavailable".into(),
         }
     );
+    for (layer, stats) in &decode {
+        let problems: Vec<String> = stats
+            .iter()
+            .filter(|(_, c)| c.count > 0)
+            .map(|(kind, c)| match c.first {
+                Some(o) => format!("{} {} (first at {:?} {})", kind.name(), c.count, stats.unit, o.offset),
+                None => format!("{} {}", kind.name(), c.count),
+            })
+            .collect();
+        if problems.is_empty() {
+            eprintln!("rig record: {layer}: no decode problems");
+        } else {
+            eprintln!("rig record: {layer}: {}", problems.join(", "));
+        }
+    }
     if ended_by == "interrupted" {
         eprintln!("rig record: interrupted; the recording is complete up to the interruption");
     }
@@ -247,6 +292,35 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
         );
     }
     Ok(Outcome::Ok)
+}
+
+/// `--candump-out`: raw frames as `candump -L` lines.
+struct FrameLog {
+    out: std::io::BufWriter<std::fs::File>,
+    iface: String,
+    buf: Vec<(Option<u64>, drivers::proto::CanFrame)>,
+    path: std::path::PathBuf,
+}
+
+impl FrameLog {
+    fn write(&mut self) -> Result<()> {
+        use std::io::Write as _;
+        let mut line = String::new();
+        for (t, frame) in self.buf.drain(..) {
+            let rec = drivers::proto::candump::CandumpRecord {
+                timestamp_ns: t.unwrap_or(0),
+                interface: self.iface.clone(),
+                frame,
+                direction: None,
+            };
+            line.clear();
+            drivers::proto::candump::write_record(&rec, &mut line);
+            self.out
+                .write_all(line.as_bytes())
+                .with_context(|| format!("cannot write {}", self.path.display()))?;
+        }
+        Ok(())
+    }
 }
 
 fn knee_msg(est: &KneeEstimate) -> KneeMsg {

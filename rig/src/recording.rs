@@ -30,6 +30,8 @@ pub const TOPIC_STATUS: &str = "/acc8r/status";
 pub const META_RUN: &str = "rig.run";
 /// Name of the metadata record with the resolver zero offset used.
 pub const META_RESOLVER_ZERO: &str = "rig.resolver_zero";
+/// Name of the metadata record with the decode problems, one JSON entry per layer.
+pub const META_DECODE: &str = "rig.decode";
 /// Name of the metadata record with the end-of-run summary.
 pub const META_SUMMARY: &str = "rig.summary";
 

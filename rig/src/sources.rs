@@ -21,7 +21,7 @@ pub struct Opened {
 }
 
 /// The source specs this build understands, for messages.
-pub const SOURCES: &str = "mock:free-swing, mock:forced, mcap:FILE";
+pub const SOURCES: &str = "mock:free-swing, mock:forced, candump:FILE, mcap:FILE";
 
 /// Open the source `args.source`.
 pub fn open(args: &RecordArgs, rig: &RigConfig) -> Result<Opened> {
@@ -75,6 +75,16 @@ pub fn open(args: &RecordArgs, rig: &RigConfig) -> Result<Opened> {
                 board_toml,
                 rig_toml: None,
             })
+        }
+        "candump" => {
+            let path = std::path::Path::new(rest);
+            if !path.is_file() {
+                bail!("--source {}: no such candump log {}", args.source, path.display());
+            }
+            let layout = drivers::proto::can::CanLayout::acc8r()
+                .map_err(|e| anyhow!("the built-in ACC8-R CAN layout is unusable: {e}"))?;
+            let src = drivers::replay::CandumpReplay::new(path, layout, args.realtime);
+            Ok(Opened { source: Box::new(src), board_toml: None, rig_toml: None })
         }
         "mcap" => {
             let replay =

@@ -391,3 +391,103 @@ fn issue3_mcap_replay_reproduces_raw_samples_and_figures() {
     assert_eq!(run["source"], spec);
     assert!(rec.status.is_empty());
 }
+
+fn python_has(modules: &str) -> bool {
+    let have = Command::new("python3")
+        .args(["-c", &format!("import {modules}")])
+        .status()
+        .map(|s| s.success())
+        .unwrap_or(false);
+    if !have {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI must have the Python modules {modules} (.ci/run installs them)"
+        );
+        eprintln!("skipping: python3 lacks {modules} (pip install {modules})");
+    }
+    have
+}
+
+#[test]
+fn issue3_candump_from_python_can_and_cantools_decodes_exactly() {
+    // Frames encoded by cantools from the DBC and logged by python-can (with
+    // its " R" suffix), in a shuffled order within each sample, every 97th
+    // sample missing a frame: every whole sample decodes to exactly what was
+    // encoded, every broken one is counted as lost, none is invented.
+    if !python_has("can, cantools, mcap") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let orig = record(dir.path(), "orig.mcap", "mock:free-swing", 11, "6", &[]);
+    let log = dir.path().join("run.log");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/python/encode_candump.py");
+    let o = Command::new("python3")
+        .arg(&script)
+        .args([
+            orig.to_str().unwrap(),
+            fixture("acc8r.dbc").to_str().unwrap(),
+            log.to_str().unwrap(),
+        ])
+        .args(["--drop-every", "97", "--seed", "3"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let dropped: Vec<u64> = summary["dropped"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap())
+        .collect();
+    assert!(dropped.len() > 20);
+    assert!(std::fs::read_to_string(&log)
+        .unwrap()
+        .lines()
+        .next()
+        .unwrap()
+        .ends_with(" R"));
+
+    let spec = format!("candump:{}", log.display());
+    let out = dir.path().join("cd.mcap");
+    let tap = dir.path().join("tap.log");
+    let o = run(&[
+        "record",
+        "--source",
+        &spec,
+        "--duration",
+        "100",
+        "--out",
+        out.to_str().unwrap(),
+        "--candump-out",
+        tap.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let want: Vec<serde_json::Value> = sample_messages(&orig)
+        .into_iter()
+        .filter(|m| !dropped.contains(&m["seq"].as_u64().unwrap()))
+        .collect();
+    let got = sample_messages(&out);
+    assert_eq!(got.len(), want.len());
+    for (g, w) in got.iter().zip(&want) {
+        for key in ["seq", "board_time_us", "counts", "resolver", "flags"] {
+            assert_eq!(g[key], w[key], "{key} of seq {}", w["seq"]);
+        }
+    }
+    // The loss is counted in the recording's decode record and by the validator.
+    let rec = rig::recording::read_recording(&out, false).unwrap();
+    let can: serde_json::Value = serde_json::from_str(&rec.metadata["rig.decode"]["can"]).unwrap();
+    assert_eq!(can["samples"].as_u64(), Some(want.len() as u64), "{can}");
+    let (o, v) = validate_json(&out, dir.path());
+    assert_eq!(v["sequence"]["lost"].as_u64(), Some(dropped.len() as u64));
+    assert_eq!(
+        o.status.code(),
+        Some(4),
+        "1.6 % lost is below the data-quality limit"
+    );
+    // --candump-out logged every frame of the input, in order.
+    let frames_in = std::fs::read_to_string(&log).unwrap().lines().count();
+    assert_eq!(
+        std::fs::read_to_string(&tap).unwrap().lines().count(),
+        frames_in
+    );
+}

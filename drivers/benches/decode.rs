@@ -1,0 +1,135 @@
+//! Decoder throughput, in samples per second (criterion's elements/s):
+//!
+//! * `uart/decode`: a stream of SAMPLE packets (31 bytes each) pushed in
+//!   4 KiB chunks, as a serial read loop would;
+//! * `can/assemble`: ACC_A/B/C frames (three per sample, in a rotating order)
+//!   with a TIME frame once every 500 samples, through the sample assembler;
+//! * `slcan+can`: the same frames as SLCAN text, through the line decoder and
+//!   the assembler.
+//!
+//! The target is at least 5 million samples/s for the UART and CAN paths in a
+//! release build (`cargo bench -p rig-drivers --bench decode`).
+
+use std::hint::black_box;
+
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use drivers::proto::can::{CanDecoder, CanEncoder, CanEvent, CanLayout};
+use drivers::proto::frame::CanFrame;
+use drivers::proto::slcan::{self, SlcanDecoder, SlcanEvent};
+use drivers::proto::uart::{self, UartDecoder, UartEvent};
+use estimator::RawSample;
+
+const N: u64 = 20_000;
+
+fn sample(k: u64) -> RawSample {
+    let c = (k % 4096) as i16;
+    RawSample {
+        seq: k,
+        board_time_us: 2000 * k,
+        counts: [c, -c, c / 2, -c / 2, 4096, -4096, c ^ 0x55, 7],
+        resolver: (k * 37) as u16,
+        flags: 0,
+    }
+}
+
+fn uart_bytes() -> Vec<u8> {
+    let mut wire = vec![0];
+    for k in 0..N {
+        uart::encode_sample(&sample(k), &mut wire);
+    }
+    wire
+}
+
+fn can_frames(layout: &CanLayout) -> Vec<CanFrame> {
+    let enc = CanEncoder::new(layout.clone());
+    let mut frames = Vec::with_capacity(3 * N as usize + 64);
+    for k in 0..N {
+        if k % 500 == 0 {
+            frames.push(enc.encode_time(k, 2000 * k));
+        }
+        let [a, b, c] = enc
+            .encode_sample(&sample(k))
+            .expect("the ICD layout holds every sample");
+        match k % 3 {
+            0 => frames.extend([a, b, c]),
+            1 => frames.extend([c, a, b]),
+            _ => frames.extend([b, c, a]),
+        }
+    }
+    frames
+}
+
+fn bench(c: &mut Criterion) {
+    let layout = CanLayout::acc8r().expect("the built-in DBC compiles");
+
+    let wire = uart_bytes();
+    let mut group = c.benchmark_group("uart");
+    group.throughput(Throughput::Elements(N));
+    group.bench_function("decode", |b| {
+        b.iter(|| {
+            let mut d = UartDecoder::new();
+            let mut acc = 0i64;
+            for chunk in wire.chunks(4096) {
+                d.push(black_box(chunk), &mut |e| {
+                    if let UartEvent::Sample(s) = e {
+                        acc += i64::from(s.counts[0]);
+                    }
+                });
+            }
+            assert_eq!(d.stats().samples, N);
+            acc
+        })
+    });
+    group.finish();
+
+    let frames = can_frames(&layout);
+    let mut group = c.benchmark_group("can");
+    group.throughput(Throughput::Elements(N));
+    group.bench_function("assemble", |b| {
+        b.iter(|| {
+            let mut d = CanDecoder::with_defaults(layout.clone());
+            let mut acc = 0i64;
+            for f in &frames {
+                d.push(black_box(f), None, &mut |e| {
+                    if let CanEvent::Sample(s) = e {
+                        acc += i64::from(s.raw.counts[0]);
+                    }
+                });
+            }
+            assert_eq!(d.stats().samples, N);
+            acc
+        })
+    });
+    group.finish();
+
+    let mut text = b"\r".to_vec();
+    for f in &frames {
+        slcan::encode_frame(f, None, &mut text).expect("valid frames");
+    }
+    let mut group = c.benchmark_group("slcan+can");
+    group.throughput(Throughput::Elements(N));
+    group.bench_function("decode", |b| {
+        b.iter(|| {
+            let mut s = SlcanDecoder::new();
+            let mut d = CanDecoder::with_defaults(layout.clone());
+            let mut acc = 0i64;
+            for chunk in text.chunks(4096) {
+                s.push(black_box(chunk), &mut |e| {
+                    if let SlcanEvent::Frame { frame, .. } = e {
+                        d.push(&frame, None, &mut |e| {
+                            if let CanEvent::Sample(s) = e {
+                                acc += i64::from(s.raw.counts[0]);
+                            }
+                        });
+                    }
+                });
+            }
+            assert_eq!(d.stats().samples, N);
+            acc
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

@@ -1,0 +1,633 @@
+//! The can-utils `candump -L` log format: a parser, a sans-io line reader and
+//! a writer.
+//!
+//! ```text
+//! (1700000000.123456) can0 123#DEADBEEF
+//! (1700000000.123789) can0 12345678#0102 R
+//! (1700000000.124000) can0 123#R
+//! (1700000000.124100) can0 20000004#0004000000000000
+//! ```
+//!
+//! * Timestamp `(seconds.fraction)`: candump writes 6 fraction digits (µs);
+//!   1 to 9 are accepted.
+//! * Identifier: 3 hex digits for an 11-bit id, 8 for a 29-bit id; an 8-digit
+//!   id with `CAN_ERR_FLAG` (0x20000000) set is an error frame.
+//! * Payload: up to 8 bytes as hex pairs; `R` (optionally followed by the
+//!   length digit) for a remote frame; a trailing `_X` (a raw DLC 9..F on an
+//!   8-byte frame) is accepted and ignored.
+//! * An optional last field `R` or `T` (received / transmitted), as python-can
+//!   writes it.
+//! * CAN FD lines (`123##1…`) are recognised and reported as unsupported.
+//!
+//! Errors name the line number (and column). The writer produces the same
+//! format, with 6 fraction digits (the timestamp is truncated to the µs).
+//!
+//! ```
+//! use drivers::proto::candump::{self, Direction};
+//!
+//! let rec = candump::parse_line("(1700000000.123456) can0 123#DEADBEEF R", 1).unwrap().unwrap();
+//! assert_eq!(rec.timestamp_ns, 1_700_000_000_123_456_000);
+//! assert_eq!((rec.frame.id, rec.frame.payload()), (0x123, &[0xDE, 0xAD, 0xBE, 0xEF][..]));
+//! assert_eq!(rec.direction, Some(Direction::Received));
+//! assert_eq!(candump::format_record(&rec), "(1700000000.123456) can0 123#DEADBEEF R\n");
+//! ```
+
+use std::fmt::Write as _;
+
+use super::frame::{CanFrame, FrameKind, CAN_ERR_FLAG, EXTENDED_ID_MAX, STANDARD_ID_MAX};
+use super::stats::{DecodeStats, Detail, PositionUnit, Problem, ProblemKind};
+
+/// Longest line the reader accepts, newline excluded.
+pub const MAX_LINE_LEN: usize = 512;
+
+/// The direction field python-can appends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Direction {
+    /// `R`: received.
+    Received,
+    /// `T`: transmitted.
+    Transmitted,
+}
+
+/// One log line.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CandumpRecord {
+    /// Timestamp, ns since the Unix epoch (or whatever clock the log used).
+    pub timestamp_ns: u64,
+    /// Interface name, e.g. `can0`.
+    pub interface: String,
+    /// The frame.
+    pub frame: CanFrame,
+    /// The optional direction field.
+    pub direction: Option<Direction>,
+}
+
+/// Whether a line is wrong or just not something this reader handles.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum CandumpErrorKind {
+    /// The line does not follow the format.
+    Syntax,
+    /// A valid line this reader does not handle (CAN FD).
+    Unsupported,
+}
+
+/// A line that could not be read.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("candump line {line}, column {column}: {message}")]
+pub struct CandumpError {
+    /// 1-based line number.
+    pub line: usize,
+    /// 1-based column (characters).
+    pub column: usize,
+    /// Syntax error or unsupported.
+    pub kind: CandumpErrorKind,
+    /// What is wrong.
+    pub message: String,
+}
+
+fn hex_value(s: &str) -> Option<u32> {
+    (!s.is_empty() && s.len() <= 8 && s.bytes().all(|b| b.is_ascii_hexdigit()))
+        .then(|| u32::from_str_radix(s, 16).ok())
+        .flatten()
+}
+
+/// Parses one line; `Ok(None)` for a blank line. `line` is the 1-based line
+/// number used in errors.
+pub fn parse_line(text: &str, line: usize) -> Result<Option<CandumpRecord>, CandumpError> {
+    let text = text.trim_end();
+    if text.trim_start().is_empty() {
+        return Ok(None);
+    }
+    let col = |byte: usize| text[..byte.min(text.len())].chars().count() + 1;
+    let err = |byte: usize, message: String| CandumpError {
+        line,
+        column: col(byte),
+        kind: CandumpErrorKind::Syntax,
+        message,
+    };
+
+    // Fields separated by whitespace, with their byte offsets.
+    let mut fields = Vec::with_capacity(4);
+    let mut start = None;
+    for (i, c) in text
+        .char_indices()
+        .chain(std::iter::once((text.len(), ' ')))
+    {
+        match (c.is_whitespace(), start) {
+            (true, Some(s)) => {
+                fields.push((s, &text[s..i]));
+                start = None;
+            }
+            (false, None) => start = Some(i),
+            _ => {}
+        }
+    }
+    let Some(&(ts_at, ts)) = fields.first() else {
+        return Ok(None);
+    };
+    let timestamp_ns = parse_timestamp(ts).ok_or_else(|| {
+        err(
+            ts_at,
+            format!("expected a timestamp like `(1700000000.123456)`, found `{ts}`"),
+        )
+    })?;
+    let Some(&(_, interface)) = fields.get(1) else {
+        return Err(err(
+            text.len(),
+            "expected an interface name after the timestamp".to_string(),
+        ));
+    };
+    let Some(&(frame_at, frame_text)) = fields.get(2) else {
+        return Err(err(
+            text.len(),
+            "expected a frame like `123#DEADBEEF` after the interface".to_string(),
+        ));
+    };
+    let frame = parse_frame(frame_text).map_err(|(offset, kind, message)| CandumpError {
+        line,
+        column: col(frame_at + offset),
+        kind,
+        message,
+    })?;
+    let direction = match fields.get(3) {
+        None => None,
+        Some(&(_, "R")) => Some(Direction::Received),
+        Some(&(_, "T")) => Some(Direction::Transmitted),
+        Some(&(at, other)) => {
+            return Err(err(
+                at,
+                format!("expected `R`, `T` or the end of the line, found `{other}`"),
+            ))
+        }
+    };
+    if let Some(&(at, extra)) = fields.get(4) {
+        return Err(err(
+            at,
+            format!("unexpected `{extra}` at the end of the line"),
+        ));
+    }
+    Ok(Some(CandumpRecord {
+        timestamp_ns,
+        interface: interface.to_string(),
+        frame,
+        direction,
+    }))
+}
+
+fn parse_timestamp(ts: &str) -> Option<u64> {
+    let inner = ts.strip_prefix('(')?.strip_suffix(')')?;
+    let (secs, frac) = inner.split_once('.')?;
+    if secs.is_empty() || !secs.bytes().all(|b| b.is_ascii_digit()) {
+        return None;
+    }
+    if frac.is_empty() || frac.len() > 9 || !frac.bytes().all(|b| b.is_ascii_digit()) {
+        return None;
+    }
+    let secs: u64 = secs.parse().ok()?;
+    let nanos: u64 = frac.parse::<u64>().ok()? * 10u64.pow(9 - frac.len() as u32);
+    secs.checked_mul(1_000_000_000)?.checked_add(nanos)
+}
+
+type FrameError = (usize, CandumpErrorKind, String);
+
+fn parse_frame(s: &str) -> Result<CanFrame, FrameError> {
+    let syntax = |at: usize, m: String| (at, CandumpErrorKind::Syntax, m);
+    let Some((id_text, rest)) = s.split_once('#') else {
+        return Err(syntax(0, format!("expected `ID#DATA`, found `{s}`")));
+    };
+    let data_at = id_text.len() + 1;
+    if rest.starts_with('#') {
+        return Err((
+            0,
+            CandumpErrorKind::Unsupported,
+            "CAN FD frames (`##`) are not supported".to_string(),
+        ));
+    }
+    let id = hex_value(id_text)
+        .filter(|_| id_text.len() == 3 || id_text.len() == 8)
+        .ok_or_else(|| {
+            syntax(
+                0,
+                format!("the identifier must be 3 or 8 hex digits, found `{id_text}`"),
+            )
+        })?;
+    let (id, extended, error) = if id_text.len() == 3 {
+        if id > STANDARD_ID_MAX {
+            return Err(syntax(
+                0,
+                format!("11-bit identifier {id:#X} exceeds 0x7FF"),
+            ));
+        }
+        (id, false, false)
+    } else if id & CAN_ERR_FLAG != 0 {
+        if id & !(CAN_ERR_FLAG | EXTENDED_ID_MAX) != 0 {
+            return Err(syntax(
+                0,
+                format!("error frame identifier {id:#X} has bits above 29 set"),
+            ));
+        }
+        (id & EXTENDED_ID_MAX, true, true)
+    } else {
+        if id > EXTENDED_ID_MAX {
+            return Err(syntax(
+                0,
+                format!("29-bit identifier {id:#X} exceeds 0x1FFFFFFF"),
+            ));
+        }
+        (id, true, false)
+    };
+    if let Some(len_text) = rest.strip_prefix('R') {
+        let len = match len_text {
+            "" => 0,
+            t => match t.split_once('_').map_or(t, |(l, _)| l) {
+                d if d.len() == 1 && hex_value(d).is_some_and(|v| v <= 8) => {
+                    hex_value(d).unwrap_or(0) as u8
+                }
+                _ => {
+                    return Err(syntax(
+                        data_at + 1,
+                        format!("expected a remote frame length 0..8 after `R`, found `{t}`"),
+                    ))
+                }
+            },
+        };
+        if error {
+            return Err(syntax(
+                data_at,
+                "an error frame cannot be a remote frame".to_string(),
+            ));
+        }
+        return CanFrame::new_remote(id, extended, len)
+            .ok_or_else(|| syntax(0, "invalid remote frame".to_string()));
+    }
+    let (hex, dlc_suffix) = match rest.split_once('_') {
+        Some((h, d)) => (h, Some(d)),
+        None => (rest, None),
+    };
+    if hex.len() % 2 != 0 || hex.len() > 16 {
+        return Err(syntax(
+            data_at,
+            format!("the payload must be 0 to 8 bytes as hex pairs, found `{hex}`"),
+        ));
+    }
+    let mut data = [0u8; 8];
+    for (i, d) in data.iter_mut().take(hex.len() / 2).enumerate() {
+        let pair = &hex[2 * i..2 * i + 2];
+        *d = hex_value(pair)
+            .ok_or_else(|| syntax(data_at + 2 * i, format!("`{pair}` is not a hex byte")))?
+            as u8;
+    }
+    if let Some(d) = dlc_suffix {
+        let ok = hex.len() == 16 && d.len() == 1 && hex_value(d).is_some_and(|v| v >= 9);
+        if !ok {
+            return Err(syntax(
+                data_at + hex.len(),
+                format!("`_{d}` is not a raw DLC 9..F after 8 bytes"),
+            ));
+        }
+    }
+    let len = (hex.len() / 2) as u8;
+    let kind = if error {
+        FrameKind::Error
+    } else {
+        FrameKind::Data
+    };
+    Ok(CanFrame {
+        id,
+        extended,
+        kind,
+        len,
+        data,
+    })
+}
+
+/// Appends one record as a log line (with its newline).
+pub fn write_record(record: &CandumpRecord, out: &mut String) {
+    let secs = record.timestamp_ns / 1_000_000_000;
+    let micros = record.timestamp_ns % 1_000_000_000 / 1000;
+    let _ = write!(
+        out,
+        "({secs:010}.{micros:06}) {} {}",
+        record.interface, record.frame
+    );
+    match record.direction {
+        Some(Direction::Received) => out.push_str(" R"),
+        Some(Direction::Transmitted) => out.push_str(" T"),
+        None => {}
+    }
+    out.push('\n');
+}
+
+/// One record as a log line (with its newline).
+pub fn format_record(record: &CandumpRecord) -> String {
+    let mut s = String::new();
+    write_record(record, &mut s);
+    s
+}
+
+/// What the reader hands out, in order.
+#[derive(Debug, Clone, PartialEq)]
+pub enum CandumpEvent {
+    /// A frame.
+    Record(CandumpRecord),
+    /// A problem, already counted; `error` says what was wrong with the line
+    /// when it was one that did not parse.
+    Problem {
+        /// The counted problem (its offset is the line number).
+        problem: Problem,
+        /// The parse error, for the log.
+        error: Option<CandumpError>,
+    },
+}
+
+/// A sans-io reader of a candump log: bytes in chunks, records out. Counts
+/// `bad_line`, `unsupported` (CAN FD), `oversize` (a line over
+/// [`MAX_LINE_LEN`]) and `truncated` (a last line without newline that does
+/// not parse). Positions in its stats are line numbers.
+#[derive(Debug, Clone)]
+pub struct CandumpReader {
+    buf: Vec<u8>,
+    line: usize,
+    discarding: bool,
+    stats: DecodeStats,
+}
+
+impl Default for CandumpReader {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl CandumpReader {
+    /// A reader at line 1.
+    pub fn new() -> Self {
+        Self {
+            buf: Vec::with_capacity(128),
+            line: 1,
+            discarding: false,
+            stats: DecodeStats::new(PositionUnit::Line),
+        }
+    }
+
+    /// Totals so far.
+    pub fn stats(&self) -> &DecodeStats {
+        &self.stats
+    }
+
+    /// Feeds the next bytes.
+    pub fn push(&mut self, bytes: &[u8], out: &mut impl FnMut(CandumpEvent)) {
+        let mut rest = bytes;
+        while !rest.is_empty() {
+            let (seg, newline) = match rest.iter().position(|&b| b == b'\n') {
+                Some(i) => (&rest[..i], true),
+                None => (rest, false),
+            };
+            self.stats.consumed += (seg.len() + usize::from(newline)) as u64;
+            rest = &rest[seg.len() + usize::from(newline)..];
+            if !self.discarding {
+                if self.buf.len() + seg.len() > MAX_LINE_LEN {
+                    self.buf.clear();
+                    self.discarding = true;
+                    self.stats.frames += 1;
+                    let detail = Detail::Length {
+                        expected: MAX_LINE_LEN as u32,
+                        found: MAX_LINE_LEN as u32 + 1,
+                    };
+                    let problem =
+                        self.stats
+                            .record(ProblemKind::Oversize, 1, self.line as u64, detail);
+                    out(CandumpEvent::Problem {
+                        problem,
+                        error: None,
+                    });
+                } else {
+                    self.buf.extend_from_slice(seg);
+                }
+            }
+            if newline {
+                if !self.discarding {
+                    self.take_line(false, out);
+                }
+                self.discarding = false;
+                self.buf.clear();
+                self.line += 1;
+            }
+        }
+    }
+
+    /// Ends the log: a last line without newline is parsed; if it does not
+    /// parse it is counted as `truncated`.
+    pub fn finish(&mut self, out: &mut impl FnMut(CandumpEvent)) {
+        if !self.discarding && !self.buf.is_empty() {
+            self.take_line(true, out);
+        }
+        self.buf.clear();
+        self.discarding = false;
+    }
+
+    fn take_line(&mut self, last: bool, out: &mut impl FnMut(CandumpEvent)) {
+        let line = self.line;
+        let parsed = match std::str::from_utf8(&self.buf) {
+            Ok(text) => parse_line(text, line),
+            Err(e) => Err(CandumpError {
+                line,
+                column: e.valid_up_to() + 1,
+                kind: CandumpErrorKind::Syntax,
+                message: "the line is not UTF-8 text".to_string(),
+            }),
+        };
+        match parsed {
+            Ok(None) => {}
+            Ok(Some(record)) => {
+                self.stats.frames += 1;
+                out(CandumpEvent::Record(record));
+            }
+            Err(error) => {
+                self.stats.frames += 1;
+                let kind = match (error.kind, last) {
+                    (CandumpErrorKind::Unsupported, _) => ProblemKind::Unsupported,
+                    (CandumpErrorKind::Syntax, true) => ProblemKind::Truncated,
+                    (CandumpErrorKind::Syntax, false) => ProblemKind::BadLine,
+                };
+                let problem = self.stats.record(kind, 1, line as u64, Detail::None);
+                out(CandumpEvent::Problem {
+                    problem,
+                    error: Some(error),
+                });
+            }
+        }
+    }
+}
+
+/// Reads a whole log.
+pub fn read_all(bytes: &[u8]) -> (Vec<CandumpEvent>, DecodeStats) {
+    let mut r = CandumpReader::new();
+    let mut events = Vec::new();
+    r.push(bytes, &mut |e| events.push(e));
+    r.finish(&mut |e| events.push(e));
+    (events, r.stats)
+}
+
+#[allow(clippy::unwrap_used)]
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame_of(line: &str) -> CanFrame {
+        match parse_line(line, 1) {
+            Ok(Some(r)) => r.frame,
+            other => panic!("{line}: {other:?}"),
+        }
+    }
+
+    fn error_of(line: &str) -> CandumpError {
+        match parse_line(line, 7) {
+            Err(e) => e,
+            other => panic!("{line}: {other:?}"),
+        }
+    }
+
+    #[test]
+    fn parses_every_kind_of_line() {
+        assert_eq!(
+            frame_of("(1.000001) can0 123#"),
+            CanFrame::new(0x123, &[]).unwrap()
+        );
+        assert_eq!(
+            frame_of("(1.5) vcan0 00000123#0102"),
+            CanFrame::new_extended(0x123, &[1, 2]).unwrap()
+        );
+        assert_eq!(
+            frame_of("(1.5) can0 1FFFFFFF#ff"),
+            CanFrame::new_extended(0x1FFF_FFFF, &[0xFF]).unwrap()
+        );
+        assert_eq!(
+            frame_of("(1.5) can0 123#R"),
+            CanFrame::new_remote(0x123, false, 0).unwrap()
+        );
+        assert_eq!(
+            frame_of("(1.5) can0 123#R8"),
+            CanFrame::new_remote(0x123, false, 8).unwrap()
+        );
+        assert_eq!(
+            frame_of("(1.5) can0 12345678#R2"),
+            CanFrame::new_remote(0x1234_5678, true, 2).unwrap()
+        );
+        assert_eq!(
+            frame_of("(1.5) can0 20000004#0004000000000000"),
+            CanFrame::new_error(4, &[0, 4, 0, 0, 0, 0, 0, 0]).unwrap()
+        );
+        assert_eq!(
+            frame_of("(1.5) can0 123#1122334455667788_9"),
+            CanFrame::new(0x123, &[0x11, 0x22, 0x33, 0x44, 0x55, 0x66, 0x77, 0x88]).unwrap()
+        );
+        let r = parse_line("(1700000000.123456) can0 123#DEADBEEF T\r", 1)
+            .unwrap()
+            .unwrap();
+        assert_eq!(
+            (r.timestamp_ns, r.interface.as_str(), r.direction),
+            (
+                1_700_000_000_123_456_000,
+                "can0",
+                Some(Direction::Transmitted)
+            )
+        );
+        let r = parse_line("(0.123456789) can0 123#", 1).unwrap().unwrap();
+        assert_eq!(r.timestamp_ns, 123_456_789);
+        assert_eq!(parse_line("   ", 3), Ok(None));
+    }
+
+    #[test]
+    fn errors_name_line_and_column() {
+        let e = error_of("(1.5) can0 123##1DEADBEEF");
+        assert_eq!((e.line, e.kind), (7, CandumpErrorKind::Unsupported));
+        let e = error_of("1.5 can0 123#00");
+        assert_eq!((e.column, e.kind), (1, CandumpErrorKind::Syntax));
+        assert!(
+            e.to_string()
+                .starts_with("candump line 7, column 1: expected a timestamp"),
+            "{e}"
+        );
+        assert_eq!(error_of("(1.5) can0 1234#00").column, 12);
+        assert_eq!(error_of("(1.5) can0 800#00").column, 12);
+        assert_eq!(error_of("(1.5) can0 123#0").column, 16);
+        assert_eq!(error_of("(1.5) can0 123#00GG").column, 18);
+        assert_eq!(error_of("(1.5) can0 123#001122334455667788").column, 16);
+        assert_eq!(error_of("(1.5) can0 123#R9").column, 17);
+        assert_eq!(error_of("(1.5) can0 123#00 X").column, 19);
+        assert_eq!(error_of("(1.5) can0 123#00 R extra").column, 21);
+        assert_eq!(error_of("(1.5) can0").column, 11);
+        assert_eq!(error_of("(1.5) can0 123").column, 12);
+        assert_eq!(error_of("(1.5) can0 40000000#00").column, 12);
+        assert_eq!(error_of("(1.5) can0 123#00_9").column, 18);
+        assert_eq!(error_of("(1.) can0 123#00").column, 1);
+        assert_eq!(error_of("(1.1234567890) can0 123#00").column, 1);
+    }
+
+    #[test]
+    fn writer_round_trips() {
+        let lines = "(1700000000.000001) can0 123#DEADBEEF\n\
+                     (1700000000.000002) can0 1ABCDEF0#\n\
+                     (1700000000.000003) vcan1 7FF#R R\n\
+                     (1700000000.000004) can0 456#R3 T\n\
+                     (0000000000.000005) can0 20000004#0004000000000000\n";
+        let (events, stats) = read_all(lines.as_bytes());
+        assert!(stats.is_clean(), "{stats}");
+        let mut out = String::new();
+        for e in &events {
+            if let CandumpEvent::Record(r) = e {
+                write_record(r, &mut out);
+            }
+        }
+        assert_eq!(out, lines);
+    }
+
+    #[test]
+    fn reader_counts_problems_by_line() {
+        let log = b"(1.0) can0 123#00\n\ngarbage\n(1.1) can0 123##0\r\n(1.2) can0 123#01\n\xFF\xFE\n(1.3) can0 12";
+        let (events, stats) = read_all(log);
+        let recs: Vec<_> = events
+            .iter()
+            .filter_map(|e| {
+                if let CandumpEvent::Record(r) = e {
+                    Some(r.frame)
+                } else {
+                    None
+                }
+            })
+            .collect();
+        assert_eq!(
+            recs,
+            [
+                CanFrame::new(0x123, &[0]).unwrap(),
+                CanFrame::new(0x123, &[1]).unwrap()
+            ]
+        );
+        assert_eq!(stats.count(ProblemKind::BadLine), 2);
+        assert_eq!(
+            stats.get(ProblemKind::BadLine).first.map(|o| o.offset),
+            Some(3)
+        );
+        assert_eq!(stats.count(ProblemKind::Unsupported), 1);
+        assert_eq!(
+            stats.get(ProblemKind::Unsupported).first.map(|o| o.offset),
+            Some(4)
+        );
+        assert_eq!(stats.count(ProblemKind::Truncated), 1);
+        let mut long = vec![b'x'; MAX_LINE_LEN + 10];
+        long.extend(b"\n(2.0) can0 123#\n");
+        let (events, stats) = read_all(&long);
+        assert_eq!(stats.count(ProblemKind::Oversize), 1);
+        assert!(matches!(events.last(), Some(CandumpEvent::Record(_))));
+        // Chunking does not matter.
+        for size in 1..log.len() {
+            let mut r = CandumpReader::new();
+            let mut ev = Vec::new();
+            for c in log.chunks(size) {
+                r.push(c, &mut |e| ev.push(e));
+            }
+            r.finish(&mut |e| ev.push(e));
+            assert_eq!(ev, read_all(log).0, "chunk size {size}");
+        }
+    }
+}
