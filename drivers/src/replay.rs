@@ -57,14 +57,25 @@ impl CandumpReplay {
     fn fill(&mut self) -> Result<(), SourceError> {
         let name = self.path.display().to_string();
         let Some(file) = self.file.as_mut() else {
-            return Err(SourceError::new(ErrorKind::Unsupported, format!("candump:{name} is not started")));
+            return Err(SourceError::new(
+                ErrorKind::Unsupported,
+                format!("candump:{name} is not started"),
+            ));
         };
         let mut buf = vec![0u8; CHUNK];
         let n = file.read(&mut buf).map_err(|e| {
-            SourceError::new(ErrorKind::Io, format!("cannot read candump log {name}: {e}"))
+            SourceError::new(
+                ErrorKind::Io,
+                format!("cannot read candump log {name}: {e}"),
+            )
         })?;
-        let (reader, decoder, queue, tap, firmware) =
-            (&mut self.reader, &mut self.decoder, &mut self.queue, &mut self.tap, &mut self.firmware);
+        let (reader, decoder, queue, tap, firmware) = (
+            &mut self.reader,
+            &mut self.decoder,
+            &mut self.queue,
+            &mut self.tap,
+            &mut self.firmware,
+        );
         let mut on_record = |ev: CandumpEvent| {
             if let CandumpEvent::Record(rec) = ev {
                 if let Some(t) = tap.as_mut() {
@@ -95,7 +106,11 @@ fn push_can_event(
     match event {
         CanEvent::Sample(s) => queue.push_back((
             s.host_time_ns,
-            SourceEvent::Sample(SampleEvent { raw: s.raw, host_time_ns: s.host_time_ns, truth: None }),
+            SourceEvent::Sample(SampleEvent {
+                raw: s.raw,
+                host_time_ns: s.host_time_ns,
+                truth: None,
+            }),
         )),
         CanEvent::Status(st) => {
             *firmware = Some(format!("{}.{}", st.fw_major, st.fw_minor));
@@ -163,8 +178,8 @@ impl Source for CandumpReplay {
 
     fn decode_stats(&self) -> Vec<(String, DecodeStats)> {
         vec![
-            ("candump".to_string(), self.reader.stats().clone()),
-            ("can".to_string(), self.decoder.stats().clone()),
+            ("candump".to_string(), *self.reader.stats()),
+            ("can".to_string(), *self.decoder.stats()),
         ]
     }
 

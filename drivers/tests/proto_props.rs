@@ -72,7 +72,7 @@ fn decode_chunked(bytes: &[u8], cuts: &[Index]) -> (Vec<UartEvent>, drivers::pro
         d.push(&bytes[w[0]..w[1]], &mut |e| events.push(e));
     }
     d.finish(&mut |e| events.push(e));
-    (events, d.stats().clone())
+    (events, *d.stats())
 }
 
 fn samples_of(events: &[UartEvent]) -> Vec<RawSample> {

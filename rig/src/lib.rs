@@ -8,6 +8,7 @@ pub mod cli;
 pub mod commands;
 pub mod config;
 pub mod csvio;
+pub mod link;
 pub mod pipeline;
 pub mod recording;
 pub mod replay;

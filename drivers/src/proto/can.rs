@@ -441,6 +441,8 @@ pub struct CanLayout {
     motor_command: Option<MotorCommandLayout>,
     motor_feedback: Option<MotorFeedbackLayout>,
     routes: Vec<(MsgId, Route, String)>,
+    /// For each 11-bit identifier: 1 + its index in `routes`, or 0.
+    standard: Vec<u8>,
 }
 
 /// Requirements on a mapped signal.
@@ -745,6 +747,12 @@ impl CanLayout {
                 });
             }
         }
+        let mut standard = vec![0u8; STANDARD_ID_MAX as usize + 1];
+        for (i, (m, _, _)) in routes.iter().enumerate() {
+            if !m.extended {
+                standard[m.id as usize] = i as u8 + 1;
+            }
+        }
         Ok(Self {
             acc,
             time,
@@ -752,6 +760,7 @@ impl CanLayout {
             motor_command,
             motor_feedback,
             routes,
+            standard,
         })
     }
 
@@ -767,11 +776,19 @@ impl CanLayout {
         self.acc[0].seq.bits
     }
 
+    #[inline]
     fn route(&self, id: u32, extended: bool) -> Option<(Route, u8)> {
-        self.routes
-            .iter()
-            .find(|(m, _, _)| m.id == id && m.extended == extended)
-            .map(|(m, r, _)| (*r, m.dlc))
+        let entry = if extended {
+            self.routes
+                .iter()
+                .find(|(m, _, _)| m.id == id && m.extended)
+        } else {
+            match self.standard.get(id as usize) {
+                Some(&i) if i > 0 => self.routes.get(usize::from(i) - 1),
+                _ => None,
+            }
+        };
+        entry.map(|(m, r, _)| (*r, m.dlc))
     }
 }
 

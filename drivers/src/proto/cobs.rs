@@ -81,6 +81,16 @@ pub fn encode(input: &[u8], out: &mut Vec<u8>) {
 /// Decodes one COBS frame (without its delimiter) into `out`, returning the
 /// decoded length. The empty frame decodes to nothing.
 pub fn decode(input: &[u8], out: &mut [u8]) -> Result<usize, CobsError> {
+    decode_impl::<true>(input, out)
+}
+
+/// [`decode`] for input the caller has already split on 0x00 (so it holds no
+/// zero byte): skips the zero scan.
+pub(crate) fn decode_zero_free(input: &[u8], out: &mut [u8]) -> Result<usize, CobsError> {
+    decode_impl::<false>(input, out)
+}
+
+fn decode_impl<const CHECK_ZEROS: bool>(input: &[u8], out: &mut [u8]) -> Result<usize, CobsError> {
     let full = CobsError::OutputFull {
         capacity: out.len(),
     };
@@ -97,8 +107,10 @@ pub fn decode(input: &[u8], out: &mut [u8]) -> Result<usize, CobsError> {
             code,
             len: input.len(),
         })?;
-        if let Some(z) = data.iter().position(|&b| b == 0) {
-            return Err(CobsError::ZeroByte { offset: i + 1 + z });
+        if CHECK_ZEROS {
+            if let Some(z) = data.iter().position(|&b| b == 0) {
+                return Err(CobsError::ZeroByte { offset: i + 1 + z });
+            }
         }
         let dst = out.get_mut(o..o + n).ok_or(full)?;
         dst.copy_from_slice(data);

@@ -2,7 +2,7 @@
 //!
 //! Polynomial 0x1021, initial value 0xFFFF, no reflection of input or output,
 //! no final XOR. Its check value (the CRC of the ASCII bytes `123456789`) is
-//! 0x29B1. Table driven, one table lookup per byte.
+//! 0x29B1. Table driven, four bytes per step (slice-by-4).
 //!
 //! ```
 //! use drivers::proto::crc::crc16_ccitt_false;
@@ -14,8 +14,13 @@ pub const POLY: u16 = 0x1021;
 /// The initial register value.
 pub const INIT: u16 = 0xFFFF;
 
-const fn make_table() -> [u16; 256] {
-    let mut table = [0u16; 256];
+/// `TABLES[0]` is the usual byte table; `TABLES[k][x]` is the register after
+/// byte `x` followed by `k` zero bytes, from a zero register. Four bytes then
+/// take four independent lookups ("slice-by-4"): the register's two bytes are
+/// folded into the first two data bytes, and by linearity
+/// `crc' = T3[hi ^ b0] ^ T2[lo ^ b1] ^ T1[b2] ^ T0[b3]`.
+const fn make_tables() -> [[u16; 256]; 4] {
+    let mut t = [[0u16; 256]; 4];
     let mut i = 0;
     while i < 256 {
         let mut crc = (i as u16) << 8;
@@ -28,13 +33,24 @@ const fn make_table() -> [u16; 256] {
             };
             bit += 1;
         }
-        table[i] = crc;
+        t[0][i] = crc;
         i += 1;
     }
-    table
+    let mut k = 1;
+    while k < 4 {
+        let mut i = 0;
+        while i < 256 {
+            let prev = t[k - 1][i];
+            t[k][i] = (prev << 8) ^ t[0][(prev >> 8) as usize];
+            i += 1;
+        }
+        k += 1;
+    }
+    t
 }
 
-static TABLE: [u16; 256] = make_table();
+static TABLES: [[u16; 256]; 4] = make_tables();
+static TABLE: &[u16; 256] = &TABLES[0];
 
 /// An incremental CRC-16/CCITT-FALSE: feed bytes with [`update`](Self::update),
 /// read the value with [`value`](Self::value).
@@ -58,7 +74,16 @@ impl Crc16 {
     /// Feeds `data`.
     pub fn update(&mut self, data: &[u8]) {
         let mut crc = self.crc;
-        for &b in data {
+        let mut quads = data.chunks_exact(4);
+        for q in &mut quads {
+            let hi = usize::from((crc >> 8) as u8 ^ q[0]);
+            let lo = usize::from(crc as u8 ^ q[1]);
+            crc = TABLES[3][hi]
+                ^ TABLES[2][lo]
+                ^ TABLES[1][usize::from(q[2])]
+                ^ TABLES[0][usize::from(q[3])];
+        }
+        for &b in quads.remainder() {
             crc = (crc << 8) ^ TABLE[usize::from((crc >> 8) as u8 ^ b)];
         }
         self.crc = crc;

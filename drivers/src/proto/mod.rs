@@ -199,7 +199,7 @@ pub fn fuzz_slcan(bytes: &[u8]) {
     d.finish(&mut |e| events.push(e));
     assert_eq!(
         whole,
-        (events, d.stats().clone()),
+        (events, *d.stats()),
         "SLCAN output depends on chunking"
     );
 }
@@ -220,7 +220,7 @@ pub fn fuzz_candump(bytes: &[u8]) {
     r.finish(&mut |e| events.push(e));
     assert_eq!(
         whole,
-        (events, r.stats().clone()),
+        (events, *r.stats()),
         "candump output depends on chunking"
     );
     for e in &whole.0 {

@@ -309,7 +309,7 @@ pub struct ProblemCount {
 }
 
 /// A decoder's totals: what it read, what it yielded, and every problem by kind.
-#[derive(Debug, Clone, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub struct DecodeStats {
     /// What [`Occurrence::offset`] counts for this decoder.
     pub unit: PositionUnit,

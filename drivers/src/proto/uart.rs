@@ -196,7 +196,7 @@ impl UartDecoder {
     pub fn push(&mut self, bytes: &[u8], out: &mut impl FnMut(UartEvent)) {
         let mut rest = bytes;
         while !rest.is_empty() {
-            let (seg, delimited) = match rest.iter().position(|&b| b == 0) {
+            let (seg, delimited) = match find_zero(rest) {
                 Some(i) => (&rest[..i], true),
                 None => (rest, false),
             };
@@ -224,13 +224,9 @@ impl UartDecoder {
             }
             Sync::InFrame if self.frame_len > 0 => {
                 self.stats.frames += 1;
-                let detail = Detail::Length {
-                    expected: 0,
-                    found: self.frame_len as u32,
-                };
-                let p = self
-                    .stats
-                    .record(ProblemKind::Truncated, 1, self.frame_start, detail);
+                let p =
+                    self.stats
+                        .record(ProblemKind::Truncated, 1, self.frame_start, Detail::None);
                 out(UartEvent::Problem(p));
             }
             _ => {}
@@ -315,7 +311,7 @@ impl UartDecoder {
         self.stats.frames += 1;
         let at = self.frame_start;
         let mut pkt = [0u8; MAX_PACKET_LEN];
-        let n = match cobs::decode(encoded, &mut pkt) {
+        let n = match cobs::decode_zero_free(encoded, &mut pkt) {
             Ok(n) => n,
             Err(_) => return self.problem(ProblemKind::CobsError, 1, at, Detail::None, out),
         };
@@ -452,6 +448,27 @@ impl UartDecoder {
             flags,
         }));
     }
+}
+
+/// The first 0x00 in `bytes`, eight bytes at a time: a word has a zero byte
+/// when `(w − 0x01…01) & !w & 0x80…80` is non-zero.
+#[inline]
+fn find_zero(bytes: &[u8]) -> Option<usize> {
+    const ONES: u64 = 0x0101_0101_0101_0101;
+    const HIGHS: u64 = 0x8080_8080_8080_8080;
+    let mut words = bytes.chunks_exact(8);
+    for (k, c) in (&mut words).enumerate() {
+        let w = u64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]);
+        if w.wrapping_sub(ONES) & !w & HIGHS != 0 {
+            return c.iter().position(|&b| b == 0).map(|p| 8 * k + p);
+        }
+    }
+    let tail = bytes.len() - words.remainder().len();
+    words
+        .remainder()
+        .iter()
+        .position(|&b| b == 0)
+        .map(|p| tail + p)
 }
 
 /// Counts `bad_value` for a STATUS whose sample rate is outside 100–2000 Hz or
@@ -723,6 +740,30 @@ mod tests {
                 counter: 7,
                 setpoint: -2
             })]
+        );
+    }
+
+    #[test]
+    fn find_zero_matches_a_plain_search() {
+        for len in 0..40 {
+            for z in 0..=len {
+                let mut v = vec![0x80u8; len];
+                if z < len {
+                    v[z] = 0;
+                    if z + 3 < len {
+                        v[z + 3] = 0;
+                    }
+                }
+                assert_eq!(
+                    find_zero(&v),
+                    v.iter().position(|&b| b == 0),
+                    "len {len} zero {z}"
+                );
+            }
+        }
+        assert_eq!(
+            find_zero(&[1, 0xFF, 0x01, 0x80, 0x7F, 0xFE, 2, 3, 0]),
+            Some(8)
         );
     }
 
