@@ -8,6 +8,7 @@ pub mod mock;
 pub mod proto;
 pub mod replay;
 pub mod source;
+pub mod transport;
 
 pub use source::{
     BoardStatus, Command, ErrorKind, Phase, SampleEvent, Source, SourceError, SourceEvent,

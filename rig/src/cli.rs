@@ -22,19 +22,28 @@ pub enum Command {
     Estimate(EstimateArgs),
     /// Validate the estimate against the reference (resolver) of a CSV or MCAP input.
     Validate(ValidateArgs),
+    /// Run a simulated ACC8-R board on a new pseudo-terminal (prints its path first).
+    MockBoard(crate::mock_board::MockBoardArgs),
 }
 
 /// `rig record`.
 #[derive(Debug, Args)]
 pub struct RecordArgs {
     /// Source: `mock:free-swing` or `mock:forced` (the simulated rig),
-    /// `candump:FILE` (replay a `candump -L` log), or `mcap:FILE` (replay a
-    /// recording's raw samples).
+    /// `serial:PATH` (the board's UART), `slcan:PATH` (a SLCAN adapter),
+    /// `can:IFACE` (SocketCAN), `candump:FILE` (replay a `candump -L` log), or
+    /// `mcap:FILE` (replay a recording's raw samples).
     #[arg(long)]
     pub source: String,
     /// File sources: pace by board time instead of running as fast as possible.
     #[arg(long)]
     pub realtime: bool,
+    /// `serial:` and `slcan:`: the serial line's baud rate (default 921600).
+    #[arg(long, value_name = "BAUD")]
+    pub baud: Option<u32>,
+    /// `slcan:`: the CAN bus bit rate the adapter is set to, bit/s.
+    #[arg(long, value_name = "BPS", default_value_t = 1_000_000)]
+    pub bitrate: u32,
     /// CAN sources: also log every raw frame received, in `candump -L` format.
     #[arg(long, value_name = "FILE")]
     pub candump_out: Option<PathBuf>,

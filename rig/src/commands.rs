@@ -17,8 +17,9 @@ use crate::config::RigConfig;
 use crate::csvio::{self, EstimateRow};
 use crate::pipeline::{self, ResolverZero};
 use crate::recording::{
-    self, KneeMsg, Recorder, Recording, ReferenceMsg, SampleMsg, TruthMsg, META_RESOLVER_ZERO,
-    META_DECODE, META_RUN, META_SUMMARY, TOPIC_KNEE, TOPIC_REFERENCE, TOPIC_SAMPLE, TOPIC_STATUS, TOPIC_TRUTH,
+    self, KneeMsg, Recorder, Recording, ReferenceMsg, SampleMsg, TruthMsg, META_DECODE,
+    META_RESOLVER_ZERO, META_RUN, META_SUMMARY, TOPIC_KNEE, TOPIC_REFERENCE, TOPIC_SAMPLE,
+    TOPIC_STATUS, TOPIC_TRUTH,
 };
 use crate::report::{self, Verdict};
 use crate::validate::{validate, ValidationOptions};
@@ -52,6 +53,20 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
         .start()
         .with_context(|| format!("cannot start source {}", args.source))?;
     let info = source.info();
+    let link = crate::sources::link_of(&info);
+    // The rate is known now (simulated, replays) or from the first STATUS.
+    let mut budget_rate: Option<f64> = None;
+    let mut check_budget = |fs: f64| {
+        if let (Some(link), true) = (link, budget_rate != Some(fs)) {
+            budget_rate = Some(fs);
+            if let Some(w) = crate::link::check(link, fs) {
+                eprintln!("rig record: warning: {w}");
+            }
+        }
+    };
+    if let Some(fs) = info.sample_rate_hz {
+        check_budget(fs);
+    }
     let mut tap = match &args.candump_out {
         Some(path) => {
             if !source.tap_can_frames() {
@@ -63,7 +78,12 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
                 "can" => info.port.clone().unwrap_or_else(|| "can0".into()),
                 _ => "can0".to_string(),
             };
-            Some(FrameLog { out: std::io::BufWriter::new(file), iface, buf: Vec::new(), path: path.clone() })
+            Some(FrameLog {
+                out: std::io::BufWriter::new(file),
+                iface,
+                buf: Vec::new(),
+                path: path.clone(),
+            })
         }
         None => None,
     };
@@ -149,6 +169,7 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
                 SourceEvent::Sample(ev) => ev,
                 SourceEvent::Status(status) => {
                     status_seen += 1;
+                    check_budget(f64::from(status.fs_hz));
                     // Stamp it at the latest sample's time (board STATUS carries none of its own).
                     rec.write(TOPIC_STATUS, last_log_ns, &status)?;
                     continue;
@@ -189,12 +210,18 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
                 None => {
                     pending.push((log_ns, t_s, raw, est));
                     if t_s >= rest.1 {
+                        let t: Vec<f64> = pending.iter().map(|p| p.1).collect();
+                        let est: Vec<KneeEstimate> = pending.iter().map(|p| p.3).collect();
+                        let rest = pipeline::rest_interval_of_run(&info.phases, &t, &est);
                         zero = flush_pending(&mut rec, &mut pending, rest)?;
                     }
                 }
             }
         }
         if zero.is_none() {
+            let t: Vec<f64> = pending.iter().map(|p| p.1).collect();
+            let est: Vec<KneeEstimate> = pending.iter().map(|p| p.3).collect();
+            let rest = pipeline::rest_interval_of_run(&info.phases, &t, &est);
             zero = flush_pending(&mut rec, &mut pending, rest)?;
         }
         Ok(())
@@ -204,12 +231,13 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
     if let Some(log) = tap.as_mut() {
         source.drain_can_frames(&mut log.buf);
         log.write()?;
-        std::io::Write::flush(&mut log.out).with_context(|| format!("cannot write {}", log.path.display()))?;
+        std::io::Write::flush(&mut log.out)
+            .with_context(|| format!("cannot write {}", log.path.display()))?;
     }
     let decode = source.decode_stats();
     let mut dmeta = BTreeMap::new();
     for (layer, stats) in &decode {
-        dmeta.insert(layer.clone(), serde_json::to_string(stats)?);
+        dmeta.insert(layer.clone(), decode_stats_json(stats).to_string());
     }
     rec.metadata(META_DECODE, dmeta)?;
     let mut zmeta = BTreeMap::new();
@@ -268,7 +296,13 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
             .iter()
             .filter(|(_, c)| c.count > 0)
             .map(|(kind, c)| match c.first {
-                Some(o) => format!("{} {} (first at {:?} {})", kind.name(), c.count, stats.unit, o.offset),
+                Some(o) => format!(
+                    "{} {} (first at {:?} {})",
+                    kind.name(),
+                    c.count,
+                    stats.unit,
+                    o.offset
+                ),
                 None => format!("{} {}", kind.name(), c.count),
             })
             .collect();
@@ -292,6 +326,22 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
         );
     }
     Ok(Outcome::Ok)
+}
+
+/// A decoder's totals as self-describing JSON: problems by kind name.
+fn decode_stats_json(stats: &drivers::proto::DecodeStats) -> serde_json::Value {
+    let problems: serde_json::Map<String, serde_json::Value> = stats
+        .iter()
+        .map(|(kind, c)| (kind.name().to_string(), serde_json::json!(c)))
+        .collect();
+    serde_json::json!({
+        "unit": stats.unit,
+        "consumed": stats.consumed,
+        "frames": stats.frames,
+        "samples": stats.samples,
+        "lost_samples": stats.lost_samples(),
+        "problems": problems,
+    })
 }
 
 /// `--candump-out`: raw frames as `candump -L` lines.

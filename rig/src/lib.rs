@@ -9,6 +9,7 @@ pub mod commands;
 pub mod config;
 pub mod csvio;
 pub mod link;
+pub mod mock_board;
 pub mod pipeline;
 pub mod recording;
 pub mod replay;

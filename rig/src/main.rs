@@ -14,6 +14,7 @@ fn main() -> ExitCode {
         Command::Record(a) => commands::record(a),
         Command::Estimate(a) => commands::estimate(a),
         Command::Validate(a) => commands::validate_cmd(a),
+        Command::MockBoard(a) => rig::mock_board::run(a).map(|()| Outcome::Ok),
     };
     match result {
         Ok(Outcome::Ok) => ExitCode::SUCCESS,

@@ -40,6 +40,52 @@ pub fn rest_interval(phases: &[Phase]) -> (f64, f64) {
         .unwrap_or(DEFAULT_REST_S)
 }
 
+/// When a source does not name its phases (hardware, a board joined mid-run),
+/// the rest interval is found from the data: it starts at the first sample and
+/// ends 0.1 s before ψ or θ1 first departs by more than 0.01 rad (about 25
+/// times the per-sample noise of a good board) from their mean over the first
+/// 0.25 s, and lasts at most [`DEFAULT_REST_S`]. `None` when the run does not
+/// start with at least 0.5 s at rest.
+pub fn detect_rest(t_s: &[f64], estimates: &[KneeEstimate]) -> Option<(f64, f64)> {
+    const THRESHOLD_RAD: f64 = 0.01;
+    let t0 = *t_s.first()?;
+    let head: Vec<&KneeEstimate> = (0..t_s.len().min(estimates.len()))
+        .filter(|&i| t_s[i] < t0 + 0.25 && estimates[i].is_valid())
+        .map(|i| &estimates[i])
+        .collect();
+    let psi0 = circular_mean(head.iter().map(|e| e.psi_rad))?;
+    let th0 = circular_mean(head.iter().map(|e| e.theta1_rad))?;
+    let cap = t0 + DEFAULT_REST_S.1 - DEFAULT_REST_S.0;
+    let mut end = cap;
+    for i in 0..t_s.len().min(estimates.len()) {
+        if t_s[i] >= cap {
+            break;
+        }
+        let e = &estimates[i];
+        if e.is_valid()
+            && (wrap_pi(e.psi_rad - psi0).abs() > THRESHOLD_RAD
+                || wrap_pi(e.theta1_rad - th0).abs() > THRESHOLD_RAD)
+        {
+            end = t_s[i] - 0.1;
+            break;
+        }
+    }
+    (end - t0 >= 0.5).then_some((t0, end))
+}
+
+/// The rest interval of a run: the source's `rest` phase, else the one found
+/// by [`detect_rest`], else [`DEFAULT_REST_S`].
+pub fn rest_interval_of_run(
+    phases: &[Phase],
+    t_s: &[f64],
+    estimates: &[KneeEstimate],
+) -> (f64, f64) {
+    if phases.iter().any(|p| p.name == "rest") {
+        return rest_interval(phases);
+    }
+    detect_rest(t_s, estimates).unwrap_or(DEFAULT_REST_S)
+}
+
 /// Circular mean of `estimate − raw resolver angle` over valid, fault-free
 /// samples with `t` in `[start, end)`.
 pub fn resolver_zero(
@@ -128,7 +174,12 @@ pub fn analyze_raw(
         .iter()
         .map(|r| estimator.estimate(&AccelSample::from_raw_nominal(r)))
         .collect();
-    let zero = resolver_zero(&t_s, &estimates, raw, rest_interval(phases));
+    let zero = resolver_zero(
+        &t_s,
+        &estimates,
+        raw,
+        rest_interval_of_run(phases, &t_s, &estimates),
+    );
     let reference_rad = raw
         .iter()
         .map(|r| zero.and_then(|z| reference_rad(r, z.offset_rad)))

@@ -354,6 +354,9 @@ pub fn read_recording_bytes(buf: &[u8], name: &str, recover: bool) -> Result<Rec
                     TOPIC_TRUTH => rec
                         .truth
                         .push((t, serde_json::from_slice(&data).map_err(parse_err)?)),
+                    TOPIC_STATUS => rec
+                        .status
+                        .push((t, serde_json::from_slice(&data).map_err(parse_err)?)),
                     _ => {}
                 }
             }

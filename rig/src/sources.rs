@@ -21,7 +21,31 @@ pub struct Opened {
 }
 
 /// The source specs this build understands, for messages.
-pub const SOURCES: &str = "mock:free-swing, mock:forced, candump:FILE, mcap:FILE";
+pub const SOURCES: &str =
+    "mock:free-swing, mock:forced, serial:PATH, slcan:PATH, can:IFACE, candump:FILE, mcap:FILE";
+
+/// The link budget of an opened source, when it has a link.
+pub fn link_of(info: &drivers::SourceInfo) -> Option<crate::link::Link> {
+    let detail = |k: &str| {
+        info.details
+            .iter()
+            .find(|(key, _)| key == k)
+            .and_then(|(_, v)| v.parse::<f64>().ok())
+    };
+    match info.backend.as_str() {
+        "serial" => Some(crate::link::Link::Uart {
+            baud: detail("baud")?,
+        }),
+        "slcan" => Some(crate::link::Link::Slcan {
+            baud: detail("serial_baud"),
+            bitrate: detail("can_bitrate_bps")?,
+        }),
+        "can" => Some(crate::link::Link::Can {
+            bitrate: detail("can_bitrate_bps").unwrap_or(1e6),
+        }),
+        _ => None,
+    }
+}
 
 /// Open the source `args.source`.
 pub fn open(args: &RecordArgs, rig: &RigConfig) -> Result<Opened> {
@@ -79,12 +103,35 @@ pub fn open(args: &RecordArgs, rig: &RigConfig) -> Result<Opened> {
         "candump" => {
             let path = std::path::Path::new(rest);
             if !path.is_file() {
-                bail!("--source {}: no such candump log {}", args.source, path.display());
+                bail!(
+                    "--source {}: no such candump log {}",
+                    args.source,
+                    path.display()
+                );
             }
             let layout = drivers::proto::can::CanLayout::acc8r()
                 .map_err(|e| anyhow!("the built-in ACC8-R CAN layout is unusable: {e}"))?;
             let src = drivers::replay::CandumpReplay::new(path, layout, args.realtime);
-            Ok(Opened { source: Box::new(src), board_toml: None, rig_toml: None })
+            Ok(Opened {
+                source: Box::new(src),
+                board_toml: None,
+                rig_toml: None,
+            })
+        }
+        "serial" | "slcan" | "can" => {
+            let options = drivers::transport::TransportOptions {
+                baud: args.baud,
+                can_bitrate_bps: args.bitrate,
+                ..drivers::transport::TransportOptions::default()
+            };
+            let src = drivers::transport::open(&args.source, &options)
+                .map_err(|e| anyhow!("--source {}: {e}", args.source))?
+                .ok_or_else(|| anyhow!("--source {}: not a transport spec", args.source))?;
+            Ok(Opened {
+                source: Box::new(src),
+                board_toml: None,
+                rig_toml: None,
+            })
         }
         "mcap" => {
             let replay =

@@ -491,3 +491,101 @@ fn issue3_candump_from_python_can_and_cantools_decodes_exactly() {
         frames_in
     );
 }
+
+/// Start `rig mock-board` and return the child and the pty path it printed.
+fn mock_board(args: &[&str]) -> (std::process::Child, String) {
+    use std::io::BufRead;
+    let mut child = rig()
+        .arg("mock-board")
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("mock-board starts");
+    let stdout = child.stdout.take().unwrap();
+    let mut line = String::new();
+    std::io::BufReader::new(stdout)
+        .read_line(&mut line)
+        .unwrap();
+    (child, line.trim().to_string())
+}
+
+fn issue3_pty_link(link: &str, backend: &str) {
+    // A simulated board on a pseudo-terminal, paced in real time, read by
+    // `rig record` through the real serial or SLCAN transport.
+    let (mut board, pty) = mock_board(&[
+        "--link",
+        link,
+        "--scenario",
+        "free-swing",
+        "--seed",
+        "1",
+        "--duration",
+        "9",
+    ]);
+    assert!(
+        pty.starts_with("/dev/"),
+        "first line must be the pty path: {pty}"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run.mcap");
+    let spec = format!("{backend}:{pty}");
+    let o = run(&[
+        "record",
+        "--source",
+        &spec,
+        "--duration",
+        "7",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let _ = board.kill();
+    let _ = board.wait();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rec = rig::recording::read_recording(&out, false).unwrap();
+    assert!(rec.samples.len() >= 3400, "{} samples", rec.samples.len());
+    assert!(!rec.status.is_empty(), "board STATUS recorded");
+    assert!(
+        rec.samples.iter().all(|(_, m)| m.host_time_ns.is_some()),
+        "host receive times recorded"
+    );
+    // Without fault injection nothing is lost or corrupt; joining a running
+    // UART stream mid-packet discards bytes up to the first delimiter, which
+    // is synchronisation, not an error.
+    for (layer, text) in &rec.metadata["rig.decode"] {
+        let stats: serde_json::Value = serde_json::from_str(text).unwrap();
+        for (kind, c) in stats["problems"].as_object().into_iter().flatten() {
+            let n = c["count"].as_u64().unwrap_or(0);
+            assert!(
+                n == 0 || kind == "garbage_before_sync",
+                "{layer}: {kind} {c}"
+            );
+        }
+    }
+    let (o, v) = validate_json(&out, dir.path());
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+    assert_eq!(v["sequence"]["lost"].as_u64(), Some(0));
+    // As good as in process: the delay of the board's filter and the sub-0.05°
+    // low-passed error (the in-process acceptance figures of issue 2).
+    let delay = v["aligned"]["delay_s"].as_f64().unwrap();
+    assert!((delay - anti_alias_delay_s()).abs() < 3e-4, "delay {delay}");
+    let lp = v["aligned"]["lowpass"]["rms"].as_f64().unwrap();
+    assert!(lp <= 0.05f64.to_radians(), "aligned low-pass rms {lp}");
+    let z = v["resolver_zero"]["offset_rad"].as_f64().unwrap();
+    assert!((z - 0.3).abs() < 2e-4, "zero offset {z}");
+}
+
+#[test]
+fn issue3_mock_board_uart_read_by_serial_source() {
+    issue3_pty_link("uart", "serial");
+}
+
+#[test]
+fn issue3_mock_board_slcan_read_by_slcan_source() {
+    issue3_pty_link("slcan", "slcan");
+}

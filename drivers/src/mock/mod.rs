@@ -60,6 +60,7 @@ pub mod board;
 pub mod dynamics;
 mod ode;
 pub mod scenario;
+pub mod wire;
 
 use std::time::Duration;
 

@@ -1,0 +1,137 @@
+//! `SocketCanSource` against a virtual CAN interface `vcan0`, when the kernel
+//! has one. The loopback test plays the board on a second raw socket on the
+//! same interface, with payloads laid out by hand from the ICD (section 4).
+//!
+//! Without CAN support (errno 97) or without `vcan0` (errno 19) the loopback
+//! tests print why and pass without checking anything; to run them:
+//! `modprobe vcan && ip link add dev vcan0 type vcan && ip link set up vcan0`.
+#![cfg(target_os = "linux")]
+
+use std::time::{Duration, Instant};
+
+use drivers::proto::frame::CanFrame;
+use drivers::proto::motor::{MotorCommand, MotorMode};
+use drivers::proto::stats::ProblemKind;
+use drivers::transport::{host_time_ns, CanFrameSink, FrameTap, SocketCanConfig, SocketCanSource};
+use drivers::{ErrorKind, Source, SourceEvent};
+use socketcan::{CanSocket, EmbeddedFrame, Frame, Socket, StandardId};
+
+const IFACE: &str = "vcan0";
+
+/// The board's socket, or `None` (with the reason printed) when this kernel
+/// cannot give one.
+fn board_socket() -> Option<CanSocket> {
+    match CanSocket::open(IFACE) {
+        Ok(s) => Some(s),
+        Err(e) => {
+            eprintln!(
+                "skipping: cannot open {IFACE} ({e}, errno {:?}): this kernel has no CAN support or no {IFACE}",
+                e.raw_os_error()
+            );
+            None
+        }
+    }
+}
+
+fn frame(id: u16, data: &[u8]) -> socketcan::CanFrame {
+    let id = StandardId::new(id).expect("an 11-bit id");
+    socketcan::CanFrame::new(id, data).expect("a classic frame")
+}
+
+#[test]
+fn opening_a_missing_interface_says_what_to_do() {
+    let mut src = SocketCanSource::from_spec("can:rigtest-none").expect("a can spec");
+    let e = src.start().expect_err("an error");
+    eprintln!("{e}");
+    assert!(
+        e.message.contains("no CAN interface `rigtest-none`")
+            || e.message.contains("this kernel has no CAN support"),
+        "{e}"
+    );
+    assert!(matches!(
+        e.kind(),
+        ErrorKind::Disconnected | ErrorKind::Unsupported
+    ));
+    assert!(SocketCanSource::from_spec("slcan:/dev/x").is_err());
+}
+
+#[test]
+fn vcan_loopback_samples_kernel_times_and_commands() {
+    let Some(board) = board_socket() else {
+        return;
+    };
+    let mut src =
+        SocketCanSource::new(SocketCanConfig::new(IFACE).expect("config")).expect("source");
+    src.set_frame_tap(FrameTap::buffer(100));
+    src.start().expect("start");
+
+    // One sample, seq 5: ch1..ch8 = 1, -1, 2, -2, 4096, -4096, 32767, -32768,
+    // resolver 0xC000, ch2 overrange (ACC_A bit1) and LOT (ACC_C bit6).
+    let before = host_time_ns();
+    board
+        .write_frame(&frame(0x123, &[5, 0, 0, 0, 0x40, 0x42, 0x0F, 0x00]))
+        .expect("TIME");
+    board
+        .write_frame(&frame(
+            0x120,
+            &[5, 0x01, 0x00, 0xFF, 0xFF, 0x02, 0x00, 0b010],
+        ))
+        .expect("ACC_A");
+    board
+        .write_frame(&frame(
+            0x122,
+            &[5, 0xFF, 0x7F, 0x00, 0x80, 0x00, 0xC0, 0x40],
+        ))
+        .expect("ACC_C");
+    board
+        .write_frame(&frame(0x121, &[5, 0xFE, 0xFF, 0x00, 0x10, 0x00, 0xF0, 0]))
+        .expect("ACC_B");
+    let deadline = Instant::now() + Duration::from_secs(3);
+    let s = loop {
+        assert!(Instant::now() < deadline, "no sample");
+        match src.next_event(Duration::from_millis(200)).expect("event") {
+            Some(SourceEvent::Sample(s)) => break s,
+            Some(other) => panic!("unexpected {other:?}"),
+            None => {}
+        }
+    };
+    let after = host_time_ns();
+    assert_eq!(s.raw.seq, 5);
+    assert_eq!(s.raw.board_time_us, 1_000_000); // 0x000F4240
+    assert_eq!(s.raw.counts, [1, -1, 2, -2, 4096, -4096, 32767, -32768]);
+    assert_eq!(s.raw.resolver, 0xC000);
+    assert_eq!(s.raw.flags, (1 << 1) | (1 << 10));
+    let t = s.host_time_ns.expect("a kernel time");
+    assert!(
+        (before..=after).contains(&t),
+        "{t} outside {before}..={after}"
+    );
+    assert!(src.stats().is_clean(), "{}", src.stats());
+    assert_eq!(src.untimestamped_frames(), 0);
+    assert_eq!(src.take_tapped_frames().len(), 4);
+
+    // The hip drive's MOTOR_CMD reaches the other socket on the bus.
+    src.send_motor_command(&MotorCommand {
+        mode: MotorMode::Position,
+        counter: 1,
+        setpoint: 100_000,
+    })
+    .expect("MOTOR_CMD");
+    board
+        .set_read_timeout(Duration::from_secs(1))
+        .expect("timeout");
+    let got = board.read_frame().expect("the command frame");
+    assert_eq!(got.raw_id(), 0x140);
+    let mut expected = vec![2, 1];
+    expected.extend(100_000i32.to_le_bytes());
+    expected.extend([0, 0]);
+    assert_eq!(got.data(), expected.as_slice());
+
+    // An unknown identifier is counted, not fatal.
+    src.send_frame(&CanFrame::new(0x7FF, &[]).expect("frame"))
+        .expect("send");
+    board.write_frame(&frame(0x555, &[1])).expect("write");
+    assert_eq!(src.next_event(Duration::from_millis(100)), Ok(None));
+    assert_eq!(src.stats().count(ProblemKind::UnknownId), 1);
+    src.stop().expect("stop");
+}

@@ -1,0 +1,84 @@
+//! `rig mock-board` as a process: spawn the binary, read the port path from
+//! its first line of output, open that pty with `serialport` and decode the
+//! UART stream with the protocol decoder.
+
+#![allow(clippy::unwrap_used)]
+
+use std::io::{BufRead, BufReader, Read};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use drivers::mock::{MockConfig, Scenario, Simulation};
+use drivers::proto::uart::{UartDecoder, UartEvent};
+use estimator::RawSample;
+
+#[test]
+fn mock_board_binary_streams_uart_to_a_pty() {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rig"))
+        .args([
+            "mock-board",
+            "--link",
+            "uart",
+            "--as-fast-as-possible",
+            "--duration",
+            "2",
+        ])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdout = BufReader::new(child.stdout.take().unwrap());
+    let mut line = String::new();
+    stdout.read_line(&mut line).unwrap();
+    let path = line.trim().to_owned();
+    assert!(path.starts_with("/dev/"), "first line: {line:?}");
+
+    let mut port = serialport::new(&path, 921_600)
+        .timeout(Duration::from_millis(200))
+        .open_native()
+        .unwrap();
+    let mut decoder = UartDecoder::new();
+    let (mut samples, mut statuses) = (Vec::new(), 0);
+    let mut buf = [0u8; 4096];
+    let end = Instant::now() + Duration::from_secs(60);
+    loop {
+        assert!(Instant::now() < end, "the port never went away");
+        match port.read(&mut buf) {
+            Ok(0) => break,
+            Ok(n) => decoder.push(&buf[..n], &mut |e| match e {
+                UartEvent::Sample(s) => samples.push(s),
+                UartEvent::Status(_) => statuses += 1,
+                _ => {}
+            }),
+            Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {}
+            Err(_) => break, // the board closed the port
+        }
+    }
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mut rest = String::new();
+    stdout.read_to_string(&mut rest).unwrap();
+    assert!(rest.is_empty(), "only the path goes to stdout: {rest:?}");
+
+    // 2 s at 500 Hz, seed 1, nominal rig: exactly the simulation's samples.
+    let config = MockConfig {
+        seed: 1,
+        ..MockConfig::new(Scenario::parse("free-swing").unwrap())
+    };
+    let mut sim = Simulation::new(&config).unwrap();
+    let expected: Vec<RawSample> = (0..1000).map(|_| sim.next_sample().0).collect();
+    assert_eq!(samples.len(), 1000, "{}", decoder.stats());
+    assert_eq!(samples, expected);
+    assert_eq!(statuses, 2);
+    assert!(decoder.stats().is_clean(), "{}", decoder.stats());
+    drop(port);
+    assert!(
+        !std::path::Path::new(&path).exists(),
+        "{path} should vanish with the board"
+    );
+}
