@@ -589,3 +589,42 @@ fn issue3_mock_board_uart_read_by_serial_source() {
 fn issue3_mock_board_slcan_read_by_slcan_source() {
     issue3_pty_link("slcan", "slcan");
 }
+
+#[test]
+fn issue3_port_vanishing_mid_run_ends_cleanly_with_a_readable_recording() {
+    // The board disappears after 3 s: `rig record` stops with exit 1 and a
+    // message naming the port, and the recording is finished and readable
+    // with everything received up to then, none of it invented.
+    let (mut board, pty) =
+        mock_board(&["--link", "uart", "--seed", "2", "--disconnect-after", "3"]);
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run.mcap");
+    let spec = format!("serial:{pty}");
+    let o = run(&[
+        "record",
+        "--source",
+        &spec,
+        "--duration",
+        "20",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let _ = board.kill();
+    let _ = board.wait();
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains(&pty),
+        "the message must name the port: {}",
+        stderr(&o)
+    );
+    let rec = rig::recording::read_recording(&out, false).expect("finished and readable");
+    let n = rec.samples.len();
+    assert!(
+        (1000..=1600).contains(&n),
+        "{n} samples for about 3 s at 500 Hz"
+    );
+    for w in rec.samples.windows(2) {
+        assert_eq!(w[1].1.seq, w[0].1.seq + 1, "no gap, no repeat");
+    }
+    assert_eq!(rec.metadata["rig.summary"]["ended_by"], "error");
+}
