@@ -303,6 +303,7 @@ impl KneeEstimator {
         let tol = self.config.length_tolerance_mps2
             + self.config.length_tolerance_rel * 0.5 * (upper_mps2 + lower_mps2);
         // Written so that a NaN tolerance refuses rather than passes.
+        #[allow(clippy::neg_cmp_op_on_partial_ord)]
         if !((upper_mps2 - lower_mps2).abs() <= tol) {
             return Some(Invalid::LengthMismatch {
                 upper_mps2,

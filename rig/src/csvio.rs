@@ -83,7 +83,7 @@ pub fn read_csv_from(reader: impl std::io::Read, origin: &str) -> Result<CsvRun>
         };
         let t = cell(t_col, "t")?;
         if let Some(&prev) = run.t_s.last() {
-            if !(t > prev) {
+            if t <= prev {
                 bail!("{origin}, line {line}, column `t`: {t} s does not increase (previous row {prev} s)");
             }
         }

@@ -87,7 +87,7 @@ pub fn open(args: &RecordArgs, rig: &RigConfig) -> Result<Opened> {
                 seed: args.seed,
                 fs_hz: args.rate,
                 geometry: rig.geometry,
-                dynamics: rig.dynamics.clone(),
+                dynamics: rig.dynamics,
                 board,
                 duration_s: None,
                 status_interval_s: Some(1.0),

@@ -213,33 +213,33 @@ pub fn validate(
         (Some(e), Some(r), Some(fs)) => estimate_delay(t, e, r, &used, fs, opts.max_delay_s),
         _ => None,
     };
-    let (aligned_raw, aligned_lp): (Option<Vec<Option<f64>>>, Option<Vec<Option<f64>>>) =
-        match delay_s {
-            Some(d) => {
-                let ref_valid: Vec<bool> = reference.iter().map(|r| r.is_some()).collect();
-                let raw = ref_uw.as_ref().map(|(r, _)| {
+    type Series = Option<Vec<Option<f64>>>;
+    let (aligned_raw, aligned_lp): (Series, Series) = match delay_s {
+        Some(d) => {
+            let ref_valid: Vec<bool> = reference.iter().map(|r| r.is_some()).collect();
+            let raw = ref_uw.as_ref().map(|(r, _)| {
+                (0..n)
+                    .map(|i| {
+                        let ri = interp_hermite(t, r, t[i] - d, Some(&ref_valid))?;
+                        used[i].then(|| wrap_pi(est[i].unwrap_or(0.0) - ri))
+                    })
+                    .collect()
+            });
+            let lp = match (&est_lp, &ref_lp) {
+                (Some(e), Some(r)) => Some(
                     (0..n)
                         .map(|i| {
                             let ri = interp_hermite(t, r, t[i] - d, Some(&ref_valid))?;
-                            used[i].then(|| wrap_pi(est[i].unwrap_or(0.0) - ri))
+                            used[i].then(|| wrap_pi(e[i] - ri))
                         })
-                        .collect()
-                });
-                let lp = match (&est_lp, &ref_lp) {
-                    (Some(e), Some(r)) => Some(
-                        (0..n)
-                            .map(|i| {
-                                let ri = interp_hermite(t, r, t[i] - d, Some(&ref_valid))?;
-                                used[i].then(|| wrap_pi(e[i] - ri))
-                            })
-                            .collect(),
-                    ),
-                    _ => None,
-                };
-                (raw, lp)
-            }
-            None => (None, None),
-        };
+                        .collect(),
+                ),
+                _ => None,
+            };
+            (raw, lp)
+        }
+        None => (None, None),
+    };
 
     let select = |values: &[f64], keep: &dyn Fn(usize) -> bool| -> Option<Stats> {
         let v: Vec<f64> = (0..n)
@@ -324,8 +324,8 @@ fn bridge_gaps(v: &mut [f64]) -> Option<usize> {
             if i > last_good + 1 {
                 let (a, b) = (v[last_good], v[i]);
                 let span = (i - last_good) as f64;
-                for j in last_good + 1..i {
-                    v[j] = a + (b - a) * (j - last_good) as f64 / span;
+                for (k, x) in v[last_good + 1..i].iter_mut().enumerate() {
+                    *x = a + (b - a) * (k + 1) as f64 / span;
                     bridged += 1;
                 }
             }

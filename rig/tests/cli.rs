@@ -3,6 +3,8 @@
 //! Tolerances come from the physics of the simulated board, not from the
 //! code's own output.
 
+#![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 

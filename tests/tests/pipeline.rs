@@ -1,6 +1,8 @@
 //! Pipeline tests across crates: simulate → estimate → record → read back →
 //! validate, in process; and the source contract on every backend there is.
 
+#![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
+
 use std::time::Duration;
 
 use drivers::mock::{MockConfig, MockSource, Scenario};
