@@ -191,18 +191,21 @@ pub fn validate(
         })
         .collect();
 
-    // Unwrapped, bridged, filtered series.
-    let est_uw = unwrapped(&est);
-    let ref_uw = unwrapped(reference);
+    // Unwrapped, bridged, filtered series, on a uniform grid of the sample
+    // rate so that lost samples are gaps in time, not silently closed up.
     let fs_hz = sample_rate_hz(t);
+    let grid = Grid::new(t, fs_hz);
+    let est_grid = unwrapped(&grid.spread(&est));
+    let ref_grid = unwrapped(&grid.spread(reference));
+    let ref_uw = ref_grid.as_ref().map(|(v, b)| (grid.gather(v), *b));
     let design =
         fs_hz.and_then(|fs| Butterworth::lowpass(opts.lowpass_order, opts.lowpass_hz, fs).ok());
-    let filtered = |x: &Option<Vec<f64>>| -> Option<Vec<f64>> {
-        let (x, d) = (x.as_ref()?, design.as_ref()?);
-        Some(filtfilt(d, x))
+    let filtered = |x: &Option<(Vec<f64>, usize)>| -> Option<Vec<f64>> {
+        let ((x, _), d) = (x.as_ref()?, design.as_ref()?);
+        Some(grid.gather(&filtfilt(d, x)))
     };
-    let est_lp = filtered(&est_uw.as_ref().map(|(v, _)| v.clone()));
-    let ref_lp = filtered(&ref_uw.as_ref().map(|(v, _)| v.clone()));
+    let est_lp = filtered(&est_grid);
+    let ref_lp = filtered(&ref_grid);
     let lp_err: Option<Vec<f64>> = match (&est_lp, &ref_lp) {
         (Some(e), Some(r)) => Some((0..n).map(|i| wrap_pi(e[i] - r[i])).collect()),
         _ => None,
@@ -295,6 +298,55 @@ pub fn validate(
             lowpass: select_opt(&aligned_lp, &all),
         },
         phases: phase_reports,
+    }
+}
+
+/// Where each sample sits on a uniform grid of the sample rate. Falls back to
+/// one grid point per sample when the times are not close to a grid (CSV input
+/// with irregular `t`) or the gaps would be absurdly long.
+struct Grid {
+    index: Vec<usize>,
+    len: usize,
+}
+
+impl Grid {
+    fn new(t: &[f64], fs_hz: Option<f64>) -> Self {
+        let sequential = Self {
+            index: (0..t.len()).collect(),
+            len: t.len(),
+        };
+        let (Some(fs), Some(&t0)) = (fs_hz, t.first()) else {
+            return sequential;
+        };
+        let mut index = Vec::with_capacity(t.len());
+        for &ti in t {
+            let g = (ti - t0) * fs;
+            let k = g.round();
+            // Off the grid by more than a fifth of a sample, or going back: not a grid.
+            if (g - k).abs() > 0.2 || k < 0.0 || index.last().is_some_and(|&p| k as usize <= p) {
+                return sequential;
+            }
+            index.push(k as usize);
+        }
+        let len = index.last().map_or(0, |&l| l + 1);
+        if len > 4 * t.len().max(1) {
+            return sequential;
+        }
+        Self { index, len }
+    }
+
+    /// Values per sample → values per grid point (`None` where no sample is).
+    fn spread(&self, values: &[Option<f64>]) -> Vec<Option<f64>> {
+        let mut out = vec![None; self.len];
+        for (&g, v) in self.index.iter().zip(values) {
+            out[g] = *v;
+        }
+        out
+    }
+
+    /// Values per grid point → values per sample.
+    fn gather(&self, grid_values: &[f64]) -> Vec<f64> {
+        self.index.iter().map(|&g| grid_values[g]).collect()
     }
 }
 
@@ -529,6 +581,23 @@ mod tests {
         assert!(al < 5e-3 * want, "aligned low-pass {al}, unaligned {want}");
         let inner = v.phases["interior"].aligned.lowpass.unwrap().rms;
         assert!(inner < 1e-3 * want, "interior aligned low-pass {inner}");
+    }
+
+    #[test]
+    fn lost_samples_are_gaps_in_time_not_closed_up() {
+        // The same delayed sine with every 37th sample missing (as a lossy
+        // link leaves it): the delay and the aligned error are as without loss.
+        let fs = 500.0;
+        let d_true = 0.00563;
+        let f = |x: f64| 0.6 * (2.0 * std::f64::consts::PI * 1.3 * x).sin();
+        let t: Vec<f64> = (0..10_000).filter(|i| i % 37 != 5).map(|i| i as f64 / fs).collect();
+        let est: Vec<KneeEstimate> = t.iter().map(|&x| valid(f(x - d_true))).collect();
+        let reference: Vec<Option<f64>> = t.iter().map(|&x| Some(f(x))).collect();
+        let v = validate(&t, &est, &reference, &[], &ValidationOptions::default());
+        let d = v.aligned.delay_s.unwrap();
+        assert!((d - d_true).abs() < 1e-5, "delay {d}");
+        let unaligned = 0.6 * 2.0 * std::f64::consts::PI * 1.3 * d_true / 2f64.sqrt();
+        assert!(v.aligned.lowpass.unwrap().rms < 5e-3 * unaligned);
     }
 
     #[test]
