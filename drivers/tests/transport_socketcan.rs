@@ -9,10 +9,14 @@
 
 use std::time::{Duration, Instant};
 
+use drivers::mock::wire::{BoardWire, Faults, Link};
+use drivers::mock::{MockConfig, Scenario, Simulation};
 use drivers::proto::frame::CanFrame;
 use drivers::proto::motor::{MotorCommand, MotorMode};
 use drivers::proto::stats::ProblemKind;
-use drivers::transport::{host_time_ns, CanFrameSink, FrameTap, SocketCanConfig, SocketCanSource};
+use drivers::transport::{
+    host_time_ns, CanFrameSink, FrameTap, SocketCanConfig, SocketCanSender, SocketCanSource,
+};
 use drivers::{ErrorKind, Source, SourceEvent};
 use socketcan::{CanSocket, EmbeddedFrame, Frame, Socket, StandardId};
 
@@ -53,6 +57,51 @@ fn opening_a_missing_interface_says_what_to_do() {
         ErrorKind::Disconnected | ErrorKind::Unsupported
     ));
     assert!(SocketCanSource::from_spec("slcan:/dev/x").is_err());
+    let e = SocketCanSender::open("rigtest-none", Duration::from_millis(10)).expect_err("an error");
+    assert!(
+        e.message.contains("no CAN interface `rigtest-none`")
+            || e.message.contains("this kernel has no CAN support"),
+        "{e}"
+    );
+}
+
+/// The simulated board's frames ([`BoardWire::next_frames`]) through a
+/// [`SocketCanSender`] on `vcan0`, received by a [`SocketCanSource`]: exactly
+/// the simulation's samples.
+#[test]
+fn vcan_simulated_board_through_the_sender() {
+    if board_socket().is_none() {
+        return;
+    }
+    let mut src =
+        SocketCanSource::new(SocketCanConfig::new(IFACE).expect("config")).expect("source");
+    src.start().expect("start");
+    let mut sender = SocketCanSender::open(IFACE, Duration::from_millis(100)).expect("sender");
+    let config = MockConfig::new(Scenario::parse("free-swing").expect("scenario"));
+    let mut wire = BoardWire::new(&config, Link::Can, Faults::none()).expect("wire");
+    let mut frames = Vec::new();
+    for _ in 0..200 {
+        frames.clear();
+        wire.next_frames(&mut frames).expect("a sample");
+        for f in &frames {
+            sender.send_frame(f).expect("send");
+        }
+    }
+    assert_eq!(sender.frames_sent(), 3 * 200 + 2);
+    let mut samples = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while samples.len() < 200 && Instant::now() < deadline {
+        if let Some(SourceEvent::Sample(s)) =
+            src.next_event(Duration::from_millis(100)).expect("event")
+        {
+            samples.push(s.raw);
+        }
+    }
+    let mut sim = Simulation::new(&config).expect("simulation");
+    let expected: Vec<_> = (0..200).map(|_| sim.next_sample().0).collect();
+    assert_eq!(samples, expected, "{}", src.stats());
+    assert!(src.stats().is_clean(), "{}", src.stats());
+    src.stop().expect("stop");
 }
 
 #[test]

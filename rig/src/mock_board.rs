@@ -1,4 +1,5 @@
-//! `rig mock-board`: the simulated ACC8-R board on a pseudo-terminal.
+//! `rig mock-board`: the simulated ACC8-R board on a pseudo-terminal, or on
+//! a SocketCAN interface.
 //!
 //! The simulated rig ([`drivers::mock::Simulation`]) and the board's wire
 //! ([`BoardWire`]: the exact ICD bytes, host commands, seeded faults) behind a
@@ -10,9 +11,34 @@
 //! /dev/pts/7
 //! ```
 //!
-//! The first line of standard output is the path of the port to open; nothing
-//! else goes to standard output. Messages (commands the host sent, the totals
-//! at the end) go to standard error.
+//! The first line of standard output is the path of the port to open (for
+//! `can:IFACE`, the interface's name); nothing else goes to standard output.
+//! Messages (commands the host sent, the totals at the end) go to standard
+//! error.
+//!
+//! # `--link can:IFACE` (Linux)
+//!
+//! The board sends its CAN frames (ICD section 4: ACC_A/B/C per sample, TIME
+//! with the first sample and then once a second, STATUS once a second)
+//! directly on the SocketCAN interface IFACE (`vcan0`, `can0`), through a
+//! send-only raw socket ([`drivers::transport::SocketCanSender`]); `rig
+//! record --source can:IFACE` on the same interface receives them. The
+//! interface is set up outside (`ip link add dev vcan0 type vcan && ip link
+//! set up vcan0`). The frames are the SLCAN link's, made by the same code
+//! ([`BoardWire::next_frames`]), and so are the faults, at frame level: see
+//! [CAN faults](drivers::mock::wire#can-faults) (corruption flips payload
+//! bits and gives the frame a wrong DLC, garbage is frames with unknown
+//! identifiers). There is no host input on CAN: the board always streams.
+//!
+//! Opening fails, and the process exits 1, with a message that says why:
+//! errno 19 (no interface IFACE) or errno 97 (this kernel has no CAN support).
+//! Paced, a transmit queue that stays full (a real bus where no other node
+//! acknowledges) costs whole samples, discarded and reported once, and
+//! sending is retried 100 ms of board time later. With
+//! `--as-fast-as-possible` the writer waits for room instead; but a CAN bus is
+//! broadcast, so a slow *reader* exerts no back-pressure: its socket's
+//! receive buffer overflows and the kernel drops frames for it. Use paced
+//! mode where no frame may be lost.
 //!
 //! # Timing
 //!
@@ -58,6 +84,10 @@ use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
 use drivers::mock::wire::{BoardWire, Faults, Link, WireStats};
 use drivers::mock::{BoardModel, MockConfig, Scenario, SCENARIO_NAMES};
+use drivers::transport::CanFrameSink;
+#[cfg(target_os = "linux")]
+use drivers::transport::SocketCanSender;
+use drivers::ErrorKind;
 use serialport::{SerialPort, TTYPort};
 
 use crate::config::RigConfig;
@@ -75,15 +105,76 @@ const FAST_CHUNK: usize = 4096;
 const FAST_INPUT_EVERY: u64 = 64;
 /// Longest wait between two looks at the stop flag.
 const POLL: Duration = Duration::from_millis(20);
+/// CAN, paced: after a full transmit queue, samples are discarded without
+/// trying for this much board time, µs.
+pub const CAN_BACKOFF_US: u64 = 100_000;
+
+/// The link of `rig mock-board`, as `--link` names it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum BoardLink {
+    /// `uart`: COBS packets (ICD section 5) on a pseudo-terminal.
+    Uart,
+    /// `slcan`: the CAN frames through a simulated SLCAN adapter on a
+    /// pseudo-terminal.
+    Slcan,
+    /// `can:IFACE`: the CAN frames on a SocketCAN interface (Linux).
+    Can {
+        /// The interface, e.g. `vcan0`.
+        iface: String,
+    },
+}
+
+impl BoardLink {
+    /// Parses `uart`, `slcan` or `can:IFACE`.
+    pub fn parse(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "uart" => Ok(BoardLink::Uart),
+            "slcan" => Ok(BoardLink::Slcan),
+            "can" => {
+                Err("link `can` names no interface: write `can:IFACE`, e.g. `can:vcan0`".into())
+            }
+            _ => match s.strip_prefix("can:") {
+                Some(iface) if !iface.is_empty() && !iface.contains(char::is_whitespace) => {
+                    Ok(BoardLink::Can {
+                        iface: iface.to_owned(),
+                    })
+                }
+                Some(_) => Err(format!(
+                    "link `{s}`: write `can:IFACE` with an interface name, e.g. `can:vcan0`"
+                )),
+                None => Err(format!("unknown link `{s}`: use uart, slcan or can:IFACE")),
+            },
+        }
+    }
+
+    /// The wire's link.
+    pub fn wire_link(&self) -> Link {
+        match self {
+            BoardLink::Uart => Link::Uart,
+            BoardLink::Slcan => Link::Slcan,
+            BoardLink::Can { .. } => Link::Can,
+        }
+    }
+}
+
+impl std::fmt::Display for BoardLink {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            BoardLink::Can { iface } => write!(f, "can:{iface}"),
+            other => f.write_str(other.wire_link().name()),
+        }
+    }
+}
 
 /// `rig mock-board`: a simulated board on a new pseudo-terminal.
 #[derive(Debug, Clone, Args)]
 pub struct MockBoardArgs {
-    /// Link: `uart` (COBS packets, ICD section 5) or `slcan` (the CAN frames
-    /// of section 4 through a simulated SLCAN adapter, closed until the host
-    /// sends `O`).
-    #[arg(long, value_name = "uart|slcan", default_value = "uart", value_parser = parse_link)]
-    pub link: Link,
+    /// Link: `uart` (COBS packets, ICD section 5, on a pty), `slcan` (the CAN
+    /// frames of section 4 through a simulated SLCAN adapter on a pty, closed
+    /// until the host sends `O`) or `can:IFACE` (the CAN frames sent on the
+    /// SocketCAN interface IFACE, e.g. `can:vcan0`; Linux).
+    #[arg(long, value_name = "uart|slcan|can:IFACE", default_value = "uart", value_parser = BoardLink::parse)]
+    pub link: BoardLink,
     /// What the rig does: free-swing or forced.
     #[arg(long, value_name = "NAME", default_value = "free-swing")]
     pub scenario: String,
@@ -108,29 +199,28 @@ pub struct MockBoardArgs {
     /// SLCAN: start with the adapter's channel open (as if the host had sent `O`).
     #[arg(long)]
     pub slcan_open: bool,
-    /// Fault: probability that each byte of the stream is corrupted.
+    /// Fault: probability that each byte of the stream is corrupted (CAN:
+    /// each payload byte's bits flipped, and the frame sent with a wrong DLC).
     #[arg(long, value_name = "P", default_value_t = 0.0)]
     pub corrupt_prob: f64,
-    /// Fault: probability that each packet (UART) or frame (SLCAN) is dropped.
+    /// Fault: probability that each packet (UART) or frame (SLCAN, CAN) is dropped.
     #[arg(long, value_name = "P", default_value_t = 0.0)]
     pub drop_prob: f64,
-    /// Fault: send each sample's ACC_A/B/C frames in a random order (SLCAN).
+    /// Fault: send each sample's ACC_A/B/C frames in a random order (SLCAN, CAN).
     #[arg(long)]
     pub reorder: bool,
-    /// Fault: probability that each packet or frame is cut short.
+    /// Fault: probability that each packet or frame is cut short (CAN: fewer
+    /// data bytes, a shorter DLC).
     #[arg(long, value_name = "P", default_value_t = 0.0)]
     pub truncate_prob: f64,
-    /// Fault: probability of a burst of garbage bytes before each sample.
+    /// Fault: probability of a burst of garbage bytes before each sample (CAN:
+    /// 1 to 4 frames with identifiers the frame map does not know).
     #[arg(long, value_name = "P", default_value_t = 0.0)]
     pub garbage_prob: f64,
     /// Fault: the board vanishes after this many seconds of board time (the
     /// port is closed at once).
     #[arg(long, value_name = "S")]
     pub disconnect_after: Option<f64>,
-}
-
-fn parse_link(s: &str) -> std::result::Result<Link, String> {
-    Link::parse(s).ok_or_else(|| format!("unknown link `{s}`: use uart or slcan"))
 }
 
 impl MockBoardArgs {
@@ -185,10 +275,10 @@ impl MockBoardArgs {
             }
         }
         let config = self.mock_config()?;
-        let mut wire = BoardWire::new(&config, self.link, self.faults())
+        let mut wire = BoardWire::new(&config, self.link.wire_link(), self.faults())
             .map_err(|e| anyhow!("mock-board: {e}"))?;
         if self.slcan_open {
-            if self.link != Link::Slcan {
+            if self.link != BoardLink::Slcan {
                 bail!("--slcan-open needs --link slcan");
             }
             wire.set_channel_open(true);
@@ -257,13 +347,22 @@ pub fn summary(ending: Ending, s: &WireStats) -> String {
         Ending::Stopped => "stopped",
     };
     let f = &s.faults;
+    let volume = if s.frames > 0 {
+        format!("{} frames", s.frames)
+    } else {
+        format!("{} bytes", s.bytes)
+    };
+    let garbage_frames = if f.garbage_frames > 0 {
+        format!(" ({} frames)", f.garbage_frames)
+    } else {
+        String::new()
+    };
     format!(
-        "{why}: {} samples taken, {} sent, {} bytes; {} host commands, {} refused; \
+        "{why}: {} samples taken, {} sent, {volume}; {} host commands, {} refused; \
          faults: {} bytes corrupted in {} frames, {} frames dropped, {} truncated, \
-         {} samples reordered, {} garbage bursts; {} samples damaged",
+         {} samples reordered, {} garbage bursts{garbage_frames}; {} samples damaged",
         s.samples,
         s.samples_sent,
-        s.bytes,
         s.commands,
         s.rejected_commands,
         f.corrupted_bytes,
@@ -276,16 +375,19 @@ pub fn summary(ending: Ending, s: &WireStats) -> String {
     )
 }
 
-/// Serves the board described by `args` on a new pseudo-terminal:
-/// `announce` gets the port's path once it is ready; returns when the run
-/// ends (see the [module docs](self)) with the board's totals. The
-/// library entry point behind [`run`], which tests drive with their own stop
-/// flag.
+/// Serves the board described by `args` on a new pseudo-terminal (or, for
+/// `can:IFACE`, on that interface): `announce` gets the port's path (the
+/// interface's name) once it is ready; returns when the run ends (see the
+/// [module docs](self)) with the board's totals. The library entry point
+/// behind [`run`], which tests drive with their own stop flag.
 pub fn serve(
     args: &MockBoardArgs,
     stop: &StopFlag,
     announce: &mut dyn FnMut(&str) -> io::Result<()>,
 ) -> Result<(Ending, WireStats)> {
+    if let BoardLink::Can { iface } = &args.link {
+        return serve_can(args, iface, stop, announce);
+    }
     let mut wire = args.wire()?;
     let (master, slave) =
         TTYPort::pair().context("cannot open a pseudo-terminal pair for the mock board")?;
@@ -372,6 +474,126 @@ pub fn serve(
     drop(port);
     drop(slave);
     Ok((ending, *wire.stats()))
+}
+
+/// `serve` for `can:IFACE`: the frames on a SocketCAN interface.
+#[cfg(target_os = "linux")]
+fn serve_can(
+    args: &MockBoardArgs,
+    iface: &str,
+    stop: &StopFlag,
+    announce: &mut dyn FnMut(&str) -> io::Result<()>,
+) -> Result<(Ending, WireStats)> {
+    let mut wire = args.wire()?;
+    let mut bus = SocketCanSender::open(iface, POLL)
+        .map_err(|e| anyhow!("mock-board: cannot send on can:{iface}: {e}"))?;
+    announce(iface).context("cannot print the interface's name")?;
+    eprintln!(
+        "mock-board: CAN board on {iface}: {} at {} Hz, seed {}{}; Ctrl-C to stop",
+        args.scenario,
+        wire.fs_hz(),
+        args.seed,
+        if args.as_fast_as_possible {
+            ", as fast as possible"
+        } else {
+            ""
+        }
+    );
+    let (ending, discarded) = send_frames(args, &mut wire, &mut bus, stop)?;
+    if discarded > 0 {
+        eprintln!(
+            "mock-board: {discarded} samples discarded (or cut short) while the transmit queue of {iface} was full"
+        );
+    }
+    Ok((ending, *wire.stats()))
+}
+
+/// The CAN board's loop: takes `wire`'s samples, paced or as fast as
+/// possible as `args` say, and hands their frames to `bus` until the run
+/// ends. A full transmit queue ([`ErrorKind::Bus`]) discards samples when
+/// paced (then nothing is tried for [`CAN_BACKOFF_US`] of board time) and is
+/// waited out otherwise; any other send error ends the run with it. Returns
+/// why the run ended and the samples discarded.
+pub fn send_frames(
+    args: &MockBoardArgs,
+    wire: &mut BoardWire,
+    bus: &mut dyn CanFrameSink,
+    stop: &StopFlag,
+) -> Result<(Ending, u64)> {
+    let duration_us = args.duration.map(|d| (d * 1e6).round() as u64);
+    let realtime = !args.as_fast_as_possible;
+    let mut frames = Vec::with_capacity(16);
+    // Paced: samples discarded on a full transmit queue, and until when.
+    let mut discarded = 0u64;
+    let mut blocked_until_us = None;
+    let start = Instant::now();
+    let ending = 'run: loop {
+        if stop.is_set() {
+            break Ending::Stopped;
+        }
+        let due_us = wire.next_board_time_us();
+        if duration_us.is_some_and(|d| due_us >= d) {
+            break Ending::Duration;
+        }
+        if realtime {
+            let due = start + Duration::from_micros(due_us);
+            loop {
+                let now = Instant::now();
+                if now >= due || stop.is_set() {
+                    break;
+                }
+                thread::sleep((due - now).min(POLL));
+            }
+            if stop.is_set() {
+                break Ending::Stopped;
+            }
+        }
+        frames.clear();
+        if wire.next_frames(&mut frames).is_none() {
+            break Ending::Disconnected;
+        }
+        if blocked_until_us.is_some_and(|t| due_us < t) {
+            discarded += 1;
+            continue;
+        }
+        blocked_until_us = None;
+        for frame in &frames {
+            loop {
+                match bus.send_frame(frame) {
+                    Ok(()) => break,
+                    Err(e) if e.kind() == ErrorKind::Bus && realtime => {
+                        if discarded == 0 {
+                            eprintln!(
+                                "mock-board: warning: {e}; discarding samples while the transmit queue is full"
+                            );
+                        }
+                        discarded += 1;
+                        blocked_until_us = Some(due_us + CAN_BACKOFF_US);
+                        continue 'run;
+                    }
+                    Err(e) if e.kind() == ErrorKind::Bus => {
+                        if stop.is_set() {
+                            break 'run Ending::Stopped;
+                        }
+                        thread::sleep(Duration::from_millis(1));
+                    }
+                    Err(e) => return Err(anyhow!("mock-board: {e}")),
+                }
+            }
+        }
+    };
+    Ok((ending, discarded))
+}
+
+/// `serve` for `can:IFACE` off Linux: SocketCAN does not exist.
+#[cfg(not(target_os = "linux"))]
+fn serve_can(
+    _args: &MockBoardArgs,
+    iface: &str,
+    _stop: &StopFlag,
+    _announce: &mut dyn FnMut(&str) -> io::Result<()>,
+) -> Result<(Ending, WireStats)> {
+    bail!("mock-board: --link can:{iface}: SocketCAN exists only on Linux; use --link slcan here")
 }
 
 /// Reports the board's state changes the host caused, on standard error.
@@ -596,8 +818,12 @@ fn write_chunks(
 mod tests {
     use super::*;
     use clap::Parser;
+    use drivers::proto::can::{CanDecoder, CanEvent, CanLayout};
+    use drivers::proto::frame::CanFrame;
+    use drivers::proto::stats::DecodeStats;
     use drivers::proto::uart::{self, UartDecoder, UartEvent};
     use drivers::source::Command;
+    use drivers::SourceError;
     use estimator::RawSample;
 
     #[derive(Debug, Parser)]
@@ -675,7 +901,7 @@ mod tests {
             "3",
             "--slcan-open",
         ]);
-        assert_eq!(a.link, Link::Slcan);
+        assert_eq!(a.link, BoardLink::Slcan);
         assert_eq!(a.faults().drop_frame_prob, 0.1);
         assert!(a.faults().reorder_frames);
         assert_eq!(a.faults().disconnect_after_s, Some(3.0));
@@ -683,9 +909,26 @@ mod tests {
         assert!(wire.is_channel_open());
         assert_eq!(wire.fs_hz(), 1000);
         let d = args(&[]);
-        assert_eq!((d.link, d.seed, d.rate), (Link::Uart, 1, 500.0));
+        assert_eq!(
+            (d.link.clone(), d.seed, d.rate),
+            (BoardLink::Uart, 1, 500.0)
+        );
         assert!(d.faults().is_none());
-        assert!(Cli::try_parse_from(["x", "--link", "can"]).is_err());
+        for bad in ["can", "can:", "can: x", "serial", "vcan0"] {
+            assert!(Cli::try_parse_from(["x", "--link", bad]).is_err(), "{bad}");
+        }
+        let c = args(&["--link", "can:vcan0", "--drop-prob", "0.01"]);
+        assert_eq!(
+            c.link,
+            BoardLink::Can {
+                iface: "vcan0".into()
+            }
+        );
+        assert_eq!(c.link.to_string(), "can:vcan0");
+        assert_eq!(c.wire().unwrap().link(), Link::Can);
+        assert!(args(&["--link", "can:vcan0", "--slcan-open"])
+            .wire()
+            .is_err());
         for bad in [
             &["--rate", "50"][..],
             &["--scenario", "jump"],
@@ -765,6 +1008,189 @@ mod tests {
         assert!(t0.elapsed() < Duration::from_secs(2));
         assert!(stats.samples > 0);
         assert!(summary(ending, &stats).starts_with("stopped: "));
+    }
+
+    #[test]
+    fn can_link_without_can_says_why() {
+        let a = args(&["--link", "can:vcan0", "--duration", "0.2"]);
+        let flag = Arc::new(AtomicBool::new(false));
+        let mut announced = Vec::new();
+        let result = serve(&a, &StopFlag::Flag(flag), &mut |p| {
+            announced.push(p.to_owned());
+            Ok(())
+        });
+        match result {
+            Err(e) => {
+                let msg = format!("{e:#}");
+                eprintln!("{msg}");
+                assert!(
+                    msg.contains("this kernel has no CAN support")
+                        || msg.contains("no CAN interface `vcan0`")
+                        || !cfg!(target_os = "linux"),
+                    "{msg}"
+                );
+                assert!(msg.contains("can:vcan0"), "{msg}");
+                assert!(
+                    announced.is_empty(),
+                    "nothing announced before the socket opened"
+                );
+            }
+            Ok((ending, stats)) => {
+                eprintln!(
+                    "skipping the no-CAN check: this machine has a CAN interface vcan0 \
+                     (the board sent {} frames on it)",
+                    stats.frames
+                );
+                assert_eq!(ending, Ending::Duration);
+                assert_eq!(announced, ["vcan0"]);
+                assert_eq!(stats.samples, 100);
+                assert_eq!(stats.frames, 3 * 100 + 2);
+            }
+        }
+    }
+
+    /// A bus that keeps the frames, and is full for a while when asked.
+    #[derive(Debug, Default)]
+    struct FakeBus {
+        frames: Vec<CanFrame>,
+        /// Sends refused with `Bus` (full queue) from this many sent on…
+        full_from: Option<usize>,
+        /// …this many times.
+        full_for: usize,
+        refused: usize,
+    }
+
+    impl CanFrameSink for FakeBus {
+        fn send_frame(&mut self, frame: &CanFrame) -> std::result::Result<(), SourceError> {
+            if self.full_from.is_some_and(|n| self.frames.len() >= n)
+                && self.refused < self.full_for
+            {
+                self.refused += 1;
+                return Err(SourceError::new(ErrorKind::Bus, "transmit queue full"));
+            }
+            self.frames.push(*frame);
+            Ok(())
+        }
+    }
+
+    fn decode_frames(frames: &[CanFrame]) -> (Vec<RawSample>, DecodeStats) {
+        let mut d = CanDecoder::with_defaults(CanLayout::acc8r().unwrap());
+        let mut samples = Vec::new();
+        for f in frames {
+            d.push(f, None, &mut |e| {
+                if let CanEvent::Sample(s) = e {
+                    samples.push(s.raw);
+                }
+            });
+        }
+        (samples, *d.stats())
+    }
+
+    #[test]
+    fn can_loop_paced_sends_the_simulation_in_real_time() {
+        let a = args(&["--link", "can:x", "--duration", "0.4", "--rate", "200"]);
+        let mut wire = a.wire().unwrap();
+        let mut bus = FakeBus::default();
+        let stop = StopFlag::Flag(Arc::new(AtomicBool::new(false)));
+        let t0 = Instant::now();
+        let (ending, discarded) = send_frames(&a, &mut wire, &mut bus, &stop).unwrap();
+        let elapsed = t0.elapsed();
+        assert_eq!((ending, discarded), (Ending::Duration, 0));
+        // 80 samples 5 ms apart: the last one due at 395 ms.
+        assert!(elapsed >= Duration::from_millis(390), "{elapsed:?}");
+        assert!(elapsed < Duration::from_secs(3), "{elapsed:?}");
+        assert_eq!(bus.frames.len(), 3 * 80 + 2);
+        assert_eq!(wire.stats().frames, bus.frames.len() as u64);
+        let (samples, stats) = decode_frames(&bus.frames);
+        let mut sim = drivers::mock::Simulation::new(&a.mock_config().unwrap()).unwrap();
+        let expected: Vec<RawSample> = (0..80).map(|_| sim.next_sample().0).collect();
+        assert_eq!(samples, expected, "{stats}");
+        assert!(stats.is_clean(), "{stats}");
+    }
+
+    #[test]
+    fn can_loop_full_queue_discards_when_paced_and_waits_when_fast() {
+        // Paced: the queue is full at frame 30; that sample and the next
+        // 100 ms of board time are discarded, then sending resumes.
+        let a = args(&["--link", "can:x", "--duration", "0.5", "--rate", "200"]);
+        let mut wire = a.wire().unwrap();
+        let mut bus = FakeBus {
+            full_from: Some(30),
+            full_for: 1,
+            ..FakeBus::default()
+        };
+        let stop = StopFlag::Flag(Arc::new(AtomicBool::new(false)));
+        let (ending, discarded) = send_frames(&a, &mut wire, &mut bus, &stop).unwrap();
+        assert_eq!(ending, Ending::Duration);
+        // Sample 9 (frames 29..31 after the two heartbeat frames) and the 19 after it.
+        assert_eq!(discarded, 1 + 19);
+        let (samples, stats) = decode_frames(&bus.frames);
+        assert_eq!(samples.len(), 100 - 20, "{stats}");
+        assert_eq!(stats.lost_samples(), 20, "{stats}");
+
+        // As fast as possible: it waits, nothing is lost.
+        let a = args(&[
+            "--link",
+            "can:x",
+            "--duration",
+            "0.5",
+            "--as-fast-as-possible",
+        ]);
+        let mut wire = a.wire().unwrap();
+        let mut bus = FakeBus {
+            full_from: Some(30),
+            full_for: 5,
+            ..FakeBus::default()
+        };
+        let (ending, discarded) = send_frames(&a, &mut wire, &mut bus, &stop).unwrap();
+        assert_eq!((ending, discarded, bus.refused), (Ending::Duration, 0, 5));
+        let (samples, stats) = decode_frames(&bus.frames);
+        assert_eq!(samples.len(), 250);
+        assert!(stats.is_clean(), "{stats}");
+
+        // Any other error ends the run with it; the stop flag ends it too.
+        let mut wire = a.wire().unwrap();
+        let mut bus = FakeBus {
+            full_from: Some(0),
+            full_for: usize::MAX,
+            ..FakeBus::default()
+        };
+        let flag = Arc::new(AtomicBool::new(false));
+        let stopper = {
+            let flag = flag.clone();
+            thread::spawn(move || {
+                thread::sleep(Duration::from_millis(50));
+                flag.store(true, Ordering::SeqCst);
+            })
+        };
+        let (ending, _) = send_frames(&a, &mut wire, &mut bus, &StopFlag::Flag(flag)).unwrap();
+        stopper.join().unwrap();
+        assert_eq!(ending, Ending::Stopped);
+        struct Gone;
+        impl CanFrameSink for Gone {
+            fn send_frame(&mut self, _: &CanFrame) -> std::result::Result<(), SourceError> {
+                Err(SourceError::new(ErrorKind::Disconnected, "can:x went away"))
+            }
+        }
+        let err = send_frames(&a, &mut a.wire().unwrap(), &mut Gone, &stop).unwrap_err();
+        assert!(err.to_string().contains("went away"), "{err}");
+    }
+
+    #[test]
+    fn can_summary_counts_frames() {
+        let mut wire = args(&["--link", "can:x", "--garbage-prob", "1"])
+            .wire()
+            .unwrap();
+        let mut frames = Vec::new();
+        for _ in 0..10 {
+            wire.next_frames(&mut frames);
+        }
+        let line = summary(Ending::Duration, wire.stats());
+        assert!(
+            line.contains(&format!("10 sent, {} frames;", frames.len())),
+            "{line}"
+        );
+        assert!(line.contains("10 garbage bursts ("), "{line}");
     }
 
     #[test]

@@ -82,3 +82,34 @@ fn mock_board_binary_streams_uart_to_a_pty() {
         "{path} should vanish with the board"
     );
 }
+
+/// `--link can:vcan0` on a machine without CAN (or without `vcan0`): exit 1,
+/// a message that says why, nothing on stdout. Where `vcan0` exists the board
+/// runs instead, and this only checks that it announced the interface.
+#[test]
+fn mock_board_binary_on_can_without_can_exits_1_saying_why() {
+    let out = Command::new(env!("CARGO_BIN_EXE_rig"))
+        .args(["mock-board", "--link", "can:vcan0", "--duration", "0.5"])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    if out.status.success() {
+        eprintln!("skipping the no-CAN check: this machine has a CAN interface vcan0 ({stderr})");
+        assert_eq!(stdout, "vcan0\n", "the first line names the interface");
+        return;
+    }
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stdout.is_empty(), "{stdout:?}");
+    if cfg!(target_os = "linux") {
+        assert!(
+            stderr.contains("this kernel has no CAN support")
+                || stderr.contains("no CAN interface `vcan0`"),
+            "{stderr}"
+        );
+    } else {
+        assert!(stderr.contains("only on Linux"), "{stderr}");
+    }
+    assert!(stderr.contains("can:vcan0"), "{stderr}");
+}

@@ -98,7 +98,14 @@ pub fn parse_line(text: &str, line: usize) -> Result<Option<CandumpRecord>, Cand
     if text.trim_start().is_empty() {
         return Ok(None);
     }
-    let col = |byte: usize| text[..byte.min(text.len())].chars().count() + 1;
+    // 1-based column of the character holding byte `byte` (never slices the
+    // text, so an offset inside a multi-byte character cannot panic).
+    let col = |byte: usize| {
+        text.char_indices()
+            .take_while(|&(i, c)| i + c.len_utf8() <= byte)
+            .count()
+            + 1
+    };
     let err = |byte: usize, message: String| CandumpError {
         line,
         column: col(byte),
@@ -272,10 +279,13 @@ fn parse_frame(s: &str) -> Result<CanFrame, FrameError> {
     }
     let mut data = [0u8; 8];
     for (i, d) in data.iter_mut().take(hex.len() / 2).enumerate() {
-        let pair = &hex[2 * i..2 * i + 2];
-        *d = hex_value(pair)
-            .ok_or_else(|| syntax(data_at + 2 * i, format!("`{pair}` is not a hex byte")))?
-            as u8;
+        let at = 2 * i;
+        // `get`: a pair that splits a multi-byte character is no hex byte
+        // (slicing there would panic).
+        *d = hex.get(at..at + 2).and_then(hex_value).ok_or_else(|| {
+            let found = String::from_utf8_lossy(&hex.as_bytes()[at..at + 2]);
+            syntax(data_at + at, format!("`{found}` is not a hex byte"))
+        })? as u8;
     }
     if let Some(d) = dlc_suffix {
         let ok = hex.len() == 16 && d.len() == 1 && hex_value(d).is_some_and(|v| v >= 9);
@@ -557,6 +567,15 @@ mod tests {
         assert_eq!(error_of("(1.5) can0 123#00 X").column, 19);
         assert_eq!(error_of("(1.5) can0 123#00 R extra").column, 21);
         assert_eq!(error_of("(1.5) can0").column, 11);
+        // A multi-byte character inside the payload (found by `cargo fuzz run
+        // candump`: slicing the hex by bytes used to panic there).
+        let e = error_of("(1.5) can0 123#0é0");
+        assert_eq!(e.column, 16);
+        assert!(e.message.contains("is not a hex byte"), "{e}");
+        let e = error_of("(1.5) can0 123#00é");
+        assert_eq!(e.column, 18);
+        assert!(e.message.contains("`é` is not a hex byte"), "{e}");
+        assert_eq!(error_of("(1.5) can0 12é#00").column, 12);
         assert_eq!(error_of("(1.5) can0 123").column, 12);
         assert_eq!(error_of("(1.5) can0 40000000#00").column, 12);
         assert_eq!(error_of("(1.5) can0 123#00_9").column, 18);

@@ -50,7 +50,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 pub use self::serial::{SerialConfig, SerialSource};
 pub use self::slcan::{SlcanConfig, SlcanSource};
 #[cfg(target_os = "linux")]
-pub use self::socketcan::{SocketCanConfig, SocketCanSource};
+pub use self::socketcan::{SocketCanConfig, SocketCanSender, SocketCanSource};
 
 use crate::proto::can::{CanConfig, CanDecoder, CanEvent, CanLayout};
 use crate::proto::frame::CanFrame;

@@ -20,6 +20,9 @@
 //! Frames this source sends ([`CanFrameSink::send_frame`]) are not received
 //! back by it (the kernel's default), but every other socket on the interface
 //! sees them.
+//!
+//! [`SocketCanSender`] is the other side: a socket that only sends, for the
+//! simulated board (`rig mock-board --link can:IFACE`) or any other writer.
 
 use std::io;
 use std::time::{Duration, Instant};
@@ -289,6 +292,43 @@ pub fn to_socketcan(frame: &CanFrame) -> Option<SockFrame> {
     }
 }
 
+/// Writes `frame` on `socket` (interface `iface`, spec `spec` for messages).
+/// A full transmit queue is [`ErrorKind::Bus`], an interface gone down or
+/// away [`ErrorKind::Disconnected`], a frame that cannot be sent (error frame,
+/// invalid frame) [`ErrorKind::Unsupported`].
+fn write_on(
+    socket: &CanSocket,
+    iface: &str,
+    spec: &str,
+    frame: &CanFrame,
+) -> Result<(), SourceError> {
+    let Some(sock_frame) = to_socketcan(frame) else {
+        return Err(SourceError::new(
+            ErrorKind::Unsupported,
+            format!("{spec}: cannot send {frame} (error frame or invalid frame)"),
+        ));
+    };
+    match socket.write_frame(&sock_frame) {
+        Ok(()) => Ok(()),
+        Err(e) if e.raw_os_error() == Some(ENOBUFS) || super::serial::is_timeout(&e) => {
+            Err(SourceError::new(
+                ErrorKind::Bus,
+                format!("CAN interface `{iface}`: transmit queue full sending {frame}: is the bus connected, terminated, and is another node acknowledging?"),
+            ))
+        }
+        Err(e) if e.raw_os_error() == Some(ENETDOWN) || e.raw_os_error() == Some(ENODEV) => {
+            Err(SourceError::new(
+                ErrorKind::Disconnected,
+                format!("CAN interface `{iface}` went down or away while sending: {e}; check `ip link show {iface}`"),
+            ))
+        }
+        Err(e) => Err(SourceError::new(
+            ErrorKind::Io,
+            format!("CAN interface `{iface}`: sending {frame}: {e}"),
+        )),
+    }
+}
+
 impl CanFrameSink for SocketCanSource {
     /// Queues the frame on the interface. A full transmit queue is a
     /// [`ErrorKind::Bus`] error (nobody acknowledging?), not a disconnect.
@@ -296,38 +336,94 @@ impl CanFrameSink for SocketCanSource {
         if let Some(e) = &self.failed {
             return Err(e.clone());
         }
-        let Some(sock_frame) = to_socketcan(frame) else {
-            return Err(SourceError::new(
-                ErrorKind::Unsupported,
-                format!(
-                    "{}: cannot send {frame} (error frame or invalid frame)",
-                    self.spec
-                ),
-            ));
-        };
-        let iface = &self.config.iface;
         let Some(socket) = self.socket.as_ref() else {
             return Err(not_started(&self.spec));
         };
-        match socket.write_frame(&sock_frame) {
-            Ok(()) => Ok(()),
-            Err(e) if e.raw_os_error() == Some(ENOBUFS) || super::serial::is_timeout(&e) => {
-                Err(SourceError::new(
-                    ErrorKind::Bus,
-                    format!("CAN interface `{iface}`: transmit queue full sending {frame}: is the bus connected, terminated, and is another node acknowledging?"),
-                ))
+        match write_on(socket, &self.config.iface, &self.spec, frame) {
+            Err(err) if err.kind() == ErrorKind::Disconnected => Err(self.fail(err)),
+            other => other,
+        }
+    }
+}
+
+/// A raw CAN socket that only sends: the board's side of a SocketCAN
+/// interface (`rig mock-board --link can:IFACE`). It receives nothing (its
+/// receive filter drops every frame, so an unread queue never fills), and
+/// the frames it sends are seen by every other socket on the interface.
+///
+/// Opening fails as [`SocketCanSource`]'s start does ([`open_failure`]: errno
+/// 19, no such interface; errno 97, no CAN in this kernel). Sending fails
+/// with [`ErrorKind::Bus`] when the transmit queue stays full for the write
+/// timeout (a real bus with no other node acknowledging; a `vcan` interface
+/// never blocks), which a caller may wait out or count, and with
+/// [`ErrorKind::Disconnected`] once the interface went down or away (then on
+/// every later send).
+pub struct SocketCanSender {
+    iface: String,
+    spec: String,
+    socket: CanSocket,
+    failed: Option<SourceError>,
+    sent: u64,
+}
+
+impl std::fmt::Debug for SocketCanSender {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SocketCanSender")
+            .field("iface", &self.iface)
+            .field("sent", &self.sent)
+            .field("failed", &self.failed)
+            .finish_non_exhaustive()
+    }
+}
+
+impl SocketCanSender {
+    /// Opens a raw CAN socket on `iface` (`can0`, `vcan0`, …) for sending;
+    /// a send waits at most `write_timeout` (at least 1 ms) for room in the
+    /// transmit queue.
+    pub fn open(iface: &str, write_timeout: Duration) -> Result<Self, SourceError> {
+        let socket = CanSocket::open(iface).map_err(|e| open_failure(iface, &e))?;
+        socket
+            .set_filter_drop_all()
+            .map_err(|e| setup_failure(iface, "drop received frames", &e))?;
+        socket
+            .set_write_timeout(write_timeout.max(MIN_READ_TIMEOUT))
+            .map_err(|e| setup_failure(iface, "set the write timeout", &e))?;
+        Ok(Self {
+            iface: iface.to_owned(),
+            spec: format!("can:{iface}"),
+            socket,
+            failed: None,
+            sent: 0,
+        })
+    }
+
+    /// The interface's name.
+    pub fn iface(&self) -> &str {
+        &self.iface
+    }
+
+    /// Frames sent so far.
+    pub fn frames_sent(&self) -> u64 {
+        self.sent
+    }
+}
+
+impl CanFrameSink for SocketCanSender {
+    /// Queues the frame on the interface (see the [type docs](SocketCanSender)).
+    fn send_frame(&mut self, frame: &CanFrame) -> Result<(), SourceError> {
+        if let Some(e) = &self.failed {
+            return Err(e.clone());
+        }
+        match write_on(&self.socket, &self.iface, &self.spec, frame) {
+            Ok(()) => {
+                self.sent += 1;
+                Ok(())
             }
-            Err(e) if e.raw_os_error() == Some(ENETDOWN) || e.raw_os_error() == Some(ENODEV) => {
-                let err = SourceError::new(
-                    ErrorKind::Disconnected,
-                    format!("CAN interface `{iface}` went down or away while sending: {e}; check `ip link show {iface}`"),
-                );
-                Err(self.fail(err))
+            Err(err) if err.kind() == ErrorKind::Disconnected => {
+                self.failed = Some(err.clone());
+                Err(err)
             }
-            Err(e) => Err(SourceError::new(
-                ErrorKind::Io,
-                format!("CAN interface `{iface}`: sending {frame}: {e}"),
-            )),
+            Err(err) => Err(err),
         }
     }
 }
