@@ -162,6 +162,7 @@ pub struct Recorder<W: Write + Seek> {
     sequence: HashMap<u16, u32>,
     last_flush_ns: u64,
     path: String,
+    buf: Vec<u8>,
 }
 
 impl<W: Write + Seek> std::fmt::Debug for Recorder<W> {
@@ -189,6 +190,9 @@ impl<W: Write + Seek> Recorder<W> {
     pub fn new(w: W, name: &str) -> Result<Self> {
         let mut writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
+            // One thread: with worker threads every small write takes a lock,
+            // which cost about 15 % of a candump replay's time (perf).
+            .compression_threads(0)
             .chunk_size(Some(1 << 20))
             .profile("")
             .library(format!("rig {}", env!("CARGO_PKG_VERSION")))
@@ -212,6 +216,7 @@ impl<W: Write + Seek> Recorder<W> {
             sequence: HashMap::new(),
             last_flush_ns: 0,
             path: name.to_string(),
+            buf: Vec::with_capacity(256),
         })
     }
 
@@ -226,7 +231,8 @@ impl<W: Write + Seek> Recorder<W> {
             .channels
             .get(topic)
             .ok_or_else(|| anyhow!("unknown topic {topic}"))?;
-        let data = serde_json::to_vec(msg)?;
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, msg)?;
         let seq = self.sequence.entry(channel_id).or_insert(0);
         *seq = seq.wrapping_add(1);
         let header = mcap::records::MessageHeader {
@@ -236,7 +242,7 @@ impl<W: Write + Seek> Recorder<W> {
             publish_time: log_time_ns,
         };
         self.writer
-            .write_to_known_channel(&header, &data)
+            .write_to_known_channel(&header, &self.buf)
             .with_context(|| format!("cannot write to recording {}", self.path))?;
         if log_time_ns >= self.last_flush_ns + FLUSH_EVERY_NS {
             self.writer

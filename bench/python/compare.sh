@@ -1,0 +1,111 @@
+#!/usr/bin/env bash
+# rig record --source candump:LOG versus the same work in Python (pipeline.py).
+#
+# 1. builds rig in release;
+# 2. generates the long log once: `rig record --source mock:forced --duration
+#    600` (500 Hz: 300 000 samples), encoded as a candump -L log by the
+#    independent tests/python/encode_candump.py (cantools + python-can; about
+#    900 000 ACC frames plus TIME/STATUS once a second), cached under
+#    $CARGO_TARGET_DIR/bench-cache (default target/bench-cache);
+# 3. times `rig record --source candump:LOG --duration 1e9 --out X.mcap` and
+#    `python3 bench/python/pipeline.py LOG fixtures/acc8r.dbc Y.mcap` with
+#    hyperfine (apt-get install hyperfine), else a loop of /usr/bin/time;
+# 4. checks that the two recordings agree (check_same.py) and prints samples/s
+#    for each and the speed ratio.
+#
+# Options: --regen (rebuild the cached log), --duration S (default 600),
+# --rig-runs N (default 5), --py-runs N (default 3).
+set -euo pipefail
+
+ROOT=$(cd "$(dirname "$0")/../.." && pwd)
+cd "$ROOT"
+TARGET=${CARGO_TARGET_DIR:-$ROOT/target}
+CACHE=${BENCH_CACHE:-$TARGET/bench-cache}
+DURATION=600
+RIG_RUNS=5
+PY_RUNS=3
+REGEN=0
+while [ $# -gt 0 ]; do
+    case "$1" in
+        --regen) REGEN=1 ;;
+        --duration) DURATION=$2; shift ;;
+        --rig-runs) RIG_RUNS=$2; shift ;;
+        --py-runs) PY_RUNS=$2; shift ;;
+        *) echo "compare.sh: unknown option $1" >&2; exit 2 ;;
+    esac
+    shift
+done
+mkdir -p "$CACHE"
+
+if ! python3 -c "import can, cantools, mcap, numpy, zstandard" 2>/dev/null; then
+    echo "compare.sh: installing the Python baseline's packages (bench/python/requirements.txt)" >&2
+    python3 -m pip install -q -r bench/python/requirements.txt
+fi
+
+echo "== building rig (release)" >&2
+cargo build --release -q -p rig
+RIG=$TARGET/release/rig
+
+REC=$CACHE/forced-${DURATION}s.mcap
+LOG=$CACHE/forced-${DURATION}s.candump.log
+if [ "$REGEN" = 1 ] || [ ! -s "$LOG" ]; then
+    echo "== generating $LOG (once; --regen to redo)" >&2
+    "$RIG" record --source mock:forced --duration "$DURATION" --out "$REC"
+    python3 tests/python/encode_candump.py "$REC" fixtures/acc8r.dbc "$LOG.tmp" --fs 500 \
+        > "$CACHE/encode-summary.json"
+    mv "$LOG.tmp" "$LOG"
+fi
+FRAMES=$(wc -l < "$LOG")
+SAMPLES=$(python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['samples'])" \
+    "$CACHE/encode-summary.json")
+echo "== log: $LOG, $SAMPLES samples, $FRAMES frames, $(du -h "$LOG" | cut -f1)" >&2
+
+RIG_OUT=$CACHE/rig-out.mcap
+PY_OUT=$CACHE/py-out.mcap
+RIG_CMD="$RIG record --source candump:$LOG --duration 1e9 --out $RIG_OUT"
+PY_CMD="python3 $ROOT/bench/python/pipeline.py $LOG $ROOT/fixtures/acc8r.dbc $PY_OUT"
+
+# mean wall seconds of a command over N runs (after one warm-up run)
+time_loop() {
+    local n=$1; shift
+    "$@" >/dev/null 2>&1
+    local total=0 t
+    for _ in $(seq "$n"); do
+        t=$( { /usr/bin/time -f %e "$@" >/dev/null 2>/dev/null; } 2>&1 | tail -1)
+        total=$(python3 -c "print($total + $t)")
+    done
+    python3 -c "print($total / $n)"
+}
+
+if command -v hyperfine >/dev/null; then
+    hyperfine --warmup 1 --runs "$RIG_RUNS" --export-json "$CACHE/hf-rig.json" -n rig "$RIG_CMD"
+    hyperfine --warmup 1 --runs "$PY_RUNS" --export-json "$CACHE/hf-py.json" -n python "$PY_CMD"
+    hf() { python3 -c "import json,sys; r=json.load(open(sys.argv[1]))['results'][0]; print(r['mean'], r['stddev'] or 0, r['user'] + r['system'], min(r['times']))" "$1"; }
+    read -r RIG_S RIG_SD RIG_CPU RIG_MIN < <(hf "$CACHE/hf-rig.json")
+    read -r PY_S PY_SD PY_CPU PY_MIN < <(hf "$CACHE/hf-py.json")
+    TOOL=hyperfine
+else
+    echo "== hyperfine not found: /usr/bin/time loop" >&2
+    RIG_S=$(time_loop "$RIG_RUNS" $RIG_CMD); RIG_SD=0; RIG_CPU=nan; RIG_MIN=$RIG_S
+    PY_S=$(time_loop "$PY_RUNS" $PY_CMD); PY_SD=0; PY_CPU=nan; PY_MIN=$PY_S
+    TOOL=/usr/bin/time
+fi
+
+echo "== checking that both recordings agree" >&2
+python3 bench/python/check_same.py "$RIG_OUT" "$PY_OUT"
+
+python3 - "$SAMPLES" "$FRAMES" "$RIG_S" "$RIG_SD" "$PY_S" "$PY_SD" "$TOOL" "$RIG_RUNS" "$PY_RUNS" \
+    "$RIG_CPU" "$PY_CPU" "$RIG_MIN" "$PY_MIN" <<'EOF'
+import sys
+samples, frames = int(sys.argv[1]), int(sys.argv[2])
+rig_s, rig_sd, py_s, py_sd = map(float, sys.argv[3:7])
+tool, rig_runs, py_runs = sys.argv[7], sys.argv[8], sys.argv[9]
+rig_cpu, py_cpu, rig_min, py_min = map(float, sys.argv[10:14])
+print(f"samples {samples}, frames {frames} ({tool}; rig {rig_runs} runs, python {py_runs} runs)")
+print(f"                 wall mean ± sd      wall best   user+sys   samples/s (mean wall)")
+print(f"rig record : {rig_s:8.3f} s ± {rig_sd:6.3f}  {rig_min:8.3f} s  {rig_cpu:7.3f} s  {samples / rig_s:12,.0f}")
+print(f"pipeline.py: {py_s:8.3f} s ± {py_sd:6.3f}  {py_min:8.3f} s  {py_cpu:7.3f} s  {samples / py_s:12,.0f}")
+ratio = py_s / rig_s
+print(f"ratio (mean wall): rig is {ratio:.1f}x faster (target >= 10x: {'OK' if ratio >= 10 else 'MISSED'}); "
+      f"best wall {py_min / rig_min:.1f}x; user+sys CPU {py_cpu / rig_cpu:.1f}x")
+EOF
