@@ -532,7 +532,8 @@ fn issue3_pty_link(link: &str, backend: &str) {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run.mcap");
     let spec = format!("{backend}:{pty}");
-    let o = run(&[
+    let tap = dir.path().join("tap.log");
+    let mut args = vec![
         "record",
         "--source",
         &spec,
@@ -540,7 +541,11 @@ fn issue3_pty_link(link: &str, backend: &str) {
         "7",
         "--out",
         out.to_str().unwrap(),
-    ]);
+    ];
+    if backend == "slcan" {
+        args.extend_from_slice(&["--candump-out", tap.to_str().unwrap()]);
+    }
+    let o = run(&args);
     let _ = board.kill();
     let _ = board.wait();
     assert!(o.status.success(), "{}", stderr(&o));
@@ -580,6 +585,37 @@ fn issue3_pty_link(link: &str, backend: &str) {
     assert!(lp <= 0.05f64.to_radians(), "aligned low-pass rms {lp}");
     let z = v["resolver_zero"]["offset_rad"].as_f64().unwrap();
     assert!((z - 0.3).abs() < 2e-4, "zero offset {z}");
+    // The project's own CAN frames (the simulated board's, as the SLCAN
+    // adapter delivered them and --candump-out logged them) decode in
+    // cantools, from the DBC in fixtures/, to the values rig recorded.
+    if backend == "slcan" && python_has("can, cantools") {
+        let script =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/python/decode_candump.py");
+        let o = Command::new("python3")
+            .arg(&script)
+            .args([
+                tap.to_str().unwrap(),
+                fixture("acc8r.dbc").to_str().unwrap(),
+            ])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        let theirs: Vec<serde_json::Value> = serde_json::from_slice(&o.stdout).unwrap();
+        let ours: Vec<&rig::recording::SampleMsg> = rec.samples.iter().map(|(_, m)| m).collect();
+        // The tap may hold the frames of a last sample the duration cut off.
+        assert!(
+            theirs.len() >= ours.len() && theirs.len() <= ours.len() + 1,
+            "{} vs {}",
+            theirs.len(),
+            ours.len()
+        );
+        for (t, m) in theirs.iter().zip(&ours) {
+            assert_eq!(t["seq"].as_u64(), Some(m.seq % 256));
+            assert_eq!(t["counts"], serde_json::json!(m.counts), "seq {}", m.seq);
+            assert_eq!(t["resolver"].as_u64(), Some(u64::from(m.resolver)));
+            assert_eq!(t["flags"].as_u64(), Some(u64::from(m.flags)));
+        }
+    }
 }
 
 #[test]
