@@ -590,7 +590,10 @@ mod tests {
         let fs = 500.0;
         let d_true = 0.00563;
         let f = |x: f64| 0.6 * (2.0 * std::f64::consts::PI * 1.3 * x).sin();
-        let t: Vec<f64> = (0..10_000).filter(|i| i % 37 != 5).map(|i| i as f64 / fs).collect();
+        let t: Vec<f64> = (0..10_000)
+            .filter(|i| i % 37 != 5)
+            .map(|i| i as f64 / fs)
+            .collect();
         let est: Vec<KneeEstimate> = t.iter().map(|&x| valid(f(x - d_true))).collect();
         let reference: Vec<Option<f64>> = t.iter().map(|&x| Some(f(x))).collect();
         let v = validate(&t, &est, &reference, &[], &ValidationOptions::default());
