@@ -49,6 +49,11 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
         rig = RigConfig::parse(text, &format!("{} (stored rig file)", args.source))?;
     }
     let mut source = opened.source;
+    // The tap goes in before start(): a source may already receive frames
+    // while it starts (SLCAN setup), and --candump-out must log them too.
+    if args.candump_out.is_some() && !source.tap_can_frames() {
+        bail!("--candump-out: {} has no CAN frames to log", args.source);
+    }
     source
         .start()
         .with_context(|| format!("cannot start source {}", args.source))?;
@@ -69,9 +74,6 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
     }
     let mut tap = match &args.candump_out {
         Some(path) => {
-            if !source.tap_can_frames() {
-                bail!("--candump-out: {} has no CAN frames to log", args.source);
-            }
             let file = std::fs::File::create(path)
                 .with_context(|| format!("cannot create {}", path.display()))?;
             let iface = match info.backend.as_str() {
