@@ -92,8 +92,9 @@ use serialport::{SerialPort, TTYPort};
 
 use crate::config::RigConfig;
 
-/// Samples the paced writer may queue ahead of the pty.
-pub const REALTIME_QUEUE: usize = 256;
+/// Samples the paced writer may queue ahead of the pty (8 s at 500 Hz, so a
+/// reader or writer thread starved by a loaded machine loses nothing).
+pub const REALTIME_QUEUE: usize = 4096;
 /// How long the end of a `--duration` run waits for the reader to take the
 /// bytes still queued or buffered in the pty.
 pub const DRAIN_TIMEOUT: Duration = Duration::from_secs(2);

@@ -603,11 +603,12 @@ fn issue3_pty_link(link: &str, backend: &str) {
         let theirs: Vec<serde_json::Value> = serde_json::from_slice(&o.stdout).unwrap();
 
         let ours: Vec<&rig::recording::SampleMsg> = rec.samples.iter().map(|(_, m)| m).collect();
-        // The tap may hold the frames of a last sample the duration cut off.
+        // The tap logs every frame received, also those that arrived after the
+        // duration ended (in the same reads); the recorded samples are its first.
         // (Regression: the tap used to be installed after start(), and lost
         // the frames a SLCAN source received while starting.)
         assert!(
-            theirs.len() >= ours.len() && theirs.len() <= ours.len() + 1,
+            theirs.len() >= ours.len(),
             "{} vs {}",
             theirs.len(),
             ours.len()
