@@ -129,7 +129,9 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
     rec.metadata(META_RUN, meta)?;
 
     let mut streaming = StreamingEstimator::new(KneeEstimator::new(rig.geometry, rig.estimator));
-    let rest = pipeline::rest_interval(&info.phases);
+    // Samples are buffered until the rest phase is over (its end, or the
+    // longest rest that detection would accept), then the zero is found.
+    let rest_end_s = pipeline::rest_interval(&info.phases).1;
     let mut pending: Vec<(u64, f64, RawSample, KneeEstimate)> = Vec::new();
     let mut zero: Option<ResolverZero> = None;
     let mut first_board_us: Option<u64> = None;
@@ -211,20 +213,14 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
                 }
                 None => {
                     pending.push((log_ns, t_s, raw, est));
-                    if t_s >= rest.1 {
-                        let t: Vec<f64> = pending.iter().map(|p| p.1).collect();
-                        let est: Vec<KneeEstimate> = pending.iter().map(|p| p.3).collect();
-                        let rest = pipeline::rest_interval_of_run(&info.phases, &t, &est);
-                        zero = flush_pending(&mut rec, &mut pending, rest)?;
+                    if t_s >= rest_end_s {
+                        zero = flush_pending(&mut rec, &mut pending, &info.phases)?;
                     }
                 }
             }
         }
         if zero.is_none() {
-            let t: Vec<f64> = pending.iter().map(|p| p.1).collect();
-            let est: Vec<KneeEstimate> = pending.iter().map(|p| p.3).collect();
-            let rest = pipeline::rest_interval_of_run(&info.phases, &t, &est);
-            zero = flush_pending(&mut rec, &mut pending, rest)?;
+            zero = flush_pending(&mut rec, &mut pending, &info.phases)?;
         }
         Ok(())
     })();
@@ -392,15 +388,17 @@ fn reference_msg(raw: &RawSample, offset_rad: f64) -> ReferenceMsg {
     }
 }
 
-/// Compute the zero offset from the buffered rest samples and write their references.
+/// Find the zero offset from the buffered samples of the rest phase (named
+/// by the source, else detected) and write their references.
 fn flush_pending<W: std::io::Write + std::io::Seek>(
     rec: &mut Recorder<W>,
     pending: &mut Vec<(u64, f64, RawSample, KneeEstimate)>,
-    rest: (f64, f64),
+    phases: &[Phase],
 ) -> Result<Option<ResolverZero>> {
     let t: Vec<f64> = pending.iter().map(|p| p.1).collect();
     let est: Vec<KneeEstimate> = pending.iter().map(|p| p.3).collect();
     let raw: Vec<RawSample> = pending.iter().map(|p| p.2).collect();
+    let rest = pipeline::rest_interval_of_run(phases, &t, &est);
     let zero = pipeline::resolver_zero(&t, &est, &raw, rest);
     for (log_ns, _, raw, _) in pending.drain(..) {
         let msg = match zero {
