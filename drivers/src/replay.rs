@@ -1,23 +1,24 @@
 //! `candump:FILE`: replay of a can-utils `candump -L` log (also with the
 //! ` R`/` T` direction suffix python-can writes) through the CAN decoder.
 //!
-//! The log is read in chunks through the sans-io [`CandumpReader`], each frame
-//! goes to the [`CanDecoder`] with the log's timestamp as its receive time,
-//! and samples come out as they complete. Bad lines and decode problems are
+//! The log is read in chunks through the sans-io [`CandumpReader`], and each
+//! frame goes, with the log's timestamp as its receive time, through the same
+//! CAN back half as the SocketCAN and SLCAN sources (decoder, event mapping,
+//! raw-frame tap), so samples come out as they complete. Bad lines and decode problems are
 //! counted (see [`Source::decode_stats`]), never fatal. The source ends with
 //! [`SourceEvent::EndOfStream`] at the end of the file. As fast as the machine
 //! allows, or paced by the log's timestamps with `realtime`.
 
-use std::collections::VecDeque;
 use std::fs::File;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use crate::proto::can::{CanDecoder, CanEvent, CanLayout};
+use crate::proto::can::{CanConfig, CanLayout};
 use crate::proto::candump::{CandumpEvent, CandumpReader};
 use crate::proto::{CanFrame, DecodeStats};
-use crate::source::{ErrorKind, SampleEvent, Source, SourceError, SourceEvent, SourceInfo};
+use crate::source::{ErrorKind, Source, SourceError, SourceEvent, SourceInfo};
+use crate::transport::CanFront;
 
 const CHUNK: usize = 64 * 1024;
 
@@ -27,31 +28,28 @@ pub struct CandumpReplay {
     path: PathBuf,
     file: Option<File>,
     reader: CandumpReader,
-    decoder: CanDecoder,
-    queue: VecDeque<(Option<u64>, SourceEvent)>,
+    front: CanFront,
     eof: bool,
     realtime: bool,
     pace: Option<(Instant, u64)>,
-    tap: Option<Vec<(Option<u64>, CanFrame)>>,
-    firmware: Option<String>,
+    /// Timestamp of the last frame read, for events at the end of the log.
+    last_ns: u64,
 }
 
 impl CandumpReplay {
     /// A replay of `path` decoded with `layout` (the ACC8-R DBC by default:
     /// [`CanLayout::acc8r`]).
-    pub fn new(path: &Path, layout: CanLayout, realtime: bool) -> Self {
-        Self {
+    pub fn new(path: &Path, layout: CanLayout, realtime: bool) -> Result<Self, SourceError> {
+        Ok(Self {
             path: path.to_path_buf(),
             file: None,
             reader: CandumpReader::new(),
-            decoder: CanDecoder::with_defaults(layout),
-            queue: VecDeque::new(),
+            front: CanFront::new(layout, CanConfig::default())?,
             eof: false,
             realtime,
             pace: None,
-            tap: None,
-            firmware: None,
-        }
+            last_ns: 0,
+        })
     }
 
     fn fill(&mut self) -> Result<(), SourceError> {
@@ -69,54 +67,21 @@ impl CandumpReplay {
                 format!("cannot read candump log {name}: {e}"),
             )
         })?;
-        let (reader, decoder, queue, tap, firmware) = (
-            &mut self.reader,
-            &mut self.decoder,
-            &mut self.queue,
-            &mut self.tap,
-            &mut self.firmware,
-        );
+        let (reader, front, last_ns) = (&mut self.reader, &mut self.front, &mut self.last_ns);
         let mut on_record = |ev: CandumpEvent| {
             if let CandumpEvent::Record(rec) = ev {
-                if let Some(t) = tap.as_mut() {
-                    t.push((Some(rec.timestamp_ns), rec.frame));
-                }
-                decoder.push(&rec.frame, Some(rec.timestamp_ns), &mut |e| {
-                    push_can_event(queue, firmware, e);
-                });
+                *last_ns = rec.timestamp_ns;
+                front.push(&rec.frame, rec.timestamp_ns, None);
             }
         };
         if n == 0 {
             reader.finish(&mut on_record);
-            decoder.finish(&mut |e| push_can_event(queue, firmware, e));
+            self.front.finish(self.last_ns);
             self.eof = true;
         } else {
             reader.push(&buf[..n], &mut on_record);
         }
         Ok(())
-    }
-}
-
-/// Turn a decoder event into a source event (problems are counted in the stats).
-fn push_can_event(
-    queue: &mut VecDeque<(Option<u64>, SourceEvent)>,
-    firmware: &mut Option<String>,
-    event: CanEvent,
-) {
-    match event {
-        CanEvent::Sample(s) => queue.push_back((
-            s.host_time_ns,
-            SourceEvent::Sample(SampleEvent {
-                raw: s.raw,
-                host_time_ns: s.host_time_ns,
-                truth: None,
-            }),
-        )),
-        CanEvent::Status(st) => {
-            *firmware = Some(format!("{}.{}", st.fw_major, st.fw_minor));
-            queue.push_back((None, SourceEvent::Status(st)));
-        }
-        _ => {}
     }
 }
 
@@ -135,15 +100,16 @@ impl Source for CandumpReplay {
     }
 
     fn next_event(&mut self, timeout: Duration) -> Result<Option<SourceEvent>, SourceError> {
-        while self.queue.is_empty() {
+        while self.front.pending.is_empty() {
             if self.eof {
                 return Ok(Some(SourceEvent::EndOfStream));
             }
             self.fill()?;
         }
         if self.realtime {
-            if let Some((Some(t_ns), _)) = self.queue.front() {
-                let (wall0, log0) = *self.pace.get_or_insert((Instant::now(), *t_ns));
+            if let Some(SourceEvent::Sample(s)) = self.front.pending.front() {
+                let t_ns = s.host_time_ns.unwrap_or(0);
+                let (wall0, log0) = *self.pace.get_or_insert((Instant::now(), t_ns));
                 let due = wall0 + Duration::from_nanos(t_ns.saturating_sub(log0));
                 let now = Instant::now();
                 if due > now {
@@ -155,7 +121,7 @@ impl Source for CandumpReplay {
                 }
             }
         }
-        Ok(self.queue.pop_front().map(|(_, e)| e))
+        Ok(self.front.pending.pop_front())
     }
 
     fn stop(&mut self) -> Result<(), SourceError> {
@@ -165,32 +131,31 @@ impl Source for CandumpReplay {
 
     fn info(&self) -> SourceInfo {
         let name = self.path.display().to_string();
-        SourceInfo {
+        let mut info = SourceInfo {
             backend: "candump".into(),
             spec: format!("candump:{name}"),
             port: Some(name),
-            firmware: self.firmware.clone(),
-            sample_rate_hz: Some(self.decoder.fs_hz()),
+            firmware: None,
+            sample_rate_hz: Some(self.front.decoder.fs_hz()),
             phases: Vec::new(),
             details: vec![("realtime".into(), self.realtime.to_string())],
-        }
+        };
+        self.front.describe(&mut info);
+        info
     }
 
     fn decode_stats(&self) -> Vec<(String, DecodeStats)> {
         vec![
             ("candump".to_string(), *self.reader.stats()),
-            ("can".to_string(), *self.decoder.stats()),
+            ("can".to_string(), *self.front.decoder.stats()),
         ]
     }
 
     fn tap_can_frames(&mut self) -> bool {
-        self.tap.get_or_insert_with(Vec::new);
-        true
+        self.front.tap_can_frames()
     }
 
     fn drain_can_frames(&mut self, out: &mut Vec<(Option<u64>, CanFrame)>) {
-        if let Some(t) = self.tap.as_mut() {
-            out.append(t);
-        }
+        self.front.drain_can_frames(out);
     }
 }

@@ -111,7 +111,8 @@ pub fn open(args: &RecordArgs, rig: &RigConfig) -> Result<Opened> {
             }
             let layout = drivers::proto::can::CanLayout::acc8r()
                 .map_err(|e| anyhow!("the built-in ACC8-R CAN layout is unusable: {e}"))?;
-            let src = drivers::replay::CandumpReplay::new(path, layout, args.realtime);
+            let src = drivers::replay::CandumpReplay::new(path, layout, args.realtime)
+                .map_err(|e| anyhow!("--source {}: {e}", args.source))?;
             Ok(Opened {
                 source: Box::new(src),
                 board_toml: None,

@@ -627,6 +627,43 @@ pub(crate) fn not_started(spec: &str) -> SourceError {
     )
 }
 
+/// The side-event and frame-tap accessors of a CAN source, delegated to its
+/// [`CanFront`] field `front` (the SLCAN and SocketCAN sources share them).
+macro_rules! can_front_accessors {
+    () => {
+        /// Takes the queued side events, oldest first.
+        pub fn drain_side_events(&mut self) -> Vec<crate::transport::TransportEvent> {
+            self.front.side.drain()
+        }
+
+        /// Side events dropped because the queue was full.
+        pub fn side_events_dropped(&self) -> u64 {
+            self.front.side.dropped()
+        }
+
+        /// Changes the side-event queue's capacity.
+        pub fn set_side_event_capacity(&mut self, capacity: usize) {
+            self.front.side.set_capacity(capacity);
+        }
+
+        /// Installs a raw-frame tap (replacing any earlier one).
+        pub fn set_frame_tap(&mut self, tap: crate::transport::FrameTap) {
+            self.front.tap = tap;
+        }
+
+        /// Takes the frames a buffering tap holds.
+        pub fn take_tapped_frames(&mut self) -> Vec<crate::transport::TappedFrame> {
+            self.front.tap.take()
+        }
+
+        /// Frames a buffering tap dropped because nobody drained it in time.
+        pub fn tapped_frames_dropped(&self) -> u64 {
+            self.front.tap.dropped()
+        }
+    };
+}
+pub(crate) use can_front_accessors;
+
 /// The shared CAN back half: frames in (with host time), [`SourceEvent`]s
 /// and side events out.
 #[derive(Debug)]

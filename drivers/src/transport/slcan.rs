@@ -44,8 +44,8 @@ use serialport::SerialPort;
 
 use super::serial::{is_timeout, open_port, port_failure, write_all, DEFAULT_WRITE_TIMEOUT};
 use super::{
-    deadline_after, default_layout, host_time_ns, not_started, CanFrameSink, CanFront, FrameTap,
-    Layer, TappedFrame, TransportEvent, TransportSpec,
+    deadline_after, default_layout, host_time_ns, not_started, CanFrameSink, CanFront, Layer,
+    TransportEvent, TransportSpec,
 };
 use crate::proto::can::{CanConfig, CanEncoder, CanLayout};
 use crate::proto::frame::CanFrame;
@@ -215,35 +215,7 @@ impl SlcanSource {
         self.lines.stats()
     }
 
-    /// Takes the queued side events, oldest first.
-    pub fn drain_side_events(&mut self) -> Vec<TransportEvent> {
-        self.front.side.drain()
-    }
-
-    /// Side events dropped because the queue was full.
-    pub fn side_events_dropped(&self) -> u64 {
-        self.front.side.dropped()
-    }
-
-    /// Changes the side-event queue's capacity.
-    pub fn set_side_event_capacity(&mut self, capacity: usize) {
-        self.front.side.set_capacity(capacity);
-    }
-
-    /// Installs a raw-frame tap (replacing any earlier one).
-    pub fn set_frame_tap(&mut self, tap: FrameTap) {
-        self.front.tap = tap;
-    }
-
-    /// Takes the frames a buffering tap holds.
-    pub fn take_tapped_frames(&mut self) -> Vec<TappedFrame> {
-        self.front.tap.take()
-    }
-
-    /// Frames a buffering tap dropped because nobody drained it in time.
-    pub fn tapped_frames_dropped(&self) -> u64 {
-        self.front.tap.dropped()
-    }
+    crate::transport::can_front_accessors!();
 
     /// Sends a hip-drive MOTOR_CMD, laid out by the frame map.
     pub fn send_motor_command(&mut self, command: &MotorCommand) -> Result<(), SourceError> {

@@ -34,7 +34,7 @@ use ::socketcan::{
 
 use super::{
     deadline_after, default_layout, host_time_ns, not_started, system_time_ns, CanFrameSink,
-    CanFront, FrameTap, TappedFrame, TransportEvent, TransportSpec,
+    CanFront, TransportEvent, TransportSpec,
 };
 use crate::proto::can::{CanConfig, CanEncoder, CanLayout};
 use crate::proto::frame::{CanFrame, FrameKind, EXTENDED_ID_MAX};
@@ -153,35 +153,7 @@ impl SocketCanSource {
         self.front.decoder.stats()
     }
 
-    /// Takes the queued side events, oldest first.
-    pub fn drain_side_events(&mut self) -> Vec<TransportEvent> {
-        self.front.side.drain()
-    }
-
-    /// Side events dropped because the queue was full.
-    pub fn side_events_dropped(&self) -> u64 {
-        self.front.side.dropped()
-    }
-
-    /// Changes the side-event queue's capacity.
-    pub fn set_side_event_capacity(&mut self, capacity: usize) {
-        self.front.side.set_capacity(capacity);
-    }
-
-    /// Installs a raw-frame tap (replacing any earlier one).
-    pub fn set_frame_tap(&mut self, tap: FrameTap) {
-        self.front.tap = tap;
-    }
-
-    /// Takes the frames a buffering tap holds.
-    pub fn take_tapped_frames(&mut self) -> Vec<TappedFrame> {
-        self.front.tap.take()
-    }
-
-    /// Frames a buffering tap dropped because nobody drained it in time.
-    pub fn tapped_frames_dropped(&self) -> u64 {
-        self.front.tap.dropped()
-    }
+    crate::transport::can_front_accessors!();
 
     /// Frames received without a kernel timestamp (stamped with the host clock).
     pub fn untimestamped_frames(&self) -> u64 {
