@@ -10,7 +10,7 @@ in, the same recording out, with the usual Python tools:
 * ACC_A/ACC_B/ACC_C are assembled into samples by their 8-bit `seq`
   (unwrapped; a sample missing a frame is dropped), board time from the TIME
   frames (measured for the TIME frame's sample, extrapolated by seq / fs for
-  the others, fs from STATUS), as drivers::proto::can does;
+  the others, fs from STATUS), as acc8r_proto::can does;
 * numpy converts counts to m/s^2 (counts / 4096 * 9.80665) and computes the
   knee angle as the Rust estimator does (estimator/src/knee.rs): eq. 5
   extrapolation to the knee with the sites at r = +s on the lower bar
@@ -97,7 +97,7 @@ def nearest(anchor, raw, modulus):
 
 
 def decode(log_path, db, nominal_fs=500.0):
-    """Frames -> samples, as drivers::proto::can::CanDecoder does for a clean log."""
+    """Frames -> samples, as acc8r_proto::can::CanDecoder does for a clean log."""
     acc = [db.get_message_by_name(n).frame_id for n in ("ACC_A", "ACC_B", "ACC_C")]
     part_of = {fid: i for i, fid in enumerate(acc)}
     time_id = db.get_message_by_name("TIME").frame_id

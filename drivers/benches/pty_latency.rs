@@ -45,10 +45,10 @@ use std::sync::{Arc, Barrier};
 use std::thread;
 use std::time::{Duration, Instant};
 
-use drivers::proto::uart::{self, UartDecoder, UartEvent};
+use acc8r_proto::uart::{self, UartDecoder, UartEvent};
+use acc8r_proto::RawSample;
 use drivers::transport::{SerialConfig, SerialSource};
 use drivers::{Source, SourceEvent};
-use estimator::RawSample;
 use serialport::{SerialPort, TTYPort};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -1,16 +1,14 @@
 //! # drivers — sources for the pendulum rig
 //!
-//! The [`Source`] trait and its backends. The simulated rig ([`mock`]) is a
-//! first-class backend: a compound double pendulum integrated with RK4 and a
-//! board model that turns the true specific forces into ICD counts.
+//! The [`Source`] contract and its hardware and replay backends: the serial,
+//! SLCAN and SocketCAN transports ([`transport`]) and candump replay
+//! ([`replay`]). Decoding is the sans-io codec crate `acc8r_proto`; the
+//! simulated rig is the `sim` crate, put behind this contract by `rig`.
 
-pub mod mock;
-pub mod proto;
 pub mod replay;
 pub mod source;
 pub mod transport;
 
 pub use source::{
-    BoardStatus, Command, ErrorKind, Phase, SampleEvent, Source, SourceError, SourceEvent,
-    SourceInfo,
+    BoardStatus, Command, ErrorKind, SampleEvent, Source, SourceError, SourceEvent, SourceInfo,
 };

@@ -14,11 +14,11 @@ use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use crate::proto::can::{CanConfig, CanLayout};
-use crate::proto::candump::{CandumpEvent, CandumpReader};
-use crate::proto::{CanFrame, DecodeStats};
 use crate::source::{ErrorKind, Source, SourceError, SourceEvent, SourceInfo};
 use crate::transport::CanFront;
+use acc8r_proto::can::{CanConfig, CanLayout};
+use acc8r_proto::candump::{CandumpEvent, CandumpReader};
+use acc8r_proto::{CanFrame, DecodeStats};
 
 const CHUNK: usize = 64 * 1024;
 

@@ -2,7 +2,9 @@
 
 use std::time::Duration;
 
-use estimator::{PendulumState, RawSample};
+pub use acc8r_proto::{BoardStatus, Command};
+use acc8r_proto::{CanFrame, DecodeStats, RawSample};
+use estimator::{PendulumState, Phase};
 use serde::{Deserialize, Serialize};
 
 /// Coarse class of a source error, for generic code to act on.
@@ -48,24 +50,6 @@ impl SourceError {
     }
 }
 
-/// A named interval of a run (simulated scenarios know theirs).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Phase {
-    /// `rest`, `move`, `hold`, `free-swing`, `forced`, …
-    pub name: String,
-    /// Start, s of board time from the first sample, inclusive.
-    pub start_s: f64,
-    /// End, s, exclusive; `None` for open-ended.
-    pub end_s: Option<f64>,
-}
-
-impl Phase {
-    /// True when `t_s` lies in the phase.
-    pub fn contains(&self, t_s: f64) -> bool {
-        t_s >= self.start_s && self.end_s.is_none_or(|e| t_s < e)
-    }
-}
-
 /// What a source is.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct SourceInfo {
@@ -83,21 +67,6 @@ pub struct SourceInfo {
     pub phases: Vec<Phase>,
     /// Anything else worth recording (seed, scenario parameters, board file), as key → value.
     pub details: Vec<(String, String)>,
-}
-
-/// Board heartbeat (ICD STATUS).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub struct BoardStatus {
-    /// Firmware major version.
-    pub fw_major: u8,
-    /// Firmware minor version.
-    pub fw_minor: u8,
-    /// Sample rate, Hz.
-    pub fs_hz: u16,
-    /// 0 init, 1 running, 2 fault.
-    pub state: u8,
-    /// Board's error counter.
-    pub error_count: u8,
 }
 
 /// One sample with what the host knows about it.
@@ -123,20 +92,6 @@ pub enum SourceEvent {
     EndOfStream,
 }
 
-/// Host → board (and drive) commands.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub enum Command {
-    /// Resume streaming (UART).
-    Start,
-    /// Halt streaming (UART).
-    Stop,
-    /// Change the sample rate, Hz.
-    SetRate {
-        /// New rate, Hz (100..=2000).
-        fs_hz: u16,
-    },
-}
-
 /// A source of samples. Object safe: `rig` holds a `Box<dyn Source>` chosen at
 /// run time from `--source`.
 pub trait Source: Send {
@@ -150,7 +105,7 @@ pub trait Source: Send {
     fn info(&self) -> SourceInfo;
     /// Decode problems counted so far, one entry per decoding layer (e.g.
     /// `slcan` and `can`). Sources that decode nothing return none.
-    fn decode_stats(&self) -> Vec<(String, crate::proto::stats::DecodeStats)> {
+    fn decode_stats(&self) -> Vec<(String, DecodeStats)> {
         Vec::new()
     }
     /// CAN sources: keep every raw frame received from now on, for
@@ -161,7 +116,7 @@ pub trait Source: Send {
     }
     /// Move the frames kept since the last call into `out`, each with its
     /// receive time (ns since the epoch, or the log's clock) when known.
-    fn drain_can_frames(&mut self, _out: &mut Vec<(Option<u64>, crate::proto::CanFrame)>) {}
+    fn drain_can_frames(&mut self, _out: &mut Vec<(Option<u64>, CanFrame)>) {}
     /// Send a command. Sources that cannot take commands say so.
     fn send(&mut self, command: &Command) -> Result<(), SourceError> {
         Err(SourceError::new(

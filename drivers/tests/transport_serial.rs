@@ -4,17 +4,17 @@
 //!
 //! The board's packets are built here from the ICD text (section 5) with a
 //! tiny COBS encoder and a bitwise CRC-16/CCITT-FALSE of this file's own, not
-//! with `drivers::proto`'s encoders.
+//! with `acc8r_proto`'s encoders.
 #![cfg(unix)]
 
 use std::io::{Read, Write};
 use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
-use drivers::proto::stats::ProblemKind;
+use acc8r_proto::stats::ProblemKind;
+use acc8r_proto::RawSample;
 use drivers::transport::{host_time_ns, Layer, SerialConfig, SerialSource, TransportEvent};
 use drivers::{BoardStatus, Command, ErrorKind, Source, SourceEvent};
-use estimator::RawSample;
 use serialport::{SerialPort, TTYPort};
 
 /// `TTYPort::pair()` is not thread-safe (serialport's own tests say so).
@@ -449,7 +449,7 @@ fn commands_are_encoded_as_icd_packets() {
     assert_eq!(e.kind(), ErrorKind::Config, "{e}");
 
     // MOTOR_CMD (type 0x20): mode u8 · counter u8 · setpoint i32 LE.
-    use drivers::proto::motor::{MotorCommand, MotorMode};
+    use acc8r_proto::icd::{MotorCommand, MotorMode};
     src.send_motor_command(&MotorCommand {
         mode: MotorMode::Position,
         counter: 200,

@@ -4,7 +4,7 @@
 //!
 //! The CAN payloads are laid out here by hand from the ICD text (section 4)
 //! and written as Lawicel lines by this file's own formatter, not with
-//! `drivers::proto`'s encoders.
+//! `acc8r_proto`'s encoders.
 #![cfg(unix)]
 
 use std::io::{Read, Write};
@@ -13,14 +13,14 @@ use std::sync::{Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use drivers::proto::frame::CanFrame;
-use drivers::proto::motor::{MotorCommand, MotorMode};
-use drivers::proto::stats::ProblemKind;
+use acc8r_proto::frame::CanFrame;
+use acc8r_proto::icd::{MotorCommand, MotorMode};
+use acc8r_proto::stats::ProblemKind;
+use acc8r_proto::RawSample;
 use drivers::transport::{
     host_time_ns, CanFrameSink, FrameTap, Layer, SlcanConfig, SlcanSource, TransportEvent,
 };
 use drivers::{BoardStatus, Command, ErrorKind, Source, SourceEvent};
-use estimator::RawSample;
 use serialport::{SerialPort, TTYPort};
 
 static PTY: Mutex<()> = Mutex::new(());

@@ -9,15 +9,15 @@
 
 use std::time::{Duration, Instant};
 
-use drivers::mock::wire::{BoardWire, Faults, Link};
-use drivers::mock::{MockConfig, Scenario, Simulation};
-use drivers::proto::frame::CanFrame;
-use drivers::proto::motor::{MotorCommand, MotorMode};
-use drivers::proto::stats::ProblemKind;
+use acc8r_proto::frame::CanFrame;
+use acc8r_proto::icd::{MotorCommand, MotorMode};
+use acc8r_proto::stats::ProblemKind;
 use drivers::transport::{
     host_time_ns, CanFrameSink, FrameTap, SocketCanConfig, SocketCanSender, SocketCanSource,
 };
 use drivers::{ErrorKind, Source, SourceEvent};
+use sim::wire::{BoardWire, Faults, Link};
+use sim::{MockConfig, Scenario, Simulation};
 use socketcan::{CanSocket, EmbeddedFrame, Frame, Socket, StandardId};
 
 const IFACE: &str = "vcan0";

@@ -10,14 +10,58 @@
 //!
 //! and an accelerometer reads the specific force `f = R̈ + g·Y` on its axis.
 
-use nalgebra::Vector2;
+use std::ops::{Add, Mul, Sub};
 
 use crate::types::{channel_layout, Axis, Bar, Geometry, PendulumState, Site, G_MPS2, N_CHANNELS};
 
+/// A vector in the plane of motion (inertial X, Y or a body frame), in the
+/// unit of whatever it holds. Two components need no linear-algebra crate,
+/// which keeps `estimator` (and the codec crate that builds on it) free of one.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Vec2 {
+    /// First component.
+    pub x: f64,
+    /// Second component.
+    pub y: f64,
+}
+
+impl Vec2 {
+    /// A vector from its components.
+    pub const fn new(x: f64, y: f64) -> Self {
+        Self { x, y }
+    }
+
+    /// The dot product.
+    pub fn dot(&self, other: &Self) -> f64 {
+        self.x * other.x + self.y * other.y
+    }
+}
+
+impl Add for Vec2 {
+    type Output = Vec2;
+    fn add(self, o: Vec2) -> Vec2 {
+        Vec2::new(self.x + o.x, self.y + o.y)
+    }
+}
+
+impl Sub for Vec2 {
+    type Output = Vec2;
+    fn sub(self, o: Vec2) -> Vec2 {
+        Vec2::new(self.x - o.x, self.y - o.y)
+    }
+}
+
+impl Mul<f64> for Vec2 {
+    type Output = Vec2;
+    fn mul(self, k: f64) -> Vec2 {
+        Vec2::new(self.x * k, self.y * k)
+    }
+}
+
 /// Unit vectors `(y_i, z_i)` (tangential, radial) of a bar at angle `theta_rad`.
-pub fn body_axes(theta_rad: f64) -> (Vector2<f64>, Vector2<f64>) {
+pub fn body_axes(theta_rad: f64) -> (Vec2, Vec2) {
     let (s, c) = theta_rad.sin_cos();
-    (Vector2::new(c, s), Vector2::new(s, -c))
+    (Vec2::new(c, s), Vec2::new(s, -c))
 }
 
 /// Specific force in the inertial frame (X, Y), m/s², at signed position `r_m`
@@ -27,7 +71,7 @@ pub fn specific_force_inertial(
     state: &PendulumState,
     bar: Bar,
     r_m: f64,
-) -> Vector2<f64> {
+) -> Vec2 {
     let l1 = geometry.upper_length_m();
     let (y1, z1) = body_axes(state.theta1_rad);
     let upper_unit = y1 * state.alpha1_radps2 - z1 * (state.omega1_radps * state.omega1_radps);
@@ -39,7 +83,7 @@ pub fn specific_force_inertial(
                 + (y2 * state.alpha2_radps2 - z2 * (state.omega2_radps * state.omega2_radps)) * r_m
         }
     };
-    accel + Vector2::new(0.0, G_MPS2)
+    accel + Vec2::new(0.0, G_MPS2)
 }
 
 /// Specific force at `r_m` on `bar` in that bar's body frame, `(tangential, radial)`, m/s².

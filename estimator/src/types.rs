@@ -7,25 +7,6 @@ use serde::{Deserialize, Serialize};
 pub const G_MPS2: f64 = 9.80665;
 /// Number of accelerometer channels on the ACC8-R board.
 pub const N_CHANNELS: usize = 8;
-/// Nominal accelerometer scale, LSB per g (ICD section 3).
-pub const NOMINAL_LSB_PER_G: f64 = 4096.0;
-/// Resolver counts per revolution (ICD section 3).
-pub const RESOLVER_COUNTS_PER_REV: f64 = 65536.0;
-
-/// UART flag bits (ICD section 5), also used for samples assembled from CAN.
-pub mod flags {
-    /// Bit `n` (0..8) set: channel `n + 1` is overrange.
-    pub const OVERRANGE_MASK: u16 = 0x00FF;
-    /// Resolver loss of signal.
-    pub const LOS: u16 = 1 << 8;
-    /// Resolver degradation of signal.
-    pub const DOS: u16 = 1 << 9;
-    /// Resolver loss of tracking.
-    pub const LOT: u16 = 1 << 10;
-    /// Any resolver fault.
-    pub const RESOLVER_FAULT_MASK: u16 = LOS | DOS | LOT;
-}
-
 /// Which bar a site sits on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -244,44 +225,6 @@ impl Default for Geometry {
     }
 }
 
-/// A sample as the board sent it (after transport decoding and unwrapping).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub struct RawSample {
-    /// Sequence number, unwrapped to 64 bits.
-    pub seq: u64,
-    /// Board time of the sample, µs, unwrapped to 64 bits.
-    pub board_time_us: u64,
-    /// The eight accelerometer channels, ADC counts (ch1 first).
-    pub counts: [i16; N_CHANNELS],
-    /// Resolver counts, 65536 per revolution, increasing with ψ.
-    pub resolver: u16,
-    /// The ICD's UART flag bits (see [`flags`]).
-    pub flags: u16,
-}
-
-impl RawSample {
-    /// True when channel `index` (0-based) has its overrange flag set or sits at a rail.
-    pub fn overrange(&self, index: usize) -> bool {
-        let c = self.counts[index];
-        (self.flags >> index) & 1 == 1 || c == i16::MIN || c == i16::MAX
-    }
-
-    /// True when the resolver reported any fault (LOS, DOS or LOT).
-    pub fn resolver_fault(&self) -> bool {
-        self.flags & flags::RESOLVER_FAULT_MASK != 0
-    }
-
-    /// Resolver angle without the zero offset, rad in [0, 2π).
-    pub fn resolver_raw_rad(&self) -> f64 {
-        f64::from(self.resolver) * std::f64::consts::TAU / RESOLVER_COUNTS_PER_REV
-    }
-}
-
-/// Nominal conversion from counts to m/s² (ICD section 3): `counts / 4096 · g`.
-pub fn nominal_counts_to_mps2(counts: i16) -> f64 {
-    f64::from(counts) / NOMINAL_LSB_PER_G * G_MPS2
-}
-
 /// Calibrated specific force along each channel's axis, m/s², with the ICD's
 /// signs, plus which channels must not be trusted.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -300,23 +243,6 @@ impl AccelSample {
         Self {
             accel_mps2,
             overrange: 0,
-            missing: 0,
-        }
-    }
-
-    /// Nominal conversion of a raw sample (no calibration), carrying its overrange flags.
-    pub fn from_raw_nominal(raw: &RawSample) -> Self {
-        let mut accel_mps2 = [0.0; N_CHANNELS];
-        let mut overrange = 0u8;
-        for (i, a) in accel_mps2.iter_mut().enumerate() {
-            *a = nominal_counts_to_mps2(raw.counts[i]);
-            if raw.overrange(i) {
-                overrange |= 1 << i;
-            }
-        }
-        Self {
-            accel_mps2,
-            overrange,
             missing: 0,
         }
     }
@@ -344,5 +270,23 @@ impl PendulumState {
     /// Knee angle ψ = θ2 − θ1, wrapped to (−π, π].
     pub fn psi_rad(&self) -> f64 {
         crate::angle::wrap_pi(self.theta2_rad - self.theta1_rad)
+    }
+}
+
+/// A named interval of a run (simulated scenarios know theirs).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Phase {
+    /// `rest`, `move`, `hold`, `free-swing`, `forced`, …
+    pub name: String,
+    /// Start, s of board time from the first sample, inclusive.
+    pub start_s: f64,
+    /// End, s, exclusive; `None` for open-ended.
+    pub end_s: Option<f64>,
+}
+
+impl Phase {
+    /// True when `t_s` lies in the phase.
+    pub fn contains(&self, t_s: f64) -> bool {
+        t_s >= self.start_s && self.end_s.is_none_or(|e| t_s < e)
     }
 }

@@ -6,11 +6,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use acc8r_proto::RawSample;
 use anyhow::{anyhow, bail, Context, Result};
-use drivers::{Phase, SourceEvent};
-use estimator::{
-    AccelSample, EstimatorConfig, KneeEstimate, KneeEstimator, RawSample, StreamingEstimator,
-};
+use drivers::SourceEvent;
+use estimator::Phase;
+use estimator::{EstimatorConfig, KneeEstimate, KneeEstimator, StreamingEstimator};
 
 use crate::cli::{EstimateArgs, LimitArgs, RecordArgs, ValidateArgs};
 use crate::config::RigConfig;
@@ -199,7 +199,7 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
                 .unwrap_or(raw.board_time_us.saturating_mul(1000));
             last_log_ns = log_ns;
             rec.write(TOPIC_SAMPLE, log_ns, &SampleMsg::new(&raw, ev.host_time_ns))?;
-            let out = streaming.update(&AccelSample::from_raw_nominal(&raw));
+            let out = streaming.update(&raw.to_accel_nominal());
             let est = out.estimate;
             n_samples += 1;
             n_valid += u64::from(est.is_valid());
@@ -327,7 +327,7 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
 }
 
 /// A decoder's totals as self-describing JSON: problems by kind name.
-fn decode_stats_json(stats: &drivers::proto::DecodeStats) -> serde_json::Value {
+fn decode_stats_json(stats: &acc8r_proto::DecodeStats) -> serde_json::Value {
     let problems: serde_json::Map<String, serde_json::Value> = stats
         .iter()
         .map(|(kind, c)| (kind.name().to_string(), serde_json::json!(c)))
@@ -346,7 +346,7 @@ fn decode_stats_json(stats: &drivers::proto::DecodeStats) -> serde_json::Value {
 struct FrameLog {
     out: std::io::BufWriter<std::fs::File>,
     iface: String,
-    buf: Vec<(Option<u64>, drivers::proto::CanFrame)>,
+    buf: Vec<(Option<u64>, acc8r_proto::CanFrame)>,
     path: std::path::PathBuf,
 }
 
@@ -355,14 +355,14 @@ impl FrameLog {
         use std::io::Write as _;
         let mut line = String::new();
         for (t, frame) in self.buf.drain(..) {
-            let rec = drivers::proto::candump::CandumpRecord {
+            let rec = acc8r_proto::candump::CandumpRecord {
                 timestamp_ns: t.unwrap_or(0),
                 interface: self.iface.clone(),
                 frame,
                 direction: None,
             };
             line.clear();
-            drivers::proto::candump::write_record(&rec, &mut line);
+            acc8r_proto::candump::write_record(&rec, &mut line);
             self.out
                 .write_all(line.as_bytes())
                 .with_context(|| format!("cannot write {}", self.path.display()))?;

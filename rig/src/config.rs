@@ -8,9 +8,9 @@
 use std::path::Path;
 
 use anyhow::{anyhow, Context, Result};
-use drivers::mock::DynamicsSpec;
 use estimator::{EstimatorConfig, Geometry, GeometryError};
 use serde::Deserialize;
+use sim::DynamicsSpec;
 use toml::Spanned;
 
 /// The nominal rig file, written into recordings made without `--rig`.

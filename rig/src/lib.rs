@@ -14,5 +14,6 @@ pub mod pipeline;
 pub mod recording;
 pub mod replay;
 pub mod report;
+pub mod sim_source;
 pub mod sources;
 pub mod validate;

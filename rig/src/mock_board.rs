@@ -1,7 +1,7 @@
 //! `rig mock-board`: the simulated ACC8-R board on a pseudo-terminal, or on
 //! a SocketCAN interface.
 //!
-//! The simulated rig ([`drivers::mock::Simulation`]) and the board's wire
+//! The simulated rig ([`sim::Simulation`]) and the board's wire
 //! ([`BoardWire`]: the exact ICD bytes, host commands, seeded faults) behind a
 //! new pseudo-terminal, so that the real serial front ends (UART, SLCAN) can
 //! be run against a board without hardware:
@@ -26,7 +26,7 @@
 //! interface is set up outside (`ip link add dev vcan0 type vcan && ip link
 //! set up vcan0`). The frames are the SLCAN link's, made by the same code
 //! ([`BoardWire::next_frames`]), and so are the faults, at frame level: see
-//! [CAN faults](drivers::mock::wire#can-faults) (corruption flips payload
+//! [CAN faults](sim::wire#can-faults) (corruption flips payload
 //! bits and gives the frame a wrong DLC, garbage is frames with unknown
 //! identifiers). There is no host input on CAN: the board always streams.
 //!
@@ -82,13 +82,13 @@ use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
-use drivers::mock::wire::{BoardWire, Faults, Link, WireStats};
-use drivers::mock::{BoardModel, MockConfig, Scenario, SCENARIO_NAMES};
 use drivers::transport::CanFrameSink;
 #[cfg(target_os = "linux")]
 use drivers::transport::SocketCanSender;
 use drivers::ErrorKind;
 use serialport::{SerialPort, TTYPort};
+use sim::wire::{BoardWire, Faults, Link, WireStats};
+use sim::{BoardModel, MockConfig, Scenario, SCENARIO_NAMES};
 
 use crate::config::RigConfig;
 
@@ -818,14 +818,14 @@ fn write_chunks(
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
+    use acc8r_proto::can::{CanDecoder, CanEvent, CanLayout};
+    use acc8r_proto::frame::CanFrame;
+    use acc8r_proto::stats::DecodeStats;
+    use acc8r_proto::uart::{self, UartDecoder, UartEvent};
+    use acc8r_proto::RawSample;
     use clap::Parser;
-    use drivers::proto::can::{CanDecoder, CanEvent, CanLayout};
-    use drivers::proto::frame::CanFrame;
-    use drivers::proto::stats::DecodeStats;
-    use drivers::proto::uart::{self, UartDecoder, UartEvent};
     use drivers::source::Command;
     use drivers::SourceError;
-    use estimator::RawSample;
 
     #[derive(Debug, Parser)]
     struct Cli {
@@ -952,7 +952,7 @@ mod tests {
         let (ending, stats) = handle.join().unwrap().unwrap();
         assert_eq!(ending, Ending::Duration);
         assert_eq!(stats.samples, 1000);
-        let mut sim = drivers::mock::Simulation::new(&config).unwrap();
+        let mut sim = sim::Simulation::new(&config).unwrap();
         let expected: Vec<RawSample> = (0..1000).map(|_| sim.next_sample().0).collect();
         assert_eq!(samples, expected, "{}", decoder.stats());
         assert!(decoder.stats().is_clean(), "{}", decoder.stats());
@@ -1103,7 +1103,7 @@ mod tests {
         assert_eq!(bus.frames.len(), 3 * 80 + 2);
         assert_eq!(wire.stats().frames, bus.frames.len() as u64);
         let (samples, stats) = decode_frames(&bus.frames);
-        let mut sim = drivers::mock::Simulation::new(&a.mock_config().unwrap()).unwrap();
+        let mut sim = sim::Simulation::new(&a.mock_config().unwrap()).unwrap();
         let expected: Vec<RawSample> = (0..80).map(|_| sim.next_sample().0).collect();
         assert_eq!(samples, expected, "{stats}");
         assert!(stats.is_clean(), "{stats}");

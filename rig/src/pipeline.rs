@@ -6,11 +6,12 @@
 //! `estimate − resolver` over the valid samples of the rest phase at the start
 //! of the run (the scenario's `rest` phase, else the first 2 s).
 
+use acc8r_proto::RawSample;
 use estimator::angle::{circular_mean, wrap_pi};
-use estimator::{AccelSample, EstimatorConfig, Geometry, KneeEstimate, KneeEstimator, RawSample};
+use estimator::{EstimatorConfig, Geometry, KneeEstimate, KneeEstimator};
 use serde::Serialize;
 
-use drivers::Phase;
+use estimator::Phase;
 
 /// Rest interval assumed when the source does not say, s.
 pub const DEFAULT_REST_S: (f64, f64) = (0.0, 2.0);
@@ -172,7 +173,7 @@ pub fn analyze_raw(
         .collect();
     let estimates: Vec<KneeEstimate> = raw
         .iter()
-        .map(|r| estimator.estimate(&AccelSample::from_raw_nominal(r)))
+        .map(|r| estimator.estimate(&r.to_accel_nominal()))
         .collect();
     let zero = resolver_zero(
         &t_s,
@@ -223,7 +224,7 @@ mod tests {
             board_time_us: 0,
             counts: [0; 8],
             resolver: 16384,
-            flags: estimator::flags::LOT,
+            flags: acc8r_proto::flags::LOT,
         };
         assert_eq!(reference_rad(&r, 0.0), None);
         let r = RawSample { flags: 0, ..r };

@@ -12,8 +12,9 @@ use std::fs::File;
 use std::io::{BufWriter, Seek, Write};
 use std::path::Path;
 
+use acc8r_proto::RawSample;
 use anyhow::{anyhow, bail, Context, Result};
-use estimator::{PendulumState, RawSample, N_CHANNELS};
+use estimator::{PendulumState, N_CHANNELS};
 use serde::{Deserialize, Serialize};
 
 /// Topic of raw samples.

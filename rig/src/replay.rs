@@ -9,7 +9,8 @@
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use drivers::{ErrorKind, Phase, SampleEvent, Source, SourceError, SourceEvent, SourceInfo};
+use drivers::{ErrorKind, SampleEvent, Source, SourceError, SourceEvent, SourceInfo};
+use estimator::Phase;
 
 use crate::recording::{read_recording, SampleMsg, META_RUN};
 

@@ -1,9 +1,10 @@
 //! Opening a source from its `--source` spec. Only this module knows the
 //! backends; the rest of `rig` holds a `Box<dyn Source>`.
 
+use crate::sim_source::MockSource;
 use anyhow::{anyhow, bail, Context, Result};
-use drivers::mock::{BoardModel, ForcedParams, FreeSwingParams, MockConfig, MockSource, Scenario};
 use drivers::Source;
+use sim::{BoardModel, ForcedParams, FreeSwingParams, MockConfig, Scenario};
 
 use crate::cli::RecordArgs;
 use crate::config::RigConfig;
@@ -109,7 +110,7 @@ pub fn open(args: &RecordArgs, rig: &RigConfig) -> Result<Opened> {
                     path.display()
                 );
             }
-            let layout = drivers::proto::can::CanLayout::acc8r()
+            let layout = acc8r_proto::can::CanLayout::acc8r()
                 .map_err(|e| anyhow!("the built-in ACC8-R CAN layout is unusable: {e}"))?;
             let src = drivers::replay::CandumpReplay::new(path, layout, args.realtime)
                 .map_err(|e| anyhow!("--source {}: {e}", args.source))?;

@@ -21,7 +21,7 @@ use estimator::angle::{unwrap_in_place, wrap_pi};
 use estimator::{filtfilt, Butterworth, KneeEstimate};
 use serde::Serialize;
 
-use drivers::Phase;
+use estimator::Phase;
 
 /// Options of a validation.
 #[derive(Debug, Clone, Copy, PartialEq)]

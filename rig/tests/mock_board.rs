@@ -8,9 +8,9 @@ use std::io::{BufRead, BufReader, Read};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use drivers::mock::{MockConfig, Scenario, Simulation};
-use drivers::proto::uart::{UartDecoder, UartEvent};
-use estimator::RawSample;
+use acc8r_proto::uart::{UartDecoder, UartEvent};
+use acc8r_proto::RawSample;
+use sim::{MockConfig, Scenario, Simulation};
 
 #[test]
 fn mock_board_binary_streams_uart_to_a_pty() {

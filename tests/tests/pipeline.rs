@@ -5,11 +5,12 @@
 
 use std::time::Duration;
 
-use drivers::mock::{MockConfig, MockSource, Scenario};
 use drivers::{Source, SourceEvent};
 use estimator::angle::wrap_pi;
-use estimator::{AccelSample, EstimatorConfig, Geometry, KneeEstimator};
+use estimator::{EstimatorConfig, Geometry, KneeEstimator};
 use rig::recording::{read_recording, Recorder, SampleMsg, TruthMsg, TOPIC_SAMPLE, TOPIC_TRUTH};
+use rig::sim_source::MockSource;
+use sim::{MockConfig, Scenario};
 
 fn mock(scenario: &str, seed: u64) -> MockSource {
     let scenario = Scenario::parse(scenario).expect("known scenario");
@@ -79,7 +80,7 @@ fn estimate_follows_the_simulated_truth() {
     let mut sq = 0.0;
     let mut n = 0;
     for i in 2500..s.len() {
-        let e = est.estimate(&AccelSample::from_raw_nominal(&s[i].raw));
+        let e = est.estimate(&s[i].raw.to_accel_nominal());
         assert!(e.is_valid(), "sample {i}: {:?}", e.invalid);
         let a = s[i - k0].truth.unwrap().psi_rad();
         let b = s[i - k0 - 1].truth.unwrap().psi_rad();

@@ -52,13 +52,13 @@ pub use self::slcan::{SlcanConfig, SlcanSource};
 #[cfg(target_os = "linux")]
 pub use self::socketcan::{SocketCanConfig, SocketCanSender, SocketCanSource};
 
-use crate::proto::can::{CanConfig, CanDecoder, CanEvent, CanLayout};
-use crate::proto::frame::CanFrame;
-use crate::proto::motor::{MotorCommand, MotorFeedback};
-use crate::proto::stats::{DecodeStats, Problem};
 use crate::source::{
     BoardStatus, Command, ErrorKind, SampleEvent, Source, SourceError, SourceEvent, SourceInfo,
 };
+use acc8r_proto::can::{CanConfig, CanDecoder, CanEvent, CanLayout};
+use acc8r_proto::frame::CanFrame;
+use acc8r_proto::icd::{MotorCommand, MotorFeedback};
+use acc8r_proto::stats::{DecodeStats, Problem};
 
 /// Default capacity of a source's side-event queue.
 pub const DEFAULT_SIDE_EVENT_CAPACITY: usize = 4096;
@@ -317,7 +317,7 @@ impl fmt::Debug for FrameTap {
 
 /// Something that can put a CAN frame on the bus (for the hip-drive
 /// MOTOR_CMD; build the frame with
-/// [`CanEncoder::encode_motor_command`](crate::proto::can::CanEncoder::encode_motor_command)).
+/// [`CanEncoder::encode_motor_command`](acc8r_proto::can::CanEncoder::encode_motor_command)).
 pub trait CanFrameSink {
     /// Queues `frame` for transmission. Errors name the port or interface.
     fn send_frame(&mut self, frame: &CanFrame) -> Result<(), SourceError>;

@@ -47,12 +47,12 @@ use super::{
     deadline_after, firmware_string, host_time_ns, not_started, Layer, SideQueue, TransportEvent,
     TransportSpec,
 };
-use crate::proto::motor::MotorCommand;
-use crate::proto::stats::DecodeStats;
-use crate::proto::uart::{self, UartDecoder, UartEvent};
 use crate::source::{
     BoardStatus, Command, ErrorKind, SampleEvent, Source, SourceError, SourceEvent, SourceInfo,
 };
+use acc8r_proto::icd::MotorCommand;
+use acc8r_proto::stats::DecodeStats;
+use acc8r_proto::uart::{self, UartDecoder, UartEvent};
 
 /// The ICD's default UART baud rate.
 pub const DEFAULT_BAUD: u32 = 921_600;

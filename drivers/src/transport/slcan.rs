@@ -29,7 +29,7 @@
 //! # Running
 //!
 //! Received frames go, with the host receive time of the `read` that brought
-//! them, to an optional raw-frame tap ([`FrameTap`]) and to a [`CanDecoder`](crate::proto::can::CanDecoder)
+//! them, to an optional raw-frame tap ([`FrameTap`]) and to a [`CanDecoder`](acc8r_proto::can::CanDecoder)
 //! with [`CanLayout::acc8r`] by default. The adapter's own timestamps, when on,
 //! are passed to the tap only (they wrap every minute). [`Source::stop`] sends
 //! `C\r` and closes the port.
@@ -47,12 +47,12 @@ use super::{
     deadline_after, default_layout, host_time_ns, not_started, CanFrameSink, CanFront, Layer,
     TransportEvent, TransportSpec,
 };
-use crate::proto::can::{CanConfig, CanEncoder, CanLayout};
-use crate::proto::frame::CanFrame;
-use crate::proto::motor::MotorCommand;
-use crate::proto::slcan::{self as codec, Bitrate, SlcanDecoder, SlcanEvent};
-use crate::proto::stats::DecodeStats;
 use crate::source::{Command, ErrorKind, Source, SourceError, SourceEvent, SourceInfo};
+use acc8r_proto::can::{CanConfig, CanEncoder, CanLayout};
+use acc8r_proto::frame::CanFrame;
+use acc8r_proto::icd::MotorCommand;
+use acc8r_proto::slcan::{self as codec, Bitrate, SlcanDecoder, SlcanEvent};
+use acc8r_proto::stats::DecodeStats;
 
 /// Default baud rate of the serial link to the adapter.
 pub const DEFAULT_SERIAL_BAUD: u32 = 921_600;

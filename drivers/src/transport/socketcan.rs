@@ -6,7 +6,7 @@
 //! (`SO_TIMESTAMPNS`) and for error frames. Each frame read goes, with its
 //! kernel receive time (ns since the Unix epoch; the host clock when the
 //! kernel sent none), to an optional raw-frame tap ([`FrameTap`]) and to a
-//! [`CanDecoder`](crate::proto::can::CanDecoder) (the ICD's frame map by default). Error frames are counted
+//! [`CanDecoder`](acc8r_proto::can::CanDecoder) (the ICD's frame map by default). Error frames are counted
 //! by the decoder as `error_frame`; they do not stop the source.
 //!
 //! The interface itself (bit rate, up/down) is configured outside the program
@@ -36,11 +36,11 @@ use super::{
     deadline_after, default_layout, host_time_ns, not_started, system_time_ns, CanFrameSink,
     CanFront, TransportEvent, TransportSpec,
 };
-use crate::proto::can::{CanConfig, CanEncoder, CanLayout};
-use crate::proto::frame::{CanFrame, FrameKind, EXTENDED_ID_MAX};
-use crate::proto::motor::MotorCommand;
-use crate::proto::stats::DecodeStats;
 use crate::source::{Command, ErrorKind, Source, SourceError, SourceEvent, SourceInfo};
+use acc8r_proto::can::{CanConfig, CanEncoder, CanLayout};
+use acc8r_proto::frame::{CanFrame, FrameKind, EXTENDED_ID_MAX};
+use acc8r_proto::icd::MotorCommand;
+use acc8r_proto::stats::DecodeStats;
 
 /// `ENODEV`: no such device (the interface does not exist).
 pub const ENODEV: i32 = 19;

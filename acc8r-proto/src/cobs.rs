@@ -8,7 +8,7 @@
 //! not a valid encoding.
 //!
 //! ```
-//! use drivers::proto::cobs;
+//! use acc8r_proto::cobs;
 //!
 //! let mut wire = Vec::new();
 //! cobs::encode(&[0x11, 0x00, 0x22], &mut wire);

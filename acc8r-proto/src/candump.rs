@@ -23,7 +23,7 @@
 //! format, with 6 fraction digits (the timestamp is truncated to the µs).
 //!
 //! ```
-//! use drivers::proto::candump::{self, Direction};
+//! use acc8r_proto::candump::{self, Direction};
 //!
 //! let rec = candump::parse_line("(1700000000.123456) can0 123#DEADBEEF R", 1).unwrap().unwrap();
 //! assert_eq!(rec.timestamp_ns, 1_700_000_000_123_456_000);

@@ -25,7 +25,7 @@
 //!   bit 3 and length 12 is `(byte0 & 0x0F) << 8 | byte1`.
 //!
 //! ```
-//! use drivers::proto::dbc::Dbc;
+//! use acc8r_proto::dbc::Dbc;
 //!
 //! let dbc = Dbc::parse(
 //!     "BO_ 256 DEMO: 8 NODE\n SG_ speed : 7|16@0+ (0.5,-10) [-10|32757.5] \"km/h\" HOST\n",
@@ -922,7 +922,7 @@ fn skip_statement(
 mod tests {
     use super::*;
 
-    const ACC8R: &str = include_str!("../../../fixtures/acc8r.dbc");
+    const ACC8R: &str = include_str!("../../fixtures/acc8r.dbc");
 
     fn one_signal(sg: &str) -> Signal {
         let text = format!("BO_ 1 M: 8 X\n SG_ {sg} \"\" X\n");

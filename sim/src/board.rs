@@ -45,7 +45,8 @@
 
 use std::f64::consts::{FRAC_PI_4, SQRT_2, TAU};
 
-use estimator::{G_MPS2, NOMINAL_LSB_PER_G, N_CHANNELS, RESOLVER_COUNTS_PER_REV};
+use acc8r_proto::icd::{NOMINAL_LSB_PER_G, RESOLVER_COUNTS_PER_REV};
+use estimator::{G_MPS2, N_CHANNELS};
 use serde::{Deserialize, Serialize};
 use toml::Spanned;
 
@@ -405,7 +406,7 @@ pub(crate) fn anti_alias_derivative(wc: f64, x: f64, v: f64, u: f64) -> (f64, f6
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
-    use crate::mock::ode::rk4_step;
+    use crate::ode::rk4_step;
     use std::f64::consts::PI;
 
     #[test]

@@ -6,7 +6,7 @@ use std::hint::black_box;
 use std::time::{Duration, Instant};
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use drivers::mock::{MockConfig, Scenario, Simulation};
+use sim::{MockConfig, Scenario, Simulation};
 
 const FS_HZ: f64 = 500.0;
 const SIMULATED_S: f64 = 10.0;

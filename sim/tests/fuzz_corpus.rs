@@ -1,5 +1,5 @@
 //! A stable-toolchain smoke run of the fuzz entry points
-//! (`drivers::proto::fuzz_uart`, `fuzz_can`, `fuzz_slcan`, `fuzz_candump`,
+//! (`acc8r_proto::fuzz_uart`, `fuzz_can`, `fuzz_slcan`, `fuzz_candump`,
 //! the same functions the cargo-fuzz targets in `fuzz/` call).
 //!
 //! cargo-fuzz needs a nightly toolchain; this runs in `cargo test` instead,
@@ -24,13 +24,13 @@
 
 use std::panic::{self, AssertUnwindSafe};
 
-use drivers::mock::wire::{BoardWire, Faults, Link};
-use drivers::mock::{MockConfig, Scenario};
-use drivers::proto::candump::{self, CandumpRecord, Direction};
-use drivers::proto::frame::{CanFrame, FrameKind};
-use drivers::proto::{fuzz_can, fuzz_candump, fuzz_slcan, fuzz_uart};
+use acc8r_proto::candump::{self, CandumpRecord, Direction};
+use acc8r_proto::frame::{CanFrame, FrameKind};
+use acc8r_proto::{fuzz_can, fuzz_candump, fuzz_slcan, fuzz_uart};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use sim::wire::{BoardWire, Faults, Link};
+use sim::{MockConfig, Scenario};
 
 /// Bytes of one frame in `fuzz_can`'s input (`proto::frames_from_bytes`).
 const CAN_FRAME_BYTES: usize = 14;
@@ -373,12 +373,12 @@ fn the_generator_starts_from_real_streams() {
     let mut rng = ChaCha8Rng::seed_from_u64(10);
     let (mut samples, mut problems) = (0, 0);
     for _ in 0..200 {
-        let (_, stats) = drivers::proto::uart::decode_all(&mutate(&mut rng, &streams, 1));
+        let (_, stats) = acc8r_proto::uart::decode_all(&mutate(&mut rng, &streams, 1));
         samples += stats.samples;
         problems += stats.total_events();
     }
     assert!(samples > 10_000 && problems > 200, "{samples} {problems}");
-    let (events, stats) = drivers::proto::uart::decode_all(&streams[0]);
+    let (events, stats) = acc8r_proto::uart::decode_all(&streams[0]);
     assert!(stats.is_clean(), "{stats}");
     assert!(events.len() > 600);
     let (_, stats) = candump::read_all(&valid_streams("candump")[0]);

@@ -22,7 +22,7 @@ use estimator::PendulumState;
 use serde::{Deserialize, Serialize};
 
 use super::dynamics::Dynamics;
-use crate::source::Phase;
+use estimator::Phase;
 
 /// The valid scenario names, as given after `mock:`.
 pub const SCENARIO_NAMES: [&str; 2] = ["free-swing", "forced"];

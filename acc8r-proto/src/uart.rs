@@ -47,8 +47,8 @@
 //!   does not upset it.
 //!
 //! ```
-//! use drivers::proto::uart::{self, UartDecoder, UartEvent};
-//! use estimator::RawSample;
+//! use acc8r_proto::uart::{self, UartDecoder, UartEvent};
+//! use acc8r_proto::RawSample;
 //!
 //! let sample = RawSample { seq: 7, board_time_us: 14_000, counts: [1, -2, 3, -4, 5, -6, 7, -8], resolver: 0x4000, flags: 0 };
 //! let mut wire = vec![0x00]; // a delimiter first, so the decoder is in sync
@@ -62,13 +62,12 @@
 //! assert!(decoder.stats().is_clean());
 //! ```
 
-use estimator::RawSample;
-
 use super::cobs;
 use super::crc::crc16_ccitt_false;
-use super::motor::{MotorCommand, MotorFeedback, MotorMode};
 use super::stats::{DecodeStats, Detail, PositionUnit, Problem, ProblemKind};
-use crate::source::{BoardStatus, Command};
+use crate::icd::{
+    check_status, BoardStatus, Command, MotorCommand, MotorFeedback, MotorMode, RawSample,
+};
 
 /// Packet type bytes.
 pub mod packet_type {
@@ -469,32 +468,6 @@ fn find_zero(bytes: &[u8]) -> Option<usize> {
         .iter()
         .position(|&b| b == 0)
         .map(|p| tail + p)
-}
-
-/// Counts `bad_value` for a STATUS whose sample rate is outside 100–2000 Hz or
-/// whose state is not 0, 1 or 2 (shared with the CAN decoder).
-pub(crate) fn check_status(
-    status: &BoardStatus,
-    stats: &mut DecodeStats,
-    at: u64,
-    out: &mut impl FnMut(Problem),
-) {
-    if !(100..=2000).contains(&status.fs_hz) {
-        out(stats.record(
-            ProblemKind::BadValue,
-            1,
-            at,
-            Detail::Value(i64::from(status.fs_hz)),
-        ));
-    }
-    if status.state > 2 {
-        out(stats.record(
-            ProblemKind::BadValue,
-            1,
-            at,
-            Detail::Value(i64::from(status.state)),
-        ));
-    }
 }
 
 /// Decodes a whole stream (with [`UartDecoder::new`], then

@@ -21,7 +21,7 @@
 //! forward. An 8-bit `seq` cannot see a loss of 256 samples or more (0.5 s at
 //! 500 Hz); the TIME frames can, see below.
 //!
-//! Flags are mapped to the UART layout of [`estimator::flags`]: bits 0–7
+//! Flags are mapped to the UART layout of [`crate::icd::flags`]: bits 0–7
 //! overrange of ch1–ch8, bit 8 LOS, bit 9 DOS, bit 10 LOT.
 //!
 //! # Board time
@@ -44,8 +44,8 @@
 //! samples after it.
 //!
 //! ```
-//! use drivers::proto::can::{BoardTimeSource, CanDecoder, CanEncoder, CanEvent, CanLayout};
-//! use estimator::RawSample;
+//! use acc8r_proto::can::{BoardTimeSource, CanDecoder, CanEncoder, CanEvent, CanLayout};
+//! use acc8r_proto::RawSample;
 //!
 //! let layout = CanLayout::acc8r().unwrap();
 //! let encoder = CanEncoder::new(layout.clone());
@@ -63,21 +63,21 @@
 
 use std::collections::VecDeque;
 
-use estimator::{flags, RawSample, N_CHANNELS};
+use estimator::N_CHANNELS;
 use serde::{Deserialize, Serialize};
 
 use super::dbc::{ByteOrder, Dbc, DbcError, Message, Signal};
 use super::frame::{CanFrame, FrameKind, EXTENDED_ID_MAX, STANDARD_ID_MAX};
-use super::motor::{MotorCommand, MotorFeedback, MotorMode};
 use super::stats::{DecodeStats, Detail, PositionUnit, Problem, ProblemKind};
-use super::uart::check_status;
-use crate::source::BoardStatus;
+use crate::icd::{
+    check_status, flags, BoardStatus, MotorCommand, MotorFeedback, MotorMode, RawSample,
+};
 
 /// The ICD's default base identifier `B` (ACC_A).
 pub const DEFAULT_BASE_ID: u32 = 0x120;
 
 /// The board's DBC (a copy of the ICD's `acc8r.dbc`, `fixtures/acc8r.dbc`).
-pub const ACC8R_DBC: &str = include_str!("../../../fixtures/acc8r.dbc");
+pub const ACC8R_DBC: &str = include_str!("../../fixtures/acc8r.dbc");
 
 /// The ICD's default sample rate, Hz.
 pub const DEFAULT_FS_HZ: f64 = 500.0;

@@ -12,12 +12,12 @@
 
 use std::hint::black_box;
 
+use acc8r_proto::can::{CanDecoder, CanEncoder, CanEvent, CanLayout};
+use acc8r_proto::frame::CanFrame;
+use acc8r_proto::slcan::{self, SlcanDecoder, SlcanEvent};
+use acc8r_proto::uart::{self, UartDecoder, UartEvent};
+use acc8r_proto::RawSample;
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use drivers::proto::can::{CanDecoder, CanEncoder, CanEvent, CanLayout};
-use drivers::proto::frame::CanFrame;
-use drivers::proto::slcan::{self, SlcanDecoder, SlcanEvent};
-use drivers::proto::uart::{self, UartDecoder, UartEvent};
-use estimator::RawSample;
 
 const N: u64 = 20_000;
 

@@ -24,8 +24,8 @@
 //! as `oversize`, and gives the same output however the bytes are chunked.
 //!
 //! ```
-//! use drivers::proto::frame::CanFrame;
-//! use drivers::proto::slcan::{self, SlcanDecoder, SlcanEvent};
+//! use acc8r_proto::frame::CanFrame;
+//! use acc8r_proto::slcan::{self, SlcanDecoder, SlcanEvent};
 //!
 //! let mut wire = b"\r".to_vec();
 //! slcan::encode_frame(&CanFrame::new(0x120, &[1, 2, 3]).unwrap(), None, &mut wire).unwrap();

@@ -1,16 +1,16 @@
-//! Property tests of the sans-io codecs in `drivers::proto`: no input panics,
+//! Property tests of the sans-io codecs in `acc8r_proto`: no input panics,
 //! chunking never changes the output, encode→decode round trips, and a
 //! corrupted packet or a lost frame never yields a wrong sample.
 #![allow(clippy::unwrap_used)]
 
-use drivers::proto::can::{BoardTimeSource, CanEncoder, CanLayout, CAN_FLAGS_MASK};
-use drivers::proto::candump::{self, CandumpRecord, Direction};
-use drivers::proto::frame::{CanFrame, FrameKind};
-use drivers::proto::slcan::{self, SlcanDecoder, SlcanEvent};
-use drivers::proto::uart::{self, UartDecoder, UartEvent};
-use drivers::proto::{self, CanDecoder, CanEvent, MotorFeedback, ProblemKind};
-use drivers::BoardStatus;
-use estimator::RawSample;
+use acc8r_proto::can::{BoardTimeSource, CanEncoder, CanLayout, CAN_FLAGS_MASK};
+use acc8r_proto::candump::{self, CandumpRecord, Direction};
+use acc8r_proto::frame::{CanFrame, FrameKind};
+use acc8r_proto::slcan::{self, SlcanDecoder, SlcanEvent};
+use acc8r_proto::uart::{self, UartDecoder, UartEvent};
+use acc8r_proto::BoardStatus;
+use acc8r_proto::RawSample;
+use acc8r_proto::{self, CanDecoder, CanEvent, MotorFeedback, ProblemKind};
 use proptest::collection::vec;
 use proptest::prelude::*;
 use proptest::sample::Index;
@@ -61,7 +61,7 @@ fn uart_stream(samples: &[RawSample]) -> Vec<u8> {
     wire
 }
 
-fn decode_chunked(bytes: &[u8], cuts: &[Index]) -> (Vec<UartEvent>, drivers::proto::DecodeStats) {
+fn decode_chunked(bytes: &[u8], cuts: &[Index]) -> (Vec<UartEvent>, acc8r_proto::DecodeStats) {
     let mut points: Vec<usize> = cuts.iter().map(|i| i.index(bytes.len() + 1)).collect();
     points.push(0);
     points.push(bytes.len());
@@ -100,7 +100,7 @@ proptest! {
 
     #[test]
     fn uart_never_panics_and_ignores_chunking(bytes in vec(prop_oneof![Just(0u8), any::<u8>()], 0..1500)) {
-        proto::fuzz_uart(&bytes);
+        acc8r_proto::fuzz_uart(&bytes);
     }
 
     #[test]
@@ -111,29 +111,29 @@ proptest! {
         for (ty, body) in &packets {
             uart::encode_packet(*ty, body, &mut wire);
         }
-        proto::fuzz_uart(&wire);
+        acc8r_proto::fuzz_uart(&wire);
     }
 
     #[test]
     fn slcan_never_panics(bytes in vec(prop_oneof![
         Just(b'\r'), Just(0x07u8), Just(b't'), Just(b'T'), Just(b'r'), Just(b'R'), Just(b'z'),
         Just(b'8'), Just(b'0'), Just(b'F'), Just(b'a'), any::<u8>()], 0..800)) {
-        proto::fuzz_slcan(&bytes);
+        acc8r_proto::fuzz_slcan(&bytes);
     }
 
     #[test]
     fn candump_never_panics(text in "(\\([0-9]{0,11}\\.?[0-9]{0,10}\\)? ?[a-z0-9]{0,5} ?[0-9A-Fa-fR#_]{0,24} ?[RTX]?\n){0,20}") {
-        proto::fuzz_candump(text.as_bytes());
+        acc8r_proto::fuzz_candump(text.as_bytes());
     }
 
     #[test]
     fn candump_never_panics_on_bytes(bytes in vec(any::<u8>(), 0..600)) {
-        proto::fuzz_candump(&bytes);
+        acc8r_proto::fuzz_candump(&bytes);
     }
 
     #[test]
     fn can_never_panics_on_arbitrary_frames(bytes in vec(any::<u8>(), 0..14 * 60)) {
-        proto::fuzz_can(&bytes);
+        acc8r_proto::fuzz_can(&bytes);
     }
 
     #[test]

@@ -17,7 +17,7 @@
 //! | [`stats`] | [`ProblemKind`], [`DecodeStats`]: every problem counted with its first occurrence |
 //! | [`cobs`], [`crc`] | COBS and CRC-16/CCITT-FALSE |
 //!
-//! Invariants, checked by the property tests in `drivers/tests/proto_props.rs`:
+//! Invariants, checked by the property tests in `acc8r-proto/tests/proto_props.rs`:
 //!
 //! * no input makes a decoder panic;
 //! * a decoder's output (events and stats) does not depend on how its input
@@ -34,8 +34,8 @@
 //! [`can::BoardTimeSource`].
 //!
 //! ```
-//! use drivers::proto::{uart, UartDecoder, UartEvent};
-//! use estimator::RawSample;
+//! use acc8r_proto::{uart, UartDecoder, UartEvent};
+//! use acc8r_proto::RawSample;
 //!
 //! // A simulated board's byte stream, cut into awkward chunks.
 //! let mut wire = vec![0x00];
@@ -53,7 +53,7 @@
 //! ```
 //!
 //! The ICD's gaps and ambiguities, and how these codecs read them, are in
-//! `drivers/src/proto/ICD-NOTES.md`.
+//! `acc8r-proto/src/ICD-NOTES.md`.
 
 pub mod can;
 pub mod candump;
@@ -61,7 +61,7 @@ pub mod cobs;
 pub mod crc;
 pub mod dbc;
 pub mod frame;
-pub mod motor;
+pub mod icd;
 pub mod slcan;
 pub mod stats;
 pub mod uart;
@@ -74,7 +74,7 @@ pub use can::{
 pub use candump::{CandumpReader, CandumpRecord};
 pub use dbc::Dbc;
 pub use frame::{CanFrame, FrameKind};
-pub use motor::{MotorCommand, MotorFeedback, MotorMode};
+pub use icd::{flags, BoardStatus, Command, MotorCommand, MotorFeedback, MotorMode, RawSample};
 pub use slcan::{SlcanDecoder, SlcanEvent};
 pub use stats::{DecodeStats, Problem, ProblemKind};
 pub use uart::{UartDecoder, UartEvent};

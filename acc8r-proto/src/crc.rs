@@ -5,7 +5,7 @@
 //! 0x29B1. Table driven, four bytes per step (slice-by-4).
 //!
 //! ```
-//! use drivers::proto::crc::crc16_ccitt_false;
+//! use acc8r_proto::crc::crc16_ccitt_false;
 //! assert_eq!(crc16_ccitt_false(b"123456789"), 0x29B1);
 //! ```
 

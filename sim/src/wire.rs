@@ -145,9 +145,9 @@
 //!   board stops sending (an interface does not go away with a node).
 //!
 //! ```
-//! use drivers::mock::wire::{BoardWire, Faults, Link};
-//! use drivers::mock::{MockConfig, Scenario, Simulation};
-//! use drivers::proto::uart::{self, UartEvent};
+//! use sim::wire::{BoardWire, Faults, Link};
+//! use sim::{MockConfig, Scenario, Simulation};
+//! use acc8r_proto::uart::{self, UartEvent};
 //!
 //! let config = MockConfig::new(Scenario::parse("free-swing")?);
 //! let mut wire = BoardWire::new(&config, Link::Uart, Faults::none())?;
@@ -169,19 +169,20 @@
 
 use std::fmt;
 
-use estimator::{PendulumState, RawSample};
+use acc8r_proto::RawSample;
+use estimator::PendulumState;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::{MockConfig, MockError, Simulation, MOCK_FIRMWARE};
-use crate::proto::can::{CanEncoder, CanLayout, CanSetupError};
-use crate::proto::cobs;
-use crate::proto::crc::crc16_ccitt_false;
-use crate::proto::frame::{CanFrame, FrameKind, EXTENDED_ID_MAX, STANDARD_ID_MAX};
-use crate::proto::slcan::{self, Bitrate, SlcanDecoder, SlcanEvent};
-use crate::proto::stats::DecodeStats;
-use crate::proto::uart::{self, UartDecoder, UartEvent};
-use crate::source::{BoardStatus, Command};
+use acc8r_proto::can::{CanEncoder, CanLayout, CanSetupError};
+use acc8r_proto::cobs;
+use acc8r_proto::crc::crc16_ccitt_false;
+use acc8r_proto::frame::{CanFrame, FrameKind, EXTENDED_ID_MAX, STANDARD_ID_MAX};
+use acc8r_proto::slcan::{self, Bitrate, SlcanDecoder, SlcanEvent};
+use acc8r_proto::stats::DecodeStats;
+use acc8r_proto::uart::{self, UartDecoder, UartEvent};
+use acc8r_proto::{BoardStatus, Command};
 
 /// Longest garbage burst, bytes (delimiter excluded): below the longest UART
 /// frame and SLCAN line, so a burst is never `oversize`.
@@ -1223,9 +1224,9 @@ fn pick_byte(rng: &mut ChaCha8Rng, allowed: fn(u8) -> bool, except: u16) -> u8 {
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
-    use crate::mock::Scenario;
-    use crate::proto::can::{BoardTimeSource, CanDecoder, CanEvent};
-    use crate::proto::stats::ProblemKind::{self, *};
+    use crate::Scenario;
+    use acc8r_proto::can::{BoardTimeSource, CanDecoder, CanEvent};
+    use acc8r_proto::stats::ProblemKind::{self, *};
     use std::collections::BTreeMap;
 
     fn config() -> MockConfig {
