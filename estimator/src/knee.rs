@@ -222,12 +222,25 @@ impl KneeEstimator {
     /// Estimate ψ, θ1, θ2 for one sample and decide whether it is valid.
     pub fn estimate(&self, sample: &AccelSample) -> KneeEstimate {
         let a = &sample.accel_mps2;
+        // Each bar's (tangential, radial) pair from its near and far site,
+        // channels from the one layout table (ICD section 2).
+        const S1: (usize, usize) = Site::S1.channels();
+        const S2: (usize, usize) = Site::S2.channels();
+        const S3: (usize, usize) = Site::S3.channels();
+        const S4: (usize, usize) = Site::S4.channels();
         let apply = |w: (f64, f64), near: usize, far: usize| w.0 * a[near] + w.1 * a[far];
-        // Channel layout (ICD section 2): S1 = (a1, a3), S2 = (a2, a4),
-        // S3 = (a5, a7), S4 = (a6, a8), each (tangential, radial).
-        let lower = [apply(self.lower_knee, 0, 1), apply(self.lower_knee, 2, 3)];
-        let upper = [apply(self.upper_knee, 4, 5), apply(self.upper_knee, 6, 7)];
-        let hip = [apply(self.upper_hip, 4, 5), apply(self.upper_hip, 6, 7)];
+        let lower = [
+            apply(self.lower_knee, S1.0, S2.0),
+            apply(self.lower_knee, S1.1, S2.1),
+        ];
+        let upper = [
+            apply(self.upper_knee, S3.0, S4.0),
+            apply(self.upper_knee, S3.1, S4.1),
+        ];
+        let hip = [
+            apply(self.upper_hip, S3.0, S4.0),
+            apply(self.upper_hip, S3.1, S4.1),
+        ];
         let psi_rad = knee_angle_rad(upper, lower);
         let theta1_rad = hip_angle_rad(hip);
         let mut est = KneeEstimate {

@@ -30,13 +30,13 @@ pub enum Axis {
 /// One of the four sensor sites S1..S4.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum Site {
-    /// Lower bar, near the knee (ch1 tangential, ch3 radial).
+    /// Lower bar, near the knee.
     S1,
-    /// Lower bar, far (ch2, ch4).
+    /// Lower bar, far.
     S2,
-    /// Upper bar, near the knee (ch5, ch7).
+    /// Upper bar, near the knee.
     S3,
-    /// Upper bar, far (ch6, ch8).
+    /// Upper bar, far.
     S4,
 }
 
@@ -52,30 +52,41 @@ impl Site {
         }
     }
 
-    /// Zero-based channel indices `(tangential, radial)` of this site.
-    pub fn channels(self) -> (usize, usize) {
-        match self {
-            Site::S1 => (0, 2),
-            Site::S2 => (1, 3),
-            Site::S3 => (4, 6),
-            Site::S4 => (5, 7),
+    /// Zero-based channel indices `(tangential, radial)` of this site, read
+    /// off [`CHANNEL_LAYOUT`].
+    pub const fn channels(self) -> (usize, usize) {
+        let (mut t, mut r) = (usize::MAX, usize::MAX);
+        let mut i = 0;
+        while i < N_CHANNELS {
+            let (site, axis) = CHANNEL_LAYOUT[i];
+            if site as usize == self as usize {
+                match axis {
+                    Axis::Tangential => t = i,
+                    Axis::Radial => r = i,
+                }
+            }
+            i += 1;
         }
+        (t, r)
     }
 }
 
+/// The board's channel layout (ICD section 2), the one place it is written:
+/// entry `i` is the site and sensitive axis of channel `a(i+1)`.
+pub const CHANNEL_LAYOUT: [(Site, Axis); N_CHANNELS] = [
+    (Site::S1, Axis::Tangential),
+    (Site::S2, Axis::Tangential),
+    (Site::S1, Axis::Radial),
+    (Site::S2, Axis::Radial),
+    (Site::S3, Axis::Tangential),
+    (Site::S4, Axis::Tangential),
+    (Site::S3, Axis::Radial),
+    (Site::S4, Axis::Radial),
+];
+
 /// Site and axis of zero-based channel `index` (0 is `a1`). `None` past 7.
 pub fn channel_layout(index: usize) -> Option<(Site, Axis)> {
-    Some(match index {
-        0 => (Site::S1, Axis::Tangential),
-        1 => (Site::S2, Axis::Tangential),
-        2 => (Site::S1, Axis::Radial),
-        3 => (Site::S2, Axis::Radial),
-        4 => (Site::S3, Axis::Tangential),
-        5 => (Site::S4, Axis::Tangential),
-        6 => (Site::S3, Axis::Radial),
-        7 => (Site::S4, Axis::Radial),
-        _ => return None,
-    })
+    CHANNEL_LAYOUT.get(index).copied()
 }
 
 /// Why a geometry was refused.
@@ -288,5 +299,28 @@ impl Phase {
     /// True when `t_s` lies in the phase.
     pub fn contains(&self, t_s: f64) -> bool {
         t_s >= self.start_s && self.end_s.is_none_or(|e| t_s < e)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The ICD's site table (section 2), 1-based channel numbers as it prints them.
+    const ICD_TABLE: [(Site, usize, usize); 4] = [
+        (Site::S1, 1, 3),
+        (Site::S2, 2, 4),
+        (Site::S3, 5, 7),
+        (Site::S4, 6, 8),
+    ];
+
+    #[test]
+    fn layout_matches_the_icd_table() {
+        for (site, t, r) in ICD_TABLE {
+            assert_eq!(site.channels(), (t - 1, r - 1), "{site:?}");
+            assert_eq!(channel_layout(t - 1), Some((site, Axis::Tangential)));
+            assert_eq!(channel_layout(r - 1), Some((site, Axis::Radial)));
+        }
+        assert_eq!(channel_layout(N_CHANNELS), None);
     }
 }
