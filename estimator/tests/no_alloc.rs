@@ -39,7 +39,7 @@ fn estimate_and_update_allocate_nothing_per_sample() {
             s
         })
         .collect();
-    let knee = KneeEstimator::new(geometry.clone(), EstimatorConfig::default());
+    let knee = KneeEstimator::new(geometry, EstimatorConfig::default());
     let mut streaming = StreamingEstimator::with_lowpass(
         KneeEstimator::new(geometry, EstimatorConfig::default()),
         Butterworth::lowpass(2, 5.0, 500.0).expect("a 5 Hz low-pass at 500 Hz is valid"),
