@@ -13,6 +13,12 @@
 //! * appendix A4: both knee vectors have the same length on a rigid hinge,
 //!   a self-check of every sample ([`knee::Invalid::LengthMismatch`]).
 //!
+//! The paper's error analysis sits on top: [`sensitivity`] gives the
+//! coefficients of eq. 9 (analytic, appendix A1–A12, and by perturbation) at a
+//! sample and along a motion (Figs. 6–8), and [`budget`] turns an error
+//! specification into the predicted knee error by eqs. 11–13
+//! (docs/error-analysis.md).
+//!
 //! The forward model ([`forward::ideal_channels`]) sits beside its inverse so
 //! that `estimate(forward(state)) = ψ(state)` is tested here.
 //!
@@ -33,9 +39,11 @@
 //! ```
 
 pub mod angle;
+pub mod budget;
 pub mod filter;
 pub mod forward;
 pub mod knee;
+pub mod sensitivity;
 pub mod stream;
 pub mod types;
 
