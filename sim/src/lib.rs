@@ -1,5 +1,7 @@
 //! The simulated rig: a compound double pendulum and a simulated ACC8-R board,
-//! as a first-class [`Source`] backend (`mock:free-swing`, `mock:forced`).
+//! with the board's wire side. The `rig` crate puts it behind its `Source`
+//! trait (`mock:free-swing`, `mock:forced`) and serves its wire on a
+//! pseudo-terminal or CAN interface (`rig mock-board`).
 //!
 //! # Layers
 //!
@@ -14,8 +16,11 @@
 //!   `1/(10 fs)`, smaller when the anti-alias filter, the servo or the pendulum
 //!   need it), producing one [`RawSample`] and the true [`PendulumState`] at each
 //!   sample instant `t_k = k/fs`.
-//! * [`MockSource`]: the simulation behind the [`Source`] trait. It never
-//!   blocks and runs as fast as the machine allows: the simulation owns its clock.
+//!   It never blocks and runs as fast as the machine allows: the simulation
+//!   owns its clock.
+//! * [`wire`]: the board on the wire, sans-io: the exact UART bytes, SLCAN
+//!   lines or CAN frames of each sample, the host's commands, a simulated
+//!   SLCAN adapter and seeded, counted fault injection.
 //!
 //! # Integration
 //!
@@ -62,6 +67,7 @@ mod ode;
 pub mod scenario;
 pub mod wire;
 
+use acc8r_proto::icd::{rate_allowed, MAX_RATE_HZ, MIN_RATE_HZ};
 use acc8r_proto::RawSample;
 use estimator::forward::ideal_channels;
 use estimator::{Geometry, PendulumState, Phase, N_CHANNELS};
@@ -77,10 +83,6 @@ pub use scenario::{
 
 use scenario::Regime;
 
-/// Lowest sample rate, Hz (ICD section 1).
-pub const MIN_FS_HZ: f64 = 100.0;
-/// Highest sample rate, Hz (ICD section 1).
-pub const MAX_FS_HZ: f64 = 2000.0;
 /// Default sample rate, Hz.
 pub const DEFAULT_FS_HZ: f64 = 500.0;
 /// Fewest fine integration steps per sample: `h ≤ 1/(10 fs)`.
@@ -102,7 +104,8 @@ pub struct MockConfig {
     pub scenario: Scenario,
     /// Noise seed.
     pub seed: u64,
-    /// Sample rate, Hz: a whole number from 100 to 2000.
+    /// Sample rate, Hz: a whole number in the ICD's range
+    /// ([`MIN_RATE_HZ`]–[`MAX_RATE_HZ`]).
     pub fs_hz: f64,
     /// Rig geometry (bar lengths, sensor sites).
     pub geometry: Geometry,
@@ -110,11 +113,13 @@ pub struct MockConfig {
     pub dynamics: DynamicsSpec,
     /// The board's errors.
     pub board: BoardModel,
-    /// Stop with [`SourceEvent::EndOfStream`] after this many seconds of samples
-    /// (`round(duration · fs)` samples); `None` streams for ever, like a board.
+    /// A source built on it ends its stream after this many seconds of
+    /// samples (`round(duration · fs)` samples); `None` streams for ever, like
+    /// a board. The [`Simulation`] itself never ends.
     pub duration_s: Option<f64>,
-    /// Emit a [`SourceEvent::Status`] heartbeat every this many seconds of board
-    /// time (first before sample 0), like the ICD's 1 Hz STATUS; `None` for none.
+    /// A source built on it emits a STATUS heartbeat every this many seconds
+    /// of board time (first before sample 0), like the ICD's 1 Hz STATUS;
+    /// `None` for none. ([`wire`] keeps the ICD's own schedule.)
     pub status_interval_s: Option<f64>,
 }
 
@@ -155,7 +160,7 @@ pub enum MockError {
     Board(#[from] BoardModelError),
     /// Sample rate not a whole number in range.
     #[error(
-        "sample rate {fs_hz} Hz: must be a whole number of Hz from 100 to 2000 (ICD section 1)"
+        "sample rate {fs_hz} Hz: must be a whole number of Hz from {MIN_RATE_HZ} to {MAX_RATE_HZ} (ICD section 1)"
     )]
     SampleRate {
         /// The rate given.
@@ -193,6 +198,13 @@ pub enum MockError {
     },
 }
 
+/// `fs_hz` as a whole number of Hz the board takes (the ICD's range), or
+/// `None`.
+fn icd_rate_hz(fs_hz: f64) -> Option<u16> {
+    let whole = fs_hz.fract() == 0.0 && (0.0..=f64::from(u16::MAX)).contains(&fs_hz);
+    whole.then_some(fs_hz as u16).filter(|&hz| rate_allowed(hz))
+}
+
 /// The simulated rig and board, sample by sample. Deterministic from its seed.
 #[derive(Debug, Clone)]
 pub struct Simulation {
@@ -218,8 +230,7 @@ impl Simulation {
     /// Validate `config` and set up the run at t = 0.
     pub fn new(config: &MockConfig) -> Result<Self, MockError> {
         let fs_hz = config.fs_hz;
-        if !(fs_hz.is_finite() && (MIN_FS_HZ..=MAX_FS_HZ).contains(&fs_hz) && fs_hz.fract() == 0.0)
-        {
+        if icd_rate_hz(fs_hz).is_none() {
             return Err(MockError::SampleRate { fs_hz });
         }
         config.scenario.validate()?;
@@ -501,7 +512,7 @@ impl Simulation {
         self.last_hip_torque_nm
     }
 
-    /// Everything about the run as `key → value` pairs for [`SourceInfo::details`].
+    /// Everything about the run as `key → value` pairs (a source's details).
     pub fn details(&self) -> Vec<(String, String)> {
         let mut out = vec![
             ("seed".to_owned(), self.seed.to_string()),
