@@ -4,13 +4,17 @@
 //! Untrusted input: every key of `[geometry]` and `[sites]` is required, any
 //! unknown key or section is an error, and every error names the file, the key
 //! and its line.
+//!
+//! Also the board file of the simulated board ([`load_board`]), read the same
+//! way for `rig record --source mock:…` and `rig mock-board`.
 
 use std::path::Path;
 
 use anyhow::{anyhow, Context, Result};
 use estimator::{EstimatorConfig, Geometry, GeometryError};
 use serde::Deserialize;
-use sim::DynamicsSpec;
+use sim::board::line_column;
+use sim::{BoardModel, DynamicsSpec};
 use toml::Spanned;
 
 /// The nominal rig file, written into recordings made without `--rig`.
@@ -103,7 +107,7 @@ impl RigConfig {
     pub fn parse(text: &str, origin: &str) -> Result<Self> {
         let file: RigFileToml = toml::from_str(text)
             .map_err(|e| anyhow!("rig file {origin}: {}", e.to_string().trim_end()))?;
-        let line_of = |span: std::ops::Range<usize>| line_at(text, span.start);
+        let line_of = |span: std::ops::Range<usize>| line_column(text, span.start).0;
         let g = &file.geometry;
         let s = &file.sites;
         let geometry = Geometry::new(
@@ -188,13 +192,14 @@ impl RigConfig {
     }
 }
 
-/// 1-based line number of byte offset `pos` in `text`.
-pub fn line_at(text: &str, pos: usize) -> usize {
-    text.as_bytes()[..pos.min(text.len())]
-        .iter()
-        .filter(|&&b| b == b'\n')
-        .count()
-        + 1
+/// Reads and checks a board file (TOML): the simulated board's true errors,
+/// and the file's text, stored verbatim in recordings.
+pub fn load_board(path: &Path) -> Result<(BoardModel, String)> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read board file {}", path.display()))?;
+    let board = BoardModel::from_toml_str(&text)
+        .map_err(|e| anyhow!("board file {}: {e}", path.display()))?;
+    Ok((board, text))
 }
 
 #[cfg(test)]

@@ -248,12 +248,7 @@ impl MockBoardArgs {
         })?;
         let rig = RigConfig::load_or_nominal(self.rig.as_deref())?;
         let board = match &self.board {
-            Some(path) => {
-                let text = std::fs::read_to_string(path)
-                    .with_context(|| format!("cannot read board file {}", path.display()))?;
-                BoardModel::from_toml_str(&text)
-                    .map_err(|e| anyhow!("board file {}: {e}", path.display()))?
-            }
+            Some(path) => crate::config::load_board(path)?.0,
             None => BoardModel::default(),
         };
         Ok(MockConfig {

@@ -75,10 +75,7 @@ pub fn open(args: &RecordArgs, rig: &RigConfig) -> Result<Opened> {
             };
             let (board, board_toml) = match &args.board {
                 Some(path) => {
-                    let text = std::fs::read_to_string(path)
-                        .with_context(|| format!("cannot read board file {}", path.display()))?;
-                    let board = BoardModel::from_toml_str(&text)
-                        .map_err(|e| anyhow!("board file {}: {e}", path.display()))?;
+                    let (board, text) = crate::config::load_board(path)?;
                     (board, Some(text))
                 }
                 None => (BoardModel::default(), None),

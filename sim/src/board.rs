@@ -213,8 +213,9 @@ struct ResolverFile {
     zero_offset: Option<Spanned<f64>>,
 }
 
-/// Line and column (both from 1) of byte `offset` in `text`.
-fn line_column(text: &str, offset: usize) -> (usize, usize) {
+/// Line and column (both from 1) of byte `offset` in `text`: where a TOML
+/// value's span starts, for messages (board files here, rig files in `rig`).
+pub fn line_column(text: &str, offset: usize) -> (usize, usize) {
     let before = text.get(..offset).unwrap_or(text);
     let line = before.matches('\n').count() + 1;
     let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
