@@ -4,6 +4,9 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
 
+use crate::error::UsageError;
+use crate::verdict::Limits;
+
 /// The pendulum rig: record, estimate and validate accelerometer knee angles.
 #[derive(Debug, Parser)]
 #[command(name = "rig", version, about, long_about = None)]
@@ -117,7 +120,7 @@ pub struct ValidateArgs {
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
     /// Zero-phase low-pass cutoff, Hz.
-    #[arg(long, value_name = "HZ", default_value_t = 5.0)]
+    #[arg(long, value_name = "HZ", default_value_t = crate::validate::DEFAULT_LOWPASS_HZ)]
     pub lowpass_hz: f64,
     /// Use the complete part of a truncated recording (exit code 4 marks it).
     #[arg(long)]
@@ -132,12 +135,23 @@ pub struct ValidateArgs {
 pub struct LimitArgs {
     /// Largest acceptable rms knee error, rad: delay-compensated and low-passed,
     /// whole run (0.05 rad is what closed-loop stimulation needs).
-    #[arg(long, value_name = "RAD", default_value_t = 0.05)]
+    #[arg(long, value_name = "RAD", default_value_t = Limits::DEFAULT.max_rms_rad)]
     pub max_rms_rad: f64,
     /// Largest acceptable fraction of samples excluded from validation.
-    #[arg(long, value_name = "FRACTION", default_value_t = 0.05)]
+    #[arg(long, value_name = "FRACTION", default_value_t = Limits::DEFAULT.max_excluded_fraction)]
     pub max_excluded_fraction: f64,
     /// Largest acceptable fraction of samples lost (sequence gaps).
-    #[arg(long, value_name = "FRACTION", default_value_t = 0.001)]
+    #[arg(long, value_name = "FRACTION", default_value_t = Limits::DEFAULT.max_lost_fraction)]
     pub max_lost_fraction: f64,
+}
+
+impl LimitArgs {
+    /// The limits, checked.
+    pub fn limits(&self) -> Result<Limits, UsageError> {
+        Limits::new(
+            self.max_rms_rad,
+            self.max_excluded_fraction,
+            self.max_lost_fraction,
+        )
+    }
 }

@@ -1,4 +1,5 @@
-//! The subcommands. Each returns an [`Outcome`]; only `main` maps it to an exit code.
+//! The subcommands. Each returns an [`Outcome`]; only `main` maps it (and a
+//! [`UsageError`]) to an exit code.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -12,37 +13,24 @@ use drivers::SourceEvent;
 use estimator::Phase;
 use estimator::{EstimatorConfig, KneeEstimate, KneeEstimator, StreamingEstimator};
 
-use crate::cli::{EstimateArgs, LimitArgs, RecordArgs, ValidateArgs};
+use crate::cli::{EstimateArgs, RecordArgs, ValidateArgs};
 use crate::config::RigConfig;
 use crate::csvio::{self, EstimateRow};
+use crate::error::{positive, UsageError};
 use crate::pipeline::{self, ResolverZero};
 use crate::recording::{
     self, KneeMsg, Recorder, Recording, ReferenceMsg, SampleMsg, TruthMsg, META_DECODE,
     META_RESOLVER_ZERO, META_RUN, META_SUMMARY, TOPIC_KNEE, TOPIC_REFERENCE, TOPIC_SAMPLE,
     TOPIC_STATUS, TOPIC_TRUTH,
 };
-use crate::report::{self, Verdict};
+use crate::report;
 use crate::validate::{validate, ValidationOptions};
-
-/// How a command completed (errors are `Err`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Outcome {
-    /// Completed; acceptance passed (or nothing to accept).
-    Ok,
-    /// Completed; accuracy outside the acceptance limits.
-    AccuracyFailed,
-    /// Completed; data quality below the limits.
-    DataQualityFailed,
-}
+use crate::verdict::{Limits, Outcome, Verdict};
 
 /// `rig record`.
 pub fn record(args: &RecordArgs) -> Result<Outcome> {
-    if !(args.duration.is_finite() && args.duration > 0.0) {
-        bail!(
-            "--duration {}: must be a positive number of seconds",
-            args.duration
-        );
-    }
+    positive("--duration", args.duration, "number of seconds")?;
+    let limits = args.limits.limits()?;
     let mut rig = RigConfig::load_or_nominal(args.rig.as_deref())?;
     let opened = crate::sources::open(args, &rig)?;
     if let (None, Some(text)) = (&args.rig, &opened.rig_toml) {
@@ -318,9 +306,9 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
             &args.out,
             None,
             args.json.as_deref(),
-            5.0,
+            crate::validate::DEFAULT_LOWPASS_HZ,
             false,
-            &args.limits,
+            &limits,
         );
     }
     Ok(Outcome::Ok)
@@ -561,13 +549,14 @@ pub fn estimate(args: &EstimateArgs) -> Result<Outcome> {
 
 /// `rig validate`.
 pub fn validate_cmd(args: &ValidateArgs) -> Result<Outcome> {
+    let limits = args.limits.limits()?;
     validate_file(
         &args.input,
         args.rig.as_deref(),
         args.json.as_deref(),
         args.lowpass_hz,
         args.recover,
-        &args.limits,
+        &limits,
     )
 }
 
@@ -577,11 +566,9 @@ fn validate_file(
     json: Option<&Path>,
     lowpass_hz: f64,
     recover: bool,
-    limits: &LimitArgs,
+    limits: &Limits,
 ) -> Result<Outcome> {
-    if !(lowpass_hz.is_finite() && lowpass_hz > 0.0) {
-        bail!("--lowpass-hz {lowpass_hz}: must be a positive frequency");
-    }
+    positive("--lowpass-hz", lowpass_hz, "frequency")?;
     let p = prepare(input, rig, recover)?;
     let reference = p.reference.as_ref().ok_or_else(|| {
         anyhow!(
@@ -591,10 +578,11 @@ fn validate_file(
     })?;
     if let Some(fs) = crate::validate::sample_rate_hz(&p.t_s) {
         if lowpass_hz >= fs / 2.0 {
-            bail!(
+            return Err(UsageError::new(format!(
                 "--lowpass-hz {lowpass_hz}: must be below half the sample rate ({:.1} Hz)",
                 fs / 2.0
-            );
+            ))
+            .into());
         }
     }
     let opts = ValidationOptions {

@@ -1,12 +1,16 @@
 //! `rig`: record, estimate and validate. Only this function chooses exit codes:
-//! 0 passed, 1 hard failure, 2 usage (clap), 3 accuracy outside limits,
-//! 4 data quality below limits.
+//! 0 passed, 1 hard failure, 2 usage (clap, or a [`UsageError`] found after
+//! parsing), 3 accuracy outside limits, 4 data quality below limits.
+//!
+//! [`UsageError`]: rig::error::UsageError
 
 use std::process::ExitCode;
 
 use clap::Parser;
 use rig::cli::{Cli, Command};
-use rig::commands::{self, Outcome};
+use rig::commands;
+use rig::error;
+use rig::verdict::Outcome;
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
@@ -22,7 +26,7 @@ fn main() -> ExitCode {
         Ok(Outcome::DataQualityFailed) => ExitCode::from(4),
         Err(e) => {
             eprintln!("rig: error: {e:#}");
-            ExitCode::from(1)
+            ExitCode::from(if error::is_usage(&e) { 2 } else { 1 })
         }
     }
 }

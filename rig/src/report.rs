@@ -1,121 +1,14 @@
-//! Reports: the verdict against the acceptance limits, the JSON document
-//! (radians) and the human table (degrees and radians).
+//! Reports of a validated run: the JSON document (radians) and the human
+//! table (degrees and radians), with the [`Verdict`] against the limits.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
-use serde::Serialize;
 use serde_json::{json, Value};
 
-use crate::cli::LimitArgs;
-use crate::commands::Outcome;
 use crate::pipeline::{ResolverZero, SequenceCheck};
-use crate::validate::{Stats, Validation};
-
-/// The run against the acceptance limits.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Verdict {
-    /// The figure judged: delay-compensated low-passed rms, whole run, rad
-    /// (low-passed rms when no delay could be found).
-    pub rms_rad: Option<f64>,
-    /// Its limit, rad.
-    pub max_rms_rad: f64,
-    /// Excluded fraction.
-    pub excluded_fraction: f64,
-    /// Its limit.
-    pub max_excluded_fraction: f64,
-    /// Lost fraction (sequence gaps).
-    pub lost_fraction: f64,
-    /// Its limit.
-    pub max_lost_fraction: f64,
-    /// Accuracy within limits.
-    pub accuracy_ok: bool,
-    /// Data quality within limits.
-    pub data_quality_ok: bool,
-    /// Why it failed, in words.
-    pub findings: Vec<String>,
-}
-
-impl Verdict {
-    /// Judge a validation.
-    pub fn judge(
-        v: &Validation,
-        seq: Option<&SequenceCheck>,
-        truncated: Option<&str>,
-        limits: &LimitArgs,
-    ) -> Self {
-        let rms_rad = v.aligned.lowpass.or(v.lowpass).map(|s| s.rms);
-        let excluded_fraction = if v.total > 0 {
-            v.excluded as f64 / v.total as f64
-        } else {
-            1.0
-        };
-        let lost = seq.map(|s| s.lost).unwrap_or(0) as f64;
-        let lost_fraction = if v.total > 0 {
-            lost / (lost + v.total as f64)
-        } else {
-            0.0
-        };
-        let mut findings = Vec::new();
-        let accuracy_ok = match rms_rad {
-            Some(r) if r <= limits.max_rms_rad => true,
-            Some(r) => {
-                findings.push(format!(
-                    "rms error {r:.4} rad exceeds the limit {:.4} rad",
-                    limits.max_rms_rad
-                ));
-                false
-            }
-            None => {
-                findings.push("no sample could be compared with the reference".into());
-                false
-            }
-        };
-        let mut data_quality_ok = true;
-        if excluded_fraction > limits.max_excluded_fraction {
-            findings.push(format!(
-                "{:.2}% of samples excluded, limit {:.2}%",
-                100.0 * excluded_fraction,
-                100.0 * limits.max_excluded_fraction
-            ));
-            data_quality_ok = false;
-        }
-        if lost_fraction > limits.max_lost_fraction {
-            findings.push(format!(
-                "{:.3}% of samples lost, limit {:.3}%",
-                100.0 * lost_fraction,
-                100.0 * limits.max_lost_fraction
-            ));
-            data_quality_ok = false;
-        }
-        if let Some(t) = truncated {
-            findings.push(format!("recording incomplete: {t}"));
-            data_quality_ok = false;
-        }
-        Self {
-            rms_rad,
-            max_rms_rad: limits.max_rms_rad,
-            excluded_fraction,
-            max_excluded_fraction: limits.max_excluded_fraction,
-            lost_fraction,
-            max_lost_fraction: limits.max_lost_fraction,
-            accuracy_ok,
-            data_quality_ok,
-            findings,
-        }
-    }
-
-    /// Data quality first: figures from incomplete data are not trusted.
-    pub fn outcome(&self) -> Outcome {
-        if !self.data_quality_ok {
-            Outcome::DataQualityFailed
-        } else if !self.accuracy_ok {
-            Outcome::AccuracyFailed
-        } else {
-            Outcome::Ok
-        }
-    }
-}
+use crate::validate::{PhaseReport, Stats, Validation};
+use crate::verdict::{Outcome, Verdict};
 
 /// Everything a report shows about one validated run.
 #[derive(Debug, Clone, Copy)]
@@ -136,21 +29,13 @@ pub struct Report<'a> {
 
 /// The JSON document: the validation's own fields plus context.
 pub fn json(r: &Report<'_>) -> Value {
-    let Report {
-        validation: v,
-        context,
-        zero,
-        sequence: seq,
-        truncated,
-        verdict,
-    } = *r;
-    let mut doc = serde_json::to_value(v).unwrap_or(Value::Null);
+    let mut doc = serde_json::to_value(r.validation).unwrap_or(Value::Null);
     if let Value::Object(map) = &mut doc {
-        map.insert("context".into(), json!(context));
-        map.insert("resolver_zero".into(), json!(zero));
-        map.insert("sequence".into(), json!(seq));
-        map.insert("truncated".into(), json!(truncated));
-        map.insert("verdict".into(), json!(verdict));
+        map.insert("context".into(), json!(r.context));
+        map.insert("resolver_zero".into(), json!(r.zero));
+        map.insert("sequence".into(), json!(r.sequence));
+        map.insert("truncated".into(), json!(r.truncated));
+        map.insert("verdict".into(), json!(r.verdict));
         map.insert("units".into(), json!("rad, s"));
     }
     doc
@@ -180,17 +65,10 @@ fn row(out: &mut String, label: &str, s: Option<&Stats>) {
 
 /// The human report.
 pub fn human(r: &Report<'_>) -> String {
-    let Report {
-        validation: v,
-        context,
-        zero,
-        sequence: seq,
-        truncated,
-        verdict,
-    } = *r;
+    let v = r.validation;
     let mut out = String::new();
     let get = |k: &str| {
-        context
+        r.context
             .get(k)
             .and_then(|v| v.as_str())
             .unwrap_or("-")
@@ -221,17 +99,17 @@ pub fn human(r: &Report<'_>) -> String {
             format!(" ({})", reasons.join(", "))
         }
     );
-    if let Some(s) = seq {
+    if let Some(s) = r.sequence {
         let _ = writeln!(
             out,
             "  sequence: {} lost, {} repeated or backwards",
             s.lost, s.repeated_or_backwards
         );
     }
-    if let Some(t) = truncated {
+    if let Some(t) = r.truncated {
         let _ = writeln!(out, "  WARNING: {t}");
     }
-    if let Some(z) = zero {
+    if let Some(z) = r.zero {
         let _ = writeln!(
             out,
             "  resolver zero offset {:.6} rad ({:.4}°) from {} rest samples in [{}, {}) s, spread {:.2e} rad",
@@ -285,7 +163,7 @@ pub fn human(r: &Report<'_>) -> String {
         v.aligned.raw.as_ref(),
         v.aligned.lowpass.as_ref(),
     );
-    let mut phases: Vec<(&String, &crate::validate::PhaseReport)> = v.phases.iter().collect();
+    let mut phases: Vec<(&String, &PhaseReport)> = v.phases.iter().collect();
     phases.sort_by(|a, b| a.1.start_s.total_cmp(&b.1.start_s));
     for (name, p) in phases {
         let end = p
@@ -304,6 +182,7 @@ pub fn human(r: &Report<'_>) -> String {
             p.aligned.lowpass.as_ref(),
         );
     }
+    let verdict = r.verdict;
     let verdict_word = match verdict.outcome() {
         Outcome::Ok => "PASS",
         Outcome::AccuracyFailed => "FAIL (accuracy)",

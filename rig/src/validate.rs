@@ -23,6 +23,9 @@ use serde::Serialize;
 
 use estimator::Phase;
 
+/// The zero-phase low-pass cutoff unless told otherwise, Hz (the paper's 5 Hz).
+pub const DEFAULT_LOWPASS_HZ: f64 = 5.0;
+
 /// Options of a validation.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ValidationOptions {
@@ -37,7 +40,7 @@ pub struct ValidationOptions {
 impl Default for ValidationOptions {
     fn default() -> Self {
         Self {
-            lowpass_hz: 5.0,
+            lowpass_hz: DEFAULT_LOWPASS_HZ,
             lowpass_order: 2,
             max_delay_s: 0.050,
         }

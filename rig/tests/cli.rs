@@ -53,6 +53,12 @@ fn record(
     out
 }
 
+/// Exit code 2 with a message naming `names` on standard error.
+fn assert_usage_error(o: &Output, names: &str) {
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(o));
+    assert!(stderr(o).contains(names), "{names}: {}", stderr(o));
+}
+
 fn validate_json(file: &Path, dir: &Path) -> (Output, serde_json::Value) {
     let json = dir.join("v.json");
     let o = run(&[
@@ -210,6 +216,62 @@ fn estimate_recovers_independent_rigid_motion_csv() {
 fn usage_error_is_exit_2() {
     assert_eq!(run(&["record", "--source"]).status.code(), Some(2));
     assert_eq!(run(&["frobnicate"]).status.code(), Some(2));
+}
+
+#[test]
+fn validate_limits_and_lowpass_are_checked_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = fixture("rigid_motion.csv");
+    let csv = csv.to_str().unwrap();
+    for (extra, names) in [
+        (&["--max-rms-rad", "NaN"][..], "--max-rms-rad"),
+        (&["--max-rms-rad=-0.01"], "--max-rms-rad"),
+        (
+            &["--max-excluded-fraction", "NaN"],
+            "--max-excluded-fraction",
+        ),
+        (&["--max-lost-fraction=-0.001"], "--max-lost-fraction"),
+        (&["--lowpass-hz", "0"], "--lowpass-hz"),
+        (&["--lowpass-hz", "1e6"], "--lowpass-hz"),
+    ] {
+        let mut args = vec!["validate", csv];
+        args.extend_from_slice(extra);
+        assert_usage_error(&run(&args), names);
+    }
+    // Zero and infinite limits are limits: the run is judged against them.
+    let f = record(dir.path(), "run.mcap", "mock:free-swing", 1, "6", &[]);
+    let f = f.to_str().unwrap();
+    let o = run(&["validate", f, "--max-rms-rad", "0"]);
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
+    let o = run(&["validate", f, "--max-rms-rad", "inf"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+}
+
+#[test]
+fn record_duration_and_limits_are_checked_exit_2() {
+    // Regression: `--duration 0` exited 1 (a hard failure) although the
+    // command line was at fault; no recording may be left behind.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("never.mcap");
+    for (extra, names) in [
+        (&["--duration", "0"][..], "--duration"),
+        (&["--duration", "NaN"], "--duration"),
+        (
+            &["--duration", "1", "--max-rms-rad", "NaN"],
+            "--max-rms-rad",
+        ),
+        (
+            &["--duration", "1", "--max-lost-fraction=-1"],
+            "--max-lost-fraction",
+        ),
+    ] {
+        let mut args = vec!["record", "--source", "mock:free-swing"];
+        args.extend_from_slice(extra);
+        args.extend_from_slice(&["--out", out.to_str().unwrap()]);
+        let o = run(&args);
+        assert_usage_error(&o, names);
+        assert!(!out.exists(), "{extra:?} wrote a recording");
+    }
 }
 
 #[test]
