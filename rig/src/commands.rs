@@ -11,7 +11,7 @@ use acc8r_proto::RawSample;
 use anyhow::{anyhow, bail, Context, Result};
 use drivers::SourceEvent;
 use estimator::Phase;
-use estimator::{EstimatorConfig, KneeEstimate, KneeEstimator, StreamingEstimator};
+use estimator::{KneeEstimate, KneeEstimator, StreamingEstimator};
 
 use crate::cli::{EstimateArgs, RecordArgs, ValidateArgs};
 use crate::config::RigConfig;
@@ -19,9 +19,8 @@ use crate::csvio::{self, EstimateRow};
 use crate::error::{positive, UsageError};
 use crate::pipeline::{self, ResolverZero};
 use crate::recording::{
-    self, KneeMsg, Recorder, Recording, ReferenceMsg, SampleMsg, TruthMsg, META_DECODE,
-    META_RESOLVER_ZERO, META_RUN, META_SUMMARY, TOPIC_KNEE, TOPIC_REFERENCE, TOPIC_SAMPLE,
-    TOPIC_STATUS, TOPIC_TRUTH,
+    self, KneeMsg, Recorder, Recording, ReferenceMsg, RunMeta, SampleMsg, TruthMsg, META_DECODE,
+    META_RESOLVER_ZERO, META_SUMMARY, TOPIC_SAMPLE,
 };
 use crate::report;
 use crate::validate::{validate, ValidationOptions};
@@ -86,35 +85,23 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
     }
 
     let mut rec = Recorder::create(&args.out)?;
-    let mut meta = BTreeMap::new();
-    meta.insert(
-        "software".into(),
-        format!("rig {}", env!("CARGO_PKG_VERSION")),
-    );
-    meta.insert(
-        "command".into(),
-        std::env::args().collect::<Vec<_>>().join(" "),
-    );
-    meta.insert("source".into(), args.source.clone());
-    meta.insert("source_info".into(), serde_json::to_string(&info)?);
-    meta.insert("rig_toml".into(), rig.text.clone());
-    meta.insert("rig_origin".into(), rig.origin.clone());
-    if let Some(b) = &opened.board_toml {
-        meta.insert("board_toml".into(), b.clone());
-    }
-    meta.insert("seed".into(), args.seed.to_string());
-    meta.insert("duration_s".into(), args.duration.to_string());
-    meta.insert("phases".into(), serde_json::to_string(&info.phases)?);
-    meta.insert(
-        "estimator_config".into(),
-        serde_json::to_string(&rig.estimator)?,
-    );
-    meta.insert(
-        "calibration".into(),
-        "nominal ICD scale: counts / 4096 * 9.80665 m/s^2; resolver zero from the rest phase"
-            .into(),
-    );
-    rec.metadata(META_RUN, meta)?;
+    rec.run_meta(&RunMeta {
+        software: Some(format!("rig {}", env!("CARGO_PKG_VERSION"))),
+        command: Some(std::env::args().collect::<Vec<_>>().join(" ")),
+        source: Some(args.source.clone()),
+        source_info: Some(info.clone()),
+        rig_toml: Some(rig.text.clone()),
+        rig_origin: Some(rig.origin.clone()),
+        board_toml: opened.board_toml.clone(),
+        seed: Some(args.seed),
+        duration_s: Some(args.duration),
+        phases: info.phases.clone(),
+        estimator_config: Some(rig.estimator),
+        calibration: Some(
+            "nominal ICD scale: counts / 4096 * 9.80665 m/s^2; resolver zero from the rest phase"
+                .into(),
+        ),
+    })?;
 
     let mut streaming = StreamingEstimator::new(KneeEstimator::new(rig.geometry, rig.estimator));
     // Samples are buffered until the rest phase is over (its end, or the
@@ -163,7 +150,7 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
                     status_seen += 1;
                     check_budget(f64::from(status.fs_hz));
                     // Stamp it at the latest sample's time (board STATUS carries none of its own).
-                    rec.write(TOPIC_STATUS, last_log_ns, &status)?;
+                    rec.write_status(last_log_ns, &status)?;
                     continue;
                 }
                 SourceEvent::EndOfStream => {
@@ -186,19 +173,17 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
                 .host_time_ns
                 .unwrap_or(raw.board_time_us.saturating_mul(1000));
             last_log_ns = log_ns;
-            rec.write(TOPIC_SAMPLE, log_ns, &SampleMsg::new(&raw, ev.host_time_ns))?;
+            rec.write_sample(log_ns, &SampleMsg::new(&raw, ev.host_time_ns))?;
             let out = streaming.update(&raw.to_accel_nominal());
             let est = out.estimate;
             n_samples += 1;
             n_valid += u64::from(est.is_valid());
-            rec.write(TOPIC_KNEE, log_ns, &knee_msg(&est))?;
+            rec.write_knee(log_ns, &knee_msg(&est))?;
             if let Some(truth) = &ev.truth {
-                rec.write(TOPIC_TRUTH, log_ns, &TruthMsg::from(truth))?;
+                rec.write_truth(log_ns, &TruthMsg::from(truth))?;
             }
             match zero {
-                Some(z) => {
-                    rec.write(TOPIC_REFERENCE, log_ns, &reference_msg(&raw, z.offset_rad))?
-                }
+                Some(z) => rec.write_reference(log_ns, &reference_msg(&raw, z.offset_rad))?,
                 None => {
                     pending.push((log_ns, t_s, raw, est));
                     if t_s >= rest_end_s {
@@ -396,7 +381,7 @@ fn flush_pending<W: std::io::Write + std::io::Seek>(
                 valid: false,
             },
         };
-        rec.write(TOPIC_REFERENCE, log_ns, &msg)?;
+        rec.write_reference(log_ns, &msg)?;
     }
     Ok(zero)
 }
@@ -467,34 +452,29 @@ fn prepare(path: &Path, rig_path: Option<&Path>, recover: bool) -> Result<Prepar
             })
         }
         Input::Mcap(rec) => {
-            let run_meta = rec.metadata.get(META_RUN).cloned().unwrap_or_default();
             let name = path.display().to_string();
+            let run_meta = RunMeta::from_recording(&rec, &name)?;
             let (rig, rig_note) = match rig_path {
                 Some(p) => (
                     RigConfig::load(p)?,
                     format!("{} (overrides the recording's)", p.display()),
                 ),
                 None => {
-                    let text = run_meta.get("rig_toml").ok_or_else(|| {
+                    let text = run_meta.rig_toml.as_deref().ok_or_else(|| {
                         anyhow!("{name}: the recording has no rig file stored; give --rig FILE")
                     })?;
                     let origin = format!("{name} (stored rig file)");
                     (
                         RigConfig::parse(text, &origin)?,
-                        run_meta.get("rig_origin").cloned().unwrap_or(origin),
+                        run_meta.rig_origin.clone().unwrap_or(origin),
                     )
                 }
             };
-            let config: EstimatorConfig = match (rig_path, run_meta.get("estimator_config")) {
-                (None, Some(text)) => serde_json::from_str(text)
-                    .map_err(|e| anyhow!("{name}: stored estimator_config is not valid: {e}"))?,
+            let config = match (rig_path, run_meta.estimator_config) {
+                (None, Some(stored)) => stored,
                 _ => rig.estimator,
             };
-            let phases: Vec<Phase> = match run_meta.get("phases") {
-                Some(text) => serde_json::from_str(text)
-                    .map_err(|e| anyhow!("{name}: stored phases are not valid: {e}"))?,
-                None => Vec::new(),
-            };
+            let phases = run_meta.phases;
             let raw: Vec<RawSample> = rec.samples.iter().map(|(_, m)| m.raw()).collect();
             if raw.is_empty() {
                 bail!("{name}: the recording holds no samples on {TOPIC_SAMPLE}");
@@ -503,8 +483,12 @@ fn prepare(path: &Path, rig_path: Option<&Path>, recover: bool) -> Result<Prepar
             let mut context = BTreeMap::new();
             context.insert("input".into(), serde_json::json!(name));
             context.insert("rig".into(), serde_json::json!(rig_note));
-            for key in ["source", "seed", "software"] {
-                if let Some(v) = run_meta.get(key) {
+            for (key, value) in [
+                ("source", run_meta.source),
+                ("seed", run_meta.seed.map(|s| s.to_string())),
+                ("software", run_meta.software),
+            ] {
+                if let Some(v) = value {
                     context.insert(key.into(), serde_json::json!(v));
                 }
             }

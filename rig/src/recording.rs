@@ -3,19 +3,24 @@
 //! self-describing (rig file, software version, source, phases, seed, …).
 //!
 //! Topics: `/acc8r/sample` (raw, as decoded), `/knee`, `/reference`, `/truth`
-//! (simulated rigs only). The writer flushes a chunk every second of data so a
-//! killed process loses at most about a second; the reader recovers every
-//! complete chunk of a file that has no footer (`--recover`).
+//! (simulated rigs only), `/acc8r/status`; the [`Recorder`] writes each
+//! through its own typed method. The `rig.run` record is a [`RunMeta`],
+//! written and read in one place. The writer flushes a chunk every second of
+//! data so a killed process loses at most about a second; the reader recovers
+//! every complete chunk of a file that has no footer (`--recover`).
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::io::{BufWriter, Seek, Write};
 use std::path::Path;
 
-use acc8r_proto::RawSample;
+use acc8r_proto::{BoardStatus, RawSample};
 use anyhow::{anyhow, bail, Context, Result};
-use estimator::{PendulumState, N_CHANNELS};
+use drivers::SourceInfo;
+use estimator::{EstimatorConfig, PendulumState, Phase, N_CHANNELS};
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
+use serde_json::Value;
 
 /// Topic of raw samples.
 pub const TOPIC_SAMPLE: &str = "/acc8r/sample";
@@ -35,6 +40,124 @@ pub const META_RESOLVER_ZERO: &str = "rig.resolver_zero";
 pub const META_DECODE: &str = "rig.decode";
 /// Name of the metadata record with the end-of-run summary.
 pub const META_SUMMARY: &str = "rig.summary";
+
+/// The `rig.run` metadata record: how a recording was made. Every key is
+/// optional on reading (recordings of older versions lack some). Written by
+/// [`Recorder::run_meta`], read by [`RunMeta::from_recording`]: plain text
+/// keys as they are, the others as JSON (numbers as numbers).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct RunMeta {
+    /// `rig VERSION`.
+    pub software: Option<String>,
+    /// The command line.
+    pub command: Option<String>,
+    /// The `--source` spec.
+    pub source: Option<String>,
+    /// What the source said it is.
+    pub source_info: Option<SourceInfo>,
+    /// The rig file's text.
+    pub rig_toml: Option<String>,
+    /// Where the rig file came from.
+    pub rig_origin: Option<String>,
+    /// The board file's text (simulated sources given `--board`).
+    pub board_toml: Option<String>,
+    /// Seed of the simulation (simulated sources).
+    pub seed: Option<u64>,
+    /// `--duration`, s.
+    pub duration_s: Option<f64>,
+    /// The run's phases, as the source named them.
+    pub phases: Vec<Phase>,
+    /// The estimator's thresholds used.
+    pub estimator_config: Option<EstimatorConfig>,
+    /// How counts became m/s² and the reference its zero.
+    pub calibration: Option<String>,
+}
+
+impl RunMeta {
+    /// The keys stored as plain text, with their values.
+    fn text_fields(&self) -> [(&'static str, &Option<String>); 7] {
+        [
+            ("software", &self.software),
+            ("command", &self.command),
+            ("source", &self.source),
+            ("rig_toml", &self.rig_toml),
+            ("rig_origin", &self.rig_origin),
+            ("board_toml", &self.board_toml),
+            ("calibration", &self.calibration),
+        ]
+    }
+
+    /// The keys stored as JSON, with their values as written (field order
+    /// kept; numbers as Rust prints them, which JSON reads back exactly).
+    fn json_fields(&self) -> serde_json::Result<[(&'static str, Option<String>); 5]> {
+        Ok([
+            (
+                "source_info",
+                self.source_info
+                    .as_ref()
+                    .map(serde_json::to_string)
+                    .transpose()?,
+            ),
+            ("seed", self.seed.map(|s| s.to_string())),
+            ("duration_s", self.duration_s.map(|d| d.to_string())),
+            ("phases", Some(serde_json::to_string(&self.phases)?)),
+            (
+                "estimator_config",
+                self.estimator_config
+                    .as_ref()
+                    .map(serde_json::to_string)
+                    .transpose()?,
+            ),
+        ])
+    }
+
+    /// The metadata entries (absent values are left out).
+    pub fn to_metadata(&self) -> Result<BTreeMap<String, String>> {
+        let text = self.text_fields().map(|(key, value)| (key, value.clone()));
+        Ok(text
+            .into_iter()
+            .chain(self.json_fields()?)
+            .filter_map(|(key, value)| Some((key.to_string(), value?)))
+            .collect())
+    }
+
+    /// Parses the entries of a `rig.run` record; a bad value is an error
+    /// naming `origin` and the key. Unknown keys are ignored.
+    pub fn from_metadata(entries: &BTreeMap<String, String>, origin: &str) -> Result<Self> {
+        let none = Self::default();
+        let text_keys = none.text_fields().map(|(key, _)| key);
+        let json_keys = none.json_fields()?.map(|(key, _)| key);
+        let mut fields = serde_json::Map::new();
+        for (key, text) in entries {
+            let value = if text_keys.contains(&key.as_str()) {
+                Value::String(text.clone())
+            } else if json_keys.contains(&key.as_str()) {
+                serde_json::from_str(text).map_err(|e| {
+                    anyhow!("{origin}: {META_RUN} key `{key}` is not valid JSON: {e}")
+                })?
+            } else {
+                continue;
+            };
+            // Alone, so that a value of the wrong shape is named by its key.
+            let alone = serde_json::Map::from_iter([(key.clone(), value.clone())]);
+            serde_json::from_value::<RunMeta>(Value::Object(alone))
+                .map_err(|e| anyhow!("{origin}: {META_RUN} key `{key}` is not valid: {e}"))?;
+            fields.insert(key.clone(), value);
+        }
+        serde_json::from_value(Value::Object(fields))
+            .map_err(|e| anyhow!("{origin}: {META_RUN} is not valid: {e}"))
+    }
+
+    /// The `rig.run` record of a recording read back; empty when it has none
+    /// (a truncated file).
+    pub fn from_recording(rec: &Recording, origin: &str) -> Result<Self> {
+        match rec.metadata.get(META_RUN) {
+            Some(entries) => Self::from_metadata(entries, origin),
+            None => Ok(Self::default()),
+        }
+    }
+}
 
 /// `/acc8r/sample` message.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -156,11 +279,27 @@ const TRUTH_SCHEMA: &str = r#"{"type":"object","title":"rig.Truth","properties":
 "psi":{"type":"number","description":"rad"},"omega1":{"type":"number","description":"rad/s"},
 "omega2":{"type":"number","description":"rad/s"}},"required":["theta1","theta2","psi","omega1","omega2"]}"#;
 
-/// Writes a recording.
+/// An MCAP channel: its id and the sequence number of its last message.
+#[derive(Debug, Clone, Copy)]
+struct Channel {
+    id: u16,
+    sequence: u32,
+}
+
+/// The recording's channels, one per topic.
+#[derive(Debug, Clone, Copy)]
+struct Channels {
+    sample: Channel,
+    knee: Channel,
+    reference: Channel,
+    truth: Channel,
+    status: Channel,
+}
+
+/// Writes a recording: one typed method per topic.
 pub struct Recorder<W: Write + Seek> {
     writer: mcap::Writer<W>,
-    channels: HashMap<&'static str, u16>,
-    sequence: HashMap<u16, u32>,
+    channels: Channels,
     last_flush_ns: u64,
     path: String,
     buf: Vec<u8>,
@@ -199,49 +338,68 @@ impl<W: Write + Seek> Recorder<W> {
             .library(format!("rig {}", env!("CARGO_PKG_VERSION")))
             .create(w)
             .with_context(|| format!("cannot start MCAP file {name}"))?;
-        let mut channels = HashMap::new();
-        for (topic, title, schema) in [
-            (TOPIC_SAMPLE, "acc8r.Sample", SAMPLE_SCHEMA),
-            (TOPIC_KNEE, "rig.Knee", KNEE_SCHEMA),
-            (TOPIC_REFERENCE, "rig.Reference", REFERENCE_SCHEMA),
-            (TOPIC_TRUTH, "rig.Truth", TRUTH_SCHEMA),
-            (TOPIC_STATUS, "acc8r.Status", STATUS_SCHEMA),
-        ] {
+        let mut channel = |topic: &str, title: &str, schema: &str| -> Result<Channel> {
             let schema_id = writer.add_schema(title, "jsonschema", schema.as_bytes())?;
             let id = writer.add_channel(schema_id, topic, "json", &BTreeMap::new())?;
-            channels.insert(topic, id);
-        }
+            Ok(Channel { id, sequence: 0 })
+        };
+        let channels = Channels {
+            sample: channel(TOPIC_SAMPLE, "acc8r.Sample", SAMPLE_SCHEMA)?,
+            knee: channel(TOPIC_KNEE, "rig.Knee", KNEE_SCHEMA)?,
+            reference: channel(TOPIC_REFERENCE, "rig.Reference", REFERENCE_SCHEMA)?,
+            truth: channel(TOPIC_TRUTH, "rig.Truth", TRUTH_SCHEMA)?,
+            status: channel(TOPIC_STATUS, "acc8r.Status", STATUS_SCHEMA)?,
+        };
         Ok(Self {
             writer,
             channels,
-            sequence: HashMap::new(),
             last_flush_ns: 0,
             path: name.to_string(),
             buf: Vec::with_capacity(256),
         })
     }
 
-    /// Write one message on a topic at `log_time_ns`.
-    pub fn write<T: Serialize>(
+    /// A raw sample on `/acc8r/sample`, at `log_time_ns`.
+    pub fn write_sample(&mut self, log_time_ns: u64, msg: &SampleMsg) -> Result<()> {
+        self.put(|c| &mut c.sample, log_time_ns, msg)
+    }
+
+    /// A knee estimate on `/knee`.
+    pub fn write_knee(&mut self, log_time_ns: u64, msg: &KneeMsg) -> Result<()> {
+        self.put(|c| &mut c.knee, log_time_ns, msg)
+    }
+
+    /// A reference angle on `/reference`.
+    pub fn write_reference(&mut self, log_time_ns: u64, msg: &ReferenceMsg) -> Result<()> {
+        self.put(|c| &mut c.reference, log_time_ns, msg)
+    }
+
+    /// The simulated truth on `/truth`.
+    pub fn write_truth(&mut self, log_time_ns: u64, msg: &TruthMsg) -> Result<()> {
+        self.put(|c| &mut c.truth, log_time_ns, msg)
+    }
+
+    /// A board STATUS on `/acc8r/status`.
+    pub fn write_status(&mut self, log_time_ns: u64, msg: &BoardStatus) -> Result<()> {
+        self.put(|c| &mut c.status, log_time_ns, msg)
+    }
+
+    fn put<T: Serialize>(
         &mut self,
-        topic: &'static str,
+        channel: fn(&mut Channels) -> &mut Channel,
         log_time_ns: u64,
         msg: &T,
     ) -> Result<()> {
-        let channel_id = *self
-            .channels
-            .get(topic)
-            .ok_or_else(|| anyhow!("unknown topic {topic}"))?;
-        self.buf.clear();
-        serde_json::to_writer(&mut self.buf, msg)?;
-        let seq = self.sequence.entry(channel_id).or_insert(0);
-        *seq = seq.wrapping_add(1);
+        let channel = channel(&mut self.channels);
+        channel.sequence = channel.sequence.wrapping_add(1);
         let header = mcap::records::MessageHeader {
-            channel_id,
-            sequence: *seq,
+            channel_id: channel.id,
+            sequence: channel.sequence,
             log_time: log_time_ns,
             publish_time: log_time_ns,
         };
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, msg)?;
         self.writer
             .write_to_known_channel(&header, &self.buf)
             .with_context(|| format!("cannot write to recording {}", self.path))?;
@@ -252,6 +410,11 @@ impl<W: Write + Seek> Recorder<W> {
             self.last_flush_ns = log_time_ns;
         }
         Ok(())
+    }
+
+    /// The `rig.run` record.
+    pub fn run_meta(&mut self, meta: &RunMeta) -> Result<()> {
+        self.metadata(META_RUN, meta.to_metadata()?)
     }
 
     /// Write a metadata record.
@@ -287,7 +450,7 @@ pub struct Recording {
     /// `/truth` messages.
     pub truth: Vec<(u64, TruthMsg)>,
     /// `/acc8r/status` messages.
-    pub status: Vec<(u64, drivers::BoardStatus)>,
+    pub status: Vec<(u64, BoardStatus)>,
     /// Set when the file ended early; says where and what was recovered.
     pub truncated: Option<String>,
 }
@@ -345,25 +508,16 @@ pub fn read_recording_bytes(buf: &[u8], name: &str, recover: bool) -> Result<Rec
                     );
                 };
                 let t = header.log_time;
-                let parse_err = |e: serde_json::Error| {
-                    anyhow!("{name}: message {n_messages} on {topic} is not valid: {e}")
-                };
+                fn parse<T: DeserializeOwned>(data: &[u8]) -> serde_json::Result<T> {
+                    serde_json::from_slice(data)
+                }
+                let bad = |e| anyhow!("{name}: message {n_messages} on {topic} is not valid: {e}");
                 match topic.as_str() {
-                    TOPIC_SAMPLE => rec
-                        .samples
-                        .push((t, serde_json::from_slice(&data).map_err(parse_err)?)),
-                    TOPIC_KNEE => rec
-                        .knee
-                        .push((t, serde_json::from_slice(&data).map_err(parse_err)?)),
-                    TOPIC_REFERENCE => rec
-                        .reference
-                        .push((t, serde_json::from_slice(&data).map_err(parse_err)?)),
-                    TOPIC_TRUTH => rec
-                        .truth
-                        .push((t, serde_json::from_slice(&data).map_err(parse_err)?)),
-                    TOPIC_STATUS => rec
-                        .status
-                        .push((t, serde_json::from_slice(&data).map_err(parse_err)?)),
+                    TOPIC_SAMPLE => rec.samples.push((t, parse(&data).map_err(bad)?)),
+                    TOPIC_KNEE => rec.knee.push((t, parse(&data).map_err(bad)?)),
+                    TOPIC_REFERENCE => rec.reference.push((t, parse(&data).map_err(bad)?)),
+                    TOPIC_TRUTH => rec.truth.push((t, parse(&data).map_err(bad)?)),
+                    TOPIC_STATUS => rec.status.push((t, parse(&data).map_err(bad)?)),
                     _ => {}
                 }
             }
@@ -388,4 +542,79 @@ pub fn read_recording_bytes(buf: &[u8], name: &str, recover: bool) -> Result<Rec
         bail!("{name} is an MCAP file but not a rig recording: it has no `{META_RUN}` metadata record");
     }
     Ok(rec)
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    fn meta() -> RunMeta {
+        RunMeta {
+            software: Some("rig 0.1.0".into()),
+            command: Some("rig record --source mock:forced".into()),
+            source: Some("mock:forced".into()),
+            source_info: Some(SourceInfo {
+                backend: "mock".into(),
+                sample_rate_hz: Some(500.0),
+                ..SourceInfo::default()
+            }),
+            rig_toml: Some(crate::config::NOMINAL_RIG_TOML.into()),
+            rig_origin: Some("nominal rig".into()),
+            board_toml: None,
+            seed: Some(7),
+            duration_s: Some(20.0),
+            phases: vec![Phase {
+                name: "rest".into(),
+                start_s: 0.0,
+                end_s: Some(2.0),
+            }],
+            estimator_config: Some(EstimatorConfig::default()),
+            calibration: Some("nominal".into()),
+        }
+    }
+
+    #[test]
+    fn run_meta_round_trips_in_the_recorded_format() {
+        let m = meta();
+        let entries = m.to_metadata().unwrap();
+        // Text as it is, numbers as Rust prints them, absent values left out.
+        assert_eq!(entries["source"], "mock:forced");
+        assert_eq!(entries["seed"], "7");
+        assert_eq!(entries["duration_s"], "20");
+        assert!(entries["phases"].starts_with(r#"[{"name":"rest""#));
+        assert!(!entries.contains_key("board_toml"));
+        assert_eq!(RunMeta::from_metadata(&entries, "r.mcap").unwrap(), m);
+        // Recordings of older versions lack keys; unknown keys are ignored.
+        let mut sparse = BTreeMap::new();
+        sparse.insert("rig_toml".to_string(), "x".to_string());
+        sparse.insert("operator".to_string(), "not json".to_string());
+        let back = RunMeta::from_metadata(&sparse, "r.mcap").unwrap();
+        assert_eq!(back.rig_toml.as_deref(), Some("x"));
+        assert!(back.phases.is_empty() && back.seed.is_none());
+    }
+
+    #[test]
+    fn a_bad_run_meta_value_is_an_error_naming_the_key() {
+        let entries = meta().to_metadata().unwrap();
+        for (key, bad) in [
+            ("phases", "[{"),
+            ("phases", r#"[{"name": 3}]"#),
+            ("seed", "-1"),
+            ("seed", r#""seven""#),
+            ("duration_s", "twenty"),
+            ("source_info", "[]"),
+            ("estimator_config", r#"{"min_specific_force_mps2": "x"}"#),
+        ] {
+            let mut e = entries.clone();
+            e.insert(key.into(), bad.into());
+            let err = RunMeta::from_metadata(&e, "r.mcap")
+                .unwrap_err()
+                .to_string();
+            assert!(
+                err.contains("r.mcap") && err.contains(&format!("key `{key}`")),
+                "{key} = {bad}: {err}"
+            );
+        }
+    }
 }

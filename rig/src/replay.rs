@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 use drivers::{ErrorKind, SampleEvent, Source, SourceError, SourceEvent, SourceInfo};
 use estimator::Phase;
 
-use crate::recording::{read_recording, SampleMsg, META_RUN};
+use crate::recording::{read_recording, RunMeta, SampleMsg};
 
 /// A replay of a recording.
 #[derive(Debug)]
@@ -29,28 +29,22 @@ pub struct McapReplay {
 }
 
 impl McapReplay {
-    /// Open a recording. A truncated file is refused unless `recover`.
+    /// Open a recording. A truncated file is refused unless `recover`; a bad
+    /// `rig.run` value is an error naming its key.
     pub fn open(path: &Path, realtime: bool, recover: bool) -> anyhow::Result<Self> {
+        let name = path.display().to_string();
         let rec = read_recording(path, recover)?;
-        let run = rec.metadata.get(META_RUN);
-        let phases = run
-            .and_then(|m| m.get("phases"))
-            .and_then(|p| serde_json::from_str(p).ok())
-            .unwrap_or_default();
-        let sample_rate_hz = run
-            .and_then(|m| m.get("source_info"))
-            .and_then(|s| serde_json::from_str::<SourceInfo>(s).ok())
-            .and_then(|i| i.sample_rate_hz);
+        let run = RunMeta::from_recording(&rec, &name)?;
         Ok(Self {
-            path: path.display().to_string(),
+            path: name,
             samples: rec.samples.into_iter().map(|(_, m)| m).collect(),
             next: 0,
-            phases,
-            sample_rate_hz,
+            phases: run.phases,
+            sample_rate_hz: run.source_info.and_then(|i| i.sample_rate_hz),
             realtime,
             started: None,
-            original_source: run.and_then(|m| m.get("source").cloned()),
-            rig_toml: run.and_then(|m| m.get("rig_toml").cloned()),
+            original_source: run.source,
+            rig_toml: run.rig_toml,
         })
     }
 }

@@ -275,6 +275,50 @@ fn record_duration_and_limits_are_checked_exit_2() {
 }
 
 #[test]
+fn bad_run_metadata_is_an_error_naming_the_key() {
+    // A recording whose `rig.run` holds a bad value: validate and an mcap
+    // replay both refuse it, naming the key (the replay used to drop it silently).
+    let dir = tempfile::tempdir().unwrap();
+    let good = record(dir.path(), "good.mcap", "mock:free-swing", 1, "1", &[]);
+    let rec = rig::recording::read_recording(&good, false).unwrap();
+    for (key, bad) in [("phases", "[{\"name\": 3}]"), ("seed", "minus one")] {
+        let path = dir.path().join(format!("bad-{key}.mcap"));
+        let mut w = rig::recording::Recorder::create(&path).unwrap();
+        let mut meta = rec.metadata[rig::recording::META_RUN].clone();
+        meta.insert(key.into(), bad.into());
+        w.metadata(rig::recording::META_RUN, meta).unwrap();
+        for (t, m) in &rec.samples {
+            w.write_sample(*t, m).unwrap();
+        }
+        w.finish().unwrap();
+        let o = run(&["validate", path.to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+        assert!(
+            stderr(&o).contains(&format!("key `{key}`")),
+            "{}",
+            stderr(&o)
+        );
+        let spec = format!("mcap:{}", path.display());
+        let re = dir.path().join("re.mcap");
+        let o = run(&[
+            "record",
+            "--source",
+            &spec,
+            "--duration",
+            "1",
+            "--out",
+            re.to_str().unwrap(),
+        ]);
+        assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+        assert!(
+            stderr(&o).contains(&format!("key `{key}`")),
+            "{}",
+            stderr(&o)
+        );
+    }
+}
+
+#[test]
 fn bad_inputs_are_exit_1_with_a_message_naming_the_place() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();

@@ -8,7 +8,7 @@ use std::time::Duration;
 use drivers::{Source, SourceEvent};
 use estimator::angle::wrap_pi;
 use estimator::{EstimatorConfig, Geometry, KneeEstimator};
-use rig::recording::{read_recording, Recorder, SampleMsg, TruthMsg, TOPIC_SAMPLE, TOPIC_TRUTH};
+use rig::recording::{read_recording, Recorder, SampleMsg, TruthMsg};
 use rig::sim_source::MockSource;
 use sim::{MockConfig, Scenario};
 
@@ -108,9 +108,8 @@ fn record_read_back_round_trip_is_lossless() {
     rec.metadata(rig::recording::META_RUN, meta).unwrap();
     for ev in &s {
         let t = ev.raw.board_time_us * 1000;
-        rec.write(TOPIC_SAMPLE, t, &SampleMsg::new(&ev.raw, None))
-            .unwrap();
-        rec.write(TOPIC_TRUTH, t, &TruthMsg::from(ev.truth.as_ref().unwrap()))
+        rec.write_sample(t, &SampleMsg::new(&ev.raw, None)).unwrap();
+        rec.write_truth(t, &TruthMsg::from(ev.truth.as_ref().unwrap()))
             .unwrap();
     }
     rec.finish().unwrap();
