@@ -1,10 +1,16 @@
-//! Command-line definitions (clap). Only `main` turns outcomes into exit codes.
+//! Command-line definitions: every clap type of the binary lives here, with
+//! the conversions from flags to the library's checked values (a
+//! [`SourceSpec`], [`Limits`], [`Faults`]). A value that parses but cannot be
+//! used is a [`UsageError`] naming the flag. Only `main` turns outcomes and
+//! errors into exit codes.
 
 use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
+use sim::wire::{Faults, WireError};
 
-use crate::error::UsageError;
+use crate::error::{positive, UsageError};
+use crate::spec::{self, BoardLink, SimSpec, SourceFlags, SourceSpec};
 use crate::verdict::Limits;
 
 /// The pendulum rig: record, estimate and validate accelerometer knee angles.
@@ -26,7 +32,7 @@ pub enum Command {
     /// Validate the estimate against the reference (resolver) of a CSV or MCAP input.
     Validate(ValidateArgs),
     /// Run a simulated ACC8-R board on a new pseudo-terminal (prints its path first).
-    MockBoard(crate::mock_board::MockBoardArgs),
+    MockBoard(MockBoardArgs),
 }
 
 /// `rig record`.
@@ -44,39 +50,39 @@ pub struct RecordArgs {
     /// `serial:` and `slcan:`: the serial line's baud rate (default 921600).
     #[arg(long, value_name = "BAUD")]
     pub baud: Option<u32>,
-    /// `slcan:`: the CAN bus bit rate the adapter is set to, bit/s.
-    #[arg(long, value_name = "BPS", default_value_t = 1_000_000)]
-    pub bitrate: u32,
+    /// `slcan:`: the CAN bus bit rate the adapter is set to, bit/s (default 1000000).
+    #[arg(long, value_name = "BPS")]
+    pub bitrate: Option<u32>,
     /// CAN sources: also log every raw frame received, in `candump -L` format.
     #[arg(long, value_name = "FILE")]
     pub candump_out: Option<PathBuf>,
     /// How long to record, s of board time.
     #[arg(long, value_name = "S")]
     pub duration: f64,
-    /// Seed of the simulation (simulated sources).
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
+    /// Simulated sources: seed of the simulation (default 1).
+    #[arg(long)]
+    pub seed: Option<u64>,
     /// Rig file (TOML); the nominal rig without it.
     #[arg(long, value_name = "FILE")]
     pub rig: Option<PathBuf>,
-    /// Board file (TOML): the true errors of the simulated board (simulated sources only).
+    /// Simulated sources: board file (TOML), the true errors of the simulated board.
     #[arg(long, value_name = "FILE")]
     pub board: Option<PathBuf>,
-    /// Sample rate of the simulated board, Hz (100 to 2000).
-    #[arg(long, value_name = "HZ", default_value_t = 500.0)]
-    pub rate: f64,
-    /// free-swing: upper bar angle of the release pose, degrees.
-    #[arg(long, value_name = "DEG", default_value_t = 30.0)]
-    pub theta1_deg: f64,
-    /// free-swing: knee angle of the release pose, degrees.
-    #[arg(long, value_name = "DEG", default_value_t = 20.0)]
-    pub psi_deg: f64,
-    /// forced: frequency of the hip sine, Hz.
-    #[arg(long, value_name = "HZ", default_value_t = 1.0)]
-    pub sine_hz: f64,
-    /// forced: amplitude of the hip sine, degrees.
-    #[arg(long, value_name = "DEG", default_value_t = 20.0)]
-    pub sine_amplitude_deg: f64,
+    /// Simulated sources: sample rate of the board, Hz (100 to 2000; default 500).
+    #[arg(long, value_name = "HZ")]
+    pub rate: Option<f64>,
+    /// mock:free-swing: upper bar angle of the release pose, degrees (default 30).
+    #[arg(long, value_name = "DEG")]
+    pub theta1_deg: Option<f64>,
+    /// mock:free-swing: knee angle of the release pose, degrees (default 20).
+    #[arg(long, value_name = "DEG")]
+    pub psi_deg: Option<f64>,
+    /// mock:forced: frequency of the hip sine, Hz (default 1).
+    #[arg(long, value_name = "HZ")]
+    pub sine_hz: Option<f64>,
+    /// mock:forced: amplitude of the hip sine, degrees (default 20).
+    #[arg(long, value_name = "DEG")]
+    pub sine_amplitude_deg: Option<f64>,
     /// Output recording.
     #[arg(long, value_name = "FILE.mcap")]
     pub out: PathBuf,
@@ -145,6 +151,88 @@ pub struct LimitArgs {
     pub max_lost_fraction: f64,
 }
 
+/// `rig mock-board`: a simulated board on a new pseudo-terminal.
+#[derive(Debug, Clone, Args)]
+pub struct MockBoardArgs {
+    /// Link: `uart` (COBS packets, ICD section 5, on a pty), `slcan` (the CAN
+    /// frames of section 4 through a simulated SLCAN adapter on a pty, closed
+    /// until the host sends `O`) or `can:IFACE` (the CAN frames sent on the
+    /// SocketCAN interface IFACE, e.g. `can:vcan0`; Linux).
+    #[arg(long, value_name = "uart|slcan|can:IFACE", default_value = "uart", value_parser = BoardLink::parse)]
+    pub link: BoardLink,
+    /// What the rig does: free-swing or forced.
+    #[arg(long, value_name = "NAME", default_value = "free-swing")]
+    pub scenario: String,
+    /// Seed of the simulation's noise and of the faults.
+    #[arg(long, default_value_t = spec::DEFAULT_SEED)]
+    pub seed: u64,
+    /// Sample rate at power-up, Hz (100 to 2000; SET_RATE changes it on the UART).
+    #[arg(long, value_name = "HZ", default_value_t = sim::DEFAULT_FS_HZ)]
+    pub rate: f64,
+    /// Produce samples as fast as the reader takes them instead of in real time.
+    #[arg(long)]
+    pub as_fast_as_possible: bool,
+    /// Stop after this many seconds of board time; runs until Ctrl-C without it.
+    #[arg(long, value_name = "S")]
+    pub duration: Option<f64>,
+    /// Rig file (TOML): geometry and dynamics; the nominal rig without it.
+    #[arg(long, value_name = "FILE")]
+    pub rig: Option<PathBuf>,
+    /// Board file (TOML): the simulated board's true errors.
+    #[arg(long, value_name = "FILE")]
+    pub board: Option<PathBuf>,
+    /// SLCAN: start with the adapter's channel open (as if the host had sent `O`).
+    #[arg(long)]
+    pub slcan_open: bool,
+    /// Fault: probability that each byte of the stream is corrupted (CAN:
+    /// each payload byte's bits flipped, and the frame sent with a wrong DLC).
+    #[arg(long, value_name = "P", default_value_t = 0.0)]
+    pub corrupt_prob: f64,
+    /// Fault: probability that each packet (UART) or frame (SLCAN, CAN) is dropped.
+    #[arg(long, value_name = "P", default_value_t = 0.0)]
+    pub drop_prob: f64,
+    /// Fault: send each sample's ACC_A/B/C frames in a random order (SLCAN, CAN).
+    #[arg(long)]
+    pub reorder: bool,
+    /// Fault: probability that each packet or frame is cut short (CAN: fewer
+    /// data bytes, a shorter DLC).
+    #[arg(long, value_name = "P", default_value_t = 0.0)]
+    pub truncate_prob: f64,
+    /// Fault: probability of a burst of garbage bytes before each sample (CAN:
+    /// 1 to 4 frames with identifiers the frame map does not know).
+    #[arg(long, value_name = "P", default_value_t = 0.0)]
+    pub garbage_prob: f64,
+    /// Fault: the board vanishes after this many seconds of board time (the
+    /// port is closed at once).
+    #[arg(long, value_name = "S")]
+    pub disconnect_after: Option<f64>,
+}
+
+impl RecordArgs {
+    /// The source `--source` and its flags name, checked.
+    pub fn source_spec(&self) -> Result<SourceSpec, UsageError> {
+        let flags = SourceFlags {
+            realtime: self.realtime,
+            baud: self.baud,
+            bitrate_bps: self.bitrate,
+            candump_out: self.candump_out.is_some(),
+            seed: self.seed,
+            rate_hz: self.rate,
+            board: self.board.clone(),
+            theta1_deg: self.theta1_deg,
+            psi_deg: self.psi_deg,
+            sine_hz: self.sine_hz,
+            sine_amplitude_deg: self.sine_amplitude_deg,
+        };
+        SourceSpec::parse(&self.source, &flags)
+    }
+
+    /// `--duration`, checked: a positive number of seconds.
+    pub fn duration_s(&self) -> Result<f64, UsageError> {
+        positive("--duration", self.duration, "number of seconds")
+    }
+}
+
 impl LimitArgs {
     /// The limits, checked.
     pub fn limits(&self) -> Result<Limits, UsageError> {
@@ -153,5 +241,62 @@ impl LimitArgs {
             self.max_excluded_fraction,
             self.max_lost_fraction,
         )
+    }
+}
+
+impl MockBoardArgs {
+    /// The simulation the flags describe, checked (the scenario by name with
+    /// its default parameters).
+    pub fn sim_spec(&self) -> Result<SimSpec, UsageError> {
+        Ok(SimSpec {
+            scenario: spec::scenario(&self.scenario)
+                .map_err(|e| UsageError::new(format!("--scenario {}: {e}", self.scenario)))?,
+            seed: self.seed,
+            rate_hz: spec::rate_hz("--rate", self.rate)?,
+            board: self.board.clone(),
+        })
+    }
+
+    /// `--duration`, checked: a positive number of seconds, when given.
+    pub fn duration_s(&self) -> Result<Option<f64>, UsageError> {
+        self.duration
+            .map(|d| positive("--duration", d, "number of seconds"))
+            .transpose()
+    }
+
+    /// The faults the flags ask for, as given.
+    pub fn faults(&self) -> Faults {
+        Faults {
+            corrupt_byte_prob: self.corrupt_prob,
+            drop_frame_prob: self.drop_prob,
+            reorder_frames: self.reorder,
+            truncate_prob: self.truncate_prob,
+            garbage_prob: self.garbage_prob,
+            disconnect_after_s: self.disconnect_after,
+        }
+    }
+
+    /// The faults, checked; a value out of range names its flag.
+    pub fn checked_faults(&self) -> Result<Faults, UsageError> {
+        let faults = self.faults();
+        match faults.validate() {
+            Err(WireError::Fault {
+                name,
+                value,
+                reason,
+            }) => {
+                let flag = match name {
+                    "corrupt_byte_prob" => "--corrupt-prob",
+                    "drop_frame_prob" => "--drop-prob",
+                    "truncate_prob" => "--truncate-prob",
+                    "garbage_prob" => "--garbage-prob",
+                    "disconnect_after_s" => "--disconnect-after",
+                    other => other,
+                };
+                Err(UsageError::new(format!("{flag} {value}: must be {reason}")))
+            }
+            Err(other) => Err(UsageError::new(other.to_string())),
+            Ok(()) => Ok(faults),
+        }
     }
 }

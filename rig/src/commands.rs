@@ -3,8 +3,6 @@
 
 use std::collections::BTreeMap;
 use std::path::Path;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use acc8r_proto::RawSample;
@@ -23,15 +21,17 @@ use crate::recording::{
     META_RESOLVER_ZERO, META_SUMMARY, TOPIC_SAMPLE,
 };
 use crate::report;
+use crate::signal::StopFlag;
 use crate::validate::{validate, ValidationOptions};
 use crate::verdict::{Limits, Outcome, Verdict};
 
-/// `rig record`.
-pub fn record(args: &RecordArgs) -> Result<Outcome> {
-    positive("--duration", args.duration, "number of seconds")?;
+/// `rig record`: records until `--duration`, the source's end, an error or `stop`.
+pub fn record(args: &RecordArgs, stop: &StopFlag) -> Result<Outcome> {
+    let spec = args.source_spec()?;
+    let duration_s = args.duration_s()?;
     let limits = args.limits.limits()?;
     let mut rig = RigConfig::load_or_nominal(args.rig.as_deref())?;
-    let opened = crate::sources::open(args, &rig)?;
+    let opened = crate::sources::open(&spec, &rig)?;
     if let (None, Some(text)) = (&args.rig, &opened.rig_toml) {
         rig = RigConfig::parse(text, &format!("{} (stored rig file)", args.source))?;
     }
@@ -45,7 +45,7 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
         .start()
         .with_context(|| format!("cannot start source {}", args.source))?;
     let info = source.info();
-    let link = crate::sources::link_of(&info);
+    let link = spec.link();
     // The rate is known now (simulated, replays) or from the first STATUS.
     let mut budget_rate: Option<f64> = None;
     let mut check_budget = |fs: f64| {
@@ -77,13 +77,6 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
         None => None,
     };
 
-    let stop = Arc::new(AtomicBool::new(false));
-    {
-        let stop = stop.clone();
-        // A second handler cannot be installed (tests call this twice in one process): ignore.
-        let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
-    }
-
     let mut rec = Recorder::create(&args.out)?;
     rec.run_meta(&RunMeta {
         software: Some(format!("rig {}", env!("CARGO_PKG_VERSION"))),
@@ -93,8 +86,8 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
         rig_toml: Some(rig.text.clone()),
         rig_origin: Some(rig.origin.clone()),
         board_toml: opened.board_toml.clone(),
-        seed: Some(args.seed),
-        duration_s: Some(args.duration),
+        seed: spec.sim().map(|s| s.seed),
+        duration_s: Some(duration_s),
         phases: info.phases.clone(),
         estimator_config: Some(rig.estimator),
         calibration: Some(
@@ -121,7 +114,7 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
 
     let result: Result<()> = (|| {
         loop {
-            if stop.load(Ordering::SeqCst) {
+            if stop.is_set() {
                 ended_by = "interrupted";
                 break;
             }
@@ -162,7 +155,7 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
             let raw = ev.raw;
             let t0 = *first_board_us.get_or_insert(raw.board_time_us);
             let t_s = raw.board_time_us.saturating_sub(t0) as f64 * 1e-6;
-            if t_s >= args.duration {
+            if t_s >= duration_s {
                 break;
             }
             if let Some(prev) = last_seq {

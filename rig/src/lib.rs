@@ -1,10 +1,25 @@
 //! # rig — the pendulum rig's command-line tool, as a library
 //!
-//! Recording ([`recording`]), the rig file ([`config`]), CSV I/O ([`csvio`]),
-//! the processing chain ([`pipeline`]), validation ([`validate`]) and reports
-//! ([`report`]) against the limits ([`verdict`]). The `rig` binary is a thin
-//! `main` over [`commands`]; [`error`] holds the usage error it maps to exit
-//! code 2.
+//! The `rig` binary is a thin `main` over this library; only `main` chooses
+//! exit codes. Modules, from the command line down:
+//!
+//! * [`cli`]: every clap type (`record`, `estimate`, `validate`,
+//!   `mock-board`) and the conversions from flags to checked values;
+//! * [`commands`]: `rig record`, `rig estimate` and `rig validate`;
+//!   [`mock_board`]: `rig mock-board`, the simulated board on a pty or CAN;
+//! * [`spec`]: `--source` and `--link` parsed once into typed specs;
+//!   [`sources`]: opening a source from its spec, and the simulated rig's
+//!   configuration; [`sim_source`] (`mock:`) and [`replay`] (`mcap:`), the
+//!   sources this crate implements;
+//! * [`verdict`]: limits, verdicts and outcomes; [`report`]: the JSON and
+//!   human reports; [`validate`]: the error statistics; [`pipeline`]: from
+//!   raw samples to estimates and the reference;
+//! * [`recording`]: MCAP recordings (typed writers per topic, the `rig.run`
+//!   [`recording::RunMeta`]); [`config`]: the rig and board files;
+//!   [`csvio`]: CSV input and output; [`link`]: the link budget;
+//! * [`error`]: the usage error `main` maps to exit code 2;
+//!   [`signal`]: the one Ctrl-C handler; [`pacing`]: real-time pacing by
+//!   board time.
 
 pub mod cli;
 pub mod commands;
@@ -13,11 +28,14 @@ pub mod csvio;
 pub mod error;
 pub mod link;
 pub mod mock_board;
+pub mod pacing;
 pub mod pipeline;
 pub mod recording;
 pub mod replay;
 pub mod report;
+pub mod signal;
 pub mod sim_source;
 pub mod sources;
+pub mod spec;
 pub mod validate;
 pub mod verdict;

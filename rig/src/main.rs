@@ -8,17 +8,16 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use rig::cli::{Cli, Command};
-use rig::commands;
-use rig::error;
 use rig::verdict::Outcome;
+use rig::{commands, error, mock_board, signal};
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
-        Command::Record(a) => commands::record(a),
+        Command::Record(a) => commands::record(a, &signal::stop_flag()),
         Command::Estimate(a) => commands::estimate(a),
         Command::Validate(a) => commands::validate_cmd(a),
-        Command::MockBoard(a) => rig::mock_board::run(a).map(|()| Outcome::Ok),
+        Command::MockBoard(a) => mock_board::run(a, &signal::stop_flag()).map(|()| Outcome::Ok),
     };
     match result {
         Ok(Outcome::Ok) => ExitCode::SUCCESS,

@@ -73,24 +73,27 @@
 //! master's I/O fails whenever no host has the port open.
 
 use std::io::{self, Read, Write};
-use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
-use std::sync::{Arc, Once};
+use std::sync::Arc;
 use std::thread;
 use std::time::{Duration, Instant};
 
-use anyhow::{anyhow, bail, Context, Result};
-use clap::Args;
+use anyhow::{anyhow, Context, Result};
 use drivers::transport::CanFrameSink;
 #[cfg(target_os = "linux")]
 use drivers::transport::SocketCanSender;
 use drivers::ErrorKind;
 use serialport::{SerialPort, TTYPort};
-use sim::wire::{BoardWire, Faults, Link, WireStats};
-use sim::{BoardModel, MockConfig, Scenario, SCENARIO_NAMES};
+use sim::wire::{BoardWire, WireStats};
+use sim::MockConfig;
 
+use crate::cli::MockBoardArgs;
 use crate::config::RigConfig;
+use crate::error::UsageError;
+use crate::pacing::Pacer;
+use crate::signal::StopFlag;
+use crate::spec::BoardLink;
 
 /// Samples the paced writer may queue ahead of the pty (8 s at 500 Hz, so a
 /// reader or writer thread starved by a loaded machine loses nothing).
@@ -110,177 +113,29 @@ const POLL: Duration = Duration::from_millis(20);
 /// trying for this much board time, µs.
 pub const CAN_BACKOFF_US: u64 = 100_000;
 
-/// The link of `rig mock-board`, as `--link` names it.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub enum BoardLink {
-    /// `uart`: COBS packets (ICD section 5) on a pseudo-terminal.
-    Uart,
-    /// `slcan`: the CAN frames through a simulated SLCAN adapter on a
-    /// pseudo-terminal.
-    Slcan,
-    /// `can:IFACE`: the CAN frames on a SocketCAN interface (Linux).
-    Can {
-        /// The interface, e.g. `vcan0`.
-        iface: String,
-    },
+/// The simulation the flags and files describe (the same configuration as
+/// `rig record --source mock:…`: [`crate::sources::sim_config`]).
+pub fn mock_config(args: &MockBoardArgs) -> Result<MockConfig> {
+    let rig = RigConfig::load_or_nominal(args.rig.as_deref())?;
+    let (config, _board_toml) = crate::sources::sim_config(&args.sim_spec()?, &rig)?;
+    Ok(config)
 }
 
-impl BoardLink {
-    /// Parses `uart`, `slcan` or `can:IFACE`.
-    pub fn parse(s: &str) -> std::result::Result<Self, String> {
-        match s {
-            "uart" => Ok(BoardLink::Uart),
-            "slcan" => Ok(BoardLink::Slcan),
-            "can" => {
-                Err("link `can` names no interface: write `can:IFACE`, e.g. `can:vcan0`".into())
-            }
-            _ => match s.strip_prefix("can:") {
-                Some(iface) if !iface.is_empty() && !iface.contains(char::is_whitespace) => {
-                    Ok(BoardLink::Can {
-                        iface: iface.to_owned(),
-                    })
-                }
-                Some(_) => Err(format!(
-                    "link `{s}`: write `can:IFACE` with an interface name, e.g. `can:vcan0`"
-                )),
-                None => Err(format!("unknown link `{s}`: use uart, slcan or can:IFACE")),
-            },
-        }
+/// A wire for these flags, checked: a flag out of range or that does not
+/// apply is a [`UsageError`].
+pub fn board_wire(args: &MockBoardArgs) -> Result<BoardWire> {
+    args.duration_s()?;
+    let faults = args.checked_faults()?;
+    if args.slcan_open && args.link != BoardLink::Slcan {
+        return Err(UsageError::new("--slcan-open needs --link slcan").into());
     }
-
-    /// The wire's link.
-    pub fn wire_link(&self) -> Link {
-        match self {
-            BoardLink::Uart => Link::Uart,
-            BoardLink::Slcan => Link::Slcan,
-            BoardLink::Can { .. } => Link::Can,
-        }
+    let config = mock_config(args)?;
+    let mut wire = BoardWire::new(&config, args.link.wire_link(), faults)
+        .map_err(|e| anyhow!("mock-board: {e}"))?;
+    if args.slcan_open {
+        wire.set_channel_open(true);
     }
-}
-
-impl std::fmt::Display for BoardLink {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            BoardLink::Can { iface } => write!(f, "can:{iface}"),
-            other => f.write_str(other.wire_link().name()),
-        }
-    }
-}
-
-/// `rig mock-board`: a simulated board on a new pseudo-terminal.
-#[derive(Debug, Clone, Args)]
-pub struct MockBoardArgs {
-    /// Link: `uart` (COBS packets, ICD section 5, on a pty), `slcan` (the CAN
-    /// frames of section 4 through a simulated SLCAN adapter on a pty, closed
-    /// until the host sends `O`) or `can:IFACE` (the CAN frames sent on the
-    /// SocketCAN interface IFACE, e.g. `can:vcan0`; Linux).
-    #[arg(long, value_name = "uart|slcan|can:IFACE", default_value = "uart", value_parser = BoardLink::parse)]
-    pub link: BoardLink,
-    /// What the rig does: free-swing or forced.
-    #[arg(long, value_name = "NAME", default_value = "free-swing")]
-    pub scenario: String,
-    /// Seed of the simulation's noise and of the faults.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
-    /// Sample rate at power-up, Hz (100 to 2000; SET_RATE changes it on the UART).
-    #[arg(long, value_name = "HZ", default_value_t = 500.0)]
-    pub rate: f64,
-    /// Produce samples as fast as the reader takes them instead of in real time.
-    #[arg(long)]
-    pub as_fast_as_possible: bool,
-    /// Stop after this many seconds of board time; runs until Ctrl-C without it.
-    #[arg(long, value_name = "S")]
-    pub duration: Option<f64>,
-    /// Rig file (TOML): geometry and dynamics; the nominal rig without it.
-    #[arg(long, value_name = "FILE")]
-    pub rig: Option<PathBuf>,
-    /// Board file (TOML): the simulated board's true errors.
-    #[arg(long, value_name = "FILE")]
-    pub board: Option<PathBuf>,
-    /// SLCAN: start with the adapter's channel open (as if the host had sent `O`).
-    #[arg(long)]
-    pub slcan_open: bool,
-    /// Fault: probability that each byte of the stream is corrupted (CAN:
-    /// each payload byte's bits flipped, and the frame sent with a wrong DLC).
-    #[arg(long, value_name = "P", default_value_t = 0.0)]
-    pub corrupt_prob: f64,
-    /// Fault: probability that each packet (UART) or frame (SLCAN, CAN) is dropped.
-    #[arg(long, value_name = "P", default_value_t = 0.0)]
-    pub drop_prob: f64,
-    /// Fault: send each sample's ACC_A/B/C frames in a random order (SLCAN, CAN).
-    #[arg(long)]
-    pub reorder: bool,
-    /// Fault: probability that each packet or frame is cut short (CAN: fewer
-    /// data bytes, a shorter DLC).
-    #[arg(long, value_name = "P", default_value_t = 0.0)]
-    pub truncate_prob: f64,
-    /// Fault: probability of a burst of garbage bytes before each sample (CAN:
-    /// 1 to 4 frames with identifiers the frame map does not know).
-    #[arg(long, value_name = "P", default_value_t = 0.0)]
-    pub garbage_prob: f64,
-    /// Fault: the board vanishes after this many seconds of board time (the
-    /// port is closed at once).
-    #[arg(long, value_name = "S")]
-    pub disconnect_after: Option<f64>,
-}
-
-impl MockBoardArgs {
-    /// The faults the flags ask for.
-    pub fn faults(&self) -> Faults {
-        Faults {
-            corrupt_byte_prob: self.corrupt_prob,
-            drop_frame_prob: self.drop_prob,
-            reorder_frames: self.reorder,
-            truncate_prob: self.truncate_prob,
-            garbage_prob: self.garbage_prob,
-            disconnect_after_s: self.disconnect_after,
-        }
-    }
-
-    /// The simulation the flags and files describe.
-    pub fn mock_config(&self) -> Result<MockConfig> {
-        let scenario = Scenario::parse(&self.scenario).map_err(|e| {
-            anyhow!(
-                "--scenario {}: {e} (known: {})",
-                self.scenario,
-                SCENARIO_NAMES.join(", ")
-            )
-        })?;
-        let rig = RigConfig::load_or_nominal(self.rig.as_deref())?;
-        let board = match &self.board {
-            Some(path) => crate::config::load_board(path)?.0,
-            None => BoardModel::default(),
-        };
-        Ok(MockConfig {
-            scenario,
-            seed: self.seed,
-            fs_hz: self.rate,
-            geometry: rig.geometry,
-            dynamics: rig.dynamics,
-            board,
-            duration_s: None,
-            status_interval_s: Some(1.0),
-        })
-    }
-
-    /// A wire for these flags, checked.
-    pub fn wire(&self) -> Result<BoardWire> {
-        if let Some(d) = self.duration {
-            if !(d.is_finite() && d > 0.0) {
-                bail!("--duration {d}: must be a positive number of seconds");
-            }
-        }
-        let config = self.mock_config()?;
-        let mut wire = BoardWire::new(&config, self.link.wire_link(), self.faults())
-            .map_err(|e| anyhow!("mock-board: {e}"))?;
-        if self.slcan_open {
-            if self.link != BoardLink::Slcan {
-                bail!("--slcan-open needs --link slcan");
-            }
-            wire.set_channel_open(true);
-        }
-        Ok(wire)
-    }
+    Ok(wire)
 }
 
 /// Why a run ended.
@@ -294,45 +149,17 @@ pub enum Ending {
     Stopped,
 }
 
-/// Set by the signal handler.
-static SIGNALLED: AtomicBool = AtomicBool::new(false);
-static HANDLER: Once = Once::new();
-
 /// Runs `rig mock-board`: prints the port's path as the first line of
-/// standard output, then serves the simulated board on it until the run ends.
-pub fn run(args: &MockBoardArgs) -> Result<()> {
-    HANDLER.call_once(|| {
-        if let Err(e) = ctrlc::set_handler(|| SIGNALLED.store(true, Ordering::SeqCst)) {
-            eprintln!("mock-board: warning: cannot catch Ctrl-C ({e}); kill the process to stop");
-        }
-    });
-    SIGNALLED.store(false, Ordering::SeqCst);
-    let stop = StopFlag::Signal;
-    let (ending, stats) = serve(args, &stop, &mut |path| {
+/// standard output, then serves the simulated board on it until the run
+/// ends or `stop` is set.
+pub fn run(args: &MockBoardArgs, stop: &StopFlag) -> Result<()> {
+    let (ending, stats) = serve(args, stop, &mut |path| {
         let mut out = io::stdout().lock();
         writeln!(out, "{path}")?;
         out.flush()
     })?;
     eprintln!("mock-board: {}", summary(ending, &stats));
     Ok(())
-}
-
-/// What stops a run from outside.
-#[derive(Debug, Clone)]
-pub enum StopFlag {
-    /// The process's signal handler ([`run`]).
-    Signal,
-    /// A flag of the caller's (tests, embedding).
-    Flag(Arc<AtomicBool>),
-}
-
-impl StopFlag {
-    fn is_set(&self) -> bool {
-        match self {
-            StopFlag::Signal => SIGNALLED.load(Ordering::SeqCst),
-            StopFlag::Flag(f) => f.load(Ordering::SeqCst),
-        }
-    }
 }
 
 /// One line of totals.
@@ -371,6 +198,80 @@ pub fn summary(ending: Ending, s: &WireStats) -> String {
     )
 }
 
+/// The line that says a board is up, on standard error.
+fn announce_board(args: &MockBoardArgs, board: &str, wire: &BoardWire) {
+    eprintln!(
+        "mock-board: {board}: {} at {} Hz, seed {}{}; Ctrl-C to stop",
+        args.scenario,
+        wire.fs_hz(),
+        args.seed,
+        if args.as_fast_as_possible {
+            ", as fast as possible"
+        } else {
+            ""
+        }
+    );
+}
+
+/// The next step of a run.
+enum Step {
+    /// The wire's next sample is due; its board time, µs.
+    Due(u64),
+    /// The run is over.
+    End(Ending),
+}
+
+/// What the pty and CAN loops share: when the wire's next sample is due
+/// (paced by board time unless `--as-fast-as-possible`) and when the run
+/// ends (`--duration`, the stop flag).
+struct Schedule {
+    pacer: Option<Pacer>,
+    duration_us: Option<u64>,
+}
+
+impl Schedule {
+    fn new(args: &MockBoardArgs) -> Self {
+        Self {
+            pacer: (!args.as_fast_as_possible).then(Pacer::new),
+            duration_us: args.duration.map(|d| (d * 1e6).round() as u64),
+        }
+    }
+
+    fn realtime(&self) -> bool {
+        self.pacer.is_some()
+    }
+
+    /// Waits, when paced, until the wire's next sample is due, handing each
+    /// slice of the wait (at most [`POLL`]) to `idle`.
+    fn next(
+        &mut self,
+        wire: &mut BoardWire,
+        stop: &StopFlag,
+        idle: &mut dyn FnMut(&mut BoardWire, Duration) -> Result<()>,
+    ) -> Result<Step> {
+        if stop.is_set() {
+            return Ok(Step::End(Ending::Stopped));
+        }
+        let due_us = wire.next_board_time_us();
+        if self.duration_us.is_some_and(|d| due_us >= d) {
+            return Ok(Step::End(Ending::Duration));
+        }
+        if let Some(pacer) = &mut self.pacer {
+            loop {
+                let wait = pacer.wait_for(due_us);
+                if wait.is_zero() || stop.is_set() {
+                    break;
+                }
+                idle(wire, wait.min(POLL))?;
+            }
+            if stop.is_set() {
+                return Ok(Step::End(Ending::Stopped));
+            }
+        }
+        Ok(Step::Due(due_us))
+    }
+}
+
 /// Serves the board described by `args` on a new pseudo-terminal (or, for
 /// `can:IFACE`, on that interface): `announce` gets the port's path (the
 /// interface's name) once it is ready; returns when the run ends (see the
@@ -384,7 +285,7 @@ pub fn serve(
     if let BoardLink::Can { iface } = &args.link {
         return serve_can(args, iface, stop, announce);
     }
-    let mut wire = args.wire()?;
+    let mut wire = board_wire(args)?;
     let (master, slave) =
         TTYPort::pair().context("cannot open a pseudo-terminal pair for the mock board")?;
     let path = slave
@@ -395,68 +296,37 @@ pub fn serve(
         .context("cannot duplicate the pseudo-terminal's master")?;
     let mut port = Port::new(master, writer, args.as_fast_as_possible)?;
     announce(&path).context("cannot print the port's path")?;
-    eprintln!(
-        "mock-board: {} board on {path}: {} at {} Hz, seed {}{}; Ctrl-C to stop",
-        args.link,
-        args.scenario,
-        wire.fs_hz(),
-        args.seed,
-        if args.as_fast_as_possible {
-            ", as fast as possible"
-        } else {
-            ""
-        }
-    );
-    let duration_us = args.duration.map(|d| (d * 1e6).round() as u64);
-    let realtime = !args.as_fast_as_possible;
+    announce_board(args, &format!("{} board on {path}", args.link), &wire);
+    let mut schedule = Schedule::new(args);
     let mut buf = Vec::with_capacity(2 * FAST_CHUNK);
-    let mut input = [0u8; 256];
     let mut watch = Watch::new(&wire);
     let mut until_input = FAST_INPUT_EVERY;
-    let start = Instant::now();
     let ending = loop {
-        if stop.is_set() {
-            break Ending::Stopped;
-        }
-        let due_us = wire.next_board_time_us();
-        if duration_us.is_some_and(|d| due_us >= d) {
-            break Ending::Duration;
-        }
-        if realtime {
-            let due = start + Duration::from_micros(due_us);
-            loop {
-                let now = Instant::now();
-                if now >= due || stop.is_set() {
-                    break;
-                }
-                let n = port.read(&mut input, (due - now).min(POLL))?;
-                if n > 0 {
-                    wire.receive(&input[..n], &mut buf);
-                    watch.report(&wire);
-                    port.send(&mut buf, stop)?;
-                }
-            }
-            if stop.is_set() {
-                break Ending::Stopped;
-            }
+        let mut answer = |wire: &mut BoardWire, wait: Duration| {
+            answer_host(&mut port, wire, &mut watch, &mut buf, wait, stop)
+        };
+        if let Step::End(ending) = schedule.next(&mut wire, stop, &mut answer)? {
+            break ending;
         }
         let Some(_tick) = wire.next_sample(&mut buf) else {
             break Ending::Disconnected;
         };
         watch.report(&wire);
-        if realtime {
+        if schedule.realtime() {
             port.send(&mut buf, stop)?;
         } else {
             until_input = until_input.saturating_sub(1);
             if buf.len() >= FAST_CHUNK || until_input == 0 {
                 until_input = FAST_INPUT_EVERY;
                 port.send(&mut buf, stop)?;
-                let n = port.read(&mut input, Duration::ZERO)?;
-                if n > 0 {
-                    wire.receive(&input[..n], &mut buf);
-                    watch.report(&wire);
-                    port.send(&mut buf, stop)?;
-                }
+                answer_host(
+                    &mut port,
+                    &mut wire,
+                    &mut watch,
+                    &mut buf,
+                    Duration::ZERO,
+                    stop,
+                )?;
             }
         }
     };
@@ -472,36 +342,56 @@ pub fn serve(
     Ok((ending, *wire.stats()))
 }
 
-/// `serve` for `can:IFACE`: the frames on a SocketCAN interface.
-#[cfg(target_os = "linux")]
+/// Reads the host's bytes (waiting at most `wait`) and sends the wire's
+/// answers (UART commands, SLCAN adapter replies) through `buf`.
+fn answer_host(
+    port: &mut Port,
+    wire: &mut BoardWire,
+    watch: &mut Watch,
+    buf: &mut Vec<u8>,
+    wait: Duration,
+    stop: &StopFlag,
+) -> Result<()> {
+    let mut input = [0u8; 256];
+    let n = port.read(&mut input, wait)?;
+    if n > 0 {
+        wire.receive(&input[..n], buf);
+        watch.report(wire);
+        port.send(buf, stop)?;
+    }
+    Ok(())
+}
+
+/// `serve` for `can:IFACE`: the frames on a SocketCAN interface (Linux:
+/// elsewhere SocketCAN does not exist).
 fn serve_can(
     args: &MockBoardArgs,
     iface: &str,
     stop: &StopFlag,
     announce: &mut dyn FnMut(&str) -> io::Result<()>,
 ) -> Result<(Ending, WireStats)> {
-    let mut wire = args.wire()?;
-    let mut bus = SocketCanSender::open(iface, POLL)
-        .map_err(|e| anyhow!("mock-board: cannot send on can:{iface}: {e}"))?;
-    announce(iface).context("cannot print the interface's name")?;
-    eprintln!(
-        "mock-board: CAN board on {iface}: {} at {} Hz, seed {}{}; Ctrl-C to stop",
-        args.scenario,
-        wire.fs_hz(),
-        args.seed,
-        if args.as_fast_as_possible {
-            ", as fast as possible"
-        } else {
-            ""
-        }
-    );
-    let (ending, discarded) = send_frames(args, &mut wire, &mut bus, stop)?;
-    if discarded > 0 {
-        eprintln!(
-            "mock-board: {discarded} samples discarded (or cut short) while the transmit queue of {iface} was full"
-        );
+    #[cfg(not(target_os = "linux"))]
+    {
+        let _ = (args, stop, announce);
+        anyhow::bail!(
+            "mock-board: --link can:{iface}: SocketCAN exists only on Linux; use --link slcan here"
+        )
     }
-    Ok((ending, *wire.stats()))
+    #[cfg(target_os = "linux")]
+    {
+        let mut wire = board_wire(args)?;
+        let mut bus = SocketCanSender::open(iface, POLL)
+            .map_err(|e| anyhow!("mock-board: cannot send on can:{iface}: {e}"))?;
+        announce(iface).context("cannot print the interface's name")?;
+        announce_board(args, &format!("CAN board on {iface}"), &wire);
+        let (ending, discarded) = send_frames(args, &mut wire, &mut bus, stop)?;
+        if discarded > 0 {
+            eprintln!(
+                "mock-board: {discarded} samples discarded (or cut short) while the transmit queue of {iface} was full"
+            );
+        }
+        Ok((ending, *wire.stats()))
+    }
 }
 
 /// The CAN board's loop: takes `wire`'s samples, paced or as fast as
@@ -516,34 +406,21 @@ pub fn send_frames(
     bus: &mut dyn CanFrameSink,
     stop: &StopFlag,
 ) -> Result<(Ending, u64)> {
-    let duration_us = args.duration.map(|d| (d * 1e6).round() as u64);
-    let realtime = !args.as_fast_as_possible;
+    let mut schedule = Schedule::new(args);
+    let realtime = schedule.realtime();
     let mut frames = Vec::with_capacity(16);
     // Paced: samples discarded on a full transmit queue, and until when.
     let mut discarded = 0u64;
     let mut blocked_until_us = None;
-    let start = Instant::now();
+    let mut sleep = |_: &mut BoardWire, wait: Duration| {
+        thread::sleep(wait);
+        Ok(())
+    };
     let ending = 'run: loop {
-        if stop.is_set() {
-            break Ending::Stopped;
-        }
-        let due_us = wire.next_board_time_us();
-        if duration_us.is_some_and(|d| due_us >= d) {
-            break Ending::Duration;
-        }
-        if realtime {
-            let due = start + Duration::from_micros(due_us);
-            loop {
-                let now = Instant::now();
-                if now >= due || stop.is_set() {
-                    break;
-                }
-                thread::sleep((due - now).min(POLL));
-            }
-            if stop.is_set() {
-                break Ending::Stopped;
-            }
-        }
+        let due_us = match schedule.next(wire, stop, &mut sleep)? {
+            Step::Due(due_us) => due_us,
+            Step::End(ending) => break ending,
+        };
         frames.clear();
         if wire.next_frames(&mut frames).is_none() {
             break Ending::Disconnected;
@@ -579,17 +456,6 @@ pub fn send_frames(
         }
     };
     Ok((ending, discarded))
-}
-
-/// `serve` for `can:IFACE` off Linux: SocketCAN does not exist.
-#[cfg(not(target_os = "linux"))]
-fn serve_can(
-    _args: &MockBoardArgs,
-    iface: &str,
-    _stop: &StopFlag,
-    _announce: &mut dyn FnMut(&str) -> io::Result<()>,
-) -> Result<(Ending, WireStats)> {
-    bail!("mock-board: --link can:{iface}: SocketCAN exists only on Linux; use --link slcan here")
 }
 
 /// Reports the board's state changes the host caused, on standard error.
@@ -685,16 +551,7 @@ impl Port {
             .context("cannot set the pseudo-terminal's read timeout")?;
         match self.master.read(buf) {
             Ok(n) => Ok(n),
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    io::ErrorKind::TimedOut
-                        | io::ErrorKind::WouldBlock
-                        | io::ErrorKind::Interrupted
-                ) =>
-            {
-                Ok(0)
-            }
+            Err(e) if nothing_yet(&e) => Ok(0),
             Err(e) => Err(e).context("cannot read the host's bytes from the pseudo-terminal"),
         }
     }
@@ -777,6 +634,15 @@ impl Port {
     }
 }
 
+/// An I/O error that only means "not now" (a timeout, a full buffer, a
+/// signal): try again.
+fn nothing_yet(e: &io::Error) -> bool {
+    matches!(
+        e.kind(),
+        io::ErrorKind::TimedOut | io::ErrorKind::WouldBlock | io::ErrorKind::Interrupted
+    )
+}
+
 /// The writer thread: every chunk written in full, waiting for the reader as
 /// long as it takes, until the queue closes or `abort` is set.
 fn write_chunks(
@@ -792,13 +658,7 @@ fn write_chunks(
             }
             match writer.write(rest) {
                 Ok(n) => rest = &rest[n..],
-                Err(e)
-                    if matches!(
-                        e.kind(),
-                        io::ErrorKind::TimedOut
-                            | io::ErrorKind::WouldBlock
-                            | io::ErrorKind::Interrupted
-                    ) => {}
+                Err(e) if nothing_yet(&e) => {}
                 Err(e) => return Err(e),
             }
         }
@@ -813,6 +673,7 @@ fn write_chunks(
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
+    use crate::cli::{self, Cli};
     use acc8r_proto::can::{CanDecoder, CanEvent, CanLayout};
     use acc8r_proto::frame::CanFrame;
     use acc8r_proto::stats::DecodeStats;
@@ -821,17 +682,19 @@ mod tests {
     use clap::Parser;
     use drivers::source::Command;
     use drivers::SourceError;
+    use sim::wire::Link;
 
-    #[derive(Debug, Parser)]
-    struct Cli {
-        #[command(flatten)]
-        args: MockBoardArgs,
+    /// `rig mock-board ARGV…` as the binary parses it.
+    fn try_args(argv: &[&str]) -> Result<MockBoardArgs, clap::Error> {
+        let cli = Cli::try_parse_from(["rig", "mock-board"].iter().chain(argv))?;
+        match cli.command {
+            cli::Command::MockBoard(a) => Ok(a),
+            other => panic!("not mock-board: {other:?}"),
+        }
     }
 
     fn args(argv: &[&str]) -> MockBoardArgs {
-        Cli::try_parse_from(std::iter::once("mock-board").chain(argv.iter().copied()))
-            .unwrap()
-            .args
+        try_args(argv).unwrap()
     }
 
     /// Starts `serve` in a thread; returns the port path, the stop flag and
@@ -901,7 +764,7 @@ mod tests {
         assert_eq!(a.faults().drop_frame_prob, 0.1);
         assert!(a.faults().reorder_frames);
         assert_eq!(a.faults().disconnect_after_s, Some(3.0));
-        let wire = a.wire().unwrap();
+        let wire = board_wire(&a).unwrap();
         assert!(wire.is_channel_open());
         assert_eq!(wire.fs_hz(), 1000);
         let d = args(&[]);
@@ -911,7 +774,7 @@ mod tests {
         );
         assert!(d.faults().is_none());
         for bad in ["can", "can:", "can: x", "serial", "vcan0"] {
-            assert!(Cli::try_parse_from(["x", "--link", bad]).is_err(), "{bad}");
+            assert!(try_args(&["--link", bad]).is_err(), "{bad}");
         }
         let c = args(&["--link", "can:vcan0", "--drop-prob", "0.01"]);
         assert_eq!(
@@ -921,26 +784,27 @@ mod tests {
             }
         );
         assert_eq!(c.link.to_string(), "can:vcan0");
-        assert_eq!(c.wire().unwrap().link(), Link::Can);
-        assert!(args(&["--link", "can:vcan0", "--slcan-open"])
-            .wire()
-            .is_err());
+        assert_eq!(board_wire(&c).unwrap().link(), Link::Can);
+        assert!(board_wire(&args(&["--link", "can:vcan0", "--slcan-open"])).is_err());
+        // Flags that parse but cannot be used: usage errors naming the flag.
         for bad in [
             &["--rate", "50"][..],
             &["--scenario", "jump"],
             &["--duration", "0"],
             &["--corrupt-prob", "2"],
+            &["--disconnect-after", "inf"],
             &["--slcan-open"],
         ] {
-            let err = args(bad).wire().unwrap_err();
-            assert!(!err.to_string().is_empty());
+            let err = board_wire(&args(bad)).unwrap_err();
+            assert!(crate::error::is_usage(&err), "{bad:?}: {err:#}");
+            assert!(err.to_string().starts_with(bad[0]), "{bad:?}: {err:#}");
         }
     }
 
     #[test]
     fn serves_the_uart_stream_on_a_pty_and_drains_at_the_end() {
         let a = args(&["--as-fast-as-possible", "--duration", "2", "--seed", "5"]);
-        let config = a.mock_config().unwrap();
+        let config = mock_config(&a).unwrap();
         let (path, _stop, handle) = start(a);
         let mut port = open(&path);
         let (samples, decoder) = read_uart(&mut port, Duration::from_secs(30));
@@ -1085,7 +949,7 @@ mod tests {
     #[test]
     fn can_loop_paced_sends_the_simulation_in_real_time() {
         let a = args(&["--link", "can:x", "--duration", "0.4", "--rate", "200"]);
-        let mut wire = a.wire().unwrap();
+        let mut wire = board_wire(&a).unwrap();
         let mut bus = FakeBus::default();
         let stop = StopFlag::Flag(Arc::new(AtomicBool::new(false)));
         let t0 = Instant::now();
@@ -1098,7 +962,7 @@ mod tests {
         assert_eq!(bus.frames.len(), 3 * 80 + 2);
         assert_eq!(wire.stats().frames, bus.frames.len() as u64);
         let (samples, stats) = decode_frames(&bus.frames);
-        let mut sim = sim::Simulation::new(&a.mock_config().unwrap()).unwrap();
+        let mut sim = sim::Simulation::new(&mock_config(&a).unwrap()).unwrap();
         let expected: Vec<RawSample> = (0..80).map(|_| sim.next_sample().0).collect();
         assert_eq!(samples, expected, "{stats}");
         assert!(stats.is_clean(), "{stats}");
@@ -1109,7 +973,7 @@ mod tests {
         // Paced: the queue is full at frame 30; that sample and the next
         // 100 ms of board time are discarded, then sending resumes.
         let a = args(&["--link", "can:x", "--duration", "0.5", "--rate", "200"]);
-        let mut wire = a.wire().unwrap();
+        let mut wire = board_wire(&a).unwrap();
         let mut bus = FakeBus {
             full_from: Some(30),
             full_for: 1,
@@ -1132,7 +996,7 @@ mod tests {
             "0.5",
             "--as-fast-as-possible",
         ]);
-        let mut wire = a.wire().unwrap();
+        let mut wire = board_wire(&a).unwrap();
         let mut bus = FakeBus {
             full_from: Some(30),
             full_for: 5,
@@ -1145,7 +1009,7 @@ mod tests {
         assert!(stats.is_clean(), "{stats}");
 
         // Any other error ends the run with it; the stop flag ends it too.
-        let mut wire = a.wire().unwrap();
+        let mut wire = board_wire(&a).unwrap();
         let mut bus = FakeBus {
             full_from: Some(0),
             full_for: usize::MAX,
@@ -1168,15 +1032,13 @@ mod tests {
                 Err(SourceError::new(ErrorKind::Disconnected, "can:x went away"))
             }
         }
-        let err = send_frames(&a, &mut a.wire().unwrap(), &mut Gone, &stop).unwrap_err();
+        let err = send_frames(&a, &mut board_wire(&a).unwrap(), &mut Gone, &stop).unwrap_err();
         assert!(err.to_string().contains("went away"), "{err}");
     }
 
     #[test]
     fn can_summary_counts_frames() {
-        let mut wire = args(&["--link", "can:x", "--garbage-prob", "1"])
-            .wire()
-            .unwrap();
+        let mut wire = board_wire(&args(&["--link", "can:x", "--garbage-prob", "1"])).unwrap();
         let mut frames = Vec::new();
         for _ in 0..10 {
             wire.next_frames(&mut frames);

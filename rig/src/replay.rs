@@ -7,11 +7,12 @@
 //! `--realtime`.
 
 use std::path::Path;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use drivers::{ErrorKind, SampleEvent, Source, SourceError, SourceEvent, SourceInfo};
 use estimator::Phase;
 
+use crate::pacing::Pacer;
 use crate::recording::{read_recording, RunMeta, SampleMsg};
 
 /// A replay of a recording.
@@ -22,8 +23,8 @@ pub struct McapReplay {
     next: usize,
     phases: Vec<Phase>,
     sample_rate_hz: Option<f64>,
-    realtime: bool,
-    started: Option<(Instant, u64)>,
+    /// Paced by board time (`--realtime`).
+    pacer: Option<Pacer>,
     original_source: Option<String>,
     rig_toml: Option<String>,
 }
@@ -41,8 +42,7 @@ impl McapReplay {
             next: 0,
             phases: run.phases,
             sample_rate_hz: run.source_info.and_then(|i| i.sample_rate_hz),
-            realtime,
-            started: None,
+            pacer: realtime.then(Pacer::new),
             original_source: run.source,
             rig_toml: run.rig_toml,
         })
@@ -65,19 +65,9 @@ impl Source for McapReplay {
         let Some(msg) = self.samples.get(self.next) else {
             return Ok(Some(SourceEvent::EndOfStream));
         };
-        if self.realtime {
-            let (t0_wall, t0_board) = *self
-                .started
-                .get_or_insert((Instant::now(), msg.board_time_us));
-            let due = t0_wall + Duration::from_micros(msg.board_time_us.saturating_sub(t0_board));
-            let now = Instant::now();
-            if due > now {
-                let wait = due - now;
-                if wait > timeout {
-                    std::thread::sleep(timeout);
-                    return Ok(None);
-                }
-                std::thread::sleep(wait);
+        if let Some(pacer) = &mut self.pacer {
+            if !pacer.sleep_until(msg.board_time_us, timeout) {
+                return Ok(None);
             }
         }
         self.next += 1;

@@ -1,13 +1,14 @@
-//! Opening a source from its `--source` spec. Only this module knows the
-//! backends; the rest of `rig` holds a `Box<dyn Source>`.
+//! Opening a source from its [`SourceSpec`]. Only this module knows the
+//! backends; the rest of `rig` holds a `Box<dyn Source>`. Also the simulated
+//! rig's configuration ([`sim_config`]), shared with `rig mock-board`.
 
-use crate::sim_source::MockSource;
 use anyhow::{anyhow, bail, Context, Result};
 use drivers::Source;
-use sim::{BoardModel, ForcedParams, FreeSwingParams, MockConfig, Scenario};
+use sim::{BoardModel, MockConfig};
 
-use crate::cli::RecordArgs;
-use crate::config::RigConfig;
+use crate::config::{load_board, RigConfig};
+use crate::sim_source::MockSource;
+use crate::spec::{SimSpec, SourceSpec};
 
 /// An opened source and what the recording must keep about how it was made.
 #[allow(missing_debug_implementations)]
@@ -21,131 +22,88 @@ pub struct Opened {
     pub rig_toml: Option<String>,
 }
 
-/// The source specs this build understands, for messages.
-pub const SOURCES: &str =
-    "mock:free-swing, mock:forced, serial:PATH, slcan:PATH, can:IFACE, candump:FILE, mcap:FILE";
-
-/// The link budget of an opened source, when it has a link.
-pub fn link_of(info: &drivers::SourceInfo) -> Option<crate::link::Link> {
-    let detail = |k: &str| {
-        info.details
-            .iter()
-            .find(|(key, _)| key == k)
-            .and_then(|(_, v)| v.parse::<f64>().ok())
-    };
-    match info.backend.as_str() {
-        "serial" => Some(crate::link::Link::Uart {
-            baud: detail("baud")?,
-        }),
-        "slcan" => Some(crate::link::Link::Slcan {
-            baud: detail("serial_baud"),
-            bitrate: detail("can_bitrate_bps")?,
-        }),
-        "can" => Some(crate::link::Link::Can {
-            bitrate: detail("can_bitrate_bps").unwrap_or(1e6),
-        }),
-        _ => None,
+impl Opened {
+    fn plain(source: Box<dyn Source>) -> Self {
+        Self {
+            source,
+            board_toml: None,
+            rig_toml: None,
+        }
     }
 }
 
-/// Open the source `args.source`.
-pub fn open(args: &RecordArgs, rig: &RigConfig) -> Result<Opened> {
-    let (backend, rest) = args.source.split_once(':').ok_or_else(|| {
-        anyhow!(
-            "--source {}: expected BACKEND:WHAT, e.g. mock:free-swing",
-            args.source
-        )
-    })?;
-    match backend {
-        "mock" => {
-            let scenario = match rest {
-                "free-swing" => Scenario::FreeSwing(FreeSwingParams {
-                    theta1_rad: args.theta1_deg.to_radians(),
-                    psi_rad: args.psi_deg.to_radians(),
-                    ..FreeSwingParams::default()
-                }),
-                "forced" => Scenario::Forced(ForcedParams {
-                    frequency_hz: args.sine_hz,
-                    amplitude_rad: args.sine_amplitude_deg.to_radians(),
-                    ..ForcedParams::default()
-                }),
-                other => bail!(
-                    "--source mock:{other}: unknown scenario; use mock:free-swing or mock:forced"
-                ),
-            };
-            let (board, board_toml) = match &args.board {
-                Some(path) => {
-                    let (board, text) = crate::config::load_board(path)?;
-                    (board, Some(text))
-                }
-                None => (BoardModel::default(), None),
-            };
-            let config = MockConfig {
-                scenario,
-                seed: args.seed,
-                fs_hz: args.rate,
-                geometry: rig.geometry,
-                dynamics: rig.dynamics,
-                board,
-                duration_s: None,
-                status_interval_s: Some(1.0),
-            };
-            let source =
-                MockSource::new(&config).map_err(|e| anyhow!("--source {}: {e}", args.source))?;
+/// The simulation `sim` describes on the rig `rig` (geometry, dynamics),
+/// with the board file's text when one was given. Endless, with a STATUS
+/// heartbeat once a second like the board.
+pub fn sim_config(sim: &SimSpec, rig: &RigConfig) -> Result<(MockConfig, Option<String>)> {
+    let (board, board_toml) = match &sim.board {
+        Some(path) => {
+            let (board, text) = load_board(path)?;
+            (board, Some(text))
+        }
+        None => (BoardModel::default(), None),
+    };
+    let config = MockConfig {
+        scenario: sim.scenario,
+        seed: sim.seed,
+        fs_hz: sim.rate_hz,
+        geometry: rig.geometry,
+        dynamics: rig.dynamics,
+        board,
+        duration_s: None,
+        status_interval_s: Some(1.0),
+    };
+    Ok((config, board_toml))
+}
+
+/// Opens (does not start) the source `spec` on the rig `rig`.
+pub fn open(spec: &SourceSpec, rig: &RigConfig) -> Result<Opened> {
+    match spec {
+        SourceSpec::Mock(sim) => {
+            let (config, board_toml) = sim_config(sim, rig)?;
+            let source = MockSource::new(&config).map_err(|e| anyhow!("--source {spec}: {e}"))?;
             Ok(Opened {
-                source: Box::new(source),
                 board_toml,
-                rig_toml: None,
+                ..Opened::plain(Box::new(source))
             })
         }
-        "candump" => {
-            let path = std::path::Path::new(rest);
+        SourceSpec::Candump { path, realtime } => {
             if !path.is_file() {
-                bail!(
-                    "--source {}: no such candump log {}",
-                    args.source,
-                    path.display()
-                );
+                bail!("--source {spec}: no such candump log {}", path.display());
             }
             let layout = acc8r_proto::can::CanLayout::acc8r()
                 .map_err(|e| anyhow!("the built-in ACC8-R CAN layout is unusable: {e}"))?;
-            let src = drivers::replay::CandumpReplay::new(path, layout, args.realtime)
-                .map_err(|e| anyhow!("--source {}: {e}", args.source))?;
-            Ok(Opened {
-                source: Box::new(src),
-                board_toml: None,
-                rig_toml: None,
-            })
+            let src = drivers::replay::CandumpReplay::new(path, layout, *realtime)
+                .map_err(|e| anyhow!("--source {spec}: {e}"))?;
+            Ok(Opened::plain(Box::new(src)))
         }
-        "serial" | "slcan" | "can" => {
-            let options = drivers::transport::TransportOptions {
-                baud: args.baud,
-                can_bitrate_bps: args.bitrate,
-                ..drivers::transport::TransportOptions::default()
-            };
-            let src = drivers::transport::open(&args.source, &options)
-                .map_err(|e| anyhow!("--source {}: {e}", args.source))?
-                .ok_or_else(|| anyhow!("--source {}: not a transport spec", args.source))?;
-            Ok(Opened {
-                source: Box::new(src),
-                board_toml: None,
-                rig_toml: None,
-            })
-        }
-        "mcap" => {
-            let replay =
-                crate::replay::McapReplay::open(std::path::Path::new(rest), args.realtime, false)
-                    .with_context(|| format!("--source {}", args.source))?;
+        SourceSpec::Serial { baud, .. } => transport(spec, Some(*baud), None),
+        SourceSpec::Slcan {
+            baud, bitrate_bps, ..
+        } => transport(spec, Some(*baud), Some(*bitrate_bps)),
+        SourceSpec::Can { .. } => transport(spec, None, None),
+        SourceSpec::Mcap { path, realtime } => {
+            let replay = crate::replay::McapReplay::open(path, *realtime, false)
+                .with_context(|| format!("--source {spec}"))?;
             let rig_toml = replay.rig_toml().map(str::to_string);
             Ok(Opened {
-                source: Box::new(replay),
-                board_toml: None,
                 rig_toml,
+                ..Opened::plain(Box::new(replay))
             })
         }
-        other => bail!(
-            "--source {}: unknown backend `{other}`; this build has: {SOURCES}",
-            args.source
-        ),
     }
+}
+
+/// A transport source (`serial:`, `slcan:`, `can:`) with its link parameters.
+fn transport(spec: &SourceSpec, baud: Option<u32>, bitrate_bps: Option<u32>) -> Result<Opened> {
+    let defaults = drivers::transport::TransportOptions::default();
+    let options = drivers::transport::TransportOptions {
+        baud,
+        can_bitrate_bps: bitrate_bps.unwrap_or(defaults.can_bitrate_bps),
+        ..defaults
+    };
+    let src = drivers::transport::open(&spec.to_string(), &options)
+        .map_err(|e| anyhow!("--source {spec}: {e}"))?
+        .ok_or_else(|| anyhow!("--source {spec}: not a transport spec"))?;
+    Ok(Opened::plain(Box::new(src)))
 }

@@ -26,6 +26,23 @@ fn fixture(name: &str) -> PathBuf {
         .join(name)
 }
 
+/// `rig record --source SOURCE --duration S EXTRA… --out OUT`, as it ran.
+fn try_record(out: &Path, source: &str, duration: &str, extra: &[&str]) -> Output {
+    let mut args = vec!["record", "--source", source, "--duration", duration];
+    args.extend_from_slice(extra);
+    args.extend_from_slice(&["--out", out.to_str().expect("utf-8 path")]);
+    run(&args)
+}
+
+/// Records `source` into `dir/name`, which must succeed.
+fn record_from(dir: &Path, name: &str, source: &str, duration: &str, extra: &[&str]) -> PathBuf {
+    let out = dir.join(name);
+    let o = try_record(&out, source, duration, extra);
+    assert!(o.status.success(), "record failed: {}", stderr(&o));
+    out
+}
+
+/// Records the simulated `source` (`mock:…`) with `seed` into `dir/name`.
 fn record(
     dir: &Path,
     name: &str,
@@ -34,23 +51,10 @@ fn record(
     duration: &str,
     extra: &[&str],
 ) -> PathBuf {
-    let out = dir.join(name);
     let seed = seed.to_string();
-    let mut args = vec![
-        "record",
-        "--source",
-        source,
-        "--duration",
-        duration,
-        "--seed",
-        &seed,
-    ];
+    let mut args = vec!["--seed", seed.as_str()];
     args.extend_from_slice(extra);
-    let out_s = out.to_str().expect("utf-8 path");
-    args.extend_from_slice(&["--out", out_s]);
-    let o = run(&args);
-    assert!(o.status.success(), "record failed: {}", stderr(&o));
-    out
+    record_from(dir, name, source, duration, &args)
 }
 
 /// Exit code 2 with a message naming `names` on standard error.
@@ -219,6 +223,77 @@ fn usage_error_is_exit_2() {
 }
 
 #[test]
+fn usage_errors_found_after_parsing_are_exit_2_naming_the_flag() {
+    // Regression: these exited 1 (a hard failure) although the command line
+    // was at fault. None of them may leave a recording behind.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("never.mcap");
+    for (source, duration, extra, names) in [
+        ("mock:free-swing", "0", &[][..], "--duration"),
+        ("mock:free-swing", "NaN", &[], "--duration"),
+        ("usb:/dev/ttyUSB0", "1", &[], "unknown backend `usb`"),
+        ("free-swing", "1", &[], "BACKEND:WHAT"),
+        ("mock:jump", "1", &[], "unknown scenario `jump`"),
+        ("serial:", "1", &[], "names no serial port"),
+        ("mock:free-swing", "1", &["--rate", "50"], "--rate"),
+        // Flags that do not apply to the chosen source.
+        ("mock:free-swing", "1", &["--baud", "9600"], "--baud"),
+        ("mock:forced", "1", &["--bitrate", "500000"], "--bitrate"),
+        ("mock:forced", "1", &["--theta1-deg", "10"], "--theta1-deg"),
+        ("mock:free-swing", "1", &["--realtime"], "--realtime"),
+        ("can:vcan0", "1", &["--seed", "3"], "--seed"),
+        (
+            "serial:/dev/ttyUSB0",
+            "1",
+            &["--board", "b.toml"],
+            "--board",
+        ),
+        ("slcan:/dev/ttyUSB0", "1", &["--rate", "500"], "--rate"),
+        ("serial:/dev/ttyUSB0", "1", &["--realtime"], "--realtime"),
+        ("can:vcan0", "1", &["--realtime"], "--realtime"),
+        (
+            "serial:/dev/ttyUSB0",
+            "1",
+            &["--candump-out", "x.log"],
+            "--candump-out",
+        ),
+        // Limits: NaN or negative.
+        (
+            "mock:free-swing",
+            "1",
+            &["--max-rms-rad", "NaN"],
+            "--max-rms-rad",
+        ),
+        (
+            "mock:free-swing",
+            "1",
+            &["--max-excluded-fraction=-0.5"],
+            "--max-excluded-fraction",
+        ),
+        (
+            "mock:free-swing",
+            "1",
+            &["--max-lost-fraction=-1"],
+            "--max-lost-fraction",
+        ),
+    ] {
+        let o = try_record(&out, source, duration, extra);
+        assert_usage_error(&o, names);
+        assert!(!out.exists(), "{source} {extra:?} wrote a recording");
+    }
+    // A flag given with a source it applies to is accepted.
+    let f = record(
+        dir.path(),
+        "ok.mcap",
+        "mock:free-swing",
+        2,
+        "1",
+        &["--rate", "200", "--theta1-deg", "10"],
+    );
+    assert_eq!(sample_messages(&f).len(), 200);
+}
+
+#[test]
 fn validate_limits_and_lowpass_are_checked_exit_2() {
     let dir = tempfile::tempdir().unwrap();
     let csv = fixture("rigid_motion.csv");
@@ -248,29 +323,19 @@ fn validate_limits_and_lowpass_are_checked_exit_2() {
 }
 
 #[test]
-fn record_duration_and_limits_are_checked_exit_2() {
-    // Regression: `--duration 0` exited 1 (a hard failure) although the
-    // command line was at fault; no recording may be left behind.
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("never.mcap");
+fn mock_board_usage_errors_are_exit_2_and_print_no_port() {
     for (extra, names) in [
         (&["--duration", "0"][..], "--duration"),
-        (&["--duration", "NaN"], "--duration"),
-        (
-            &["--duration", "1", "--max-rms-rad", "NaN"],
-            "--max-rms-rad",
-        ),
-        (
-            &["--duration", "1", "--max-lost-fraction=-1"],
-            "--max-lost-fraction",
-        ),
+        (&["--scenario", "jump"], "unknown scenario `jump`"),
+        (&["--rate", "2001"], "--rate"),
+        (&["--drop-prob", "1.5"], "--drop-prob"),
+        (&["--slcan-open"], "--slcan-open"),
     ] {
-        let mut args = vec!["record", "--source", "mock:free-swing"];
+        let mut args = vec!["mock-board"];
         args.extend_from_slice(extra);
-        args.extend_from_slice(&["--out", out.to_str().unwrap()]);
         let o = run(&args);
         assert_usage_error(&o, names);
-        assert!(!out.exists(), "{extra:?} wrote a recording");
+        assert!(o.stdout.is_empty(), "{extra:?}: {:?}", o.stdout);
     }
 }
 
@@ -299,16 +364,7 @@ fn bad_run_metadata_is_an_error_naming_the_key() {
             stderr(&o)
         );
         let spec = format!("mcap:{}", path.display());
-        let re = dir.path().join("re.mcap");
-        let o = run(&[
-            "record",
-            "--source",
-            &spec,
-            "--duration",
-            "1",
-            "--out",
-            re.to_str().unwrap(),
-        ]);
+        let o = try_record(&dir.path().join("re.mcap"), &spec, "1", &[]);
         assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
         assert!(
             stderr(&o).contains(&format!("key `{key}`")),
@@ -334,17 +390,12 @@ fn bad_inputs_are_exit_1_with_a_message_naming_the_place() {
     )
     .unwrap();
     let out = d.join("x.mcap");
-    let o = run(&[
-        "record",
-        "--source",
+    let o = try_record(
+        &out,
         "mock:free-swing",
-        "--duration",
         "1",
-        "--rig",
-        rig_file.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+        &["--rig", rig_file.to_str().unwrap()],
+    );
     assert_eq!(o.status.code(), Some(1));
     let e = stderr(&o);
     assert!(
@@ -374,17 +425,12 @@ fn bad_inputs_are_exit_1_with_a_message_naming_the_place() {
     // Board file with an unknown key.
     let board = d.join("board.toml");
     std::fs::write(&board, "[channels.a1]\nbias = 0.1\ngian = 1.0\n").unwrap();
-    let o = run(&[
-        "record",
-        "--source",
+    let o = try_record(
+        &out,
         "mock:free-swing",
-        "--duration",
         "1",
-        "--board",
-        board.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+        &["--board", board.to_str().unwrap()],
+    );
     assert_eq!(o.status.code(), Some(1));
     let e = stderr(&o);
     assert!(e.contains("board.toml") && e.contains("gian"), "{e}");
@@ -438,17 +484,7 @@ fn accuracy_outside_limits_is_exit_3() {
 fn python_mcap_reader_reads_the_recording() {
     // An independent reader (the reference Python implementation) sees the
     // four topics with JSON schemas and as many messages as we wrote.
-    let have = Command::new("python3")
-        .args(["-c", "import mcap"])
-        .status()
-        .map(|s| s.success())
-        .unwrap_or(false);
-    if !have {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "CI must have the Python mcap reader (.ci/run installs it)"
-        );
-        eprintln!("skipping: python3 with the mcap package is not installed (pip install mcap)");
+    if !python_has("mcap") {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
@@ -486,7 +522,7 @@ fn issue3_mcap_replay_reproduces_raw_samples_and_figures() {
     let dir = tempfile::tempdir().unwrap();
     let a = record(dir.path(), "a.mcap", "mock:forced", 4, "6", &[]);
     let spec = format!("mcap:{}", a.display());
-    let b = record(dir.path(), "b.mcap", &spec, 0, "100", &[]);
+    let b = record_from(dir.path(), "b.mcap", &spec, "100", &[]);
     assert_eq!(sample_messages(&a), sample_messages(&b));
     let (_, va) = validate_json(&a, dir.path());
     let (_, vb) = validate_json(&b, dir.path());
@@ -556,20 +592,14 @@ fn issue3_candump_from_python_can_and_cantools_decodes_exactly() {
         .ends_with(" R"));
 
     let spec = format!("candump:{}", log.display());
-    let out = dir.path().join("cd.mcap");
     let tap = dir.path().join("tap.log");
-    let o = run(&[
-        "record",
-        "--source",
+    let out = record_from(
+        dir.path(),
+        "cd.mcap",
         &spec,
-        "--duration",
         "100",
-        "--out",
-        out.to_str().unwrap(),
-        "--candump-out",
-        tap.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+        &["--candump-out", tap.to_str().unwrap()],
+    );
     let want: Vec<serde_json::Value> = sample_messages(&orig)
         .into_iter()
         .filter(|m| !dropped.contains(&m["seq"].as_u64().unwrap()))
@@ -639,19 +669,11 @@ fn issue3_pty_link(link: &str, backend: &str) {
     let out = dir.path().join("run.mcap");
     let spec = format!("{backend}:{pty}");
     let tap = dir.path().join("tap.log");
-    let mut args = vec![
-        "record",
-        "--source",
-        &spec,
-        "--duration",
-        "7",
-        "--out",
-        out.to_str().unwrap(),
-    ];
+    let mut extra = Vec::new();
     if backend == "slcan" {
-        args.extend_from_slice(&["--candump-out", tap.to_str().unwrap()]);
+        extra.extend_from_slice(&["--candump-out", tap.to_str().unwrap()]);
     }
-    let o = run(&args);
+    let o = try_record(&out, &spec, "7", &extra);
     let _ = board.kill();
     let _ = board.wait();
     assert!(o.status.success(), "{}", stderr(&o));
@@ -748,15 +770,7 @@ fn issue3_port_vanishing_mid_run_ends_cleanly_with_a_readable_recording() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run.mcap");
     let spec = format!("serial:{pty}");
-    let o = run(&[
-        "record",
-        "--source",
-        &spec,
-        "--duration",
-        "20",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = try_record(&out, &spec, "20", &[]);
     let _ = board.kill();
     let _ = board.wait();
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
