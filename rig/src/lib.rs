@@ -5,7 +5,8 @@
 //!
 //! * [`cli`]: every clap type (`record`, `estimate`, `validate`,
 //!   `mock-board`) and the conversions from flags to checked values;
-//! * [`commands`]: `rig record`, `rig estimate` and `rig validate`;
+//! * [`record`]: `rig record`, in steps on one session;
+//!   [`commands`]: `rig estimate` and `rig validate`;
 //!   [`mock_board`]: `rig mock-board`, the simulated board on a pty or CAN;
 //! * [`spec`]: `--source` and `--link` parsed once into typed specs;
 //!   [`sources`]: opening a source from its spec, and the simulated rig's
@@ -30,6 +31,7 @@ pub mod link;
 pub mod mock_board;
 pub mod pacing;
 pub mod pipeline;
+pub mod record;
 pub mod recording;
 pub mod replay;
 pub mod report;

@@ -9,12 +9,12 @@ use std::process::ExitCode;
 use clap::Parser;
 use rig::cli::{Cli, Command};
 use rig::verdict::Outcome;
-use rig::{commands, error, mock_board, signal};
+use rig::{commands, error, mock_board, record, signal};
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
-        Command::Record(a) => commands::record(a, &signal::stop_flag()),
+        Command::Record(a) => record::record(a, &signal::stop_flag()),
         Command::Estimate(a) => commands::estimate(a),
         Command::Validate(a) => commands::validate_cmd(a),
         Command::MockBoard(a) => mock_board::run(a, &signal::stop_flag()).map(|()| Outcome::Ok),

@@ -130,15 +130,23 @@ pub struct SequenceCheck {
     pub repeated_or_backwards: u64,
 }
 
+impl SequenceCheck {
+    /// Accounts for a sample numbered `seq` that came after one numbered
+    /// `prev` (a whole run, or a recording as it is made).
+    pub fn next(&mut self, prev: u64, seq: u64) {
+        if seq > prev {
+            self.lost += seq - prev - 1;
+        } else {
+            self.repeated_or_backwards += 1;
+        }
+    }
+}
+
 /// Count sequence gaps and repeats.
 pub fn check_sequence(raw: &[RawSample]) -> SequenceCheck {
     let mut c = SequenceCheck::default();
     for w in raw.windows(2) {
-        if w[1].seq > w[0].seq {
-            c.lost += w[1].seq - w[0].seq - 1;
-        } else {
-            c.repeated_or_backwards += 1;
-        }
+        c.next(w[0].seq, w[1].seq);
     }
     c
 }

@@ -1,0 +1,588 @@
+//! `rig record`: a source into an MCAP recording, in small steps on one
+//! [`Session`]: open the source, open the recording, run the loop (every
+//! source event through [`Session::handle_event`]), flush the resolver zero,
+//! finish the file (whatever happened, so it stays readable), summarise.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufWriter, Write as _};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use acc8r_proto::{BoardStatus, CanFrame, DecodeStats, RawSample};
+use anyhow::{anyhow, bail, Context, Result};
+use drivers::{SampleEvent, Source, SourceEvent, SourceInfo};
+use estimator::{KneeEstimate, KneeEstimator, Phase, StreamingEstimator};
+
+use crate::cli::RecordArgs;
+use crate::config::RigConfig;
+use crate::link::Link;
+use crate::pipeline::{self, ResolverZero, SequenceCheck};
+use crate::recording::{
+    KneeMsg, Recorder, ReferenceMsg, RunMeta, SampleMsg, TruthMsg, META_DECODE, META_RESOLVER_ZERO,
+    META_SUMMARY,
+};
+use crate::signal::StopFlag;
+use crate::spec::SourceSpec;
+use crate::verdict::Outcome;
+
+/// How counts become m/s² and the reference its zero, as recorded.
+const CALIBRATION: &str =
+    "nominal ICD scale: counts / 4096 * 9.80665 m/s^2; resolver zero from the rest phase";
+/// How the resolver zero is found, as recorded.
+const ZERO_METHOD: &str = "circular mean of estimate - resolver over the valid rest samples";
+/// Longest wait for one source event before looking at the stop flag again.
+const EVENT_TIMEOUT: Duration = Duration::from_millis(500);
+/// Silence from the source longer than this is reported (and again after as long).
+const SILENCE_REPORT: Duration = Duration::from_secs(5);
+
+/// `rig record`: records `args.source` until `--duration`, its end, an error
+/// or `stop`; with `--validate`, validates the file written.
+pub fn record(args: &RecordArgs, stop: &StopFlag) -> Result<Outcome> {
+    let spec = args.source_spec()?;
+    let duration_s = args.duration_s()?;
+    let limits = args.limits.limits()?;
+    let started = open_source(args, &spec)?;
+    let mut session = Session::open_recording(args, &spec, duration_s, started)?;
+    let result = session.run(stop).and_then(|()| session.flush_zero());
+    let summary = session.finish(result.is_err())?;
+    result?;
+    summary.print();
+    if args.validate {
+        return crate::commands::validate_file(
+            &args.out,
+            None,
+            args.json.as_deref(),
+            crate::validate::DEFAULT_LOWPASS_HZ,
+            false,
+            &limits,
+        );
+    }
+    Ok(Outcome::Ok)
+}
+
+/// A started source with what the recording keeps about it.
+struct Started {
+    source: Box<dyn Source>,
+    info: SourceInfo,
+    rig: RigConfig,
+    board_toml: Option<String>,
+    tap: Option<FrameLog>,
+}
+
+/// Step 1: the rig file, the source (opened, its frame tap set, started)
+/// and the `--candump-out` log.
+fn open_source(args: &RecordArgs, spec: &SourceSpec) -> Result<Started> {
+    let mut rig = RigConfig::load_or_nominal(args.rig.as_deref())?;
+    let opened = crate::sources::open(spec, &rig)?;
+    if let (None, Some(text)) = (&args.rig, &opened.rig_toml) {
+        rig = RigConfig::parse(text, &format!("{} (stored rig file)", args.source))?;
+    }
+    let mut source = opened.source;
+    // The tap goes in before start(): a source may already receive frames
+    // while it starts (SLCAN setup), and --candump-out must log them too.
+    if args.candump_out.is_some() && !source.tap_can_frames() {
+        bail!("--candump-out: {} has no CAN frames to log", args.source);
+    }
+    source
+        .start()
+        .with_context(|| format!("cannot start source {}", args.source))?;
+    let info = source.info();
+    let tap = match &args.candump_out {
+        Some(path) => Some(FrameLog::create(path, &info)?),
+        None => None,
+    };
+    Ok(Started {
+        source,
+        info,
+        rig,
+        board_toml: opened.board_toml,
+        tap,
+    })
+}
+
+/// Why the loop ended, as `rig.summary` says.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Ending {
+    Duration,
+    EndOfStream,
+    Interrupted,
+}
+
+impl Ending {
+    fn name(self) -> &'static str {
+        match self {
+            Ending::Duration => "duration",
+            Ending::EndOfStream => "end of stream",
+            Ending::Interrupted => "interrupted",
+        }
+    }
+}
+
+/// Whether the loop goes on after an event.
+enum Flow {
+    Go,
+    End(Ending),
+}
+
+/// The running totals of a recording.
+#[derive(Debug, Default)]
+struct Totals {
+    samples: u64,
+    valid: u64,
+    sequence: SequenceCheck,
+    status: u64,
+    first_board_us: Option<u64>,
+    last_seq: Option<u64>,
+    /// Log time of the latest sample, ns (STATUS is stamped with it).
+    last_log_ns: u64,
+}
+
+/// A sample waiting for the resolver zero.
+struct Pending {
+    log_ns: u64,
+    t_s: f64,
+    raw: RawSample,
+    estimate: KneeEstimate,
+}
+
+/// The link budget: warns once per sample rate the link cannot carry.
+struct Budget {
+    link: Option<Link>,
+    checked_hz: Option<f64>,
+}
+
+impl Budget {
+    fn check(&mut self, fs_hz: f64) {
+        if let (Some(link), true) = (self.link, self.checked_hz != Some(fs_hz)) {
+            self.checked_hz = Some(fs_hz);
+            if let Some(w) = crate::link::check(link, fs_hz) {
+                eprintln!("rig record: warning: {w}");
+            }
+        }
+    }
+}
+
+/// One `rig record` run: the source, the recording and what is known so far.
+struct Session {
+    source_name: String,
+    out: PathBuf,
+    duration_s: f64,
+    source: Box<dyn Source>,
+    phases: Vec<Phase>,
+    tap: Option<FrameLog>,
+    rec: Recorder<BufWriter<File>>,
+    budget: Budget,
+    streaming: StreamingEstimator,
+    /// Samples are buffered until the rest phase is over (its end, or the
+    /// longest rest that detection would accept), then the zero is found.
+    rest_end_s: f64,
+    pending: Vec<Pending>,
+    zero: Option<ResolverZero>,
+    totals: Totals,
+    ended_by: Ending,
+    wall_start: Instant,
+    last_progress: Instant,
+}
+
+impl Session {
+    /// Step 2: the recording file with its `rig.run` record, and the
+    /// estimator and budget for the source.
+    fn open_recording(
+        args: &RecordArgs,
+        spec: &SourceSpec,
+        duration_s: f64,
+        started: Started,
+    ) -> Result<Self> {
+        let Started {
+            source,
+            info,
+            rig,
+            board_toml,
+            tap,
+        } = started;
+        // The rate is known now (simulated, replays) or from the first STATUS.
+        let mut budget = Budget {
+            link: spec.link(),
+            checked_hz: None,
+        };
+        if let Some(fs) = info.sample_rate_hz {
+            budget.check(fs);
+        }
+        let mut rec = Recorder::create(&args.out)?;
+        rec.run_meta(&RunMeta {
+            software: Some(format!("rig {}", env!("CARGO_PKG_VERSION"))),
+            command: Some(std::env::args().collect::<Vec<_>>().join(" ")),
+            source: Some(args.source.clone()),
+            source_info: Some(info.clone()),
+            rig_toml: Some(rig.text.clone()),
+            rig_origin: Some(rig.origin.clone()),
+            board_toml,
+            seed: spec.sim().map(|s| s.seed),
+            duration_s: Some(duration_s),
+            phases: info.phases.clone(),
+            estimator_config: Some(rig.estimator),
+            calibration: Some(CALIBRATION.into()),
+        })?;
+        Ok(Self {
+            source_name: args.source.clone(),
+            out: args.out.clone(),
+            duration_s,
+            source,
+            rest_end_s: pipeline::rest_interval(&info.phases).1,
+            phases: info.phases,
+            tap,
+            rec,
+            budget,
+            streaming: StreamingEstimator::new(KneeEstimator::new(rig.geometry, rig.estimator)),
+            pending: Vec::new(),
+            zero: None,
+            totals: Totals::default(),
+            ended_by: Ending::Duration,
+            wall_start: Instant::now(),
+            last_progress: Instant::now(),
+        })
+    }
+
+    /// Step 3: events until the duration, the end of the stream, `stop` or
+    /// an error.
+    fn run(&mut self, stop: &StopFlag) -> Result<()> {
+        loop {
+            if stop.is_set() {
+                self.ended_by = Ending::Interrupted;
+                return Ok(());
+            }
+            let event = match self.source.next_event(EVENT_TIMEOUT) {
+                Ok(Some(e)) => e,
+                Ok(None) => {
+                    self.note_silence();
+                    continue;
+                }
+                Err(e) => return Err(anyhow!("source {} failed: {e}", self.source_name)),
+            };
+            self.drain_tap()?;
+            if let Flow::End(why) = self.handle_event(event)? {
+                self.ended_by = why;
+                return Ok(());
+            }
+        }
+    }
+
+    /// Every source event is handled here.
+    fn handle_event(&mut self, event: SourceEvent) -> Result<Flow> {
+        match event {
+            SourceEvent::Sample(ev) => self.record_sample(ev),
+            SourceEvent::Status(status) => {
+                self.record_status(&status)?;
+                Ok(Flow::Go)
+            }
+            SourceEvent::EndOfStream => Ok(Flow::End(Ending::EndOfStream)),
+        }
+    }
+
+    fn record_status(&mut self, status: &BoardStatus) -> Result<()> {
+        self.totals.status += 1;
+        self.budget.check(f64::from(status.fs_hz));
+        // Stamped at the latest sample's time (board STATUS carries none of its own).
+        self.rec.write_status(self.totals.last_log_ns, status)
+    }
+
+    fn record_sample(&mut self, ev: SampleEvent) -> Result<Flow> {
+        self.last_progress = Instant::now();
+        let raw = ev.raw;
+        let totals = &mut self.totals;
+        let t0 = *totals.first_board_us.get_or_insert(raw.board_time_us);
+        let t_s = raw.board_time_us.saturating_sub(t0) as f64 * 1e-6;
+        if t_s >= self.duration_s {
+            return Ok(Flow::End(Ending::Duration));
+        }
+        if let Some(prev) = totals.last_seq {
+            totals.sequence.next(prev, raw.seq);
+        }
+        totals.last_seq = Some(raw.seq);
+        let log_ns = ev
+            .host_time_ns
+            .unwrap_or(raw.board_time_us.saturating_mul(1000));
+        totals.last_log_ns = log_ns;
+        self.rec
+            .write_sample(log_ns, &SampleMsg::new(&raw, ev.host_time_ns))?;
+        let estimate = self.streaming.update(&raw.to_accel_nominal()).estimate;
+        self.totals.samples += 1;
+        self.totals.valid += u64::from(estimate.is_valid());
+        self.rec.write_knee(log_ns, &knee_msg(&estimate))?;
+        if let Some(truth) = &ev.truth {
+            self.rec.write_truth(log_ns, &TruthMsg::from(truth))?;
+        }
+        match self.zero {
+            Some(z) => self
+                .rec
+                .write_reference(log_ns, &reference_msg(&raw, Some(z)))?,
+            None => {
+                self.pending.push(Pending {
+                    log_ns,
+                    t_s,
+                    raw,
+                    estimate,
+                });
+                if t_s >= self.rest_end_s {
+                    self.find_zero()?;
+                }
+            }
+        }
+        Ok(Flow::Go)
+    }
+
+    fn note_silence(&mut self) {
+        if self.last_progress.elapsed() > SILENCE_REPORT {
+            eprintln!(
+                "rig record: no data from {} for {:.0} s",
+                self.source_name,
+                self.last_progress.elapsed().as_secs_f64()
+            );
+            self.last_progress = Instant::now();
+        }
+    }
+
+    /// Moves the frames the tap kept into the `--candump-out` log.
+    fn drain_tap(&mut self) -> Result<()> {
+        if let Some(log) = self.tap.as_mut() {
+            self.source.drain_can_frames(&mut log.buf);
+            log.write()?;
+        }
+        Ok(())
+    }
+
+    /// Finds the zero offset from the buffered samples of the rest phase
+    /// (named by the source, else detected) and writes their references.
+    fn find_zero(&mut self) -> Result<()> {
+        let t: Vec<f64> = self.pending.iter().map(|p| p.t_s).collect();
+        let est: Vec<KneeEstimate> = self.pending.iter().map(|p| p.estimate).collect();
+        let raw: Vec<RawSample> = self.pending.iter().map(|p| p.raw).collect();
+        let rest = pipeline::rest_interval_of_run(&self.phases, &t, &est);
+        self.zero = pipeline::resolver_zero(&t, &est, &raw, rest);
+        for p in self.pending.drain(..) {
+            self.rec
+                .write_reference(p.log_ns, &reference_msg(&p.raw, self.zero))?;
+        }
+        Ok(())
+    }
+
+    /// Step 4: a run that ended before the rest phase did still gets its
+    /// zero (and its references).
+    fn flush_zero(&mut self) -> Result<()> {
+        if self.zero.is_none() {
+            self.find_zero()?;
+        }
+        Ok(())
+    }
+
+    /// Step 5: stops the source, closes the frame log, writes the decode,
+    /// zero and summary records and finishes the file. `failed`: the run
+    /// ended with an error (the summary says so).
+    fn finish(mut self, failed: bool) -> Result<Summary> {
+        let _ = self.source.stop();
+        if let Some(log) = self.tap.as_mut() {
+            self.source.drain_can_frames(&mut log.buf);
+            log.write()?;
+            log.out
+                .flush()
+                .with_context(|| format!("cannot write {}", log.path.display()))?;
+        }
+        let decode = self.source.decode_stats();
+        self.rec.metadata(
+            META_DECODE,
+            decode
+                .iter()
+                .map(|(layer, stats)| (layer.clone(), decode_stats_json(stats).to_string()))
+                .collect(),
+        )?;
+        self.rec
+            .metadata(META_RESOLVER_ZERO, zero_metadata(self.zero.as_ref()))?;
+        let ended_by = if failed {
+            "error"
+        } else {
+            self.ended_by.name()
+        };
+        let t = &self.totals;
+        let wall_s = self.wall_start.elapsed().as_secs_f64();
+        self.rec.metadata(
+            META_SUMMARY,
+            BTreeMap::from([
+                ("samples".into(), t.samples.to_string()),
+                ("valid".into(), t.valid.to_string()),
+                ("lost".into(), t.sequence.lost.to_string()),
+                ("status_messages".into(), t.status.to_string()),
+                ("ended_by".into(), ended_by.into()),
+                ("wall_s".into(), wall_s.to_string()),
+            ]),
+        )?;
+        self.rec.finish()?;
+        Ok(Summary {
+            source: self.source_name,
+            out: self.out,
+            samples: t.samples,
+            valid: t.valid,
+            lost: t.sequence.lost,
+            wall_s: self.wall_start.elapsed().as_secs_f64(),
+            zero: self.zero,
+            decode,
+            interrupted: self.ended_by == Ending::Interrupted,
+        })
+    }
+}
+
+/// Step 6: what `rig record` says at the end, on standard error.
+struct Summary {
+    source: String,
+    out: PathBuf,
+    samples: u64,
+    valid: u64,
+    lost: u64,
+    wall_s: f64,
+    zero: Option<ResolverZero>,
+    decode: Vec<(String, DecodeStats)>,
+    interrupted: bool,
+}
+
+impl Summary {
+    fn print(&self) {
+        eprintln!(
+            "rig record: {} samples ({} valid, {} lost) from {} in {:.2} s wall, written to {}{}",
+            self.samples,
+            self.valid,
+            self.lost,
+            self.source,
+            self.wall_s,
+            self.out.display(),
+            match self.zero {
+                Some(z) => format!(
+                    "; resolver zero {:.5} rad from {} rest samples",
+                    z.offset_rad, z.samples
+                ),
+                None => "; no valid rest samples: reference unavailable".into(),
+            }
+        );
+        for (layer, stats) in &self.decode {
+            let problems: Vec<String> = stats
+                .iter()
+                .filter(|(_, c)| c.count > 0)
+                .map(|(kind, c)| match c.first {
+                    Some(o) => format!(
+                        "{} {} (first at {:?} {})",
+                        kind.name(),
+                        c.count,
+                        stats.unit,
+                        o.offset
+                    ),
+                    None => format!("{} {}", kind.name(), c.count),
+                })
+                .collect();
+            if problems.is_empty() {
+                eprintln!("rig record: {layer}: no decode problems");
+            } else {
+                eprintln!("rig record: {layer}: {}", problems.join(", "));
+            }
+        }
+        if self.interrupted {
+            eprintln!("rig record: interrupted; the recording is complete up to the interruption");
+        }
+    }
+}
+
+/// The `rig.resolver_zero` record.
+fn zero_metadata(zero: Option<&ResolverZero>) -> BTreeMap<String, String> {
+    let mut m = BTreeMap::new();
+    match zero {
+        Some(z) => {
+            m.insert("offset_rad".into(), z.offset_rad.to_string());
+            m.insert("samples".into(), z.samples.to_string());
+            m.insert("rest_start_s".into(), z.rest_start_s.to_string());
+            m.insert("rest_end_s".into(), z.rest_end_s.to_string());
+            m.insert("spread_rad".into(), z.spread_rad.to_string());
+        }
+        None => {
+            m.insert("offset_rad".into(), String::new());
+        }
+    }
+    m.insert("method".into(), ZERO_METHOD.into());
+    m
+}
+
+/// A decoder's totals as self-describing JSON: problems by kind name.
+fn decode_stats_json(stats: &DecodeStats) -> serde_json::Value {
+    let problems: serde_json::Map<String, serde_json::Value> = stats
+        .iter()
+        .map(|(kind, c)| (kind.name().to_string(), serde_json::json!(c)))
+        .collect();
+    serde_json::json!({
+        "unit": stats.unit,
+        "consumed": stats.consumed,
+        "frames": stats.frames,
+        "samples": stats.samples,
+        "lost_samples": stats.lost_samples(),
+        "problems": problems,
+    })
+}
+
+/// `--candump-out`: raw frames as `candump -L` lines.
+struct FrameLog {
+    out: BufWriter<File>,
+    iface: String,
+    buf: Vec<(Option<u64>, CanFrame)>,
+    path: PathBuf,
+}
+
+impl FrameLog {
+    /// The log at `path`, its lines naming the source's interface (`can0`
+    /// for sources without one).
+    fn create(path: &Path, info: &SourceInfo) -> Result<Self> {
+        let file =
+            File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+        let iface = match info.backend.as_str() {
+            "can" => info.port.clone().unwrap_or_else(|| "can0".into()),
+            _ => "can0".to_string(),
+        };
+        Ok(Self {
+            out: BufWriter::new(file),
+            iface,
+            buf: Vec::new(),
+            path: path.to_path_buf(),
+        })
+    }
+
+    fn write(&mut self) -> Result<()> {
+        let mut line = String::new();
+        for (t, frame) in self.buf.drain(..) {
+            let rec = acc8r_proto::candump::CandumpRecord {
+                timestamp_ns: t.unwrap_or(0),
+                interface: self.iface.clone(),
+                frame,
+                direction: None,
+            };
+            line.clear();
+            acc8r_proto::candump::write_record(&rec, &mut line);
+            self.out
+                .write_all(line.as_bytes())
+                .with_context(|| format!("cannot write {}", self.path.display()))?;
+        }
+        Ok(())
+    }
+}
+
+fn knee_msg(est: &KneeEstimate) -> KneeMsg {
+    KneeMsg {
+        psi: est.valid_psi_rad(),
+        valid: est.is_valid(),
+        theta1: est.is_valid().then_some(est.theta1_rad),
+        reason: est.invalid.map(|r| r.to_string()),
+    }
+}
+
+/// The reference of `raw` with the zero offset; null without one.
+fn reference_msg(raw: &RawSample, zero: Option<ResolverZero>) -> ReferenceMsg {
+    let psi = zero.and_then(|z| pipeline::reference_rad(raw, z.offset_rad));
+    ReferenceMsg {
+        psi,
+        valid: psi.is_some(),
+    }
+}
