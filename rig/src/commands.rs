@@ -1,6 +1,6 @@
 //! `rig estimate` and `rig validate`, on a CSV or a recording. Each returns
-//! an [`Outcome`]; only `main` maps it to an exit code. (`rig record` is
-//! [`crate::record`], `rig mock-board` [`crate::mock_board`].)
+//! an [`Outcome`]; only `main` maps it to an exit code. (`rig record` is in
+//! `record.rs`, above this module: it validates with [`validate_file`].)
 
 use std::collections::BTreeMap;
 use std::path::Path;
