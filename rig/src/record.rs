@@ -1,6 +1,6 @@
 //! `rig record`: a source into an MCAP recording, in small steps on one
-//! [`Session`]: open the source, open the recording, run the loop (every
-//! source event through [`Session::handle_event`]), flush the resolver zero,
+//! `Session`: open the source, open the recording, run the loop (every
+//! source event through `Session::handle_event`), flush the resolver zero,
 //! finish the file (whatever happened, so it stays readable), summarise.
 
 use std::collections::BTreeMap;
