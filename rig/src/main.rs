@@ -1,20 +1,23 @@
 //! `rig`: record, estimate and validate. Only this function chooses exit codes:
-//! 0 passed, 1 hard failure, 2 usage (clap), 3 accuracy outside limits,
-//! 4 data quality below limits.
+//! 0 passed, 1 hard failure, 2 usage (clap, or a [`UsageError`] found after
+//! parsing), 3 accuracy outside limits, 4 data quality below limits.
+//!
+//! [`UsageError`]: rig::error::UsageError
 
 use std::process::ExitCode;
 
 use clap::Parser;
 use rig::cli::{Cli, Command};
-use rig::commands::{self, Outcome};
+use rig::verdict::Outcome;
+use rig::{commands, error, mock_board, record, signal};
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
-        Command::Record(a) => commands::record(a),
+        Command::Record(a) => record::record(a, &signal::stop_flag()),
         Command::Estimate(a) => commands::estimate(a),
         Command::Validate(a) => commands::validate_cmd(a),
-        Command::MockBoard(a) => rig::mock_board::run(a).map(|()| Outcome::Ok),
+        Command::MockBoard(a) => mock_board::run(a, &signal::stop_flag()).map(|()| Outcome::Ok),
     };
     match result {
         Ok(Outcome::Ok) => ExitCode::SUCCESS,
@@ -22,7 +25,7 @@ fn main() -> ExitCode {
         Ok(Outcome::DataQualityFailed) => ExitCode::from(4),
         Err(e) => {
             eprintln!("rig: error: {e:#}");
-            ExitCode::from(1)
+            ExitCode::from(if error::is_usage(&e) { 2 } else { 1 })
         }
     }
 }

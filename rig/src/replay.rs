@@ -7,12 +7,13 @@
 //! `--realtime`.
 
 use std::path::Path;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use drivers::{ErrorKind, SampleEvent, Source, SourceError, SourceEvent, SourceInfo};
 use estimator::Phase;
 
-use crate::recording::{read_recording, SampleMsg, META_RUN};
+use crate::pacing::Pacer;
+use crate::recording::{read_recording, RunMeta, SampleMsg};
 
 /// A replay of a recording.
 #[derive(Debug)]
@@ -22,35 +23,28 @@ pub struct McapReplay {
     next: usize,
     phases: Vec<Phase>,
     sample_rate_hz: Option<f64>,
-    realtime: bool,
-    started: Option<(Instant, u64)>,
+    /// Paced by board time (`--realtime`).
+    pacer: Option<Pacer>,
     original_source: Option<String>,
     rig_toml: Option<String>,
 }
 
 impl McapReplay {
-    /// Open a recording. A truncated file is refused unless `recover`.
+    /// Open a recording. A truncated file is refused unless `recover`; a bad
+    /// `rig.run` value is an error naming its key.
     pub fn open(path: &Path, realtime: bool, recover: bool) -> anyhow::Result<Self> {
+        let name = path.display().to_string();
         let rec = read_recording(path, recover)?;
-        let run = rec.metadata.get(META_RUN);
-        let phases = run
-            .and_then(|m| m.get("phases"))
-            .and_then(|p| serde_json::from_str(p).ok())
-            .unwrap_or_default();
-        let sample_rate_hz = run
-            .and_then(|m| m.get("source_info"))
-            .and_then(|s| serde_json::from_str::<SourceInfo>(s).ok())
-            .and_then(|i| i.sample_rate_hz);
+        let run = RunMeta::from_recording(&rec, &name)?;
         Ok(Self {
-            path: path.display().to_string(),
+            path: name,
             samples: rec.samples.into_iter().map(|(_, m)| m).collect(),
             next: 0,
-            phases,
-            sample_rate_hz,
-            realtime,
-            started: None,
-            original_source: run.and_then(|m| m.get("source").cloned()),
-            rig_toml: run.and_then(|m| m.get("rig_toml").cloned()),
+            phases: run.phases,
+            sample_rate_hz: run.source_info.and_then(|i| i.sample_rate_hz),
+            pacer: realtime.then(Pacer::new),
+            original_source: run.source,
+            rig_toml: run.rig_toml,
         })
     }
 }
@@ -71,19 +65,9 @@ impl Source for McapReplay {
         let Some(msg) = self.samples.get(self.next) else {
             return Ok(Some(SourceEvent::EndOfStream));
         };
-        if self.realtime {
-            let (t0_wall, t0_board) = *self
-                .started
-                .get_or_insert((Instant::now(), msg.board_time_us));
-            let due = t0_wall + Duration::from_micros(msg.board_time_us.saturating_sub(t0_board));
-            let now = Instant::now();
-            if due > now {
-                let wait = due - now;
-                if wait > timeout {
-                    std::thread::sleep(timeout);
-                    return Ok(None);
-                }
-                std::thread::sleep(wait);
+        if let Some(pacer) = &mut self.pacer {
+            if !pacer.sleep_until(msg.board_time_us, timeout) {
+                return Ok(None);
             }
         }
         self.next += 1;
