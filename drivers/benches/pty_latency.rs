@@ -47,6 +47,7 @@ use std::time::{Duration, Instant};
 
 use acc8r_proto::uart::{self, UartDecoder, UartEvent};
 use acc8r_proto::RawSample;
+use drivers::link::SerialPortConfig;
 use drivers::transport::{SerialConfig, SerialSource};
 use drivers::{Source, SourceEvent};
 use serialport::{SerialPort, TTYPort};
@@ -163,7 +164,7 @@ fn writer(
 
 /// Collects `Instant`s of samples `0..total` as they come out; `None` = never seen.
 fn read_source(path: &str, total: usize, ready: Arc<Barrier>) -> (Vec<Option<Instant>>, String) {
-    let mut source = SerialSource::new(SerialConfig::new(path));
+    let mut source = SerialSource::new(SerialPortConfig::new(path), SerialConfig::default());
     source
         .start()
         .expect("open the pty slave with SerialSource");

@@ -13,8 +13,12 @@ use std::time::{Duration, Instant};
 
 use acc8r_proto::stats::ProblemKind;
 use acc8r_proto::RawSample;
-use drivers::transport::{host_time_ns, Layer, SerialConfig, SerialSource, TransportEvent};
-use drivers::{BoardStatus, Command, ErrorKind, Source, SourceEvent};
+use drivers::clock::host_time_ns;
+use drivers::link::SerialPortConfig;
+use drivers::transport::{SerialConfig, SerialSource};
+use drivers::{
+    BoardStatus, BoardTimeProvenance, Command, Control, ErrorKind, Layer, Source, SourceEvent,
+};
 use serialport::{SerialPort, TTYPort};
 
 /// `TTYPort::pair()` is not thread-safe (serialport's own tests say so).
@@ -175,32 +179,33 @@ impl Board {
 }
 
 fn source(path: &str) -> SerialSource {
-    SerialSource::new(SerialConfig::new(path))
+    SerialSource::new(SerialPortConfig::new(path), SerialConfig::default())
 }
 
+/// What arrived: samples with their host times, STATUS, everything else.
+type Collected = (Vec<(RawSample, u64)>, Vec<BoardStatus>, Vec<SourceEvent>);
+
 /// Events until `samples` samples and `statuses` STATUS have arrived.
-fn collect(
-    src: &mut SerialSource,
-    samples: usize,
-    statuses: usize,
-) -> (Vec<(RawSample, u64)>, Vec<BoardStatus>) {
+fn collect(src: &mut SerialSource, samples: usize, statuses: usize) -> Collected {
     let mut got = Vec::new();
     let mut st = Vec::new();
+    let mut other = Vec::new();
     let deadline = Instant::now() + Duration::from_secs(5);
     while got.len() < samples || st.len() < statuses {
         assert!(Instant::now() < deadline, "timed out: {got:?} {st:?}");
         match src.next_event(Duration::from_millis(200)) {
             Ok(Some(SourceEvent::Sample(s))) => {
                 assert!(s.truth.is_none());
+                assert_eq!(s.board_time, BoardTimeProvenance::Native);
                 got.push((s.raw, s.host_time_ns.expect("a host time")));
             }
-            Ok(Some(SourceEvent::Status(s))) => st.push(s),
-            Ok(Some(other)) => panic!("unexpected {other:?}"),
+            Ok(Some(SourceEvent::Status { status, .. })) => st.push(status),
+            Ok(Some(e)) => other.push(e),
             Ok(None) => {}
             Err(e) => panic!("{e}"),
         }
     }
-    (got, st)
+    (got, st, other)
 }
 
 #[test]
@@ -266,8 +271,9 @@ fn samples_and_status_arrive_with_every_value_and_start_is_sent() {
         b.write(chunk);
         std::thread::sleep(Duration::from_millis(3));
     }
-    let (got, statuses) = collect(&mut src, input.len(), 1);
+    let (got, statuses, other) = collect(&mut src, input.len(), 1);
     let after = host_time_ns();
+    assert!(other.is_empty(), "a clean stream: {other:?}");
 
     let raws: Vec<RawSample> = got.iter().map(|(r, _)| *r).collect();
     assert_eq!(raws, input);
@@ -331,7 +337,7 @@ fn a_corrupt_packet_is_counted_and_no_wrong_sample_appears() {
     wire.extend(sample_packet(&input[2]));
     b.write(&wire);
 
-    let (got, _) = collect(&mut src, 2, 0);
+    let (got, _, problems) = collect(&mut src, 2, 0);
     // Nothing else is pending.
     assert_eq!(src.next_event(Duration::from_millis(50)), Ok(None));
     let raws: Vec<RawSample> = got.iter().map(|(r, _)| *r).collect();
@@ -340,15 +346,19 @@ fn a_corrupt_packet_is_counted_and_no_wrong_sample_appears() {
     assert_eq!(stats.count(ProblemKind::CrcMismatch), 1, "{stats}");
     assert_eq!(stats.count(ProblemKind::SeqGap), 1, "{stats}");
     assert_eq!(stats.lost_samples(), 1);
-    let side = src.drain_side_events();
-    assert!(
-        side.iter().any(|e| matches!(
-            e,
-            TransportEvent::Problem { layer: Layer::Uart, problem, .. }
-                if problem.kind == ProblemKind::CrcMismatch && problem.at.offset == 32
-        )),
-        "{side:?}"
-    );
+    // Each problem came out in order, with its layer and byte position: the
+    // CRC of the second packet (which starts after the delimiter and the
+    // first 31-byte packet), then the gap it left.
+    let kinds: Vec<(Layer, ProblemKind, u64)> = problems
+        .iter()
+        .map(|e| match e {
+            SourceEvent::Problem(p) => (p.layer, p.problem.kind, p.problem.at.offset),
+            other => panic!("unexpected {other:?}"),
+        })
+        .collect();
+    assert_eq!(kinds[0], (Layer::Uart, ProblemKind::CrcMismatch, 32));
+    assert_eq!(kinds[1].1, ProblemKind::SeqGap, "{kinds:?}");
+    assert_eq!(kinds.len(), 2, "{kinds:?}");
 }
 
 #[test]
@@ -369,9 +379,13 @@ fn bytes_before_the_first_delimiter_are_discarded_and_counted() {
     let tail = wire.len() as u64 - 1;
     wire.extend(sample_packet(&s));
     b.write(&wire);
-    let (got, _) = collect(&mut src, 1, 0);
+    let (got, _, other) = collect(&mut src, 1, 0);
     assert_eq!(got[0].0, s);
     assert_eq!(src.stats().count(ProblemKind::GarbageBeforeSync), tail);
+    assert!(
+        matches!(&other[..], [SourceEvent::Problem(p)] if p.problem.kind == ProblemKind::GarbageBeforeSync && p.problem.count == tail && p.problem.at.offset == 0),
+        "{other:?}"
+    );
 }
 
 #[test]
@@ -392,7 +406,7 @@ fn closing_the_board_end_mid_run_is_a_disconnect_naming_the_port() {
     // Half of the next packet: cut off by the disconnect.
     wire.extend(&sample_packet(&s)[..15]);
     b.write(&wire);
-    let (got, _) = collect(&mut src, 1, 0);
+    let (got, _, _) = collect(&mut src, 1, 0);
     assert_eq!(got[0].0, s);
 
     let Board {
@@ -402,13 +416,20 @@ fn closing_the_board_end_mid_run_is_a_disconnect_naming_the_port() {
     } = b;
     drop(master);
     let started = Instant::now();
+    let mut revealed = Vec::new();
     let err = loop {
         match src.next_event(Duration::from_millis(200)) {
             Err(e) => break e,
             Ok(None) => assert!(started.elapsed() < Duration::from_secs(3), "no disconnect"),
+            // What the disconnect reveals (the packet it cut short) comes first.
+            Ok(Some(SourceEvent::Problem(p))) => revealed.push(p),
             Ok(Some(e)) => panic!("stale event after the disconnect: {e:?}"),
         }
     };
+    assert!(
+        matches!(&revealed[..], [p] if p.layer == Layer::Uart && p.problem.kind == ProblemKind::Truncated && p.problem.at.offset == 32),
+        "{revealed:?}"
+    );
     eprintln!("disconnect: {err}");
     assert_eq!(err.kind(), ErrorKind::Disconnected, "{err}");
     assert!(err.message.contains(&path), "{err}");
@@ -450,7 +471,7 @@ fn commands_are_encoded_as_icd_packets() {
 
     // MOTOR_CMD (type 0x20): mode u8 · counter u8 · setpoint i32 LE.
     use acc8r_proto::icd::{MotorCommand, MotorMode};
-    src.send_motor_command(&MotorCommand {
+    src.send_motor(&MotorCommand {
         mode: MotorMode::Position,
         counter: 200,
         setpoint: -1_000_000,
@@ -464,9 +485,11 @@ fn commands_are_encoded_as_icd_packets() {
 #[test]
 fn stop_on_close_sends_stop_and_a_stopped_source_says_so() {
     let mut b = board();
-    let mut config = SerialConfig::new(&b.path);
-    config.stop_on_close = true;
-    let mut src = SerialSource::new(config);
+    let config = SerialConfig {
+        stop_on_close: true,
+        ..SerialConfig::default()
+    };
+    let mut src = SerialSource::new(SerialPortConfig::new(&b.path), config);
     src.start().expect("start");
     assert_eq!(b.read_packet(), [0x10]);
     src.stop().expect("stop");
@@ -474,8 +497,10 @@ fn stop_on_close_sends_stop_and_a_stopped_source_says_so() {
     let e = src
         .next_event(Duration::from_millis(10))
         .expect_err("an error");
-    assert_eq!(e.kind(), ErrorKind::Config);
+    assert_eq!(e.kind(), ErrorKind::NotStarted);
     assert!(e.message.contains("not started"), "{e}");
+    let e = src.send(&Command::Start).expect_err("an error");
+    assert_eq!(e.kind(), ErrorKind::NotStarted);
     // And it can start again.
     src.start().expect("restart");
     assert_eq!(b.read_packet(), [0x10]);
@@ -513,7 +538,11 @@ fn the_port_is_held_exclusively() {
 fn a_missing_port_is_reported_with_its_path() {
     let mut src = SerialSource::from_spec("serial:/dev/rig-test-no-such-port", Some(115_200))
         .expect("a serial spec");
-    assert_eq!(src.config().baud, 115_200);
+    assert_eq!(src.port_config().map(|p| p.baud), Some(115_200));
+    assert_eq!(
+        src.next_event(Duration::ZERO).map_err(|e| e.kind()),
+        Err(ErrorKind::NotStarted)
+    );
     let e = src.start().expect_err("an error");
     eprintln!("missing: {e}");
     assert!(e.message.contains("/dev/rig-test-no-such-port"), "{e}");
@@ -533,8 +562,9 @@ fn opened_from_a_spec_it_is_a_plain_boxed_source() {
     let opened = open(&format!("serial:{}", b.path), &options)
         .expect("a transport spec")
         .expect("a serial source");
-    let mut src: Box<dyn Source> = Box::new(opened);
-    assert!(!src.tap_can_frames(), "a UART carries no CAN frames");
+    let mut src: Box<dyn Source> = opened;
+    assert!(src.can_tap().is_none(), "a UART carries no CAN frames");
+    assert!(src.control().is_some());
     src.start().expect("start");
     assert_eq!(b.read_packet(), [0x10]);
     let s = RawSample {
@@ -557,7 +587,7 @@ fn opened_from_a_spec_it_is_a_plain_boxed_source() {
     assert_eq!(got.raw, s);
     let stats = src.decode_stats();
     assert_eq!(stats.len(), 1);
-    assert_eq!(stats[0].0, "uart");
+    assert_eq!(stats[0].0, Layer::Uart);
     assert_eq!(stats[0].1.samples, 1);
     assert!(src
         .info()

@@ -17,10 +17,12 @@ use acc8r_proto::frame::CanFrame;
 use acc8r_proto::icd::{MotorCommand, MotorMode};
 use acc8r_proto::stats::ProblemKind;
 use acc8r_proto::RawSample;
-use drivers::transport::{
-    host_time_ns, CanFrameSink, FrameTap, Layer, SlcanConfig, SlcanSource, TransportEvent,
+use drivers::clock::host_time_ns;
+use drivers::link::SerialPortConfig;
+use drivers::transport::{SlcanConfig, SlcanSource};
+use drivers::{
+    BoardStatus, BoardTimeProvenance, Command, Control, ErrorKind, Layer, Source, SourceEvent,
 };
-use drivers::{BoardStatus, Command, ErrorKind, Source, SourceEvent};
 use serialport::{SerialPort, TTYPort};
 
 static PTY: Mutex<()> = Mutex::new(());
@@ -214,34 +216,54 @@ impl Drop for Adapter {
     }
 }
 
-fn config(path: &str) -> SlcanConfig {
-    let mut c = SlcanConfig::new(path).expect("the ICD frame map");
+fn config() -> SlcanConfig {
+    let mut c = SlcanConfig::new().expect("the ICD frame map");
     c.reply_timeout = Duration::from_millis(300);
     c
 }
 
+fn source(path: &str, config: SlcanConfig) -> SlcanSource {
+    SlcanSource::new(SerialPortConfig::new(path), config).expect("source")
+}
+
+/// What arrived: samples with their host times and board-time provenance,
+/// STATUS, everything else.
+type Collected = (
+    Vec<(RawSample, u64, BoardTimeProvenance)>,
+    Vec<BoardStatus>,
+    Vec<SourceEvent>,
+);
+
 /// Events until `samples` samples and `statuses` STATUS have arrived.
-fn collect(
-    src: &mut SlcanSource,
-    samples: usize,
-    statuses: usize,
-) -> (Vec<(RawSample, u64)>, Vec<BoardStatus>) {
+fn collect(src: &mut SlcanSource, samples: usize, statuses: usize) -> Collected {
     let mut got = Vec::new();
     let mut st = Vec::new();
+    let mut other = Vec::new();
     let deadline = Instant::now() + Duration::from_secs(5);
     while got.len() < samples || st.len() < statuses {
         assert!(Instant::now() < deadline, "timed out: {got:?} {st:?}");
         match src.next_event(Duration::from_millis(200)) {
             Ok(Some(SourceEvent::Sample(s))) => {
-                got.push((s.raw, s.host_time_ns.expect("a host time")))
+                got.push((s.raw, s.host_time_ns.expect("a host time"), s.board_time))
             }
-            Ok(Some(SourceEvent::Status(s))) => st.push(s),
-            Ok(Some(other)) => panic!("unexpected {other:?}"),
+            Ok(Some(SourceEvent::Status { status, .. })) => st.push(status),
+            Ok(Some(e)) => other.push(e),
             Ok(None) => {}
             Err(e) => panic!("{e}"),
         }
     }
-    (got, st)
+    (got, st, other)
+}
+
+/// The problems among `events`, as (layer, kind).
+fn problems(events: &[SourceEvent]) -> Vec<(Layer, ProblemKind)> {
+    events
+        .iter()
+        .filter_map(|e| match e {
+            SourceEvent::Problem(p) => Some((p.layer, p.problem.kind)),
+            _ => None,
+        })
+        .collect()
 }
 
 fn sample(k: u64) -> RawSample {
@@ -276,8 +298,8 @@ fn setup_frames_commands_and_stop() {
         }
     }
     let adapter = Adapter::spawn(answer);
-    let mut src = SlcanSource::new(config(&adapter.path)).expect("source");
-    src.set_frame_tap(FrameTap::buffer(1000));
+    let mut src = source(&adapter.path, config());
+    src.can_tap().expect("a CAN source").keep_frames(1000);
     src.start().expect("start");
     assert_eq!(adapter.lines(3), ["C", "S8", "O"]);
 
@@ -312,13 +334,24 @@ fn setup_frames_commands_and_stop() {
     }
     let before = host_time_ns();
     adapter.send(text.clone());
-    let (got, statuses) = collect(&mut src, 7, 1);
+    let (got, statuses, other) = collect(&mut src, 7, 1);
     let after = host_time_ns();
-    let raws: Vec<RawSample> = got.iter().map(|(r, _)| *r).collect();
+    let raws: Vec<RawSample> = got.iter().map(|(r, _, _)| *r).collect();
     assert_eq!(raws, expected);
     assert_eq!(raws[6].seq, 256, "seq unwrapped past 255");
-    assert!(got.iter().all(|(_, t)| (before..=after).contains(t)));
+    assert!(got.iter().all(|(_, t, _)| (before..=after).contains(t)));
+    // The first sample's board time is the TIME frame's, the others' extrapolated.
+    let provenance: Vec<BoardTimeProvenance> = got.iter().map(|(_, _, p)| *p).collect();
+    assert_eq!(provenance[0], BoardTimeProvenance::Measured);
+    assert!(provenance[1..]
+        .iter()
+        .all(|p| *p == BoardTimeProvenance::Extrapolated));
     assert_eq!(statuses, [status]);
+    // The TIME frame is an event of its own, in order.
+    assert!(
+        matches!(&other[..], [SourceEvent::BoardTime { seq: 250, board_time_us, host_time_ns: Some(_) }] if *board_time_us == u64::from(t0)),
+        "{other:?}"
+    );
     assert!(src.stats().is_clean(), "{}", src.stats());
     assert!(
         src.line_stats().is_clean(),
@@ -328,20 +361,15 @@ fn setup_frames_commands_and_stop() {
     assert_eq!(src.stats().samples, 7);
 
     // Every received frame reached the tap, in order, before decoding.
-    let tapped = src.take_tapped_frames();
+    let mut tapped = Vec::new();
+    src.can_tap().expect("a tap").drain_frames(&mut tapped);
     assert_eq!(tapped.len(), 2 + 21);
     assert_eq!(
         tapped[1].frame,
         CanFrame::new(0x123, &[250, 0, 0, 0, 0x87, 0xD6, 0x12, 0x00]).expect("frame")
     );
     assert!(tapped.iter().all(|t| t.adapter_time_ms.is_none()));
-
-    // The TIME frame is a side event too.
-    let side = src.drain_side_events();
-    assert!(side.iter().any(|e| matches!(
-        e,
-        TransportEvent::BoardTime { seq: 250, board_time_us, .. } if *board_time_us == u64::from(t0)
-    )), "{side:?}");
+    assert!(tapped.iter().all(|t| t.host_time_ns.is_some()));
 
     let info = src.info();
     assert_eq!(info.backend, "slcan");
@@ -360,7 +388,7 @@ fn setup_frames_commands_and_stop() {
         .contains(&("can_bitrate_bps".into(), "1000000".into())));
 
     // MOTOR_CMD (0x140): mode u8 · counter u8 · setpoint i32 LE · two zero bytes.
-    src.send_motor_command(&MotorCommand {
+    src.send_motor(&MotorCommand {
         mode: MotorMode::Torque,
         counter: 7,
         setpoint: -2,
@@ -375,17 +403,18 @@ fn setup_frames_commands_and_stop() {
     assert!(src.line_stats().is_clean(), "{}", src.line_stats());
 
     // Through the trait: both layers' totals, and the candump tap.
-    let layers: Vec<String> = src.decode_stats().into_iter().map(|(n, _)| n).collect();
-    assert_eq!(layers, ["slcan", "can"]);
-    assert!(src.tap_can_frames());
+    let layers: Vec<Layer> = src.decode_stats().into_iter().map(|(n, _)| n).collect();
+    assert_eq!(layers, [Layer::Slcan, Layer::Can]);
     adapter.send(status_line(&status));
-    let (_, again) = collect(&mut src, 0, 1);
+    let (_, again, _) = collect(&mut src, 0, 1);
     assert_eq!(again, [status]);
     let mut drained = Vec::new();
-    src.drain_can_frames(&mut drained);
+    let tap = src.can_tap().expect("a tap");
+    tap.drain_frames(&mut drained);
     assert_eq!(drained.len(), 1);
-    assert!(drained[0].0.is_some());
-    assert_eq!(drained[0].1.id, 0x12F);
+    assert!(drained[0].host_time_ns.is_some());
+    assert_eq!(drained[0].frame.id, 0x12F);
+    assert_eq!(tap.frames_dropped(), 0);
 
     let e = src.send(&Command::Start).expect_err("an error");
     assert_eq!(e.kind(), ErrorKind::Unsupported);
@@ -406,12 +435,12 @@ fn bitrate_timestamps_other_acknowledgements_and_bell() {
         }
     }
     let adapter = Adapter::spawn(answer);
-    let mut c = config(&adapter.path);
+    let mut c = config();
     c.set_bitrate_bps(500_000).expect("500 kbit/s");
     c.timestamps = Some(true);
     assert!(c.set_bitrate_bps(300_000).is_err());
-    let mut src = SlcanSource::new(c).expect("source");
-    src.set_frame_tap(FrameTap::buffer(10));
+    let mut src = source(&adapter.path, c);
+    src.can_tap().expect("a tap").keep_frames(10);
     src.start().expect("start");
     assert_eq!(adapter.lines(4), ["C", "S6", "Z1", "O"]);
     assert!(src
@@ -428,30 +457,45 @@ fn bitrate_timestamps_other_acknowledgements_and_bell() {
         .expect("send");
     assert_eq!(adapter.next_line(), "t1408".to_string() + &"00".repeat(8));
     let t = Instant::now();
+    let mut events = Vec::new();
     while src.line_stats().count(ProblemKind::AdapterError) == 0 {
         assert!(t.elapsed() < Duration::from_secs(3), "no BELL seen");
-        assert_eq!(src.next_event(Duration::from_millis(20)), Ok(None));
+        if let Some(e) = src.next_event(Duration::from_millis(20)).expect("no error") {
+            events.push(e);
+        }
+    }
+    while let Some(e) = src.next_event(Duration::from_millis(20)).expect("no error") {
+        events.push(e);
     }
     assert_eq!(src.line_stats().count(ProblemKind::AdapterError), 1);
-    let tapped = src.take_tapped_frames();
+    let mut tapped = Vec::new();
+    src.can_tap().expect("a tap").drain_frames(&mut tapped);
     assert_eq!(tapped.len(), 1);
     assert_eq!(tapped[0].adapter_time_ms, Some(0x1F40));
-    let side = src.drain_side_events();
     assert!(
-        side.iter()
-            .any(|e| matches!(e, TransportEvent::AdapterReply { line, .. } if line == "V1013")),
-        "{side:?}"
+        events
+            .iter()
+            .any(|e| matches!(e, SourceEvent::AdapterReply { line, .. } if line == "V1013")),
+        "{events:?}"
     );
-    assert!(side.iter().any(|e| matches!(
-        e,
-        TransportEvent::Problem { layer: Layer::Slcan, problem, .. } if problem.kind == ProblemKind::AdapterError
-    )), "{side:?}");
+    assert!(
+        problems(&events).contains(&(Layer::Slcan, ProblemKind::AdapterError)),
+        "{events:?}"
+    );
+    // The lone ACC_A frame (no sample completes from it) is all the rest.
+    assert!(
+        events.iter().all(|e| matches!(
+            e,
+            SourceEvent::AdapterReply { .. } | SourceEvent::Problem(_)
+        )),
+        "{events:?}"
+    );
 }
 
 #[test]
 fn a_corrupt_line_loses_its_sample_and_nothing_else() {
     let adapter = Adapter::spawn(plain);
-    let mut src = SlcanSource::new(config(&adapter.path)).expect("source");
+    let mut src = source(&adapter.path, config());
     src.start().expect("start");
     assert_eq!(adapter.lines(3), ["C", "S8", "O"]);
     let mut text = time_line(250, 10_000);
@@ -462,9 +506,17 @@ fn a_corrupt_line_loses_its_sample_and_nothing_else() {
     let bad_b1 = format!("{}G{}", &b1[..8], &b1[9..]);
     text.extend([a0, b0, c0, a1, bad_b1, c1, a2, b2, c2]);
     adapter.send(text);
-    let (got, _) = collect(&mut src, 2, 0);
+    let (got, _, other) = collect(&mut src, 2, 0);
     assert_eq!(src.next_event(Duration::from_millis(50)), Ok(None));
-    let seqs: Vec<u64> = got.iter().map(|(r, _)| r.seq).collect();
+    assert_eq!(
+        problems(&other),
+        [
+            (Layer::Slcan, ProblemKind::BadLine),
+            (Layer::Can, ProblemKind::IncompleteSample)
+        ],
+        "{other:?}"
+    );
+    let seqs: Vec<u64> = got.iter().map(|(r, _, _)| r.seq).collect();
     assert_eq!(seqs, [250, 252]);
     assert_eq!(got[0].0.counts, sample(0).counts);
     assert_eq!(got[1].0.counts, sample(2).counts);
@@ -486,7 +538,7 @@ fn a_corrupt_line_loses_its_sample_and_nothing_else() {
 #[test]
 fn the_adapter_going_away_is_a_disconnect_naming_the_port() {
     let mut adapter = Adapter::spawn(plain);
-    let mut src = SlcanSource::new(config(&adapter.path)).expect("source");
+    let mut src = source(&adapter.path, config());
     src.start().expect("start");
     assert_eq!(adapter.lines(3), ["C", "S8", "O"]);
     let mut text = time_line(250, 10_000);
@@ -495,18 +547,25 @@ fn the_adapter_going_away_is_a_disconnect_naming_the_port() {
     let [a1, b1, _] = acc_lines(&sample(1));
     text.extend([a1, b1]);
     adapter.send(text);
-    let (got, _) = collect(&mut src, 1, 0);
+    let (got, _, _) = collect(&mut src, 1, 0);
     assert_eq!(got[0].0.seq, 250);
     std::thread::sleep(Duration::from_millis(50));
     adapter.hangup();
     let started = Instant::now();
+    let mut revealed = Vec::new();
     let err = loop {
         match src.next_event(Duration::from_millis(200)) {
             Err(e) => break e,
             Ok(None) => assert!(started.elapsed() < Duration::from_secs(3), "no disconnect"),
+            Ok(Some(e @ SourceEvent::Problem(_))) => revealed.push(e),
             Ok(Some(e)) => panic!("stale event after the disconnect: {e:?}"),
         }
     };
+    assert_eq!(
+        problems(&revealed),
+        [(Layer::Can, ProblemKind::Truncated)],
+        "{revealed:?}"
+    );
     assert_eq!(err.kind(), ErrorKind::Disconnected, "{err}");
     assert!(err.message.contains(&adapter.path), "{err}");
     assert_eq!(src.next_event(Duration::from_millis(10)), Err(err));
@@ -530,7 +589,7 @@ fn a_refused_open_is_a_configuration_error() {
         }
     }
     let adapter = Adapter::spawn(answer);
-    let mut src = SlcanSource::new(config(&adapter.path)).expect("source");
+    let mut src = source(&adapter.path, config());
     let e = src.start().expect_err("an error");
     assert_eq!(e.kind(), ErrorKind::Config, "{e}");
     assert!(e.message.contains("refused O"), "{e}");
@@ -543,7 +602,7 @@ fn a_silent_port_fails_start_with_a_timeout() {
         b""
     }
     let adapter = Adapter::spawn(answer);
-    let mut src = SlcanSource::new(config(&adapter.path)).expect("source");
+    let mut src = source(&adapter.path, config());
     let t = Instant::now();
     let e = src.start().expect_err("an error");
     assert!(t.elapsed() < Duration::from_secs(2));
@@ -555,12 +614,14 @@ fn a_silent_port_fails_start_with_a_timeout() {
         .next_event(Duration::from_millis(10))
         .expect_err("an error");
     assert!(e.message.contains("not started"), "{e}");
+    assert_eq!(e.kind(), ErrorKind::NotStarted);
 }
 
 #[test]
 fn specs_and_bit_rates() {
     let src = SlcanSource::from_spec("slcan:/dev/ttyACM0", Some(250_000)).expect("spec");
     assert_eq!(src.config().bitrate.bps(), 250_000);
+    assert_eq!(src.port_config().map(|p| p.baud), Some(921_600));
     assert!(SlcanSource::from_spec("slcan:/dev/ttyACM0", Some(1)).is_err());
     assert!(SlcanSource::from_spec("serial:/dev/ttyACM0", None).is_err());
     assert!(SlcanSource::from_spec("slcan:", None).is_err());

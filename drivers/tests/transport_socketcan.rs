@@ -1,4 +1,4 @@
-//! `SocketCanSource` against a virtual CAN interface `vcan0`, when the kernel
+//! `CanBusSource` on SocketCAN against a virtual CAN interface `vcan0`, when the kernel
 //! has one. The loopback test plays the board on a second raw socket on the
 //! same interface, with payloads laid out by hand from the ICD (section 4).
 //!
@@ -12,10 +12,10 @@ use std::time::{Duration, Instant};
 use acc8r_proto::frame::CanFrame;
 use acc8r_proto::icd::{MotorCommand, MotorMode};
 use acc8r_proto::stats::ProblemKind;
-use drivers::transport::{
-    host_time_ns, CanFrameSink, FrameTap, SocketCanConfig, SocketCanSender, SocketCanSource,
-};
-use drivers::{ErrorKind, Source, SourceEvent};
+use drivers::clock::host_time_ns;
+use drivers::link::{CanFrameSink, SocketCanConfig, SocketCanSender};
+use drivers::transport::{CanBusConfig, CanBusSource};
+use drivers::{BoardTimeProvenance, Control, ErrorKind, Layer, Source, SourceEvent};
 use sim::wire::{BoardWire, Faults, Link};
 use sim::{MockConfig, Scenario, Simulation};
 use socketcan::{CanSocket, EmbeddedFrame, Frame, Socket, StandardId};
@@ -44,7 +44,7 @@ fn frame(id: u16, data: &[u8]) -> socketcan::CanFrame {
 
 #[test]
 fn opening_a_missing_interface_says_what_to_do() {
-    let mut src = SocketCanSource::from_spec("can:rigtest-none").expect("a can spec");
+    let mut src = CanBusSource::from_spec("can:rigtest-none").expect("a can spec");
     let e = src.start().expect_err("an error");
     eprintln!("{e}");
     assert!(
@@ -56,7 +56,12 @@ fn opening_a_missing_interface_says_what_to_do() {
         e.kind(),
         ErrorKind::Disconnected | ErrorKind::Unsupported
     ));
-    assert!(SocketCanSource::from_spec("slcan:/dev/x").is_err());
+    assert!(CanBusSource::from_spec("slcan:/dev/x").is_err());
+    assert_eq!(
+        src.next_event(Duration::ZERO).map_err(|e| e.kind()),
+        Err(ErrorKind::NotStarted),
+        "a failed start leaves it not started"
+    );
     let e = SocketCanSender::open("rigtest-none", Duration::from_millis(10)).expect_err("an error");
     assert!(
         e.message.contains("no CAN interface `rigtest-none`")
@@ -66,15 +71,18 @@ fn opening_a_missing_interface_says_what_to_do() {
 }
 
 /// The simulated board's frames ([`BoardWire::next_frames`]) through a
-/// [`SocketCanSender`] on `vcan0`, received by a [`SocketCanSource`]: exactly
+/// [`SocketCanSender`] on `vcan0`, received by a [`CanBusSource`]: exactly
 /// the simulation's samples.
 #[test]
 fn vcan_simulated_board_through_the_sender() {
     if board_socket().is_none() {
         return;
     }
-    let mut src =
-        SocketCanSource::new(SocketCanConfig::new(IFACE).expect("config")).expect("source");
+    let mut src = CanBusSource::socketcan(
+        SocketCanConfig::new(IFACE),
+        CanBusConfig::new().expect("config"),
+    )
+    .expect("source");
     src.start().expect("start");
     let mut sender = SocketCanSender::open(IFACE, Duration::from_millis(100)).expect("sender");
     let config = MockConfig::new(Scenario::parse("free-swing").expect("scenario"));
@@ -109,9 +117,12 @@ fn vcan_loopback_samples_kernel_times_and_commands() {
     let Some(board) = board_socket() else {
         return;
     };
-    let mut src =
-        SocketCanSource::new(SocketCanConfig::new(IFACE).expect("config")).expect("source");
-    src.set_frame_tap(FrameTap::buffer(100));
+    let mut src = CanBusSource::socketcan(
+        SocketCanConfig::new(IFACE),
+        CanBusConfig::new().expect("config"),
+    )
+    .expect("source");
+    src.can_tap().expect("a CAN source").keep_frames(100);
     src.start().expect("start");
 
     // One sample, seq 5: ch1..ch8 = 1, -1, 2, -2, 4096, -4096, 32767, -32768,
@@ -140,10 +151,12 @@ fn vcan_loopback_samples_kernel_times_and_commands() {
         assert!(Instant::now() < deadline, "no sample");
         match src.next_event(Duration::from_millis(200)).expect("event") {
             Some(SourceEvent::Sample(s)) => break s,
+            Some(SourceEvent::BoardTime { seq: 5, .. }) => {}
             Some(other) => panic!("unexpected {other:?}"),
             None => {}
         }
     };
+    assert_eq!(s.board_time, BoardTimeProvenance::Measured);
     let after = host_time_ns();
     assert_eq!(s.raw.seq, 5);
     assert_eq!(s.raw.board_time_us, 1_000_000); // 0x000F4240
@@ -156,11 +169,17 @@ fn vcan_loopback_samples_kernel_times_and_commands() {
         "{t} outside {before}..={after}"
     );
     assert!(src.stats().is_clean(), "{}", src.stats());
-    assert_eq!(src.untimestamped_frames(), 0);
-    assert_eq!(src.take_tapped_frames().len(), 4);
+    let details = src.info().details;
+    assert!(
+        details.contains(&("untimestamped_frames".into(), "0".into())),
+        "{details:?}"
+    );
+    let mut tapped = Vec::new();
+    src.can_tap().expect("a tap").drain_frames(&mut tapped);
+    assert_eq!(tapped.len(), 4);
 
     // The hip drive's MOTOR_CMD reaches the other socket on the bus.
-    src.send_motor_command(&MotorCommand {
+    src.send_motor(&MotorCommand {
         mode: MotorMode::Position,
         counter: 1,
         setpoint: 100_000,
@@ -180,6 +199,14 @@ fn vcan_loopback_samples_kernel_times_and_commands() {
     src.send_frame(&CanFrame::new(0x7FF, &[]).expect("frame"))
         .expect("send");
     board.write_frame(&frame(0x555, &[1])).expect("write");
+    let e = src
+        .next_event(Duration::from_millis(500))
+        .expect("no error")
+        .expect("the problem");
+    assert!(
+        matches!(&e, SourceEvent::Problem(p) if p.layer == Layer::Can && p.problem.kind == ProblemKind::UnknownId && p.problem.at.offset == 4),
+        "{e:?}"
+    );
     assert_eq!(src.next_event(Duration::from_millis(100)), Ok(None));
     assert_eq!(src.stats().count(ProblemKind::UnknownId), 1);
     src.stop().expect("stop");

@@ -51,8 +51,11 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
     let mut source = opened.source;
     // The tap goes in before start(): a source may already receive frames
     // while it starts (SLCAN setup), and --candump-out must log them too.
-    if args.candump_out.is_some() && !source.tap_can_frames() {
-        bail!("--candump-out: {} has no CAN frames to log", args.source);
+    if args.candump_out.is_some() {
+        match source.can_tap() {
+            Some(tap) => tap.keep_frames(drivers::DEFAULT_TAP_CAPACITY),
+            None => bail!("--candump-out: {} has no CAN frames to log", args.source),
+        }
     }
     source
         .start()
@@ -165,13 +168,13 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
                 }
                 Err(e) => return Err(anyhow!("source {} failed: {e}", args.source)),
             };
-            if let Some(log) = tap.as_mut() {
-                source.drain_can_frames(&mut log.buf);
+            if let (Some(log), Some(can)) = (tap.as_mut(), source.can_tap()) {
+                can.drain_frames(&mut log.buf);
                 log.write()?;
             }
             let ev = match event {
                 SourceEvent::Sample(ev) => ev,
-                SourceEvent::Status(status) => {
+                SourceEvent::Status { status, .. } => {
                     status_seen += 1;
                     check_budget(f64::from(status.fs_hz));
                     // Stamp it at the latest sample's time (board STATUS carries none of its own).
@@ -182,6 +185,8 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
                     ended_by = "end of stream";
                     break;
                 }
+                // Counted in decode_stats (problems) or not recorded yet.
+                _ => continue,
             };
             last_progress = Instant::now();
             let raw = ev.raw;
@@ -198,7 +203,7 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
                 .host_time_ns
                 .unwrap_or(raw.board_time_us.saturating_mul(1000));
             last_log_ns = log_ns;
-            rec.write(TOPIC_SAMPLE, log_ns, &SampleMsg::new(&raw, ev.host_time_ns))?;
+            rec.write(TOPIC_SAMPLE, log_ns, &SampleMsg::from_event(&ev))?;
             let out = streaming.update(&raw.to_accel_nominal());
             let est = out.estimate;
             n_samples += 1;
@@ -227,7 +232,9 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
     // Whatever happened, finish the file so it stays readable.
     let _ = source.stop();
     if let Some(log) = tap.as_mut() {
-        source.drain_can_frames(&mut log.buf);
+        if let Some(can) = source.can_tap() {
+            can.drain_frames(&mut log.buf);
+        }
         log.write()?;
         std::io::Write::flush(&mut log.out)
             .with_context(|| format!("cannot write {}", log.path.display()))?;
@@ -235,7 +242,10 @@ pub fn record(args: &RecordArgs) -> Result<Outcome> {
     let decode = source.decode_stats();
     let mut dmeta = BTreeMap::new();
     for (layer, stats) in &decode {
-        dmeta.insert(layer.clone(), decode_stats_json(stats).to_string());
+        dmeta.insert(
+            layer.name().to_string(),
+            decode_stats_json(stats).to_string(),
+        );
     }
     rec.metadata(META_DECODE, dmeta)?;
     let mut zmeta = BTreeMap::new();
@@ -346,7 +356,7 @@ fn decode_stats_json(stats: &acc8r_proto::DecodeStats) -> serde_json::Value {
 struct FrameLog {
     out: std::io::BufWriter<std::fs::File>,
     iface: String,
-    buf: Vec<(Option<u64>, acc8r_proto::CanFrame)>,
+    buf: Vec<drivers::TappedFrame>,
     path: std::path::PathBuf,
 }
 
@@ -354,11 +364,11 @@ impl FrameLog {
     fn write(&mut self) -> Result<()> {
         use std::io::Write as _;
         let mut line = String::new();
-        for (t, frame) in self.buf.drain(..) {
+        for t in self.buf.drain(..) {
             let rec = acc8r_proto::candump::CandumpRecord {
-                timestamp_ns: t.unwrap_or(0),
+                timestamp_ns: t.host_time_ns.unwrap_or(0),
                 interface: self.iface.clone(),
-                frame,
+                frame: t.frame,
                 direction: None,
             };
             line.clear();

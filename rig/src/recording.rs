@@ -14,6 +14,7 @@ use std::path::Path;
 
 use acc8r_proto::RawSample;
 use anyhow::{anyhow, bail, Context, Result};
+use drivers::{BoardTimeProvenance, SampleEvent};
 use estimator::{PendulumState, N_CHANNELS};
 use serde::{Deserialize, Serialize};
 
@@ -52,6 +53,10 @@ pub struct SampleMsg {
     /// Host receive time, ns since the Unix epoch, when there is a host clock.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub host_time_ns: Option<u64>,
+    /// Where `board_time_us` came from (absent in recordings made before it
+    /// was recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub board_time: Option<BoardTimeProvenance>,
 }
 
 impl SampleMsg {
@@ -64,6 +69,16 @@ impl SampleMsg {
             resolver: raw.resolver,
             flags: raw.flags,
             host_time_ns,
+            board_time: None,
+        }
+    }
+
+    /// From a source's sample event: the raw sample, its host time and where
+    /// its board time came from.
+    pub fn from_event(ev: &SampleEvent) -> Self {
+        Self {
+            board_time: Some(ev.board_time),
+            ..Self::new(&ev.raw, ev.host_time_ns)
         }
     }
 
@@ -134,7 +149,8 @@ const SAMPLE_SCHEMA: &str = r#"{"type":"object","title":"acc8r.Sample","properti
 "counts":{"type":"array","items":{"type":"integer"},"minItems":8,"maxItems":8,"description":"ADC counts ch1..ch8 (4096 LSB/g nominal)"},
 "resolver":{"type":"integer","description":"resolver counts, 65536 per revolution"},
 "flags":{"type":"integer","description":"bits 0-7 overrange ch1-ch8, bit 8 LOS, bit 9 DOS, bit 10 LOT"},
-"host_time_ns":{"type":"integer","description":"host receive time, ns since the Unix epoch"}},
+"host_time_ns":{"type":"integer","description":"host receive time, ns since the Unix epoch"},
+"board_time":{"type":"string","enum":["native","measured","extrapolated"],"description":"where board_time_us came from: in the sample (UART), a CAN TIME frame for this seq, or extrapolated from the latest one"}},
 "required":["seq","board_time_us","counts","resolver","flags"]}"#;
 const KNEE_SCHEMA: &str = r#"{"type":"object","title":"rig.Knee","properties":{
 "psi":{"type":["number","null"],"description":"knee angle, rad; null when invalid"},

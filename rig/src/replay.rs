@@ -1,15 +1,21 @@
 //! `mcap:FILE`: replay a recording's raw samples through the whole chain.
 //!
 //! The samples are yielded exactly as recorded on `/acc8r/sample` (with their
-//! host receive times, when recorded), followed by [`SourceEvent::EndOfStream`].
-//! The original run's phases are carried over, so a re-recording validates the
-//! same way. As fast as the machine allows, or paced by board time with
-//! `--realtime`.
+//! host receive times, when recorded, and where their board time came from),
+//! followed by [`SourceEvent::EndOfStream`] on every later call. A recording
+//! made before the board-time provenance was recorded says
+//! [`BoardTimeProvenance::Native`] for a UART or simulated source and
+//! [`BoardTimeProvenance::Extrapolated`] (the claim a CAN sample can always
+//! make) for a CAN one. The original run's phases are carried over, so a
+//! re-recording validates the same way. As fast as the machine allows, or
+//! paced by board time with `--realtime` ([`Pacer`]). It decodes nothing and
+//! takes no commands; each [`Source::start`] replays from the beginning.
 
 use std::path::Path;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use drivers::{ErrorKind, SampleEvent, Source, SourceError, SourceEvent, SourceInfo};
+use drivers::clock::Pacer;
+use drivers::{BoardTimeProvenance, SampleEvent, Source, SourceError, SourceEvent, SourceInfo};
 use estimator::Phase;
 
 use crate::recording::{read_recording, SampleMsg, META_RUN};
@@ -22,8 +28,10 @@ pub struct McapReplay {
     next: usize,
     phases: Vec<Phase>,
     sample_rate_hz: Option<f64>,
-    realtime: bool,
-    started: Option<(Instant, u64)>,
+    started: bool,
+    pacer: Option<Pacer>,
+    /// Board-time provenance of samples recorded without one.
+    board_time: BoardTimeProvenance,
     original_source: Option<String>,
     rig_toml: Option<String>,
 }
@@ -37,18 +45,23 @@ impl McapReplay {
             .and_then(|m| m.get("phases"))
             .and_then(|p| serde_json::from_str(p).ok())
             .unwrap_or_default();
-        let sample_rate_hz = run
+        let source_info = run
             .and_then(|m| m.get("source_info"))
-            .and_then(|s| serde_json::from_str::<SourceInfo>(s).ok())
-            .and_then(|i| i.sample_rate_hz);
+            .and_then(|s| serde_json::from_str::<SourceInfo>(s).ok());
+        let sample_rate_hz = source_info.as_ref().and_then(|i| i.sample_rate_hz);
+        let board_time = match source_info.as_ref().map(|i| i.backend.as_str()) {
+            Some("can" | "slcan" | "candump") => BoardTimeProvenance::Extrapolated,
+            _ => BoardTimeProvenance::Native,
+        };
         Ok(Self {
             path: path.display().to_string(),
             samples: rec.samples.into_iter().map(|(_, m)| m).collect(),
             next: 0,
             phases,
             sample_rate_hz,
-            realtime,
-            started: None,
+            started: false,
+            pacer: realtime.then(Pacer::new),
+            board_time,
             original_source: run.and_then(|m| m.get("source").cloned()),
             rig_toml: run.and_then(|m| m.get("rig_toml").cloned()),
         })
@@ -64,37 +77,37 @@ impl McapReplay {
 
 impl Source for McapReplay {
     fn start(&mut self) -> Result<(), SourceError> {
+        self.started = true;
+        self.next = 0;
+        if let Some(p) = self.pacer.as_mut() {
+            p.reset();
+        }
         Ok(())
     }
 
     fn next_event(&mut self, timeout: Duration) -> Result<Option<SourceEvent>, SourceError> {
+        if !self.started {
+            return Err(SourceError::not_started(&format!("mcap:{}", self.path)));
+        }
         let Some(msg) = self.samples.get(self.next) else {
             return Ok(Some(SourceEvent::EndOfStream));
         };
-        if self.realtime {
-            let (t0_wall, t0_board) = *self
-                .started
-                .get_or_insert((Instant::now(), msg.board_time_us));
-            let due = t0_wall + Duration::from_micros(msg.board_time_us.saturating_sub(t0_board));
-            let now = Instant::now();
-            if due > now {
-                let wait = due - now;
-                if wait > timeout {
-                    std::thread::sleep(timeout);
-                    return Ok(None);
-                }
-                std::thread::sleep(wait);
+        if let Some(pacer) = self.pacer.as_mut() {
+            if !pacer.wait(msg.board_time_us.saturating_mul(1000), timeout) {
+                return Ok(None);
             }
         }
         self.next += 1;
         Ok(Some(SourceEvent::Sample(SampleEvent {
             raw: msg.raw(),
             host_time_ns: msg.host_time_ns,
+            board_time: msg.board_time.unwrap_or(self.board_time),
             truth: None,
         })))
     }
 
     fn stop(&mut self) -> Result<(), SourceError> {
+        self.started = false;
         Ok(())
     }
 
@@ -112,15 +125,5 @@ impl Source for McapReplay {
             phases: self.phases.clone(),
             details,
         }
-    }
-
-    fn send(&mut self, command: &drivers::Command) -> Result<(), SourceError> {
-        Err(SourceError::new(
-            ErrorKind::Unsupported,
-            format!(
-                "mcap:{} is a replay and takes no commands (asked: {command:?})",
-                self.path
-            ),
-        ))
     }
 }

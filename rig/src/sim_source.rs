@@ -4,14 +4,16 @@
 use std::time::Duration;
 
 use acc8r_proto::BoardStatus;
-use drivers::{ErrorKind, SampleEvent, Source, SourceError, SourceEvent, SourceInfo};
+use drivers::{BoardTimeProvenance, SampleEvent, Source, SourceError, SourceEvent, SourceInfo};
 use sim::{MockConfig, MockError, Simulation, MOCK_FIRMWARE};
 
 /// The simulated rig as a [`Source`]: yields a sample per call (and a STATUS
 /// heartbeat each `status_interval_s`), never waits, ends only if a duration
-/// was set. Truth rides along in [`SampleEvent::truth`]. [`Source::stop`]
+/// was set. Truth rides along in [`SampleEvent::truth`]; board time is the
+/// simulated board's own ([`BoardTimeProvenance::Native`]). [`Source::stop`]
 /// pauses and [`Source::start`] resumes where it left off: the simulated clock
-/// only advances as samples are taken. Commands ([`Source::send`]) are refused.
+/// only advances as samples are taken. It takes no commands (no
+/// [`Source::control`]).
 #[derive(Debug, Clone)]
 pub struct MockSource {
     sim: Simulation,
@@ -66,10 +68,7 @@ impl Source for MockSource {
 
     fn next_event(&mut self, _timeout: Duration) -> Result<Option<SourceEvent>, SourceError> {
         if !self.started {
-            return Err(SourceError::new(
-                ErrorKind::Unsupported,
-                format!("{} is not started: call start() first", self.spec()),
-            ));
+            return Err(SourceError::not_started(&self.spec()));
         }
         let seq = self.sim.next_seq();
         if self.end_seq.is_some_and(|end| seq >= end) {
@@ -78,13 +77,17 @@ impl Source for MockSource {
         if let Some(every) = self.status_every {
             if seq >= self.next_status_seq {
                 self.next_status_seq = seq.saturating_add(every);
-                return Ok(Some(SourceEvent::Status(self.status())));
+                return Ok(Some(SourceEvent::Status {
+                    status: self.status(),
+                    host_time_ns: None,
+                }));
             }
         }
         let (raw, truth) = self.sim.next_sample();
         Ok(Some(SourceEvent::Sample(SampleEvent {
             raw,
             host_time_ns: None,
+            board_time: BoardTimeProvenance::Native,
             truth: Some(truth),
         })))
     }
@@ -120,7 +123,10 @@ mod tests {
             ..MockConfig::default()
         };
         let mut src = MockSource::new(&config).unwrap();
-        assert!(src.next_event(Duration::ZERO).is_err());
+        assert_eq!(
+            src.next_event(Duration::ZERO).map_err(|e| e.kind()),
+            Err(drivers::ErrorKind::NotStarted)
+        );
         src.start().unwrap();
         let (mut samples, mut statuses) = (0u64, 0);
         loop {
@@ -130,12 +136,13 @@ mod tests {
                     assert!(e.truth.is_some() && e.host_time_ns.is_none());
                     samples += 1;
                 }
-                Some(SourceEvent::Status(s)) => {
+                Some(SourceEvent::Status { status: s, .. }) => {
                     assert_eq!((s.fs_hz, s.state), (500, 1));
                     assert_eq!(samples % 500, 0);
                     statuses += 1;
                 }
                 Some(SourceEvent::EndOfStream) => break,
+                Some(other) => panic!("unexpected {other:?}"),
                 None => panic!("the mock never times out"),
             }
         }

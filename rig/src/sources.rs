@@ -126,11 +126,11 @@ pub fn open(args: &RecordArgs, rig: &RigConfig) -> Result<Opened> {
                 can_bitrate_bps: args.bitrate,
                 ..drivers::transport::TransportOptions::default()
             };
-            let src = drivers::transport::open(&args.source, &options)
+            let source = drivers::transport::open(&args.source, &options)
                 .map_err(|e| anyhow!("--source {}: {e}", args.source))?
                 .ok_or_else(|| anyhow!("--source {}: not a transport spec", args.source))?;
             Ok(Opened {
-                source: Box::new(src),
+                source,
                 board_toml: None,
                 rig_toml: None,
             })

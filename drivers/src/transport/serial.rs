@@ -1,25 +1,30 @@
 //! The board's UART (`serial:PATH`, ICD section 5) as a [`Source`].
 //!
-//! [`SerialSource`] opens the port with `serialport` (exclusively, 8N1,
-//! 921600 baud unless told otherwise), discards whatever the OS had buffered
-//! before the open (so every host receive time is a real one), and sends
-//! START, since a previous host may have left the board stopped (ICD
-//! section 5). It then reads what arrives with the caller's timeout and pushes
-//! the bytes through a [`UartDecoder`]: SAMPLE packets become
-//! [`SourceEvent::Sample`]s with the host receive time, STATUS packets
-//! [`SourceEvent::Status`]; everything else (problems with their positions,
-//! hip-drive feedback) goes to the side-event queue. The stream is assumed to
-//! start mid-packet: bytes before the first 0x00 are discarded and counted.
+//! [`SerialSource`] reads a [`ByteLink`]: a serial port it opens at each
+//! [`Source::start`] ([`SerialSource::new`]: exclusively, 8N1, 921600 baud
+//! unless told otherwise, with whatever the OS had buffered discarded, so
+//! every host receive time is a real one), or a link it is given
+//! ([`SerialSource::from_link`], e.g. a [`MemoryLink`](crate::link::MemoryLink)).
+//! On start it sends START, since a previous host may have left the board
+//! stopped (ICD section 5). It then pushes what arrives through a
+//! [`UartDecoder`]: SAMPLE packets become [`SourceEvent::Sample`]s (board
+//! time [`Native`](BoardTimeProvenance::Native)) with the link's receive
+//! time, STATUS packets [`SourceEvent::Status`], problems (with their byte
+//! positions) [`SourceEvent::Problem`] on [`Layer::Uart`], hip-drive feedback
+//! [`SourceEvent::MotorFeedback`]. The stream is assumed to start
+//! mid-packet: bytes before the first 0x00 are discarded and counted.
 //!
 //! [`SerialSource::stop`] closes the port **without sending STOP**: the board
 //! streams from power-up and the next host sends START anyway, so leaving it
 //! streaming is the state the ICD treats as normal. Set
 //! [`SerialConfig::stop_on_close`] to send STOP first.
 //!
-//! A port that fails mid-run (device unplugged, the other end of a
-//! pseudo-terminal closed, EOF, any read error other than a timeout) closes
-//! the source: `next_event` returns a [`SourceError`] of kind
-//! [`ErrorKind::Disconnected`] naming the port, then the same error again.
+//! A link that fails mid-run (device unplugged, the other end of a
+//! pseudo-terminal closed, EOF, any read error other than a timeout) ends the
+//! source: a packet it cut short comes out as a `truncated` problem, then
+//! `next_event` returns a [`SourceError`] of kind
+//! [`ErrorKind::Disconnected`](crate::ErrorKind::Disconnected) naming the
+//! port, and the same error again on every later call.
 //!
 //! ```no_run
 //! use std::time::Duration;
@@ -38,102 +43,165 @@
 //! ```
 
 use std::collections::VecDeque;
-use std::io::{self, Read};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use serialport::{ClearBuffer, DataBits, FlowControl, Parity, SerialPort, StopBits};
-
-use super::{
-    deadline_after, firmware_string, host_time_ns, not_started, Layer, SideQueue, TransportEvent,
-    TransportSpec,
-};
+use super::port::{pump, Front, Port};
+use super::{firmware_string, TransportSpec};
+use crate::link::{ByteLink, SerialLink, SerialPortConfig};
 use crate::source::{
-    BoardStatus, Command, ErrorKind, SampleEvent, Source, SourceError, SourceEvent, SourceInfo,
+    BoardStatus, BoardTimeProvenance, Command, Control, ErrorKind, Layer, MotorCommand,
+    ProblemEvent, SampleEvent, Source, SourceError, SourceEvent, SourceInfo,
 };
-use acc8r_proto::icd::MotorCommand;
+use acc8r_proto::icd::{rate_allowed, MAX_RATE_HZ, MIN_RATE_HZ};
 use acc8r_proto::stats::DecodeStats;
 use acc8r_proto::uart::{self, UartDecoder, UartEvent};
 
-/// The ICD's default UART baud rate.
-pub const DEFAULT_BAUD: u32 = 921_600;
 /// Default time allowed for one write (a command) to leave.
 pub const DEFAULT_WRITE_TIMEOUT: Duration = Duration::from_millis(500);
-/// Bytes read per `read` call at most.
-const READ_CHUNK: usize = 4096;
+/// Bytes read per `read` call at most (shared with the SLCAN source).
+pub(crate) const READ_CHUNK: usize = 4096;
 
-/// How to open the board's UART.
+/// How the UART source talks to the board.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct SerialConfig {
-    /// Device path, e.g. `/dev/ttyUSB0` or `COM3`.
-    pub path: String,
-    /// Baud rate (8N1, no flow control). Default 921600.
-    pub baud: u32,
-    /// Open the port exclusively (`TIOCEXCL` and `flock` on Unix), so a second
-    /// program cannot read half the stream. Default true.
-    pub exclusive: bool,
-    /// Send START right after opening. Default true (ICD section 5).
+    /// Send START on [`Source::start`]. Default true (ICD section 5).
     pub send_start: bool,
     /// Send STOP before closing in [`Source::stop`]. Default false.
     pub stop_on_close: bool,
-    /// Discard bytes the OS buffered before the open. Default true.
-    pub clear_input_on_open: bool,
     /// Time allowed for a command to be written.
     pub write_timeout: Duration,
 }
 
-impl SerialConfig {
-    /// The defaults for `path`.
-    pub fn new(path: impl Into<String>) -> Self {
+impl Default for SerialConfig {
+    fn default() -> Self {
         Self {
-            path: path.into(),
-            baud: DEFAULT_BAUD,
-            exclusive: true,
             send_start: true,
             stop_on_close: false,
-            clear_input_on_open: true,
             write_timeout: DEFAULT_WRITE_TIMEOUT,
         }
     }
 }
 
-/// The ACC8-R board over its UART. See the [module docs](self).
-pub struct SerialSource {
-    config: SerialConfig,
-    spec: String,
-    port: Option<Box<dyn SerialPort>>,
+/// The UART decoder and its events waiting to be taken.
+#[derive(Debug)]
+struct UartFront {
     decoder: UartDecoder,
     pending: VecDeque<SourceEvent>,
-    side: SideQueue,
     status: Option<BoardStatus>,
-    failed: Option<SourceError>,
-    buf: Vec<u8>,
 }
 
-impl std::fmt::Debug for SerialSource {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("SerialSource")
-            .field("config", &self.config)
-            .field("open", &self.port.is_some())
-            .field("stats", self.decoder.stats())
-            .field("pending", &self.pending.len())
-            .field("failed", &self.failed)
-            .finish_non_exhaustive()
+impl UartFront {
+    fn new() -> Self {
+        Self {
+            decoder: UartDecoder::new(),
+            pending: VecDeque::new(),
+            status: None,
+        }
+    }
+
+    fn push(&mut self, bytes: &[u8], t: Option<u64>) {
+        let Self {
+            decoder,
+            pending,
+            status,
+        } = self;
+        decoder.push(bytes, &mut |e| uart_event(e, t, pending, status));
     }
 }
 
+impl Front for UartFront {
+    fn finish(&mut self, t: Option<u64>) {
+        let Self {
+            decoder,
+            pending,
+            status,
+        } = self;
+        decoder.finish(&mut |e| uart_event(e, t, pending, status));
+    }
+
+    fn pop(&mut self) -> Option<SourceEvent> {
+        self.pending.pop_front()
+    }
+}
+
+fn uart_event(
+    e: UartEvent,
+    t: Option<u64>,
+    pending: &mut VecDeque<SourceEvent>,
+    status: &mut Option<BoardStatus>,
+) {
+    pending.push_back(match e {
+        UartEvent::Sample(raw) => SourceEvent::Sample(SampleEvent {
+            raw,
+            host_time_ns: t,
+            board_time: BoardTimeProvenance::Native,
+            truth: None,
+        }),
+        UartEvent::Status(s) => {
+            *status = Some(s);
+            SourceEvent::Status {
+                status: s,
+                host_time_ns: t,
+            }
+        }
+        UartEvent::MotorFeedback(feedback) => SourceEvent::MotorFeedback {
+            feedback,
+            host_time_ns: t,
+        },
+        UartEvent::MotorCommand(command) => SourceEvent::MotorCommand {
+            command,
+            host_time_ns: t,
+        },
+        UartEvent::Command(command) => SourceEvent::Command {
+            command,
+            host_time_ns: t,
+        },
+        UartEvent::Problem(problem) => SourceEvent::Problem(ProblemEvent {
+            layer: Layer::Uart,
+            problem,
+            host_time_ns: t,
+        }),
+    });
+}
+
+/// The ACC8-R board over its UART. See the [module docs](self).
+#[derive(Debug)]
+pub struct SerialSource {
+    config: SerialConfig,
+    port_config: Option<SerialPortConfig>,
+    port: Port<dyn ByteLink>,
+    front: UartFront,
+    buf: Vec<u8>,
+}
+
 impl SerialSource {
-    /// A source for `config`, not yet opened (see [`Source::start`]).
-    pub fn new(config: SerialConfig) -> Self {
-        let spec = format!("serial:{}", config.path);
+    /// A source on the serial port `port`, opened at each [`Source::start`].
+    pub fn new(port: SerialPortConfig, config: SerialConfig) -> Self {
+        let spec = format!("serial:{}", port.path);
+        let opener_config = port.clone();
+        let opener = Box::new(move || {
+            SerialLink::open(&opener_config).map(|l| Box::new(l) as Box<dyn ByteLink>)
+        });
+        Self::build(Port::opened_by(spec, opener), Some(port), config)
+    }
+
+    /// A source on a link it is given (kept across stop and start); its spec
+    /// is `serial:` and the link's name.
+    pub fn from_link(link: Box<dyn ByteLink>, config: SerialConfig) -> Self {
+        let spec = format!("serial:{}", link.name());
+        Self::build(Port::given(spec, link), None, config)
+    }
+
+    fn build(
+        port: Port<dyn ByteLink>,
+        port_config: Option<SerialPortConfig>,
+        config: SerialConfig,
+    ) -> Self {
         Self {
             config,
-            spec,
-            port: None,
-            decoder: UartDecoder::new(),
-            pending: VecDeque::new(),
-            side: SideQueue::default(),
-            status: None,
-            failed: None,
+            port_config,
+            port,
+            front: UartFront::new(),
             buf: vec![0; READ_CHUNK],
         }
     }
@@ -142,11 +210,11 @@ impl SerialSource {
     pub fn from_spec(spec: &str, baud: Option<u32>) -> Result<Self, SourceError> {
         match TransportSpec::parse(spec)? {
             Some(TransportSpec::Serial { path }) => {
-                let mut config = SerialConfig::new(path);
+                let mut port = SerialPortConfig::new(path);
                 if let Some(b) = baud {
-                    config.baud = b;
+                    port.baud = b;
                 }
-                Ok(Self::new(config))
+                Ok(Self::new(port, SerialConfig::default()))
             }
             _ => Err(SourceError::new(
                 ErrorKind::Config,
@@ -155,240 +223,27 @@ impl SerialSource {
         }
     }
 
-    /// The settings.
+    /// How it talks to the board.
     pub fn config(&self) -> &SerialConfig {
         &self.config
     }
 
+    /// The port it opens (`None` for a source on a given link).
+    pub fn port_config(&self) -> Option<&SerialPortConfig> {
+        self.port_config.as_ref()
+    }
+
     /// The UART decoder's totals (reset by each [`Source::start`]).
     pub fn stats(&self) -> &DecodeStats {
-        self.decoder.stats()
-    }
-
-    /// Takes the queued side events (problems, hip-drive feedback), oldest first.
-    pub fn drain_side_events(&mut self) -> Vec<TransportEvent> {
-        self.side.drain()
-    }
-
-    /// Side events dropped because the queue was full.
-    pub fn side_events_dropped(&self) -> u64 {
-        self.side.dropped()
-    }
-
-    /// Changes the side-event queue's capacity.
-    pub fn set_side_event_capacity(&mut self, capacity: usize) {
-        self.side.set_capacity(capacity);
+        self.front.decoder.stats()
     }
 
     /// The latest STATUS the board sent, if any.
     pub fn last_status(&self) -> Option<BoardStatus> {
-        self.status
+        self.front.status
     }
 
-    /// Sends a hip-drive MOTOR_CMD (UART packet type 0x20).
-    pub fn send_motor_command(&mut self, command: &MotorCommand) -> Result<(), SourceError> {
-        let mut bytes = Vec::with_capacity(16);
-        uart::encode_motor_command(command, &mut bytes);
-        self.write(&bytes, "MOTOR_CMD")
-    }
-
-    fn write(&mut self, bytes: &[u8], what: &str) -> Result<(), SourceError> {
-        if let Some(e) = &self.failed {
-            return Err(e.clone());
-        }
-        let path = &self.config.path;
-        let Some(port) = self.port.as_mut() else {
-            return Err(not_started(&self.spec));
-        };
-        match write_all(port.as_mut(), bytes, self.config.write_timeout) {
-            Ok(()) => Ok(()),
-            Err(e) if is_timeout(&e) => Err(SourceError::new(
-                ErrorKind::Timeout,
-                format!(
-                    "serial port {path}: {what} was not sent within {:?}: is hardware flow control holding the line?",
-                    self.config.write_timeout
-                ),
-            )),
-            Err(e) => Err(self.fail(port_failure(path, &format!("writing {what}"), &e))),
-        }
-    }
-
-    /// Closes the port after a failure and remembers the error.
-    fn fail(&mut self, error: SourceError) -> SourceError {
-        self.port = None;
-        let now = host_time_ns();
-        let Self {
-            decoder,
-            pending,
-            side,
-            status,
-            ..
-        } = self;
-        decoder.finish(&mut |e| handle_uart_event(e, now, pending, side, status));
-        // `finish` yields only problems (a packet cut off by the failure is
-        // counted as truncated); samples already decoded were whole and are
-        // still handed out before the error.
-        self.failed = Some(error.clone());
-        error
-    }
-
-    fn push_bytes(&mut self, n: usize, now: u64) {
-        let Self {
-            decoder,
-            pending,
-            side,
-            status,
-            buf,
-            ..
-        } = self;
-        decoder.push(&buf[..n], &mut |e| {
-            handle_uart_event(e, now, pending, side, status)
-        });
-    }
-}
-
-fn handle_uart_event(
-    e: UartEvent,
-    now: u64,
-    pending: &mut VecDeque<SourceEvent>,
-    side: &mut SideQueue,
-    status: &mut Option<BoardStatus>,
-) {
-    match e {
-        UartEvent::Sample(raw) => pending.push_back(SourceEvent::Sample(SampleEvent {
-            raw,
-            host_time_ns: Some(now),
-            truth: None,
-        })),
-        UartEvent::Status(s) => {
-            *status = Some(s);
-            pending.push_back(SourceEvent::Status(s));
-        }
-        UartEvent::MotorFeedback(feedback) => side.push(TransportEvent::MotorFeedback {
-            feedback,
-            host_time_ns: now,
-        }),
-        UartEvent::MotorCommand(command) => side.push(TransportEvent::MotorCommand {
-            command,
-            host_time_ns: now,
-        }),
-        // A board never sends START/STOP/SET_RATE; a looped-back line would.
-        UartEvent::Command(_) => {}
-        UartEvent::Problem(problem) => side.push(TransportEvent::Problem {
-            layer: Layer::Uart,
-            problem,
-            host_time_ns: now,
-        }),
-    }
-}
-
-impl Source for SerialSource {
-    /// Opens the port (again, after a stop or a failure), resets the decoder
-    /// and its totals, and sends START unless configured not to.
-    fn start(&mut self) -> Result<(), SourceError> {
-        self.port = None;
-        self.failed = None;
-        self.pending.clear();
-        self.status = None;
-        self.decoder = UartDecoder::new();
-        let port = open_port(
-            &self.config.path,
-            self.config.baud,
-            self.config.exclusive,
-            self.config.clear_input_on_open,
-        )?;
-        self.port = Some(port);
-        if self.config.send_start {
-            let mut bytes = Vec::with_capacity(8);
-            uart::encode_command(&Command::Start, &mut bytes);
-            self.write(&bytes, "START")?;
-        }
-        Ok(())
-    }
-
-    fn next_event(&mut self, timeout: Duration) -> Result<Option<SourceEvent>, SourceError> {
-        let deadline = deadline_after(timeout);
-        loop {
-            if let Some(e) = self.pending.pop_front() {
-                return Ok(Some(e));
-            }
-            if let Some(e) = &self.failed {
-                return Err(e.clone());
-            }
-            let remaining = deadline.saturating_duration_since(Instant::now());
-            let path = &self.config.path;
-            let Some(port) = self.port.as_mut() else {
-                return Err(not_started(&self.spec));
-            };
-            let result = port
-                .set_timeout(remaining)
-                .map_err(io::Error::from)
-                .and_then(|()| port.read(&mut self.buf));
-            match result {
-                Ok(0) => {
-                    let e = io::Error::new(io::ErrorKind::UnexpectedEof, "end of file");
-                    return Err(self.fail(port_failure(path, "reading", &e)));
-                }
-                Ok(n) => {
-                    let now = host_time_ns();
-                    self.push_bytes(n, now);
-                }
-                Err(e) if is_timeout(&e) => {}
-                Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
-                Err(e) => return Err(self.fail(port_failure(path, "reading", &e))),
-            }
-            if self.pending.is_empty() && Instant::now() >= deadline {
-                return Ok(None);
-            }
-        }
-    }
-
-    /// Closes the port (sending STOP first only with
-    /// [`SerialConfig::stop_on_close`]). Stopping a closed or failed source is
-    /// not an error.
-    fn stop(&mut self) -> Result<(), SourceError> {
-        let mut result = Ok(());
-        if self.config.stop_on_close && self.port.is_some() && self.failed.is_none() {
-            let mut bytes = Vec::with_capacity(8);
-            uart::encode_command(&Command::Stop, &mut bytes);
-            result = self.write(&bytes, "STOP");
-        }
-        self.port = None;
-        self.pending.clear();
-        result
-    }
-
-    fn info(&self) -> SourceInfo {
-        SourceInfo {
-            backend: "serial".into(),
-            spec: self.spec.clone(),
-            port: Some(self.config.path.clone()),
-            firmware: self.status.as_ref().map(firmware_string),
-            sample_rate_hz: self.status.map(|s| f64::from(s.fs_hz)),
-            phases: Vec::new(),
-            details: vec![
-                ("baud".into(), self.config.baud.to_string()),
-                ("framing".into(), "8N1".into()),
-                ("send_start".into(), self.config.send_start.to_string()),
-            ],
-        }
-    }
-
-    /// One layer, `uart`.
-    fn decode_stats(&self) -> Vec<(String, DecodeStats)> {
-        vec![("uart".to_string(), *self.decoder.stats())]
-    }
-
-    /// START, STOP and SET_RATE (100–2000 Hz), encoded as ICD packets.
-    fn send(&mut self, command: &Command) -> Result<(), SourceError> {
-        if let Command::SetRate { fs_hz } = command {
-            if !(100..=2000).contains(fs_hz) {
-                return Err(SourceError::new(
-                    ErrorKind::Config,
-                    format!("SET_RATE {fs_hz} Hz: the board takes 100 to 2000 Hz (ICD section 1)"),
-                ));
-            }
-        }
+    fn write_command(&mut self, command: &Command) -> Result<(), SourceError> {
         let mut bytes = Vec::with_capacity(8);
         uart::encode_command(command, &mut bytes);
         let what = match command {
@@ -396,116 +251,95 @@ impl Source for SerialSource {
             Command::Stop => "STOP",
             Command::SetRate { .. } => "SET_RATE",
         };
-        self.write(&bytes, what)
+        self.port.write(&bytes, what, self.config.write_timeout)
     }
 }
 
-// ---------------------------------------------------------------------------
-// Helpers shared with the SLCAN source.
-
-/// Opens `path` as 8N1 without flow control; errors say what to check.
-pub(crate) fn open_port(
-    path: &str,
-    baud: u32,
-    exclusive: bool,
-    clear_input: bool,
-) -> Result<Box<dyn SerialPort>, SourceError> {
-    let port = serialport::new(path, baud)
-        .data_bits(DataBits::Eight)
-        .parity(Parity::None)
-        .stop_bits(StopBits::One)
-        .flow_control(FlowControl::None)
-        .timeout(Duration::from_millis(10))
-        .exclusive(exclusive)
-        .open()
-        .map_err(|e| open_failure(path, baud, &e))?;
-    if clear_input {
-        port.clear(ClearBuffer::Input).map_err(|e| {
-            SourceError::new(
-                ErrorKind::Io,
-                format!("serial port {path}: cannot discard its input buffer: {e}"),
-            )
-        })?;
-    }
-    Ok(port)
-}
-
-fn open_failure(path: &str, baud: u32, e: &serialport::Error) -> SourceError {
-    use serialport::ErrorKind as K;
-    let busy = {
-        let d = e.description.to_ascii_lowercase();
-        d.contains("lock") || d.contains("busy")
-    };
-    let (kind, hint) = match e.kind() {
-        K::NoDevice if busy => (
-            ErrorKind::Io,
-            "another program holds the port (it is opened exclusively): close it (`fuser -v PATH` shows which)",
-        ),
-        K::NoDevice => (
-            ErrorKind::Disconnected,
-            "is the device plugged in, and is no other program holding it? (the port is opened exclusively)",
-        ),
-        K::InvalidInput => (ErrorKind::Config, "check the path and the baud rate"),
-        K::Io(io::ErrorKind::NotFound) => (
-            ErrorKind::Disconnected,
-            "no such device: check the path (`ls /dev/tty*`) and that the device is plugged in",
-        ),
-        K::Io(io::ErrorKind::PermissionDenied) => (
-            ErrorKind::Io,
-            "permission denied: add yourself to the `dialout` group (or the port's group) and log in again",
-        ),
-        _ => (
-            ErrorKind::Io,
-            "check the path, that no other program holds the port, and the baud rate",
-        ),
-    };
-    let hint = hint.replace("PATH", path);
-    SourceError::new(
-        kind,
-        format!("cannot open serial port {path} at {baud} baud: {e}; {hint}"),
-    )
-}
-
-/// A read or write error on an open port: it is closed for good.
-pub(crate) fn port_failure(path: &str, doing: &str, e: &io::Error) -> SourceError {
-    SourceError::new(
-        ErrorKind::Disconnected,
-        format!(
-            "serial port {path} disconnected while {doing}: {e}; was the device unplugged or the other end closed? check the cable (and `dmesg`), then start again"
-        ),
-    )
-}
-
-/// A read or write that ran out of time: not an error.
-pub(crate) fn is_timeout(e: &io::Error) -> bool {
-    matches!(
-        e.kind(),
-        io::ErrorKind::TimedOut | io::ErrorKind::WouldBlock
-    )
-}
-
-/// Writes all of `bytes` within `timeout` and waits until they are sent.
-pub(crate) fn write_all(
-    port: &mut dyn SerialPort,
-    bytes: &[u8],
-    timeout: Duration,
-) -> io::Result<()> {
-    port.set_timeout(timeout).map_err(io::Error::from)?;
-    let deadline = deadline_after(timeout);
-    let mut rest = bytes;
-    while !rest.is_empty() {
-        match port.write(rest) {
-            Ok(0) => {
-                return Err(io::Error::new(
-                    io::ErrorKind::WriteZero,
-                    "the port accepted no bytes",
-                ))
+impl Control for SerialSource {
+    /// START, STOP and SET_RATE (100–2000 Hz), encoded as ICD packets.
+    fn send(&mut self, command: &Command) -> Result<(), SourceError> {
+        self.port.link()?;
+        if let Command::SetRate { fs_hz } = command {
+            if !rate_allowed(*fs_hz) {
+                return Err(SourceError::new(
+                    ErrorKind::Config,
+                    format!("SET_RATE {fs_hz} Hz: the board takes {MIN_RATE_HZ} to {MAX_RATE_HZ} Hz (ICD section 1)"),
+                ));
             }
-            Ok(n) => rest = &rest[n..],
-            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
-            Err(e) if is_timeout(&e) && Instant::now() < deadline => {}
-            Err(e) => return Err(e),
+        }
+        self.write_command(command)
+    }
+
+    /// A hip-drive MOTOR_CMD (UART packet type 0x20).
+    fn send_motor(&mut self, command: &MotorCommand) -> Result<(), SourceError> {
+        let mut bytes = Vec::with_capacity(16);
+        uart::encode_motor_command(command, &mut bytes);
+        self.port
+            .write(&bytes, "MOTOR_CMD", self.config.write_timeout)
+    }
+}
+
+impl Source for SerialSource {
+    /// Opens the port (again, after a stop or a failure), resets the decoder
+    /// and its totals, and sends START unless configured not to.
+    fn start(&mut self) -> Result<(), SourceError> {
+        self.front = UartFront::new();
+        self.port.start()?;
+        if self.config.send_start {
+            self.write_command(&Command::Start)?;
+        }
+        Ok(())
+    }
+
+    fn next_event(&mut self, timeout: Duration) -> Result<Option<SourceEvent>, SourceError> {
+        let Self {
+            port, front, buf, ..
+        } = self;
+        pump(port, front, timeout, |port, front, t| {
+            if let Some(c) = port.read(buf, t) {
+                front.push(&buf[..c.len], c.host_time_ns);
+            }
+        })
+    }
+
+    /// Closes the port (sending STOP first only with
+    /// [`SerialConfig::stop_on_close`]). Stopping a closed or failed source is
+    /// not an error.
+    fn stop(&mut self) -> Result<(), SourceError> {
+        let result = if self.config.stop_on_close && self.port.is_open() {
+            self.write_command(&Command::Stop)
+        } else {
+            Ok(())
+        };
+        self.port.stop();
+        result
+    }
+
+    fn info(&self) -> SourceInfo {
+        let status = self.front.status;
+        let mut details = Vec::new();
+        if let Some(p) = &self.port_config {
+            details.push(("baud".into(), p.baud.to_string()));
+            details.push(("framing".into(), "8N1".into()));
+        }
+        details.push(("send_start".into(), self.config.send_start.to_string()));
+        SourceInfo {
+            backend: "serial".into(),
+            spec: self.port.spec().to_owned(),
+            port: Some(self.port.spec()["serial:".len()..].to_owned()),
+            firmware: status.as_ref().map(firmware_string),
+            sample_rate_hz: status.map(|s| f64::from(s.fs_hz)),
+            phases: Vec::new(),
+            details,
         }
     }
-    port.flush()
+
+    /// One layer, `uart`.
+    fn decode_stats(&self) -> Vec<(Layer, DecodeStats)> {
+        vec![(Layer::Uart, *self.front.decoder.stats())]
+    }
+
+    fn control(&mut self) -> Option<&mut dyn Control> {
+        Some(self)
+    }
 }

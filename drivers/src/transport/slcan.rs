@@ -3,10 +3,11 @@
 //!
 //! # Setup
 //!
-//! [`SlcanSource::start`] opens the adapter's serial port (exclusively, 8N1,
-//! 921600 baud unless told otherwise; CDC-ACM adapters ignore the baud),
-//! discards what the OS had buffered, and sends, waiting up to
-//! [`SlcanConfig::reply_timeout`] for each reply:
+//! [`SlcanSource::start`] opens the adapter's serial port ([`SlcanSource::new`]:
+//! exclusively, 8N1, 921600 baud unless told otherwise; CDC-ACM adapters
+//! ignore the baud; what the OS had buffered is discarded), or takes the
+//! [`ByteLink`] it was given ([`SlcanSource::from_link`]), and sends, waiting
+//! up to [`SlcanConfig::reply_timeout`] for each reply:
 //!
 //! 1. `C\r`: close the channel, in case a previous program left it open. Any
 //!    reply, a refusal (BELL, which adapters send when the channel was already
@@ -28,46 +29,42 @@
 //!
 //! # Running
 //!
-//! Received frames go, with the host receive time of the `read` that brought
-//! them, to an optional raw-frame tap ([`FrameTap`]) and to a [`CanDecoder`](acc8r_proto::can::CanDecoder)
-//! with [`CanLayout::acc8r`] by default. The adapter's own timestamps, when on,
-//! are passed to the tap only (they wrap every minute). [`Source::stop`] sends
-//! `C\r` and closes the port.
+//! Received frames go, with the receive time of the read that brought them,
+//! to the raw-frame tap ([`Source::can_tap`]) and to a
+//! [`CanDecoder`](acc8r_proto::can::CanDecoder) with [`CanLayout::acc8r`] by
+//! default. The adapter's own timestamps, when on, are passed to the tap only
+//! (they wrap every minute). Line-codec problems come out as
+//! [`SourceEvent::Problem`]s on [`Layer::Slcan`] (byte offsets from the first
+//! byte after `O`), assembler problems on [`Layer::Can`] (frame indices),
+//! other adapter lines as [`SourceEvent::AdapterReply`]. [`Source::stop`]
+//! sends `C\r` and closes the port.
 //!
 //! The serial link must carry about 22 bytes per frame, 3 frames per sample:
 //! 33 kB/s at 500 Hz, so 921600 baud suffices up to about 1400 Hz.
 
-use std::io::{self, Read};
 use std::time::{Duration, Instant};
 
-use serialport::SerialPort;
-
-use super::serial::{is_timeout, open_port, port_failure, write_all, DEFAULT_WRITE_TIMEOUT};
-use super::{
-    deadline_after, default_layout, host_time_ns, not_started, CanFrameSink, CanFront, Layer,
-    TransportEvent, TransportSpec,
+use super::can_front::CanFront;
+use super::port::{pump, Front, Port};
+use super::serial::{DEFAULT_WRITE_TIMEOUT, READ_CHUNK};
+use super::{default_layout, uart_only, TransportSpec};
+use crate::clock::deadline_after;
+use crate::link::{ByteLink, CanFrameSink, SerialLink, SerialPortConfig};
+use crate::source::{
+    CanTap, Command, Control, ErrorKind, Layer, MotorCommand, Source, SourceError, SourceEvent,
+    SourceInfo,
 };
-use crate::source::{Command, ErrorKind, Source, SourceError, SourceEvent, SourceInfo};
 use acc8r_proto::can::{CanConfig, CanEncoder, CanLayout};
 use acc8r_proto::frame::CanFrame;
-use acc8r_proto::icd::MotorCommand;
 use acc8r_proto::slcan::{self as codec, Bitrate, SlcanDecoder, SlcanEvent};
 use acc8r_proto::stats::DecodeStats;
 
-/// Default baud rate of the serial link to the adapter.
-pub const DEFAULT_SERIAL_BAUD: u32 = 921_600;
 /// Default time to wait for the adapter's reply to a setup command.
 pub const DEFAULT_REPLY_TIMEOUT: Duration = Duration::from_millis(500);
-/// Bytes read per `read` call at most.
-const READ_CHUNK: usize = 4096;
 
-/// How to open an SLCAN adapter.
+/// How to talk to an SLCAN adapter.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SlcanConfig {
-    /// The adapter's serial device, e.g. `/dev/ttyACM0` or `COM4`.
-    pub path: String,
-    /// Baud rate of the serial link (ignored by CDC-ACM adapters). Default 921600.
-    pub serial_baud: u32,
     /// CAN bus bit rate. Default `S8`, 1 Mbit/s (ICD section 1).
     pub bitrate: Bitrate,
     /// `Some(true)` sends `Z1` (adapter timestamps on), `Some(false)` `Z0`,
@@ -77,8 +74,6 @@ pub struct SlcanConfig {
     pub reply_timeout: Duration,
     /// Time allowed for one write.
     pub write_timeout: Duration,
-    /// Open the serial port exclusively. Default true.
-    pub exclusive: bool,
     /// The frame map. Default [`CanLayout::acc8r`].
     pub layout: CanLayout,
     /// CAN decoder settings.
@@ -86,21 +81,18 @@ pub struct SlcanConfig {
 }
 
 impl SlcanConfig {
-    /// The defaults for `path` with the ICD's frame map.
-    pub fn new(path: impl Into<String>) -> Result<Self, SourceError> {
-        Ok(Self::with_layout(path, default_layout()?))
+    /// The defaults with the ICD's frame map.
+    pub fn new() -> Result<Self, SourceError> {
+        Ok(Self::with_layout(default_layout()?))
     }
 
-    /// The defaults for `path` with another frame map.
-    pub fn with_layout(path: impl Into<String>, layout: CanLayout) -> Self {
+    /// The defaults with another frame map.
+    pub fn with_layout(layout: CanLayout) -> Self {
         Self {
-            path: path.into(),
-            serial_baud: DEFAULT_SERIAL_BAUD,
             bitrate: Bitrate::S8,
             timestamps: None,
             reply_timeout: DEFAULT_REPLY_TIMEOUT,
             write_timeout: DEFAULT_WRITE_TIMEOUT,
-            exclusive: true,
             layout,
             can_config: CanConfig::default(),
         }
@@ -128,53 +120,117 @@ enum Reply {
     Refused,
 }
 
-/// The board's CAN stream through an SLCAN adapter. See the [module docs](self).
-pub struct SlcanSource {
-    config: SlcanConfig,
-    spec: String,
-    port: Option<Box<dyn SerialPort>>,
+/// The line decoder in front of the CAN back half.
+#[derive(Debug)]
+struct SlcanFront {
     lines: SlcanDecoder,
-    front: CanFront,
-    encoder: CanEncoder,
-    failed: Option<SourceError>,
-    buf: Vec<u8>,
+    can: CanFront,
     /// Set while waiting for the reply to `O`.
     ack: Option<Option<Reply>>,
     frames_seen: u64,
-    notes: Vec<(String, String)>,
 }
 
-impl std::fmt::Debug for SlcanSource {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("SlcanSource")
-            .field("path", &self.config.path)
-            .field("bitrate", &self.config.bitrate)
-            .field("open", &self.port.is_some())
-            .field("line_stats", self.lines.stats())
-            .field("stats", self.front.decoder.stats())
-            .field("tap", &self.front.tap)
-            .field("failed", &self.failed)
-            .finish_non_exhaustive()
+impl SlcanFront {
+    /// Feeds `bytes` (or, with `None`, the end of the stream) to the line
+    /// decoder and on to the CAN front.
+    fn push(&mut self, bytes: Option<&[u8]>, t: Option<u64>) {
+        let Self {
+            lines,
+            can,
+            ack,
+            frames_seen,
+        } = self;
+        let mut handle = |e: SlcanEvent| match e {
+            SlcanEvent::Frame {
+                frame,
+                timestamp_ms,
+            } => {
+                *frames_seen += 1;
+                can.push(&frame, t, timestamp_ms);
+            }
+            SlcanEvent::Accepted | SlcanEvent::Transmitted { .. } => {
+                if let Some(slot @ None) = ack {
+                    *slot = Some(Reply::Accepted);
+                }
+            }
+            SlcanEvent::Refused => {
+                if let Some(slot @ None) = ack {
+                    *slot = Some(Reply::Refused);
+                }
+            }
+            SlcanEvent::Reply(r) => can.pending.push_back(SourceEvent::AdapterReply {
+                line: r.as_str().to_string(),
+                host_time_ns: t,
+            }),
+            SlcanEvent::Problem(problem) => can.problem(Layer::Slcan, problem, t),
+        };
+        match bytes {
+            Some(b) => lines.push(b, &mut handle),
+            None => lines.finish(&mut handle),
+        }
     }
 }
 
+impl Front for SlcanFront {
+    fn finish(&mut self, t: Option<u64>) {
+        self.push(None, t);
+        self.can.finish(t);
+    }
+
+    fn pop(&mut self) -> Option<SourceEvent> {
+        self.can.pop()
+    }
+}
+
+/// The board's CAN stream through an SLCAN adapter. See the [module docs](self).
+#[derive(Debug)]
+pub struct SlcanSource {
+    config: SlcanConfig,
+    port_config: Option<SerialPortConfig>,
+    port: Port<dyn ByteLink>,
+    front: SlcanFront,
+    encoder: CanEncoder,
+    buf: Vec<u8>,
+    notes: Vec<(String, String)>,
+}
+
 impl SlcanSource {
-    /// A source for `config`, not yet opened (see [`Source::start`]).
-    pub fn new(config: SlcanConfig) -> Result<Self, SourceError> {
-        let spec = format!("slcan:{}", config.path);
-        let front = CanFront::new(config.layout.clone(), config.can_config)?;
+    /// A source on the adapter at serial port `port`, opened at each [`Source::start`].
+    pub fn new(port: SerialPortConfig, config: SlcanConfig) -> Result<Self, SourceError> {
+        let spec = format!("slcan:{}", port.path);
+        let opener_config = port.clone();
+        let opener = Box::new(move || {
+            SerialLink::open(&opener_config).map(|l| Box::new(l) as Box<dyn ByteLink>)
+        });
+        Self::build(Port::opened_by(spec, opener), Some(port), config)
+    }
+
+    /// A source on a link to the adapter it is given (kept across stop and
+    /// start); its spec is `slcan:` and the link's name.
+    pub fn from_link(link: Box<dyn ByteLink>, config: SlcanConfig) -> Result<Self, SourceError> {
+        let spec = format!("slcan:{}", link.name());
+        Self::build(Port::given(spec, link), None, config)
+    }
+
+    fn build(
+        port: Port<dyn ByteLink>,
+        port_config: Option<SerialPortConfig>,
+        config: SlcanConfig,
+    ) -> Result<Self, SourceError> {
+        let can = CanFront::new(config.layout.clone(), config.can_config)?;
         let encoder = CanEncoder::new(config.layout.clone());
         Ok(Self {
             config,
-            spec,
-            port: None,
-            lines: SlcanDecoder::at_line_boundary(),
-            front,
+            port_config,
+            port,
+            front: SlcanFront {
+                lines: SlcanDecoder::at_line_boundary(),
+                can,
+                ack: None,
+                frames_seen: 0,
+            },
             encoder,
-            failed: None,
             buf: vec![0; READ_CHUNK],
-            ack: None,
-            frames_seen: 0,
             notes: Vec::new(),
         })
     }
@@ -184,11 +240,11 @@ impl SlcanSource {
     pub fn from_spec(spec: &str, bitrate_bps: Option<u32>) -> Result<Self, SourceError> {
         match TransportSpec::parse(spec)? {
             Some(TransportSpec::Slcan { path }) => {
-                let mut config = SlcanConfig::new(path)?;
+                let mut config = SlcanConfig::new()?;
                 if let Some(bps) = bitrate_bps {
                     config.set_bitrate_bps(bps)?;
                 }
-                Self::new(config)
+                Self::new(SerialPortConfig::new(path), config)
             }
             _ => Err(SourceError::new(
                 ErrorKind::Config,
@@ -202,130 +258,43 @@ impl SlcanSource {
         &self.config
     }
 
+    /// The port it opens (`None` for a source on a given link).
+    pub fn port_config(&self) -> Option<&SerialPortConfig> {
+        self.port_config.as_ref()
+    }
+
     /// The CAN sample assembler's totals (positions are frame indices; reset
     /// by each [`Source::start`]).
     pub fn stats(&self) -> &DecodeStats {
-        self.front.decoder.stats()
+        self.front.can.decoder.stats()
     }
 
     /// The SLCAN line codec's totals from `O` on (positions are byte offsets
     /// from the first byte after `O` was sent): bad lines, `adapter_error`
     /// for each BELL.
     pub fn line_stats(&self) -> &DecodeStats {
-        self.lines.stats()
+        self.front.lines.stats()
     }
 
-    crate::transport::can_front_accessors!();
-
-    /// Sends a hip-drive MOTOR_CMD, laid out by the frame map.
-    pub fn send_motor_command(&mut self, command: &MotorCommand) -> Result<(), SourceError> {
-        let frame = self.encoder.encode_motor_command(command).map_err(|e| {
-            SourceError::new(ErrorKind::Config, format!("{}: MOTOR_CMD: {e}", self.spec))
+    /// Writes `frame` as an SLCAN `t`/`T`/`r`/`R` line. The adapter's
+    /// acknowledgement arrives later and is not waited for; a refusal (BELL)
+    /// is counted as `adapter_error` on [`Layer::Slcan`].
+    pub fn send_frame(&mut self, frame: &CanFrame) -> Result<(), SourceError> {
+        let mut line = Vec::with_capacity(32);
+        codec::encode_frame(frame, None, &mut line).map_err(|e| {
+            SourceError::new(ErrorKind::Unsupported, format!("{}: {e}", self.port.spec()))
         })?;
-        self.send_frame(&frame)
+        self.port.write(&line, "a frame", self.config.write_timeout)
     }
 
-    fn write(&mut self, bytes: &[u8], what: &str) -> Result<(), SourceError> {
-        if let Some(e) = &self.failed {
-            return Err(e.clone());
-        }
-        let path = &self.config.path;
-        let Some(port) = self.port.as_mut() else {
-            return Err(not_started(&self.spec));
-        };
-        match write_all(port.as_mut(), bytes, self.config.write_timeout) {
-            Ok(()) => Ok(()),
-            Err(e) if is_timeout(&e) => Err(SourceError::new(
-                ErrorKind::Timeout,
-                format!(
-                    "SLCAN adapter {path}: {what} was not sent within {:?}",
-                    self.config.write_timeout
-                ),
-            )),
-            Err(e) => Err(self.fail(port_failure(path, &format!("writing {what}"), &e))),
-        }
+    fn adapter(&self) -> String {
+        format!("SLCAN adapter {}", &self.port.spec()["slcan:".len()..])
     }
 
-    fn fail(&mut self, error: SourceError) -> SourceError {
-        self.port = None;
-        let now = host_time_ns();
-        self.push_lines(None, now);
-        self.front.finish(now);
-        self.failed = Some(error.clone());
-        error
-    }
-
-    /// Feeds `self.buf[..n]` (or, with `None`, the end of the stream) to the
-    /// line decoder and on to the CAN front.
-    fn push_lines(&mut self, n: Option<usize>, now: u64) {
-        let Self {
-            lines,
-            front,
-            buf,
-            ack,
-            frames_seen,
-            ..
-        } = self;
-        let mut handle = |e: SlcanEvent| match e {
-            SlcanEvent::Frame {
-                frame,
-                timestamp_ms,
-            } => {
-                *frames_seen += 1;
-                front.push(&frame, now, timestamp_ms);
-            }
-            SlcanEvent::Accepted | SlcanEvent::Transmitted { .. } => {
-                if let Some(slot @ None) = ack {
-                    *slot = Some(Reply::Accepted);
-                }
-            }
-            SlcanEvent::Refused => {
-                if let Some(slot @ None) = ack {
-                    *slot = Some(Reply::Refused);
-                }
-            }
-            SlcanEvent::Reply(r) => front.side.push(TransportEvent::AdapterReply {
-                line: r.as_str().to_string(),
-                host_time_ns: now,
-            }),
-            SlcanEvent::Problem(problem) => front.side.push(TransportEvent::Problem {
-                layer: Layer::Slcan,
-                problem,
-                host_time_ns: now,
-            }),
-        };
-        match n {
-            Some(n) => lines.push(&buf[..n], &mut handle),
-            None => lines.finish(&mut handle),
-        }
-    }
-
-    /// Reads once (at most `timeout`) into the running decoders. `Ok(false)`
-    /// on a timeout.
-    fn read_once(&mut self, timeout: Duration) -> Result<bool, SourceError> {
-        if let Some(e) = &self.failed {
-            return Err(e.clone());
-        }
-        let path = &self.config.path;
-        let Some(port) = self.port.as_mut() else {
-            return Err(not_started(&self.spec));
-        };
-        let result = port
-            .set_timeout(timeout)
-            .map_err(io::Error::from)
-            .and_then(|()| port.read(&mut self.buf));
-        match result {
-            Ok(0) => {
-                let e = io::Error::new(io::ErrorKind::UnexpectedEof, "end of file");
-                Err(self.fail(port_failure(path, "reading", &e)))
-            }
-            Ok(n) => {
-                let now = host_time_ns();
-                self.push_lines(Some(n), now);
-                Ok(true)
-            }
-            Err(e) if is_timeout(&e) || e.kind() == io::ErrorKind::Interrupted => Ok(false),
-            Err(e) => Err(self.fail(port_failure(path, "reading", &e))),
+    /// One read (at most `timeout`) into the running decoders.
+    fn read_once(&mut self, timeout: Duration) {
+        if let Some(c) = self.port.read(&mut self.buf, timeout) {
+            self.front.push(Some(&self.buf[..c.len]), c.host_time_ns);
         }
     }
 
@@ -338,35 +307,15 @@ impl SlcanSource {
     ) -> Result<Option<Reply>, SourceError> {
         let what =
             String::from_utf8_lossy(command.strip_suffix(b"\r").unwrap_or(command)).into_owned();
-        self.write(command, &what)?;
+        self.port.write(command, &what, self.config.write_timeout)?;
         let deadline = deadline_after(self.config.reply_timeout);
-        let path = self.config.path.clone();
         loop {
-            let remaining = deadline.saturating_duration_since(Instant::now());
-            let Some(port) = self.port.as_mut() else {
-                return Err(not_started(&self.spec));
-            };
-            let result = port
-                .set_timeout(remaining)
-                .map_err(io::Error::from)
-                .and_then(|()| port.read(&mut self.buf));
-            let n = match result {
-                Ok(0) => {
-                    let e = io::Error::new(io::ErrorKind::UnexpectedEof, "end of file");
-                    return Err(self.fail(port_failure(
-                        &path,
-                        &format!("waiting for the reply to {what}"),
-                        &e,
-                    )));
-                }
-                Ok(n) => n,
-                Err(e) if is_timeout(&e) || e.kind() == io::ErrorKind::Interrupted => 0,
-                Err(e) => {
-                    return Err(self.fail(port_failure(
-                        &path,
-                        &format!("waiting for the reply to {what}"),
-                        &e,
-                    )))
+            let left = deadline.saturating_duration_since(Instant::now());
+            let n = match self.port.read(&mut self.buf, left) {
+                Some(c) => c.len,
+                None => {
+                    self.port.link()?;
+                    0
                 }
             };
             let mut reply = None;
@@ -387,7 +336,7 @@ impl SlcanSource {
     }
 
     fn setup(&mut self) -> Result<(), SourceError> {
-        let path = self.config.path.clone();
+        let adapter = self.adapter();
         let mut setup = SlcanDecoder::at_line_boundary();
         let close = self.setup_command(&mut setup, codec::CLOSE)?;
         self.notes.push((
@@ -407,19 +356,24 @@ impl SlcanSource {
                 return Err(SourceError::new(
                     ErrorKind::Config,
                     format!(
-                        "SLCAN adapter {path} refused {what} ({} bit/s): is the channel held open by another program, or is that bit rate unsupported?",
+                        "{adapter} refused {what} ({} bit/s): is the channel held open by another program, or is that bit rate unsupported?",
                         bitrate.bps()
                     ),
                 ))
             }
             None => {
+                let baud = self
+                    .port_config
+                    .as_ref()
+                    .map(|p| format!(", at {} baud", p.baud))
+                    .unwrap_or_default();
                 return Err(SourceError::new(
                     ErrorKind::Timeout,
                     format!(
-                        "SLCAN adapter {path} did not answer {what} within {:?}: is it an SLCAN adapter, at {} baud?",
-                        self.config.reply_timeout, self.config.serial_baud
+                        "{adapter} did not answer {what} within {:?}: is it an SLCAN adapter{baud}?",
+                        self.config.reply_timeout
                     ),
-                ))
+                ));
             }
         }
         if let Some(on) = self.config.timestamps {
@@ -442,30 +396,31 @@ impl SlcanSource {
         }
         // From `O` on, the running decoder reads the stream; the adapter's
         // channel is closed, so nothing is in flight and it starts on a line.
-        self.lines = SlcanDecoder::at_line_boundary();
-        self.ack = Some(None);
-        self.frames_seen = 0;
-        self.write(codec::OPEN, "O")?;
+        self.front.lines = SlcanDecoder::at_line_boundary();
+        self.front.ack = Some(None);
+        self.front.frames_seen = 0;
+        self.port
+            .write(codec::OPEN, "O", self.config.write_timeout)?;
         let deadline = deadline_after(self.config.reply_timeout);
-        while matches!(self.ack, Some(None)) {
-            let remaining = deadline.saturating_duration_since(Instant::now());
-            if remaining.is_zero() {
+        while matches!(self.front.ack, Some(None)) {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
                 break;
             }
-            self.read_once(remaining)?;
+            self.read_once(left);
+            self.port.link()?;
         }
-        let reply = self.ack.take().flatten();
-        match reply {
+        match self.front.ack.take().flatten() {
             Some(Reply::Accepted) => Ok(()),
-            None if self.frames_seen > 0 => Ok(()),
+            None if self.front.frames_seen > 0 => Ok(()),
             Some(Reply::Refused) => Err(SourceError::new(
                 ErrorKind::Config,
-                format!("SLCAN adapter {path} refused O (open the channel): was the bit rate accepted, and is the channel not already open?"),
+                format!("{adapter} refused O (open the channel): was the bit rate accepted, and is the channel not already open?"),
             )),
             None => Err(SourceError::new(
                 ErrorKind::Timeout,
                 format!(
-                    "SLCAN adapter {path} did not answer O (open the channel) within {:?}",
+                    "{adapter} did not answer O (open the channel) within {:?}",
                     self.config.reply_timeout
                 ),
             )),
@@ -474,14 +429,30 @@ impl SlcanSource {
 }
 
 impl CanFrameSink for SlcanSource {
-    /// Writes the frame as an SLCAN `t`/`T`/`r`/`R` line. The adapter's
-    /// acknowledgement arrives later and is not waited for; a refusal (BELL)
-    /// is counted as `adapter_error` in [`SlcanSource::line_stats`].
+    /// [`SlcanSource::send_frame`].
     fn send_frame(&mut self, frame: &CanFrame) -> Result<(), SourceError> {
-        let mut line = Vec::with_capacity(32);
-        codec::encode_frame(frame, None, &mut line)
-            .map_err(|e| SourceError::new(ErrorKind::Unsupported, format!("{}: {e}", self.spec)))?;
-        self.write(&line, "a frame")
+        SlcanSource::send_frame(self, frame)
+    }
+}
+
+impl Control for SlcanSource {
+    /// Always `Unsupported` once started: START, STOP and SET_RATE are UART
+    /// packets; on CAN the board always streams (ICD section 5).
+    fn send(&mut self, command: &Command) -> Result<(), SourceError> {
+        self.port.link()?;
+        Err(uart_only(self.port.spec(), command))
+    }
+
+    /// A hip-drive MOTOR_CMD, laid out by the frame map.
+    fn send_motor(&mut self, command: &MotorCommand) -> Result<(), SourceError> {
+        self.port.link()?;
+        let frame = self.encoder.encode_motor_command(command).map_err(|e| {
+            SourceError::new(
+                ErrorKind::Config,
+                format!("{}: MOTOR_CMD: {e}", self.port.spec()),
+            )
+        })?;
+        self.send_frame(&frame)
     }
 }
 
@@ -489,103 +460,77 @@ impl Source for SlcanSource {
     /// Opens the port, runs the setup of the [module docs](self) and resets
     /// the decoders and their totals. On a setup failure the port is closed.
     fn start(&mut self) -> Result<(), SourceError> {
-        self.port = None;
-        self.failed = None;
-        self.ack = None;
         self.notes.clear();
-        self.lines = SlcanDecoder::at_line_boundary();
-        self.front.reset()?;
-        let port = open_port(
-            &self.config.path,
-            self.config.serial_baud,
-            self.config.exclusive,
-            true,
-        )?;
-        self.port = Some(port);
-        match self.setup() {
-            Ok(()) => Ok(()),
-            Err(e) => {
-                self.port = None;
-                self.ack = None;
-                Err(e)
-            }
+        self.front.ack = None;
+        self.front.lines = SlcanDecoder::at_line_boundary();
+        self.front.can.reset()?;
+        self.port.start()?;
+        let result = self.setup();
+        if result.is_err() {
+            self.port.stop();
+            self.front.ack = None;
         }
+        result
     }
 
     fn next_event(&mut self, timeout: Duration) -> Result<Option<SourceEvent>, SourceError> {
-        let deadline = deadline_after(timeout);
-        loop {
-            if let Some(e) = self.front.pending.pop_front() {
-                return Ok(Some(e));
+        let Self {
+            port, front, buf, ..
+        } = self;
+        pump(port, front, timeout, |port, front, t| {
+            if let Some(c) = port.read(buf, t) {
+                front.push(Some(&buf[..c.len]), c.host_time_ns);
             }
-            let remaining = deadline.saturating_duration_since(Instant::now());
-            self.read_once(remaining)?;
-            if self.front.pending.is_empty() && Instant::now() >= deadline {
-                return Ok(None);
-            }
-        }
+        })
     }
 
     /// Sends `C\r` (close the channel) and closes the port. Stopping a closed
     /// or failed source is not an error.
     fn stop(&mut self) -> Result<(), SourceError> {
-        let result = if self.port.is_some() && self.failed.is_none() {
-            self.write(codec::CLOSE, "C")
+        let result = if self.port.is_open() {
+            self.port
+                .write(codec::CLOSE, "C", self.config.write_timeout)
         } else {
             Ok(())
         };
-        self.port = None;
-        self.front.pending.clear();
+        self.port.stop();
         result
     }
 
     fn info(&self) -> SourceInfo {
+        let mut details = Vec::new();
+        if let Some(p) = &self.port_config {
+            details.push(("serial_baud".into(), p.baud.to_string()));
+        }
+        details.push((
+            "can_bitrate_bps".into(),
+            self.config.bitrate.bps().to_string(),
+        ));
+        details.extend(self.notes.iter().cloned());
         let mut info = SourceInfo {
             backend: "slcan".into(),
-            spec: self.spec.clone(),
-            port: Some(self.config.path.clone()),
-            details: vec![
-                ("serial_baud".into(), self.config.serial_baud.to_string()),
-                (
-                    "can_bitrate_bps".into(),
-                    self.config.bitrate.bps().to_string(),
-                ),
-            ],
+            spec: self.port.spec().to_owned(),
+            port: Some(self.port.spec()["slcan:".len()..].to_owned()),
+            details,
             ..SourceInfo::default()
         };
-        info.details.extend(self.notes.iter().cloned());
-        self.front.describe(&mut info);
+        self.front.can.describe(&mut info);
         info
     }
 
     /// Two layers: `slcan` (the line codec) and `can` (the sample assembler).
-    fn decode_stats(&self) -> Vec<(String, DecodeStats)> {
+    fn decode_stats(&self) -> Vec<(Layer, DecodeStats)> {
         vec![
-            ("slcan".to_string(), *self.lines.stats()),
-            ("can".to_string(), *self.front.decoder.stats()),
+            (Layer::Slcan, *self.front.lines.stats()),
+            (Layer::Can, *self.front.can.decoder.stats()),
         ]
     }
 
-    /// Keeps every received frame (up to [`DEFAULT_TAP_CAPACITY`](super::DEFAULT_TAP_CAPACITY)
-    /// between drains; beyond that they are dropped and counted in
-    /// `tapped_frames_dropped`). Replaces a callback tap.
-    fn tap_can_frames(&mut self) -> bool {
-        self.front.tap_can_frames()
+    fn can_tap(&mut self) -> Option<&mut dyn CanTap> {
+        Some(&mut self.front.can.tap)
     }
 
-    fn drain_can_frames(&mut self, out: &mut Vec<(Option<u64>, CanFrame)>) {
-        self.front.drain_can_frames(out);
-    }
-
-    /// Always `Unsupported`: START, STOP and SET_RATE are UART packets; on CAN
-    /// the board always streams (ICD section 5).
-    fn send(&mut self, command: &Command) -> Result<(), SourceError> {
-        Err(SourceError::new(
-            ErrorKind::Unsupported,
-            format!(
-                "{}: {command:?} is a UART command; on CAN the board always streams at the rate it was set to (ICD section 5)",
-                self.spec
-            ),
-        ))
+    fn control(&mut self) -> Option<&mut dyn Control> {
+        Some(self)
     }
 }
