@@ -1,5 +1,6 @@
 //! Pipeline tests across crates: simulate → estimate → record → read back →
-//! validate, in process; and the source contract on every backend there is.
+//! validate, in process. The source contract on every backend is
+//! `contract.rs`.
 
 #![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
 
@@ -37,31 +38,6 @@ fn samples(src: &mut dyn Source, n: usize) -> Vec<drivers::SampleEvent> {
     }
     src.stop().expect("stops");
     out
-}
-
-/// The source contract, run against every backend this build has.
-fn contract(src: &mut dyn Source) {
-    let info = src.info();
-    assert!(!info.backend.is_empty() && !info.spec.is_empty());
-    let s = samples(src, 600);
-    assert_eq!(s.len(), 600);
-    // Sequence numbers increase by one, board time by 1/fs.
-    let fs = info
-        .sample_rate_hz
-        .expect("a simulated source knows its rate");
-    for w in s.windows(2) {
-        assert_eq!(w[1].raw.seq, w[0].raw.seq + 1);
-        let dt_us = (w[1].raw.board_time_us - w[0].raw.board_time_us) as f64;
-        assert!((dt_us - 1e6 / fs).abs() <= 1.0, "dt {dt_us} µs");
-    }
-    // Commands a source cannot take are refused, not ignored silently.
-    assert!(src.send(&drivers::Command::Start).is_err() || info.backend != "mock");
-}
-
-#[test]
-fn every_source_backend_meets_the_contract() {
-    contract(&mut mock("free-swing", 1));
-    contract(&mut mock("forced", 1));
 }
 
 #[test]
