@@ -153,22 +153,32 @@ fn closed(name: &str, doing: &str) -> SourceError {
     )
 }
 
-/// One end of an in-memory byte duplex. See the [module docs](self).
-pub struct MemoryLink {
+/// One end of an in-memory duplex carrying `T`s: [`MemoryLink`] (bytes) or
+/// [`MemoryFrameLink`] (CAN frames). See the [module docs](self).
+pub struct MemoryEnd<T> {
     name: String,
-    end: End<u8>,
+    end: End<T>,
     clock: Clock,
 }
 
-impl std::fmt::Debug for MemoryLink {
+/// One end of an in-memory byte duplex: a [`ByteLink`].
+pub type MemoryLink = MemoryEnd<u8>;
+
+/// One node of an in-memory CAN bus of two: a [`FrameLink`]. Each node
+/// receives what the other sent, in order (and not its own frames, as on
+/// SocketCAN); `None` stands for something that is no classic CAN frame
+/// ([`MemoryFrameLink::send_unreadable`]).
+pub type MemoryFrameLink = MemoryEnd<Option<CanFrame>>;
+
+impl<T> std::fmt::Debug for MemoryEnd<T> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("MemoryLink")
+        f.debug_struct("MemoryEnd")
             .field("name", &self.name)
             .finish_non_exhaustive()
     }
 }
 
-impl MemoryLink {
+impl<T> MemoryEnd<T> {
     /// Two connected ends, named `memory link a` and `memory link b`.
     pub fn pair() -> (Self, Self) {
         Self::pair_named("memory link a", "memory link b")
@@ -177,7 +187,7 @@ impl MemoryLink {
     /// Two connected ends with the given names (for messages).
     pub fn pair_named(a: &str, b: &str) -> (Self, Self) {
         let (ea, eb) = End::pair();
-        let end = |name: &str, end| MemoryLink {
+        let end = |name: &str, end| MemoryEnd {
             name: name.to_owned(),
             end,
             clock: host_clock(),
@@ -189,6 +199,13 @@ impl MemoryLink {
     pub fn with_clock(mut self, clock: impl FnMut() -> Option<u64> + Send + 'static) -> Self {
         self.clock = Box::new(clock);
         self
+    }
+
+    fn put(&self, items: impl IntoIterator<Item = T>) -> Result<(), SourceError> {
+        self.end
+            .tx
+            .put(items)
+            .map_err(|Closed| closed(&self.name, "writing"))
     }
 }
 
@@ -212,10 +229,7 @@ impl ByteLink for MemoryLink {
     }
 
     fn write_all(&mut self, bytes: &[u8], _timeout: Duration) -> Result<(), SourceError> {
-        self.end
-            .tx
-            .put(bytes.iter().copied())
-            .map_err(|Closed| closed(&self.name, "writing"))
+        self.put(bytes.iter().copied())
     }
 
     fn name(&self) -> &str {
@@ -223,64 +237,18 @@ impl ByteLink for MemoryLink {
     }
 }
 
-/// One node of an in-memory CAN bus of two: each receives what the other
-/// sent, in order (and not its own frames, as on SocketCAN). See the
-/// [module docs](self).
-pub struct MemoryFrameLink {
-    name: String,
-    /// `None` stands for something that is no classic CAN frame.
-    end: End<Option<CanFrame>>,
-    clock: Clock,
-}
-
-impl std::fmt::Debug for MemoryFrameLink {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("MemoryFrameLink")
-            .field("name", &self.name)
-            .finish_non_exhaustive()
-    }
-}
-
 impl MemoryFrameLink {
-    /// Two connected nodes, named `memory bus a` and `memory bus b`.
-    pub fn pair() -> (Self, Self) {
-        Self::pair_named("memory bus a", "memory bus b")
-    }
-
-    /// Two connected nodes with the given names (for messages).
-    pub fn pair_named(a: &str, b: &str) -> (Self, Self) {
-        let (ea, eb) = End::pair();
-        let end = |name: &str, end| MemoryFrameLink {
-            name: name.to_owned(),
-            end,
-            clock: host_clock(),
-        };
-        (end(a, ea), end(b, eb))
-    }
-
-    /// This node with `clock` for its receive times.
-    pub fn with_clock(mut self, clock: impl FnMut() -> Option<u64> + Send + 'static) -> Self {
-        self.clock = Box::new(clock);
-        self
-    }
-
     /// Puts something on the bus that the other node cannot read as a
     /// classic CAN frame (as a CAN FD frame reaching a classic socket): it
     /// receives [`FrameRead::Unreadable`].
     pub fn send_unreadable(&mut self) -> Result<(), SourceError> {
-        self.end
-            .tx
-            .put([None])
-            .map_err(|Closed| closed(&self.name, "sending"))
+        self.put([None])
     }
 }
 
 impl CanFrameSink for MemoryFrameLink {
     fn send_frame(&mut self, frame: &CanFrame) -> Result<(), SourceError> {
-        self.end
-            .tx
-            .put([Some(*frame)])
-            .map_err(|Closed| closed(&self.name, "sending"))
+        self.put([Some(*frame)])
     }
 }
 

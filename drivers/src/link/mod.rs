@@ -22,7 +22,7 @@ pub mod socketcan;
 
 use std::time::Duration;
 
-pub use self::memory::{MemoryFrameLink, MemoryLink};
+pub use self::memory::{MemoryEnd, MemoryFrameLink, MemoryLink};
 pub use self::serial::{SerialLink, SerialPortConfig, DEFAULT_BAUD};
 #[cfg(target_os = "linux")]
 pub use self::socketcan::{SocketCanConfig, SocketCanLink, SocketCanSender};
@@ -33,6 +33,14 @@ use acc8r_proto::CanFrame;
 /// A clock for a link's receive times: ns since the Unix epoch for the host
 /// clock ([`host_clock`]), anything else (or `None`) for a simulated one.
 pub type Clock = Box<dyn FnMut() -> Option<u64> + Send>;
+
+/// True for an I/O error that only means "not now": a timeout, a
+/// would-block, an interrupted call. Links report those as nothing read (or,
+/// for a write past its time, [`ErrorKind::Timeout`](crate::ErrorKind::Timeout)).
+pub fn is_timeout(e: &std::io::Error) -> bool {
+    use std::io::ErrorKind as K;
+    matches!(e.kind(), K::TimedOut | K::WouldBlock | K::Interrupted)
+}
 
 /// The host clock, as a [`Clock`].
 pub fn host_clock() -> Clock {

@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 
 use serialport::{ClearBuffer, DataBits, FlowControl, Parity, SerialPort, StopBits};
 
-use super::{ByteLink, Chunk};
+use super::{is_timeout, ByteLink, Chunk};
 use crate::clock::{deadline_after, host_time_ns};
 use crate::source::{ErrorKind, SourceError};
 
@@ -104,13 +104,6 @@ impl SerialLink {
             ),
         )
     }
-}
-
-fn is_timeout(e: &io::Error) -> bool {
-    matches!(
-        e.kind(),
-        io::ErrorKind::TimedOut | io::ErrorKind::WouldBlock | io::ErrorKind::Interrupted
-    )
 }
 
 impl ByteLink for SerialLink {

@@ -25,7 +25,7 @@ use ::socketcan::{
     SocketOptions, StandardId,
 };
 
-use super::{CanFrameSink, FrameLink, FrameRead};
+use super::{is_timeout, CanFrameSink, FrameLink, FrameRead};
 use crate::clock::{host_time_ns, system_time_ns};
 use crate::source::{ErrorKind, SourceError};
 use acc8r_proto::frame::{CanFrame, FrameKind, EXTENDED_ID_MAX};
@@ -145,16 +145,7 @@ impl FrameLink for SocketCanLink {
                     host_time_ns: Some(host),
                 }))
             }
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    io::ErrorKind::TimedOut
-                        | io::ErrorKind::WouldBlock
-                        | io::ErrorKind::Interrupted
-                ) =>
-            {
-                Ok(None)
-            }
+            Err(e) if is_timeout(&e) => Ok(None),
             Err(e) if e.kind() == io::ErrorKind::InvalidData => Ok(Some(FrameRead::Unreadable {
                 host_time_ns: Some(host_time_ns()),
             })),
@@ -291,10 +282,7 @@ fn write_on(socket: &CanSocket, iface: &str, frame: &CanFrame) -> Result<(), Sou
     };
     match socket.write_frame(&sock_frame) {
         Ok(()) => Ok(()),
-        Err(e)
-            if e.raw_os_error() == Some(ENOBUFS)
-                || matches!(e.kind(), io::ErrorKind::TimedOut | io::ErrorKind::WouldBlock) =>
-        {
+        Err(e) if e.raw_os_error() == Some(ENOBUFS) || is_timeout(&e) => {
             Err(SourceError::new(
                 ErrorKind::Bus,
                 format!("CAN interface `{iface}`: transmit queue full sending {frame}: is the bus connected, terminated, and is another node acknowledging?"),

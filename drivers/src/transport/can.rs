@@ -22,14 +22,13 @@
 use std::time::Duration;
 
 use super::can_front::CanFront;
+use super::default_layout;
 use super::port::{pump, Front, Port};
-use super::{default_layout, uart_only};
 use crate::link::{CanFrameSink, FrameLink, FrameRead};
 use crate::source::{
-    CanTap, Command, Control, ErrorKind, Layer, MotorCommand, Source, SourceError, SourceEvent,
-    SourceInfo,
+    CanTap, Control, ErrorKind, Layer, Source, SourceError, SourceEvent, SourceInfo,
 };
-use acc8r_proto::can::{CanConfig, CanEncoder, CanLayout};
+use acc8r_proto::can::{CanConfig, CanLayout};
 use acc8r_proto::frame::CanFrame;
 use acc8r_proto::stats::{DecodeStats, Detail, PositionUnit, ProblemKind};
 
@@ -101,7 +100,6 @@ impl Front for BusFront {
 pub struct CanBusSource {
     port: Port<dyn FrameLink>,
     front: BusFront,
-    encoder: CanEncoder,
 }
 
 impl CanBusSource {
@@ -142,14 +140,12 @@ impl CanBusSource {
     }
 
     fn build(port: Port<dyn FrameLink>, config: CanBusConfig) -> Result<Self, SourceError> {
-        let encoder = CanEncoder::new(config.layout.clone());
         Ok(Self {
             port,
             front: BusFront {
                 can: CanFront::new(config.layout, config.can_config)?,
                 link: DecodeStats::new(PositionUnit::Frame),
             },
-            encoder,
         })
     }
 
@@ -183,26 +179,7 @@ impl CanFrameSink for CanBusSource {
     }
 }
 
-impl Control for CanBusSource {
-    /// Always `Unsupported` once started: START, STOP and SET_RATE are UART
-    /// packets; on CAN the board always streams (ICD section 5).
-    fn send(&mut self, command: &Command) -> Result<(), SourceError> {
-        self.port.link()?;
-        Err(uart_only(self.port.spec(), command))
-    }
-
-    /// A hip-drive MOTOR_CMD, laid out by the frame map.
-    fn send_motor(&mut self, command: &MotorCommand) -> Result<(), SourceError> {
-        self.port.link()?;
-        let frame = self.encoder.encode_motor_command(command).map_err(|e| {
-            SourceError::new(
-                ErrorKind::Config,
-                format!("{}: MOTOR_CMD: {e}", self.port.spec()),
-            )
-        })?;
-        self.port.send(&frame)
-    }
-}
+super::can_front::can_control!(CanBusSource);
 
 impl Source for CanBusSource {
     /// Opens the link and resets the decoder and its totals.

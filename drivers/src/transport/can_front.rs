@@ -9,8 +9,8 @@ use crate::source::{
     BoardStatus, CanTap, ErrorKind, ProblemEvent, SampleEvent, SourceError, SourceEvent,
     SourceInfo, TappedFrame,
 };
-use acc8r_proto::can::{CanConfig, CanDecoder, CanEvent, CanLayout};
-use acc8r_proto::{CanFrame, Problem};
+use acc8r_proto::can::{CanConfig, CanDecoder, CanEncoder, CanEvent, CanLayout};
+use acc8r_proto::{CanFrame, MotorCommand, Problem};
 
 /// The buffering raw-frame tap of a CAN source (off until `keep_frames`).
 #[derive(Debug, Default)]
@@ -56,6 +56,7 @@ pub(crate) struct CanFront {
     pub(crate) pending: VecDeque<SourceEvent>,
     pub(crate) tap: FrameBuffer,
     pub(crate) status: Option<BoardStatus>,
+    encoder: CanEncoder,
     layout: CanLayout,
     config: CanConfig,
 }
@@ -67,6 +68,7 @@ impl CanFront {
             pending: VecDeque::new(),
             tap: FrameBuffer::default(),
             status: None,
+            encoder: CanEncoder::new(layout.clone()),
             layout,
             config,
         })
@@ -88,6 +90,17 @@ impl CanFront {
 
     pub(crate) fn layout(&self) -> &CanLayout {
         &self.layout
+    }
+
+    /// The MOTOR_CMD frame of the map for `command` (`spec` names the source).
+    pub(crate) fn motor_frame(
+        &self,
+        spec: &str,
+        command: &MotorCommand,
+    ) -> Result<CanFrame, SourceError> {
+        self.encoder
+            .encode_motor_command(command)
+            .map_err(|e| SourceError::new(ErrorKind::Config, format!("{spec}: MOTOR_CMD: {e}")))
     }
 
     /// A received frame: tapped, then decoded.
@@ -147,6 +160,33 @@ impl Front for CanFront {
         self.pending.pop_front()
     }
 }
+
+/// [`Control`](crate::Control) for a CAN source `$t` with fields `port`
+/// and `front.can` and an inherent `send_frame`: board commands refused,
+/// MOTOR_CMD laid out by the frame map; not started first.
+macro_rules! can_control {
+    ($t:ty) => {
+        impl crate::source::Control for $t {
+            /// Always `Unsupported` once started: START, STOP and SET_RATE are
+            /// UART packets; on CAN the board always streams (ICD section 5).
+            fn send(&mut self, command: &acc8r_proto::Command) -> Result<(), SourceError> {
+                self.port.link()?;
+                Err(crate::transport::uart_only(self.port.spec(), command))
+            }
+
+            /// A hip-drive MOTOR_CMD, laid out by the frame map.
+            fn send_motor(
+                &mut self,
+                command: &acc8r_proto::MotorCommand,
+            ) -> Result<(), SourceError> {
+                self.port.link()?;
+                let frame = self.front.can.motor_frame(self.port.spec(), command)?;
+                self.send_frame(&frame)
+            }
+        }
+    };
+}
+pub(crate) use can_control;
 
 fn can_event(
     e: CanEvent,

@@ -5,7 +5,7 @@
 use std::time::{Duration, Instant};
 
 use crate::clock::deadline_after;
-use crate::link::{ByteLink, Chunk, FrameLink, FrameRead};
+use crate::link::{ByteLink, Chunk, FrameLink, FrameRead, SerialLink, SerialPortConfig};
 use crate::source::{ErrorKind, SourceError, SourceEvent};
 use acc8r_proto::CanFrame;
 
@@ -128,6 +128,21 @@ impl<L: ?Sized> Port<L> {
 }
 
 impl Port<dyn ByteLink> {
+    /// `backend:PATH` on the serial port of `config`, opened at each start.
+    pub(crate) fn serial(backend: &str, config: &SerialPortConfig) -> Self {
+        let spec = format!("{backend}:{}", config.path);
+        let config = config.clone();
+        Self::opened_by(
+            spec,
+            Box::new(move || SerialLink::open(&config).map(|l| Box::new(l) as Box<dyn ByteLink>)),
+        )
+    }
+
+    /// `backend:NAME` on a given link, NAME being the link's.
+    pub(crate) fn on_link(backend: &str, link: Box<dyn ByteLink>) -> Self {
+        Self::given(format!("{backend}:{}", link.name()), link)
+    }
+
     /// One read into `buf`, waiting at most `timeout`; `None` on a timeout
     /// or a failure (recorded, see [`pump`]).
     pub(crate) fn read(&mut self, buf: &mut [u8], timeout: Duration) -> Option<Chunk> {
@@ -200,6 +215,26 @@ pub(crate) trait Front {
     fn finish(&mut self, host_time_ns: Option<u64>);
     /// The next decoded event.
     fn pop(&mut self) -> Option<SourceEvent>;
+}
+
+/// The decoding half of a byte-link source.
+pub(crate) trait ByteFront: Front {
+    /// Bytes received at `host_time_ns`.
+    fn push(&mut self, bytes: &[u8], host_time_ns: Option<u64>);
+}
+
+/// [`pump`] for a byte link, reading into `buf`.
+pub(crate) fn pump_bytes(
+    port: &mut Port<dyn ByteLink>,
+    front: &mut impl ByteFront,
+    buf: &mut [u8],
+    timeout: Duration,
+) -> Result<Option<SourceEvent>, SourceError> {
+    pump(port, front, timeout, |port, front, t| {
+        if let Some(c) = port.read(buf, t) {
+            front.push(&buf[..c.len], c.host_time_ns);
+        }
+    })
 }
 
 /// `next_event` of every link-backed source: decoded events first, then

@@ -45,9 +45,9 @@
 use std::collections::VecDeque;
 use std::time::Duration;
 
-use super::port::{pump, Front, Port};
+use super::port::{pump_bytes, ByteFront, Front, Port};
 use super::{firmware_string, TransportSpec};
-use crate::link::{ByteLink, SerialLink, SerialPortConfig};
+use crate::link::{ByteLink, SerialPortConfig};
 use crate::source::{
     BoardStatus, BoardTimeProvenance, Command, Control, ErrorKind, Layer, MotorCommand,
     ProblemEvent, SampleEvent, Source, SourceError, SourceEvent, SourceInfo,
@@ -98,7 +98,9 @@ impl UartFront {
             status: None,
         }
     }
+}
 
+impl ByteFront for UartFront {
     fn push(&mut self, bytes: &[u8], t: Option<u64>) {
         let Self {
             decoder,
@@ -177,19 +179,13 @@ pub struct SerialSource {
 impl SerialSource {
     /// A source on the serial port `port`, opened at each [`Source::start`].
     pub fn new(port: SerialPortConfig, config: SerialConfig) -> Self {
-        let spec = format!("serial:{}", port.path);
-        let opener_config = port.clone();
-        let opener = Box::new(move || {
-            SerialLink::open(&opener_config).map(|l| Box::new(l) as Box<dyn ByteLink>)
-        });
-        Self::build(Port::opened_by(spec, opener), Some(port), config)
+        Self::build(Port::serial("serial", &port), Some(port), config)
     }
 
     /// A source on a link it is given (kept across stop and start); its spec
     /// is `serial:` and the link's name.
     pub fn from_link(link: Box<dyn ByteLink>, config: SerialConfig) -> Self {
-        let spec = format!("serial:{}", link.name());
-        Self::build(Port::given(spec, link), None, config)
+        Self::build(Port::on_link("serial", link), None, config)
     }
 
     fn build(
@@ -292,14 +288,7 @@ impl Source for SerialSource {
     }
 
     fn next_event(&mut self, timeout: Duration) -> Result<Option<SourceEvent>, SourceError> {
-        let Self {
-            port, front, buf, ..
-        } = self;
-        pump(port, front, timeout, |port, front, t| {
-            if let Some(c) = port.read(buf, t) {
-                front.push(&buf[..c.len], c.host_time_ns);
-            }
-        })
+        pump_bytes(&mut self.port, &mut self.front, &mut self.buf, timeout)
     }
 
     /// Closes the port (sending STOP first only with

@@ -45,16 +45,15 @@
 use std::time::{Duration, Instant};
 
 use super::can_front::CanFront;
-use super::port::{pump, Front, Port};
+use super::port::{pump_bytes, ByteFront, Front, Port};
 use super::serial::{DEFAULT_WRITE_TIMEOUT, READ_CHUNK};
-use super::{default_layout, uart_only, TransportSpec};
+use super::{default_layout, TransportSpec};
 use crate::clock::deadline_after;
-use crate::link::{ByteLink, CanFrameSink, SerialLink, SerialPortConfig};
+use crate::link::{ByteLink, CanFrameSink, SerialPortConfig};
 use crate::source::{
-    CanTap, Command, Control, ErrorKind, Layer, MotorCommand, Source, SourceError, SourceEvent,
-    SourceInfo,
+    CanTap, Control, ErrorKind, Layer, Source, SourceError, SourceEvent, SourceInfo,
 };
-use acc8r_proto::can::{CanConfig, CanEncoder, CanLayout};
+use acc8r_proto::can::{CanConfig, CanLayout};
 use acc8r_proto::frame::CanFrame;
 use acc8r_proto::slcan::{self as codec, Bitrate, SlcanDecoder, SlcanEvent};
 use acc8r_proto::stats::DecodeStats;
@@ -133,7 +132,7 @@ struct SlcanFront {
 impl SlcanFront {
     /// Feeds `bytes` (or, with `None`, the end of the stream) to the line
     /// decoder and on to the CAN front.
-    fn push(&mut self, bytes: Option<&[u8]>, t: Option<u64>) {
+    fn feed(&mut self, bytes: Option<&[u8]>, t: Option<u64>) {
         let Self {
             lines,
             can,
@@ -171,9 +170,15 @@ impl SlcanFront {
     }
 }
 
+impl ByteFront for SlcanFront {
+    fn push(&mut self, bytes: &[u8], t: Option<u64>) {
+        self.feed(Some(bytes), t);
+    }
+}
+
 impl Front for SlcanFront {
     fn finish(&mut self, t: Option<u64>) {
-        self.push(None, t);
+        self.feed(None, t);
         self.can.finish(t);
     }
 
@@ -189,7 +194,6 @@ pub struct SlcanSource {
     port_config: Option<SerialPortConfig>,
     port: Port<dyn ByteLink>,
     front: SlcanFront,
-    encoder: CanEncoder,
     buf: Vec<u8>,
     notes: Vec<(String, String)>,
 }
@@ -197,19 +201,13 @@ pub struct SlcanSource {
 impl SlcanSource {
     /// A source on the adapter at serial port `port`, opened at each [`Source::start`].
     pub fn new(port: SerialPortConfig, config: SlcanConfig) -> Result<Self, SourceError> {
-        let spec = format!("slcan:{}", port.path);
-        let opener_config = port.clone();
-        let opener = Box::new(move || {
-            SerialLink::open(&opener_config).map(|l| Box::new(l) as Box<dyn ByteLink>)
-        });
-        Self::build(Port::opened_by(spec, opener), Some(port), config)
+        Self::build(Port::serial("slcan", &port), Some(port), config)
     }
 
     /// A source on a link to the adapter it is given (kept across stop and
     /// start); its spec is `slcan:` and the link's name.
     pub fn from_link(link: Box<dyn ByteLink>, config: SlcanConfig) -> Result<Self, SourceError> {
-        let spec = format!("slcan:{}", link.name());
-        Self::build(Port::given(spec, link), None, config)
+        Self::build(Port::on_link("slcan", link), None, config)
     }
 
     fn build(
@@ -218,7 +216,6 @@ impl SlcanSource {
         config: SlcanConfig,
     ) -> Result<Self, SourceError> {
         let can = CanFront::new(config.layout.clone(), config.can_config)?;
-        let encoder = CanEncoder::new(config.layout.clone());
         Ok(Self {
             config,
             port_config,
@@ -229,7 +226,6 @@ impl SlcanSource {
                 ack: None,
                 frames_seen: 0,
             },
-            encoder,
             buf: vec![0; READ_CHUNK],
             notes: Vec::new(),
         })
@@ -294,7 +290,7 @@ impl SlcanSource {
     /// One read (at most `timeout`) into the running decoders.
     fn read_once(&mut self, timeout: Duration) {
         if let Some(c) = self.port.read(&mut self.buf, timeout) {
-            self.front.push(Some(&self.buf[..c.len]), c.host_time_ns);
+            self.front.push(&self.buf[..c.len], c.host_time_ns);
         }
     }
 
@@ -435,26 +431,7 @@ impl CanFrameSink for SlcanSource {
     }
 }
 
-impl Control for SlcanSource {
-    /// Always `Unsupported` once started: START, STOP and SET_RATE are UART
-    /// packets; on CAN the board always streams (ICD section 5).
-    fn send(&mut self, command: &Command) -> Result<(), SourceError> {
-        self.port.link()?;
-        Err(uart_only(self.port.spec(), command))
-    }
-
-    /// A hip-drive MOTOR_CMD, laid out by the frame map.
-    fn send_motor(&mut self, command: &MotorCommand) -> Result<(), SourceError> {
-        self.port.link()?;
-        let frame = self.encoder.encode_motor_command(command).map_err(|e| {
-            SourceError::new(
-                ErrorKind::Config,
-                format!("{}: MOTOR_CMD: {e}", self.port.spec()),
-            )
-        })?;
-        self.send_frame(&frame)
-    }
-}
+super::can_front::can_control!(SlcanSource);
 
 impl Source for SlcanSource {
     /// Opens the port, runs the setup of the [module docs](self) and resets
@@ -474,14 +451,7 @@ impl Source for SlcanSource {
     }
 
     fn next_event(&mut self, timeout: Duration) -> Result<Option<SourceEvent>, SourceError> {
-        let Self {
-            port, front, buf, ..
-        } = self;
-        pump(port, front, timeout, |port, front, t| {
-            if let Some(c) = port.read(buf, t) {
-                front.push(Some(&buf[..c.len]), c.host_time_ns);
-            }
-        })
+        pump_bytes(&mut self.port, &mut self.front, &mut self.buf, timeout)
     }
 
     /// Sends `C\r` (close the channel) and closes the port. Stopping a closed
