@@ -40,11 +40,11 @@
 //!   link, on every later call: never a panic, never a stale sample. The read
 //!   loop, the write helper and this mapping are written once for all three.
 
-mod can;
+pub mod can;
 pub(crate) mod can_front;
 pub(crate) mod port;
-mod serial;
-mod slcan;
+pub mod serial;
+pub mod slcan;
 
 pub use self::can::{CanBusConfig, CanBusSource};
 pub use self::serial::{SerialConfig, SerialSource, DEFAULT_WRITE_TIMEOUT};

@@ -23,7 +23,7 @@
 //! pseudo-terminal closed, EOF, any read error other than a timeout) ends the
 //! source: a packet it cut short comes out as a `truncated` problem, then
 //! `next_event` returns a [`SourceError`] of kind
-//! [`ErrorKind::Disconnected`](crate::ErrorKind::Disconnected) naming the
+//! [`ErrorKind::Disconnected`] naming the
 //! port, and the same error again on every later call.
 //!
 //! ```no_run
