@@ -19,8 +19,8 @@
 //!   [`recording::RunMeta`]); [`config`]: the rig and board files;
 //!   [`csvio`]: CSV input and output; [`link`]: the link budget;
 //! * [`error`]: the usage error `main` maps to exit code 2;
-//!   [`signal`]: the one Ctrl-C handler; [`pacing`]: real-time pacing by
-//!   board time.
+//!   [`signal`]: the one Ctrl-C handler (real-time pacing is
+//!   `drivers::clock::Pacer`).
 
 pub mod cli;
 pub mod commands;
@@ -29,7 +29,6 @@ pub mod csvio;
 pub mod error;
 pub mod link;
 pub mod mock_board;
-pub mod pacing;
 pub mod pipeline;
 pub mod record;
 pub mod recording;

@@ -91,9 +91,9 @@ use sim::MockConfig;
 use crate::cli::MockBoardArgs;
 use crate::config::RigConfig;
 use crate::error::UsageError;
-use crate::pacing::Pacer;
 use crate::signal::StopFlag;
 use crate::spec::BoardLink;
+use drivers::clock::Pacer;
 
 /// Samples the paced writer may queue ahead of the pty (8 s at 500 Hz, so a
 /// reader or writer thread starved by a loaded machine loses nothing).
@@ -258,7 +258,9 @@ impl Schedule {
         }
         if let Some(pacer) = &mut self.pacer {
             loop {
-                let wait = pacer.wait_for(due_us);
+                let wait = pacer
+                    .due(due_us.saturating_mul(1000))
+                    .saturating_duration_since(std::time::Instant::now());
                 if wait.is_zero() || stop.is_set() {
                     break;
                 }

@@ -9,7 +9,7 @@ use std::io::{BufWriter, Write as _};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use acc8r_proto::{BoardStatus, CanFrame, DecodeStats, RawSample};
+use acc8r_proto::{BoardStatus, DecodeStats, RawSample};
 use anyhow::{anyhow, bail, Context, Result};
 use drivers::{SampleEvent, Source, SourceEvent, SourceInfo};
 use estimator::{KneeEstimate, KneeEstimator, Phase, StreamingEstimator};
@@ -19,8 +19,8 @@ use crate::config::RigConfig;
 use crate::link::Link;
 use crate::pipeline::{self, ResolverZero, SequenceCheck};
 use crate::recording::{
-    KneeMsg, Recorder, ReferenceMsg, RunMeta, SampleMsg, TruthMsg, META_DECODE, META_RESOLVER_ZERO,
-    META_SUMMARY,
+    DriveFeedbackMsg, KneeMsg, LinkMsg, ProblemMsg, Recorder, ReferenceMsg, RunMeta, SampleMsg,
+    TruthMsg, META_DECODE, META_RESOLVER_ZERO, META_SUMMARY,
 };
 use crate::signal::StopFlag;
 use crate::spec::SourceSpec;
@@ -81,8 +81,11 @@ fn open_source(args: &RecordArgs, spec: &SourceSpec) -> Result<Started> {
     let mut source = opened.source;
     // The tap goes in before start(): a source may already receive frames
     // while it starts (SLCAN setup), and --candump-out must log them too.
-    if args.candump_out.is_some() && !source.tap_can_frames() {
-        bail!("--candump-out: {} has no CAN frames to log", args.source);
+    if args.candump_out.is_some() {
+        match source.can_tap() {
+            Some(tap) => tap.keep_frames(drivers::DEFAULT_TAP_CAPACITY),
+            None => bail!("--candump-out: {} has no CAN frames to log", args.source),
+        }
     }
     source
         .start()
@@ -272,12 +275,68 @@ impl Session {
     fn handle_event(&mut self, event: SourceEvent) -> Result<Flow> {
         match event {
             SourceEvent::Sample(ev) => self.record_sample(ev),
-            SourceEvent::Status(status) => {
+            SourceEvent::Status { status, .. } => {
                 self.record_status(&status)?;
                 Ok(Flow::Go)
             }
+            SourceEvent::Problem(p) => {
+                let t = self.log_time(p.host_time_ns);
+                self.rec.write_problem(t, &ProblemMsg::from_event(&p))?;
+                Ok(Flow::Go)
+            }
+            SourceEvent::MotorFeedback {
+                feedback,
+                host_time_ns,
+            } => {
+                let msg = DriveFeedbackMsg {
+                    hip_angle_rad: feedback.hip_angle_rad(),
+                    hip_velocity_radps: feedback.hip_velocity_radps(),
+                    state: feedback.state,
+                    counter: feedback.counter,
+                    host_time_ns,
+                };
+                let t = self.log_time(host_time_ns);
+                self.rec.write_drive_feedback(t, &msg)?;
+                Ok(Flow::Go)
+            }
+            SourceEvent::MotorCommand {
+                command,
+                host_time_ns,
+            } => self.record_link(LinkMsg::text(
+                "motor_command",
+                format!("{command:?}"),
+                host_time_ns,
+            )),
+            SourceEvent::Command {
+                command,
+                host_time_ns,
+            } => self.record_link(LinkMsg::text(
+                "command",
+                format!("{command:?}"),
+                host_time_ns,
+            )),
+            SourceEvent::BoardTime {
+                seq,
+                board_time_us,
+                host_time_ns,
+            } => self.record_link(LinkMsg::board_time(seq, board_time_us, host_time_ns)),
+            SourceEvent::AdapterReply { line, host_time_ns } => {
+                self.record_link(LinkMsg::text("adapter_reply", line, host_time_ns))
+            }
             SourceEvent::EndOfStream => Ok(Flow::End(Ending::EndOfStream)),
         }
+    }
+
+    /// Log time of an event that is not a sample: its host time, else the
+    /// latest sample's (board events carry no clock of their own).
+    fn log_time(&self, host_time_ns: Option<u64>) -> u64 {
+        host_time_ns.unwrap_or(self.totals.last_log_ns)
+    }
+
+    fn record_link(&mut self, msg: LinkMsg) -> Result<Flow> {
+        let t = self.log_time(msg.host_time_ns);
+        self.rec.write_link(t, &msg)?;
+        Ok(Flow::Go)
     }
 
     fn record_status(&mut self, status: &BoardStatus) -> Result<()> {
@@ -304,8 +363,7 @@ impl Session {
             .host_time_ns
             .unwrap_or(raw.board_time_us.saturating_mul(1000));
         totals.last_log_ns = log_ns;
-        self.rec
-            .write_sample(log_ns, &SampleMsg::new(&raw, ev.host_time_ns))?;
+        self.rec.write_sample(log_ns, &SampleMsg::from_event(&ev))?;
         let estimate = self.streaming.update(&raw.to_accel_nominal()).estimate;
         self.totals.samples += 1;
         self.totals.valid += u64::from(estimate.is_valid());
@@ -346,7 +404,9 @@ impl Session {
     /// Moves the frames the tap kept into the `--candump-out` log.
     fn drain_tap(&mut self) -> Result<()> {
         if let Some(log) = self.tap.as_mut() {
-            self.source.drain_can_frames(&mut log.buf);
+            if let Some(can) = self.source.can_tap() {
+                can.drain_frames(&mut log.buf);
+            }
             log.write()?;
         }
         Ok(())
@@ -382,7 +442,9 @@ impl Session {
     fn finish(mut self, failed: bool) -> Result<Summary> {
         let _ = self.source.stop();
         if let Some(log) = self.tap.as_mut() {
-            self.source.drain_can_frames(&mut log.buf);
+            if let Some(can) = self.source.can_tap() {
+                can.drain_frames(&mut log.buf);
+            }
             log.write()?;
             log.out
                 .flush()
@@ -393,7 +455,12 @@ impl Session {
             META_DECODE,
             decode
                 .iter()
-                .map(|(layer, stats)| (layer.clone(), decode_stats_json(stats).to_string()))
+                .map(|(layer, stats)| {
+                    (
+                        layer.name().to_string(),
+                        decode_stats_json(stats).to_string(),
+                    )
+                })
                 .collect(),
         )?;
         self.rec
@@ -425,7 +492,10 @@ impl Session {
             lost: t.sequence.lost,
             wall_s: self.wall_start.elapsed().as_secs_f64(),
             zero: self.zero,
-            decode,
+            decode: decode
+                .into_iter()
+                .map(|(layer, stats)| (layer.name().to_string(), stats))
+                .collect(),
             interrupted: self.ended_by == Ending::Interrupted,
         })
     }
@@ -528,7 +598,7 @@ fn decode_stats_json(stats: &DecodeStats) -> serde_json::Value {
 struct FrameLog {
     out: BufWriter<File>,
     iface: String,
-    buf: Vec<(Option<u64>, CanFrame)>,
+    buf: Vec<drivers::TappedFrame>,
     path: PathBuf,
 }
 
@@ -552,11 +622,11 @@ impl FrameLog {
 
     fn write(&mut self) -> Result<()> {
         let mut line = String::new();
-        for (t, frame) in self.buf.drain(..) {
+        for t in self.buf.drain(..) {
             let rec = acc8r_proto::candump::CandumpRecord {
-                timestamp_ns: t.unwrap_or(0),
+                timestamp_ns: t.host_time_ns.unwrap_or(0),
                 interface: self.iface.clone(),
-                frame,
+                frame: t.frame,
                 direction: None,
             };
             line.clear();

@@ -16,7 +16,7 @@ use std::path::Path;
 
 use acc8r_proto::{BoardStatus, RawSample};
 use anyhow::{anyhow, bail, Context, Result};
-use drivers::SourceInfo;
+use drivers::{BoardTimeProvenance, SampleEvent, SourceInfo};
 use estimator::{EstimatorConfig, PendulumState, Phase, N_CHANNELS};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
@@ -32,6 +32,13 @@ pub const TOPIC_REFERENCE: &str = "/reference";
 pub const TOPIC_TRUTH: &str = "/truth";
 /// Topic of the board's STATUS heartbeats.
 pub const TOPIC_STATUS: &str = "/acc8r/status";
+/// Topic of decode problems, one message per problem as the decoder found it.
+pub const TOPIC_PROBLEMS: &str = "/acc8r/problems";
+/// Topic of the hip drive's feedback (MOTOR_FB).
+pub const TOPIC_DRIVE_FEEDBACK: &str = "/drive/feedback";
+/// Topic of the other link events: CAN TIME frames, commands seen on the
+/// link, SLCAN adapter replies.
+pub const TOPIC_LINK: &str = "/acc8r/link";
 /// Name of the metadata record describing the run.
 pub const META_RUN: &str = "rig.run";
 /// Name of the metadata record with the resolver zero offset used.
@@ -175,6 +182,10 @@ pub struct SampleMsg {
     /// Host receive time, ns since the Unix epoch, when there is a host clock.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub host_time_ns: Option<u64>,
+    /// Where `board_time_us` came from (absent in recordings made before it
+    /// was recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub board_time: Option<BoardTimeProvenance>,
 }
 
 impl SampleMsg {
@@ -187,6 +198,16 @@ impl SampleMsg {
             resolver: raw.resolver,
             flags: raw.flags,
             host_time_ns,
+            board_time: None,
+        }
+    }
+
+    /// From a source's sample event: the raw sample, its host time and where
+    /// its board time came from.
+    pub fn from_event(ev: &SampleEvent) -> Self {
+        Self {
+            board_time: Some(ev.board_time),
+            ..Self::new(&ev.raw, ev.host_time_ns)
         }
     }
 
@@ -251,13 +272,142 @@ impl From<&PendulumState> for TruthMsg {
     }
 }
 
+/// One decode problem on `/acc8r/problems`: which layer found it, what, how
+/// much and where (in the layer's unit: byte offset, frame index or line).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ProblemMsg {
+    /// Decoding layer: `uart`, `slcan`, `can`, `candump`, `link`.
+    pub layer: String,
+    /// Problem kind, e.g. `crc_mismatch`.
+    pub kind: String,
+    /// How much (occurrences, bytes or samples, per kind).
+    pub count: u64,
+    /// Position in the layer's stream.
+    pub position: u64,
+    /// What `position` counts: `byte`, `frame` or `line`.
+    pub position_unit: String,
+    /// Samples the layer had yielded before the problem.
+    pub sample_index: u64,
+    /// The whole problem in words, with the numbers behind it.
+    pub text: String,
+    /// Host receive time of the data that revealed it, ns since the epoch.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub host_time_ns: Option<u64>,
+}
+
+impl ProblemMsg {
+    /// From a source's problem event.
+    pub fn from_event(ev: &drivers::ProblemEvent) -> Self {
+        let p = &ev.problem;
+        Self {
+            layer: ev.layer.name().to_string(),
+            kind: p.kind.name().to_string(),
+            count: p.count,
+            position: p.at.offset,
+            position_unit: format!("{:?}", ev.layer.position_unit()).to_lowercase(),
+            sample_index: p.at.sample_index,
+            text: p.to_string(),
+            host_time_ns: ev.host_time_ns,
+        }
+    }
+}
+
+/// Hip-drive feedback on `/drive/feedback`, in SI units beside the wire values.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DriveFeedbackMsg {
+    /// Hip angle θ1, rad.
+    pub hip_angle_rad: f64,
+    /// Hip angular velocity, rad/s.
+    pub hip_velocity_radps: f64,
+    /// State bits: 0 enabled, 1 fault, 2 watchdog tripped.
+    pub state: u8,
+    /// The drive's counter (CAN only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub counter: Option<u8>,
+    /// Host receive time, ns since the epoch.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub host_time_ns: Option<u64>,
+}
+
+/// A link event on `/acc8r/link` that is neither a sample, a STATUS, a
+/// problem nor drive feedback: `kind` is `board_time` (a CAN TIME frame:
+/// `seq`, `board_time_us`), `command` or `motor_command` (seen on the link:
+/// `text`), or `adapter_reply` (an SLCAN line: `text`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LinkMsg {
+    /// What happened.
+    pub kind: String,
+    /// Sequence number (board_time).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seq: Option<u64>,
+    /// Board time, µs (board_time).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub board_time_us: Option<u64>,
+    /// The command or the adapter's line.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub text: Option<String>,
+    /// Host receive time, ns since the epoch.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub host_time_ns: Option<u64>,
+}
+
+impl LinkMsg {
+    fn new(kind: &str, host_time_ns: Option<u64>) -> Self {
+        Self {
+            kind: kind.to_string(),
+            seq: None,
+            board_time_us: None,
+            text: None,
+            host_time_ns,
+        }
+    }
+
+    /// A CAN TIME frame: the board time of sample `seq`.
+    pub fn board_time(seq: u64, board_time_us: u64, host_time_ns: Option<u64>) -> Self {
+        Self {
+            seq: Some(seq),
+            board_time_us: Some(board_time_us),
+            ..Self::new("board_time", host_time_ns)
+        }
+    }
+
+    /// A command, drive command or adapter line, as text.
+    pub fn text(kind: &str, text: String, host_time_ns: Option<u64>) -> Self {
+        Self {
+            text: Some(text),
+            ..Self::new(kind, host_time_ns)
+        }
+    }
+}
+
+const PROBLEM_SCHEMA: &str = r#"{"type":"object","title":"acc8r.Problem","properties":{
+"layer":{"type":"string","description":"decoding layer: uart, slcan, can, candump, link"},
+"kind":{"type":"string","description":"problem kind, e.g. crc_mismatch"},
+"count":{"type":"integer","description":"occurrences, bytes or samples, per kind"},
+"position":{"type":"integer","description":"where, in position_unit"},
+"position_unit":{"type":"string","enum":["byte","frame","line"]},
+"sample_index":{"type":"integer","description":"samples yielded before the problem"},
+"text":{"type":"string"},
+"host_time_ns":{"type":"integer","description":"host receive time, ns since the Unix epoch"}},
+"required":["layer","kind","count","position","position_unit","sample_index","text"]}"#;
+const DRIVE_FEEDBACK_SCHEMA: &str = r#"{"type":"object","title":"drive.Feedback","properties":{
+"hip_angle_rad":{"type":"number"},"hip_velocity_radps":{"type":"number"},
+"state":{"type":"integer","description":"bit 0 enabled, bit 1 fault, bit 2 watchdog tripped"},
+"counter":{"type":"integer"},"host_time_ns":{"type":"integer"}},
+"required":["hip_angle_rad","hip_velocity_radps","state"]}"#;
+const LINK_SCHEMA: &str = r#"{"type":"object","title":"acc8r.Link","properties":{
+"kind":{"type":"string","enum":["board_time","command","motor_command","adapter_reply"]},
+"seq":{"type":"integer"},"board_time_us":{"type":"integer"},"text":{"type":"string"},
+"host_time_ns":{"type":"integer"}},"required":["kind"]}"#;
+
 const SAMPLE_SCHEMA: &str = r#"{"type":"object","title":"acc8r.Sample","properties":{
 "seq":{"type":"integer","description":"sequence number, unwrapped"},
 "board_time_us":{"type":"integer","description":"board time of the sample, microseconds, unwrapped"},
 "counts":{"type":"array","items":{"type":"integer"},"minItems":8,"maxItems":8,"description":"ADC counts ch1..ch8 (4096 LSB/g nominal)"},
 "resolver":{"type":"integer","description":"resolver counts, 65536 per revolution"},
 "flags":{"type":"integer","description":"bits 0-7 overrange ch1-ch8, bit 8 LOS, bit 9 DOS, bit 10 LOT"},
-"host_time_ns":{"type":"integer","description":"host receive time, ns since the Unix epoch"}},
+"host_time_ns":{"type":"integer","description":"host receive time, ns since the Unix epoch"},
+"board_time":{"type":"string","enum":["native","measured","extrapolated"],"description":"where board_time_us came from: in the sample (UART), a CAN TIME frame for this seq, or extrapolated from the latest one"}},
 "required":["seq","board_time_us","counts","resolver","flags"]}"#;
 const KNEE_SCHEMA: &str = r#"{"type":"object","title":"rig.Knee","properties":{
 "psi":{"type":["number","null"],"description":"knee angle, rad; null when invalid"},
@@ -294,6 +444,9 @@ struct Channels {
     reference: Channel,
     truth: Channel,
     status: Channel,
+    problems: Channel,
+    drive_feedback: Channel,
+    link: Channel,
 }
 
 /// Writes a recording: one typed method per topic.
@@ -349,6 +502,13 @@ impl<W: Write + Seek> Recorder<W> {
             reference: channel(TOPIC_REFERENCE, "rig.Reference", REFERENCE_SCHEMA)?,
             truth: channel(TOPIC_TRUTH, "rig.Truth", TRUTH_SCHEMA)?,
             status: channel(TOPIC_STATUS, "acc8r.Status", STATUS_SCHEMA)?,
+            problems: channel(TOPIC_PROBLEMS, "acc8r.Problem", PROBLEM_SCHEMA)?,
+            drive_feedback: channel(
+                TOPIC_DRIVE_FEEDBACK,
+                "drive.Feedback",
+                DRIVE_FEEDBACK_SCHEMA,
+            )?,
+            link: channel(TOPIC_LINK, "acc8r.Link", LINK_SCHEMA)?,
         };
         Ok(Self {
             writer,
@@ -382,6 +542,21 @@ impl<W: Write + Seek> Recorder<W> {
     /// A board STATUS on `/acc8r/status`.
     pub fn write_status(&mut self, log_time_ns: u64, msg: &BoardStatus) -> Result<()> {
         self.put(|c| &mut c.status, log_time_ns, msg)
+    }
+
+    /// A decode problem on `/acc8r/problems`.
+    pub fn write_problem(&mut self, log_time_ns: u64, msg: &ProblemMsg) -> Result<()> {
+        self.put(|c| &mut c.problems, log_time_ns, msg)
+    }
+
+    /// Hip-drive feedback on `/drive/feedback`.
+    pub fn write_drive_feedback(&mut self, log_time_ns: u64, msg: &DriveFeedbackMsg) -> Result<()> {
+        self.put(|c| &mut c.drive_feedback, log_time_ns, msg)
+    }
+
+    /// A link event on `/acc8r/link`.
+    pub fn write_link(&mut self, log_time_ns: u64, msg: &LinkMsg) -> Result<()> {
+        self.put(|c| &mut c.link, log_time_ns, msg)
     }
 
     fn put<T: Serialize>(
@@ -451,6 +626,12 @@ pub struct Recording {
     pub truth: Vec<(u64, TruthMsg)>,
     /// `/acc8r/status` messages.
     pub status: Vec<(u64, BoardStatus)>,
+    /// `/acc8r/problems` messages.
+    pub problems: Vec<(u64, ProblemMsg)>,
+    /// `/drive/feedback` messages.
+    pub drive_feedback: Vec<(u64, DriveFeedbackMsg)>,
+    /// `/acc8r/link` messages.
+    pub link: Vec<(u64, LinkMsg)>,
     /// Set when the file ended early; says where and what was recovered.
     pub truncated: Option<String>,
 }
@@ -518,6 +699,11 @@ pub fn read_recording_bytes(buf: &[u8], name: &str, recover: bool) -> Result<Rec
                     TOPIC_REFERENCE => rec.reference.push((t, parse(&data).map_err(bad)?)),
                     TOPIC_TRUTH => rec.truth.push((t, parse(&data).map_err(bad)?)),
                     TOPIC_STATUS => rec.status.push((t, parse(&data).map_err(bad)?)),
+                    TOPIC_PROBLEMS => rec.problems.push((t, parse(&data).map_err(bad)?)),
+                    TOPIC_DRIVE_FEEDBACK => {
+                        rec.drive_feedback.push((t, parse(&data).map_err(bad)?))
+                    }
+                    TOPIC_LINK => rec.link.push((t, parse(&data).map_err(bad)?)),
                     _ => {}
                 }
             }

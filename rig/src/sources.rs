@@ -105,5 +105,5 @@ fn transport(spec: &SourceSpec, baud: Option<u32>, bitrate_bps: Option<u32>) -> 
     let src = drivers::transport::open(&spec.to_string(), &options)
         .map_err(|e| anyhow!("--source {spec}: {e}"))?
         .ok_or_else(|| anyhow!("--source {spec}: not a transport spec"))?;
-    Ok(Opened::plain(Box::new(src)))
+    Ok(Opened::plain(src))
 }
