@@ -95,6 +95,14 @@ pub struct RecordArgs {
     /// Acceptance limits used with --validate.
     #[command(flatten)]
     pub limits: LimitArgs,
+    /// Simulated sources: how the simulated board reaches rig — `uart`
+    /// (default), `slcan` or `can` through the real decoders, or `none`
+    /// (the simulation's samples directly, no decoder).
+    #[arg(long, value_name = "uart|slcan|can|none")]
+    pub mock_link: Option<String>,
+    /// Simulated sources: faults injected on the simulated link.
+    #[command(flatten)]
+    pub fault_args: FaultArgs,
 }
 
 /// `rig estimate`.
@@ -184,6 +192,15 @@ pub struct MockBoardArgs {
     /// SLCAN: start with the adapter's channel open (as if the host had sent `O`).
     #[arg(long)]
     pub slcan_open: bool,
+    /// Faults injected on the wire.
+    #[command(flatten)]
+    pub fault_args: FaultArgs,
+}
+
+/// Faults injected on the simulated board's wire (`rig mock-board`, and
+/// `rig record --source mock:` over a `--mock-link`).
+#[derive(Debug, Clone, Copy, Default, Args)]
+pub struct FaultArgs {
     /// Fault: probability that each byte of the stream is corrupted (CAN:
     /// each payload byte's bits flipped, and the frame sent with a wrong DLC).
     #[arg(long, value_name = "P", default_value_t = 0.0)]
@@ -208,62 +225,7 @@ pub struct MockBoardArgs {
     pub disconnect_after: Option<f64>,
 }
 
-impl RecordArgs {
-    /// The source `--source` and its flags name, checked.
-    pub fn source_spec(&self) -> Result<SourceSpec, UsageError> {
-        let flags = SourceFlags {
-            realtime: self.realtime,
-            baud: self.baud,
-            bitrate_bps: self.bitrate,
-            candump_out: self.candump_out.is_some(),
-            seed: self.seed,
-            rate_hz: self.rate,
-            board: self.board.clone(),
-            theta1_deg: self.theta1_deg,
-            psi_deg: self.psi_deg,
-            sine_hz: self.sine_hz,
-            sine_amplitude_deg: self.sine_amplitude_deg,
-        };
-        SourceSpec::parse(&self.source, &flags)
-    }
-
-    /// `--duration`, checked: a positive number of seconds.
-    pub fn duration_s(&self) -> Result<f64, UsageError> {
-        positive("--duration", self.duration, "number of seconds")
-    }
-}
-
-impl LimitArgs {
-    /// The limits, checked.
-    pub fn limits(&self) -> Result<Limits, UsageError> {
-        Limits::new(
-            self.max_rms_rad,
-            self.max_excluded_fraction,
-            self.max_lost_fraction,
-        )
-    }
-}
-
-impl MockBoardArgs {
-    /// The simulation the flags describe, checked (the scenario by name with
-    /// its default parameters).
-    pub fn sim_spec(&self) -> Result<SimSpec, UsageError> {
-        Ok(SimSpec {
-            scenario: spec::scenario(&self.scenario)
-                .map_err(|e| UsageError::new(format!("--scenario {}: {e}", self.scenario)))?,
-            seed: self.seed,
-            rate_hz: spec::rate_hz("--rate", self.rate)?,
-            board: self.board.clone(),
-        })
-    }
-
-    /// `--duration`, checked: a positive number of seconds, when given.
-    pub fn duration_s(&self) -> Result<Option<f64>, UsageError> {
-        self.duration
-            .map(|d| positive("--duration", d, "number of seconds"))
-            .transpose()
-    }
-
+impl FaultArgs {
     /// The faults the flags ask for, as given.
     pub fn faults(&self) -> Faults {
         Faults {
@@ -298,5 +260,77 @@ impl MockBoardArgs {
             Err(other) => Err(UsageError::new(other.to_string())),
             Ok(()) => Ok(faults),
         }
+    }
+}
+
+impl RecordArgs {
+    /// The source `--source` and its flags name, checked.
+    pub fn source_spec(&self) -> Result<SourceSpec, UsageError> {
+        let flags = SourceFlags {
+            realtime: self.realtime,
+            baud: self.baud,
+            bitrate_bps: self.bitrate,
+            candump_out: self.candump_out.is_some(),
+            seed: self.seed,
+            rate_hz: self.rate,
+            board: self.board.clone(),
+            theta1_deg: self.theta1_deg,
+            psi_deg: self.psi_deg,
+            sine_hz: self.sine_hz,
+            sine_amplitude_deg: self.sine_amplitude_deg,
+            mock_link: self.mock_link.clone(),
+            faults: self.fault_args.checked_faults()?,
+        };
+        SourceSpec::parse(&self.source, &flags)
+    }
+
+    /// `--duration`, checked: a positive number of seconds.
+    pub fn duration_s(&self) -> Result<f64, UsageError> {
+        positive("--duration", self.duration, "number of seconds")
+    }
+}
+
+impl LimitArgs {
+    /// The limits, checked.
+    pub fn limits(&self) -> Result<Limits, UsageError> {
+        Limits::new(
+            self.max_rms_rad,
+            self.max_excluded_fraction,
+            self.max_lost_fraction,
+        )
+    }
+}
+
+impl MockBoardArgs {
+    /// The simulation the flags describe, checked (the scenario by name with
+    /// its default parameters).
+    pub fn sim_spec(&self) -> Result<SimSpec, UsageError> {
+        Ok(SimSpec {
+            scenario: spec::scenario(&self.scenario)
+                .map_err(|e| UsageError::new(format!("--scenario {}: {e}", self.scenario)))?,
+            seed: self.seed,
+            rate_hz: spec::rate_hz("--rate", self.rate)?,
+            board: self.board.clone(),
+            // mock-board serves its own --link; these are record's.
+            link: crate::sim_source::MockLink::default(),
+            faults: Faults::default(),
+        })
+    }
+
+    /// `--duration`, checked: a positive number of seconds, when given.
+    pub fn duration_s(&self) -> Result<Option<f64>, UsageError> {
+        self.duration
+            .map(|d| positive("--duration", d, "number of seconds"))
+            .transpose()
+    }
+
+    /// The faults the flags ask for, as given.
+    pub fn faults(&self) -> Faults {
+        self.fault_args.faults()
+    }
+
+    /// The faults, checked; a value out of range names its flag.
+    pub fn checked_faults(&self) -> Result<Faults, UsageError> {
+        self.fault_args.checked_faults()
     }
 }

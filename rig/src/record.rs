@@ -538,10 +538,10 @@ impl Summary {
                 .filter(|(_, c)| c.count > 0)
                 .map(|(kind, c)| match c.first {
                     Some(o) => format!(
-                        "{} {} (first at {:?} {})",
+                        "{} {} (first at {} {})",
                         kind.name(),
                         c.count,
-                        stats.unit,
+                        format!("{:?}", stats.unit).to_lowercase(),
                         o.offset
                     ),
                     None => format!("{} {}", kind.name(), c.count),

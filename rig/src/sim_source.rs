@@ -1,11 +1,402 @@
 //! The simulated rig behind the [`Source`] trait (`mock:free-swing`,
-//! `mock:forced`).
+//! `mock:forced`), in two layers:
+//!
+//! * [`SimulatedBoard`] (the default, `--mock-link uart|slcan|can`): the
+//!   simulated board's wire output — UART packets, SLCAN adapter lines or CAN
+//!   frames, with the board's own STATUS and TIME schedule and any injected
+//!   faults — goes through an in-memory link into the REAL transport source
+//!   (`SerialSource`, `SlcanSource`, `CanBusSource`) and so through the real
+//!   decoders, exactly as a board on a port would. Host commands (START, the
+//!   SLCAN C/S8/O handshake) go back to the simulated board. Host time is the
+//!   simulation's true time, so a drifting board clock shows as on hardware.
+//! * [`MockSource`] (`--mock-link none`): the simulation's samples handed over
+//!   directly, for speed comparisons; no decoder runs.
 
+use std::collections::VecDeque;
+use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Duration;
 
-use acc8r_proto::BoardStatus;
-use drivers::{BoardTimeProvenance, SampleEvent, Source, SourceError, SourceEvent, SourceInfo};
+use acc8r_proto::DecodeStats;
+use acc8r_proto::{BoardStatus, CanFrame};
+use drivers::link::{ByteLink, CanFrameSink, Chunk, FrameLink, FrameRead};
+use drivers::transport::{
+    CanBusConfig, CanBusSource, SerialConfig, SerialSource, SlcanConfig, SlcanSource,
+};
+use drivers::{
+    BoardTimeProvenance, CanTap, Control, ErrorKind, Layer, SampleEvent, Source, SourceError,
+    SourceEvent, SourceInfo,
+};
+use estimator::PendulumState;
+use sim::wire::{BoardWire, Faults, Link, WireData};
 use sim::{MockConfig, MockError, Simulation, MOCK_FIRMWARE};
+
+/// How `mock:` sources reach the host: through a simulated link and the real
+/// decoders, or directly.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum MockLink {
+    /// The board's UART packets into `SerialSource` (the default).
+    #[default]
+    Uart,
+    /// The board's CAN frames through a simulated SLCAN adapter into `SlcanSource`.
+    Slcan,
+    /// The board's CAN frames into `CanBusSource`.
+    Can,
+    /// No link, no decoder: the simulation's samples as they are.
+    None,
+}
+
+impl MockLink {
+    /// Every name, for messages.
+    pub const NAMES: &'static str = "uart, slcan, can, none";
+
+    /// The link for `uart`, `slcan`, `can` or `none`.
+    pub fn parse(name: &str) -> Option<Self> {
+        Some(match name {
+            "uart" => Self::Uart,
+            "slcan" => Self::Slcan,
+            "can" => Self::Can,
+            "none" => Self::None,
+            _ => return None,
+        })
+    }
+
+    /// Its name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Uart => "uart",
+            Self::Slcan => "slcan",
+            Self::Can => "can",
+            Self::None => "none",
+        }
+    }
+
+    fn wire(self) -> Option<Link> {
+        match self {
+            Self::Uart => Some(Link::Uart),
+            Self::Slcan => Some(Link::Slcan),
+            Self::Can => Some(Link::Can),
+            Self::None => None,
+        }
+    }
+}
+
+impl std::fmt::Display for MockLink {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Opens the simulated rig for `config` on `link` with `faults` on the wire
+/// (faults need a link: refused with `MockLink::None`).
+pub fn open(
+    config: &MockConfig,
+    link: MockLink,
+    faults: Faults,
+) -> Result<Box<dyn Source>, String> {
+    match link.wire() {
+        None => {
+            if !faults.is_none() {
+                return Err("faults need a link: --mock-link none has no wire to damage".into());
+            }
+            Ok(Box::new(
+                MockSource::new(config).map_err(|e| e.to_string())?,
+            ))
+        }
+        Some(_) => Ok(Box::new(SimulatedBoard::new(config, link, faults)?)),
+    }
+}
+
+/// Sim-side state shared by the in-memory link and the source around it.
+#[derive(Debug)]
+struct Shared {
+    wire: BoardWire,
+    /// Truth of the samples on the wire that the decoder has not yielded yet, by seq.
+    truth: VecDeque<(u64, PendulumState)>,
+    /// No more samples: the duration was reached.
+    exhausted: bool,
+    /// Samples at or after this seq are not sent (the configured duration).
+    end_seq: Option<u64>,
+}
+
+/// Ticks pulled per read at most while the board sends nothing (stopped, a
+/// closed SLCAN channel), before the read reports a timeout.
+const IDLE_TICKS: usize = 64;
+
+impl Shared {
+    /// The next tick's wire output into `out` (bytes or frames), with the
+    /// truth of its sample kept and its true time returned; `Ok(None)` when
+    /// nothing more will come, `Err` once the board vanished.
+    fn pull(&mut self, mut out: impl FnMut(WireData<'_>)) -> Result<Option<u64>, SourceError> {
+        for _ in 0..IDLE_TICKS {
+            if self.end_seq.is_some_and(|end| self.wire.next_seq() >= end) {
+                self.exhausted = true;
+                return Ok(None);
+            }
+            let Some(tick) = self.wire.pull() else {
+                return Err(SourceError::new(
+                    ErrorKind::Disconnected,
+                    "the simulated board vanished (--disconnect-after)",
+                ));
+            };
+            let t_ns = (tick.tick.true_time_s * 1e9).round().max(0.0) as u64;
+            if tick.tick.sent {
+                self.truth
+                    .push_back((tick.tick.sample.seq, tick.tick.truth));
+                // Samples the decoder never yields (lost to faults) must not pile up.
+                while self.truth.len() > 4096 {
+                    self.truth.pop_front();
+                }
+            }
+            if !tick.data.is_empty() {
+                out(tick.data);
+                return Ok(Some(t_ns));
+            }
+        }
+        Ok(None)
+    }
+
+    fn truth_of(&mut self, seq: u64) -> Option<PendulumState> {
+        while let Some(&(s, truth)) = self.truth.front() {
+            if s > seq {
+                return None;
+            }
+            self.truth.pop_front();
+            if s == seq {
+                return Some(truth);
+            }
+        }
+        None
+    }
+}
+
+type SharedRef = Arc<Mutex<Shared>>;
+
+fn lock(shared: &SharedRef) -> std::sync::MutexGuard<'_, Shared> {
+    shared.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+/// The simulated board's byte side (UART, SLCAN): reads pull the next tick's
+/// bytes, writes are host commands to the board.
+#[derive(Debug)]
+struct SimByteLink {
+    shared: SharedRef,
+    pending: Vec<u8>,
+    pending_time_ns: Option<u64>,
+    name: String,
+}
+
+impl ByteLink for SimByteLink {
+    fn read(&mut self, buf: &mut [u8], _timeout: Duration) -> Result<Option<Chunk>, SourceError> {
+        if self.pending.is_empty() {
+            let pending = &mut self.pending;
+            match lock(&self.shared).pull(|d| pending.extend_from_slice(d.bytes()))? {
+                Some(t) => self.pending_time_ns = Some(t),
+                None => return Ok(None),
+            }
+        }
+        let n = buf.len().min(self.pending.len());
+        buf[..n].copy_from_slice(&self.pending[..n]);
+        self.pending.drain(..n);
+        Ok(Some(Chunk {
+            len: n,
+            host_time_ns: self.pending_time_ns,
+        }))
+    }
+
+    fn write_all(&mut self, bytes: &[u8], _timeout: Duration) -> Result<(), SourceError> {
+        lock(&self.shared).wire.push_host(WireData::Bytes(bytes));
+        Ok(())
+    }
+
+    fn name(&self) -> &str {
+        &self.name
+    }
+}
+
+/// The simulated board's CAN side: receives pull the next tick's frames.
+#[derive(Debug)]
+struct SimFrameLink {
+    shared: SharedRef,
+    pending: VecDeque<CanFrame>,
+    pending_time_ns: Option<u64>,
+    name: String,
+}
+
+impl CanFrameSink for SimFrameLink {
+    fn send_frame(&mut self, frame: &CanFrame) -> Result<(), SourceError> {
+        lock(&self.shared)
+            .wire
+            .push_host(WireData::Frames(std::slice::from_ref(frame)));
+        Ok(())
+    }
+}
+
+impl FrameLink for SimFrameLink {
+    fn recv(&mut self, _timeout: Duration) -> Result<Option<FrameRead>, SourceError> {
+        if self.pending.is_empty() {
+            let pending = &mut self.pending;
+            match lock(&self.shared).pull(|d| pending.extend(d.frames().iter().copied()))? {
+                Some(t) => self.pending_time_ns = Some(t),
+                None => return Ok(None),
+            }
+        }
+        Ok(self.pending.pop_front().map(|frame| FrameRead::Frame {
+            frame,
+            host_time_ns: self.pending_time_ns,
+        }))
+    }
+
+    fn name(&self) -> &str {
+        &self.name
+    }
+}
+
+/// The simulated rig through a simulated link and the real transport source
+/// and decoders (see the module docs). Truth is attached to each decoded
+/// sample by its seq; the stream ends ([`SourceEvent::EndOfStream`]) when
+/// the configured duration is reached, and a `--disconnect-after` fault ends
+/// it with a `Disconnected` error, as an unplugged board would.
+#[allow(missing_debug_implementations)]
+pub struct SimulatedBoard {
+    inner: Box<dyn Source>,
+    shared: SharedRef,
+    link: MockLink,
+    info: SourceInfo,
+    ended: bool,
+    started: bool,
+}
+
+impl SimulatedBoard {
+    /// The board for `config` on `link` (not [`MockLink::None`]) with `faults`.
+    pub fn new(config: &MockConfig, link: MockLink, faults: Faults) -> Result<Self, String> {
+        let wire_link = link
+            .wire()
+            .ok_or_else(|| "SimulatedBoard needs a link (uart, slcan or can)".to_string())?;
+        let wire = BoardWire::new(config, wire_link, faults).map_err(|e| e.to_string())?;
+        let sim = wire.simulation();
+        let fs = sim.fs_hz();
+        let mut details = sim.details();
+        details.push(("mock_link".into(), link.name().into()));
+        if !faults.is_none() {
+            details.push(("faults".into(), format!("{faults:?}")));
+        }
+        let info = SourceInfo {
+            backend: "mock".to_owned(),
+            spec: format!("mock:{}", sim.scenario().name()),
+            port: Some(format!("simulated {} link", link.name())),
+            firmware: Some(format!("mock {}.{}", MOCK_FIRMWARE.0, MOCK_FIRMWARE.1)),
+            sample_rate_hz: Some(fs),
+            phases: sim.phases(),
+            details,
+        };
+        let shared = Arc::new(Mutex::new(Shared {
+            wire,
+            truth: VecDeque::new(),
+            exhausted: false,
+            end_seq: config.duration_s.map(|d| (d * fs).round() as u64),
+        }));
+        let name = format!("simulated {} link", link.name());
+        let inner: Box<dyn Source> = match link {
+            MockLink::Uart => Box::new(SerialSource::from_link(
+                Box::new(SimByteLink {
+                    shared: shared.clone(),
+                    pending: Vec::new(),
+                    pending_time_ns: None,
+                    name,
+                }),
+                SerialConfig::default(),
+            )),
+            MockLink::Slcan => Box::new(
+                SlcanSource::from_link(
+                    Box::new(SimByteLink {
+                        shared: shared.clone(),
+                        pending: Vec::new(),
+                        pending_time_ns: None,
+                        name,
+                    }),
+                    SlcanConfig::new().map_err(|e| e.to_string())?,
+                )
+                .map_err(|e| e.to_string())?,
+            ),
+            MockLink::Can => Box::new(
+                CanBusSource::from_link(
+                    Box::new(SimFrameLink {
+                        shared: shared.clone(),
+                        pending: VecDeque::new(),
+                        pending_time_ns: None,
+                        name,
+                    }),
+                    CanBusConfig::new().map_err(|e| e.to_string())?,
+                )
+                .map_err(|e| e.to_string())?,
+            ),
+            MockLink::None => unreachable!("refused above"),
+        };
+        Ok(Self {
+            inner,
+            shared,
+            link,
+            info,
+            ended: false,
+            started: false,
+        })
+    }
+
+    /// The link the samples go through.
+    pub fn link(&self) -> MockLink {
+        self.link
+    }
+}
+
+impl Source for SimulatedBoard {
+    fn start(&mut self) -> Result<(), SourceError> {
+        self.inner.start()?;
+        self.started = true;
+        Ok(())
+    }
+
+    fn next_event(&mut self, timeout: Duration) -> Result<Option<SourceEvent>, SourceError> {
+        if !self.started {
+            return Err(SourceError::not_started(&self.info.spec));
+        }
+        if self.ended {
+            return Ok(Some(SourceEvent::EndOfStream));
+        }
+        match self.inner.next_event(timeout)? {
+            Some(SourceEvent::Sample(mut ev)) => {
+                ev.truth = lock(&self.shared).truth_of(ev.raw.seq);
+                Ok(Some(SourceEvent::Sample(ev)))
+            }
+            Some(other) => Ok(Some(other)),
+            None if lock(&self.shared).exhausted => {
+                self.ended = true;
+                Ok(Some(SourceEvent::EndOfStream))
+            }
+            None => Ok(None),
+        }
+    }
+
+    fn stop(&mut self) -> Result<(), SourceError> {
+        self.started = false;
+        self.inner.stop()
+    }
+
+    fn info(&self) -> SourceInfo {
+        self.info.clone()
+    }
+
+    fn decode_stats(&self) -> Vec<(Layer, DecodeStats)> {
+        self.inner.decode_stats()
+    }
+
+    fn can_tap(&mut self) -> Option<&mut dyn CanTap> {
+        self.inner.can_tap()
+    }
+
+    fn control(&mut self) -> Option<&mut dyn Control> {
+        self.inner.control()
+    }
+}
 
 /// The simulated rig as a [`Source`]: yields a sample per call (and a STATUS
 /// heartbeat each `status_interval_s`), never waits, ends only if a duration

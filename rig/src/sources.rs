@@ -7,7 +7,6 @@ use drivers::Source;
 use sim::{BoardModel, MockConfig};
 
 use crate::config::{load_board, RigConfig};
-use crate::sim_source::MockSource;
 use crate::spec::{SimSpec, SourceSpec};
 
 /// An opened source and what the recording must keep about how it was made.
@@ -61,10 +60,11 @@ pub fn open(spec: &SourceSpec, rig: &RigConfig) -> Result<Opened> {
     match spec {
         SourceSpec::Mock(sim) => {
             let (config, board_toml) = sim_config(sim, rig)?;
-            let source = MockSource::new(&config).map_err(|e| anyhow!("--source {spec}: {e}"))?;
+            let source = crate::sim_source::open(&config, sim.link, sim.faults)
+                .map_err(|e| anyhow!("--source {spec}: {e}"))?;
             Ok(Opened {
                 board_toml,
-                ..Opened::plain(Box::new(source))
+                ..Opened::plain(source)
             })
         }
         SourceSpec::Candump { path, realtime } => {

@@ -11,10 +11,12 @@ use std::fmt;
 use std::path::PathBuf;
 
 use acc8r_proto::icd::{rate_allowed, MAX_RATE_HZ, MIN_RATE_HZ};
+use sim::wire::Faults;
 use sim::{ForcedParams, FreeSwingParams, Scenario, SCENARIO_NAMES};
 
 use crate::error::UsageError;
 use crate::link::Link;
+use crate::sim_source::MockLink;
 
 /// The source specs this build understands, for messages.
 pub const SOURCES: &str =
@@ -41,6 +43,10 @@ pub struct SimSpec {
     pub rate_hz: f64,
     /// Board file (TOML): the simulated board's true errors.
     pub board: Option<PathBuf>,
+    /// How the board reaches rig (`record --mock-link`).
+    pub link: MockLink,
+    /// Faults on that link.
+    pub faults: Faults,
 }
 
 /// A source, with every parameter it takes.
@@ -111,6 +117,10 @@ pub struct SourceFlags {
     pub sine_hz: Option<f64>,
     /// `--sine-amplitude-deg`.
     pub sine_amplitude_deg: Option<f64>,
+    /// `--mock-link`.
+    pub mock_link: Option<String>,
+    /// The fault flags (none given: no faults).
+    pub faults: Faults,
 }
 
 /// The backends, by the name before the colon.
@@ -173,6 +183,16 @@ impl SourceSpec {
                     seed: flags.seed.unwrap_or(DEFAULT_SEED),
                     rate_hz: rate_hz("--rate", flags.rate_hz.unwrap_or(sim::DEFAULT_FS_HZ))?,
                     board: flags.board.clone(),
+                    link: match &flags.mock_link {
+                        None => MockLink::default(),
+                        Some(name) => MockLink::parse(name).ok_or_else(|| {
+                            UsageError::new(format!(
+                                "--mock-link {name}: unknown link; known: {}",
+                                MockLink::NAMES
+                            ))
+                        })?,
+                    },
+                    faults: flags.faults,
                 })
             }
             Backend::Serial => Self::Serial {
@@ -277,7 +297,8 @@ fn check_flags(
     use Backend::*;
     let is = |set: &[Backend]| set.contains(&backend);
     let scenario_is = |name: &str| scenario.is_some_and(|s| s.name() == name);
-    let rules: [FlagRule; 7] = [
+    let faults = !flags.faults.is_none();
+    let rules: [FlagRule; 8] = [
         (
             &[("--realtime", flags.realtime)],
             is(&[Candump, Mcap]),
@@ -303,9 +324,15 @@ fn check_flags(
                 ("--seed", flags.seed.is_some()),
                 ("--rate", flags.rate_hz.is_some()),
                 ("--board", flags.board.is_some()),
+                ("--mock-link", flags.mock_link.is_some()),
             ],
             is(&[Mock]),
             "simulated sources (mock:)",
+        ),
+        (
+            &[("fault flags (--corrupt-prob, --drop-prob, …)", faults)],
+            is(&[Mock]) && flags.mock_link.as_deref() != Some("none"),
+            "a simulated source over a link (mock: with --mock-link uart, slcan or can)",
         ),
         (
             &[

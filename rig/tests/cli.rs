@@ -790,3 +790,159 @@ fn issue3_port_vanishing_mid_run_ends_cleanly_with_a_readable_recording() {
     }
     assert_eq!(rec.metadata["rig.summary"]["ended_by"], "error");
 }
+
+/// The decode record of a recording: layer → its JSON totals.
+fn decode_meta(path: &Path) -> std::collections::BTreeMap<String, serde_json::Value> {
+    let rec = rig::recording::read_recording(path, false).expect("readable");
+    rec.metadata["rig.decode"]
+        .iter()
+        .map(|(k, v)| (k.clone(), serde_json::from_str(v).expect("decode JSON")))
+        .collect()
+}
+
+#[test]
+fn issue7_the_simulated_rig_runs_through_the_real_decoders() {
+    let dir = tempfile::tempdir().unwrap();
+    // Default link: the board's UART packets through SerialSource and UartDecoder.
+    let f = record(dir.path(), "uart.mcap", "mock:free-swing", 1, "20", &[]);
+    let decode = decode_meta(&f);
+    let uart = &decode["uart"];
+    // 20 s at 500 Hz: 10 000 sample packets plus a STATUS a second, all
+    // decoded (the decoder may have yielded the one sample past the end
+    // that told record the duration was reached).
+    let decoded = uart["samples"].as_u64().unwrap();
+    assert!((10_000..=10_001).contains(&decoded), "{uart}");
+    assert!(uart["frames"].as_u64().unwrap() >= 10_020, "{uart}");
+    // Every sample packet is 31 bytes: type, 26 body bytes and CRC (29), one
+    // byte of COBS overhead and the delimiter (ICD section 5).
+    assert!(uart["consumed"].as_u64().unwrap() >= 10_000 * 31, "{uart}");
+    assert_eq!(sample_messages(&f).len(), 10_000);
+    for m in sample_messages(&f) {
+        assert_eq!(m["board_time"], "native", "{m}");
+    }
+    let (o, v) = validate_json(&f, dir.path());
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    check_acceptance(&v, "free-swing");
+
+    // CAN: board time from the TIME frames (one a second) and extrapolated between.
+    let f = record(
+        dir.path(),
+        "can.mcap",
+        "mock:free-swing",
+        1,
+        "20",
+        &["--mock-link", "can"],
+    );
+    let decode = decode_meta(&f);
+    let decoded = decode["can"]["samples"].as_u64().unwrap();
+    assert!((10_000..=10_001).contains(&decoded), "{decoded}");
+    let samples = sample_messages(&f);
+    let measured = samples
+        .iter()
+        .filter(|m| m["board_time"] == "measured")
+        .count();
+    let extrapolated = samples
+        .iter()
+        .filter(|m| m["board_time"] == "extrapolated")
+        .count();
+    assert!((20..=21).contains(&measured), "{measured} measured");
+    assert_eq!(measured + extrapolated, samples.len());
+    let (o, v) = validate_json(&f, dir.path());
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    check_acceptance(&v, "free-swing");
+
+    // SLCAN: the adapter's handshake runs against the simulated adapter.
+    let f = record(
+        dir.path(),
+        "slcan.mcap",
+        "mock:free-swing",
+        1,
+        "20",
+        &["--mock-link", "slcan"],
+    );
+    let decode = decode_meta(&f);
+    assert!(decode.contains_key("slcan") && decode.contains_key("can"));
+    let (o, v) = validate_json(&f, dir.path());
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    check_acceptance(&v, "free-swing");
+}
+
+#[test]
+fn issue7_faults_on_the_link_are_recorded_with_kind_and_position() {
+    let dir = tempfile::tempdir().unwrap();
+    for (link, layers) in [
+        ("uart", &["uart"][..]),
+        ("slcan", &["slcan", "can"][..]),
+        ("can", &["can"][..]),
+    ] {
+        let name = format!("{link}.mcap");
+        let f = record(
+            dir.path(),
+            &name,
+            "mock:free-swing",
+            3,
+            "10",
+            &[
+                "--mock-link",
+                link,
+                "--corrupt-prob",
+                "0.0005",
+                "--drop-prob",
+                "0.003",
+                "--garbage-prob",
+                "0.002",
+            ],
+        );
+        let rec = rig::recording::read_recording(&f, false).unwrap();
+        let decode = decode_meta(&f);
+        assert!(!rec.problems.is_empty(), "{link}: no problems recorded");
+        for layer in layers {
+            let stats = &decode[*layer];
+            let consumed = stats["consumed"].as_u64().unwrap();
+            let unit = stats["unit"].as_str().unwrap();
+            // Each problem the decoder counted is one message, of its kind.
+            for (kind, totals) in stats["problems"].as_object().unwrap() {
+                let events = totals["events"].as_u64().unwrap();
+                let recorded: Vec<_> = rec
+                    .problems
+                    .iter()
+                    .filter(|(_, p)| p.layer == *layer && p.kind == *kind)
+                    .collect();
+                assert_eq!(
+                    recorded.len() as u64,
+                    events,
+                    "{link}/{layer}/{kind}: {totals}"
+                );
+                let first = totals["first"]["offset"].as_u64();
+                assert_eq!(recorded.first().map(|(_, p)| p.position), first);
+                for (_, p) in recorded {
+                    assert!(p.position <= consumed, "{p:?} past {consumed}");
+                    assert_eq!(p.position_unit, unit.to_lowercase());
+                }
+            }
+        }
+        // Dropped and damaged packets are lost samples, never invented ones.
+        let samples = rec.samples.len() as u64;
+        assert!(samples < 5000 && samples > 4800, "{link}: {samples}");
+    }
+}
+
+#[test]
+fn issue7_mock_link_and_fault_flags_are_checked_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("x.mcap");
+    let o = try_record(&out, "mock:free-swing", "1", &["--mock-link", "usb"]);
+    assert_usage_error(&o, "--mock-link usb");
+    let o = try_record(
+        &out,
+        "mock:free-swing",
+        "1",
+        &["--mock-link", "none", "--drop-prob", "0.1"],
+    );
+    assert_usage_error(&o, "fault flags");
+    let o = try_record(&out, "candump:x.log", "1", &["--mock-link", "uart"]);
+    assert_usage_error(&o, "--mock-link");
+    let o = try_record(&out, "mock:free-swing", "1", &["--drop-prob", "1.5"]);
+    assert_usage_error(&o, "--drop-prob");
+    assert!(!out.exists(), "nothing is written on a usage error");
+}

@@ -47,7 +47,8 @@ use drivers::{
 };
 use rig::recording::{Recorder, SampleMsg, META_RUN};
 use rig::replay::McapReplay;
-use rig::sim_source::MockSource;
+use rig::sim_source::{MockLink, MockSource};
+use sim::wire::Faults;
 use sim::{MockConfig, Scenario, Simulation};
 
 const FS_HZ: u16 = 500;
@@ -660,6 +661,47 @@ fn mock_fixture() -> Fixture {
     }
 }
 
+/// The simulated rig through a simulated link and the real transport and
+/// decoder (`--mock-link uart|can`): the same samples as the simulation's.
+fn sim_board_fixture(link: MockLink) -> Fixture {
+    let config = MockConfig {
+        seed: 3,
+        duration_s: Some(1.0),
+        ..MockConfig::new(Scenario::parse("free-swing").unwrap())
+    };
+    let mut sim = Simulation::new(&config).unwrap();
+    let wire: BTreeMap<u64, RawSample> = (0..500)
+        .map(|_| {
+            let s = sim.next_sample().0;
+            (s.seq, s)
+        })
+        .collect();
+    let source = rig::sim_source::open(&config, link, Faults::none()).unwrap();
+    Fixture {
+        name: match link {
+            MockLink::Uart => "simulated rig over its UART",
+            _ => "simulated rig over CAN",
+        },
+        source,
+        expected: wire.keys().copied().collect(),
+        wire,
+        problems: Vec::new(),
+        // The simulated board sends a TIME frame with every 500th sample (once a second).
+        provenance: match link {
+            MockLink::Uart => |_| Bt::Native,
+            _ => |seq| {
+                if seq % 500 == 0 {
+                    Bt::Measured
+                } else {
+                    Bt::Extrapolated
+                }
+            },
+        },
+        ending: Ending::EndOfStream,
+        after_start: None,
+    }
+}
+
 // ---------------------------------------------------------------------------
 // Every backend.
 
@@ -724,6 +766,19 @@ fn the_simulated_rig_meets_the_contract() {
         assert_eq!(w[1].raw.board_time_us - w[0].raw.board_time_us, PERIOD_US);
     }
     assert!(seen.samples.iter().all(|s| s.truth.is_some()));
+}
+
+#[test]
+fn the_simulated_rig_over_its_links_meets_the_contract() {
+    for link in [MockLink::Uart, MockLink::Can] {
+        let seen = assert_contract(sim_board_fixture(link));
+        assert!(seen.samples.iter().all(|s| s.truth.is_some()));
+        // Host time is the simulation's true time: 2 ms a sample at 500 Hz.
+        for w in seen.samples.windows(2) {
+            let (a, b) = (w[0].host_time_ns.unwrap(), w[1].host_time_ns.unwrap());
+            assert!(b >= a && b - a <= 2_000_000, "{a} → {b}");
+        }
+    }
 }
 
 /// SocketCAN on `vcan0`, when this kernel has it: the frames from a
