@@ -70,7 +70,7 @@ fn bench(c: &mut Criterion) {
             let mut d = UartDecoder::new();
             let mut acc = 0i64;
             for chunk in wire.chunks(4096) {
-                d.push(black_box(chunk), &mut |e| {
+                d.push_with(black_box(chunk), &mut |e| {
                     if let UartEvent::Sample(s) = e {
                         acc += i64::from(s.counts[0]);
                     }
@@ -90,7 +90,7 @@ fn bench(c: &mut Criterion) {
             let mut d = CanDecoder::with_defaults(layout.clone());
             let mut acc = 0i64;
             for f in &frames {
-                d.push(black_box(f), None, &mut |e| {
+                d.push_with(black_box(f), None, &mut |e| {
                     if let CanEvent::Sample(s) = e {
                         acc += i64::from(s.raw.counts[0]);
                     }
@@ -114,9 +114,9 @@ fn bench(c: &mut Criterion) {
             let mut d = CanDecoder::with_defaults(layout.clone());
             let mut acc = 0i64;
             for chunk in text.chunks(4096) {
-                s.push(black_box(chunk), &mut |e| {
+                s.push_with(black_box(chunk), &mut |e| {
                     if let SlcanEvent::Frame { frame, .. } = e {
-                        d.push(&frame, None, &mut |e| {
+                        d.push_with(&frame, None, &mut |e| {
                             if let CanEvent::Sample(s) = e {
                                 acc += i64::from(s.raw.counts[0]);
                             }

@@ -32,6 +32,8 @@
 //! assert_eq!(candump::format_record(&rec), "(1700000000.123456) can0 123#DEADBEEF R\n");
 //! ```
 
+use std::collections::VecDeque;
+
 use std::fmt::Write as _;
 
 use super::frame::{CanFrame, FrameKind, CAN_ERR_FLAG, EXTENDED_ID_MAX, STANDARD_ID_MAX};
@@ -360,6 +362,8 @@ pub struct CandumpReader {
     line: usize,
     discarding: bool,
     stats: DecodeStats,
+    /// Events `push` found, waiting for `poll`.
+    pending: VecDeque<CandumpEvent>,
 }
 
 impl Default for CandumpReader {
@@ -376,6 +380,7 @@ impl CandumpReader {
             line: 1,
             discarding: false,
             stats: DecodeStats::new(PositionUnit::Line),
+            pending: VecDeque::new(),
         }
     }
 
@@ -384,8 +389,36 @@ impl CandumpReader {
         &self.stats
     }
 
+    /// Feeds the next bytes of the log. The events they complete wait, in
+    /// stream order, for [`poll`](Self::poll). Gives exactly the events of
+    /// [`push_with`](Self::push_with).
+    pub fn push(&mut self, bytes: &[u8]) {
+        let mut pending = std::mem::take(&mut self.pending);
+        self.push_with(bytes, &mut |e| pending.push_back(e));
+        self.pending = pending;
+    }
+
+    /// The next event in stream order; `None` when everything pushed so far
+    /// has been handed out.
+    pub fn poll(&mut self) -> Option<CandumpEvent> {
+        self.pending.pop_front()
+    }
+
+    /// Ends the stream (see [`finish_with`](Self::finish_with)); the last
+    /// events wait for [`poll`](Self::poll).
+    pub fn finish(&mut self) {
+        let mut pending = std::mem::take(&mut self.pending);
+        self.finish_with(&mut |e| pending.push_back(e));
+        self.pending = pending;
+    }
+
     /// Feeds the next bytes.
-    pub fn push(&mut self, bytes: &[u8], out: &mut impl FnMut(CandumpEvent)) {
+    ///
+    /// The hot-path form of [`push`](Self::push): events go straight to
+    /// `out` as they are found, nothing is queued or allocated. Events still
+    /// queued by `push` go to `out` first, so the forms may be mixed.
+    pub fn push_with(&mut self, bytes: &[u8], out: &mut impl FnMut(CandumpEvent)) {
+        self.drain_pending(out);
         let mut rest = bytes;
         while !rest.is_empty() {
             let (seg, newline) = match rest.iter().position(|&b| b == b'\n') {
@@ -427,12 +460,24 @@ impl CandumpReader {
 
     /// Ends the log: a last line without newline is parsed; if it does not
     /// parse it is counted as `truncated`.
-    pub fn finish(&mut self, out: &mut impl FnMut(CandumpEvent)) {
+    ///
+    /// The callback form of [`finish`](Self::finish); events still queued by
+    /// `push` go to `out` first.
+    pub fn finish_with(&mut self, out: &mut impl FnMut(CandumpEvent)) {
+        self.drain_pending(out);
         if !self.discarding && !self.buf.is_empty() {
             self.take_line(true, out);
         }
         self.buf.clear();
         self.discarding = false;
+    }
+
+    /// Hands out what `push` queued before a callback form runs.
+    #[inline]
+    fn drain_pending(&mut self, out: &mut impl FnMut(CandumpEvent)) {
+        while let Some(e) = self.pending.pop_front() {
+            out(e);
+        }
     }
 
     fn take_line(&mut self, last: bool, out: &mut impl FnMut(CandumpEvent)) {
@@ -473,8 +518,8 @@ impl CandumpReader {
 pub fn read_all(bytes: &[u8]) -> (Vec<CandumpEvent>, DecodeStats) {
     let mut r = CandumpReader::new();
     let mut events = Vec::new();
-    r.push(bytes, &mut |e| events.push(e));
-    r.finish(&mut |e| events.push(e));
+    r.push_with(bytes, &mut |e| events.push(e));
+    r.finish_with(&mut |e| events.push(e));
     (events, r.stats)
 }
 
@@ -643,9 +688,9 @@ mod tests {
             let mut r = CandumpReader::new();
             let mut ev = Vec::new();
             for c in log.chunks(size) {
-                r.push(c, &mut |e| ev.push(e));
+                r.push_with(c, &mut |e| ev.push(e));
             }
-            r.finish(&mut |e| ev.push(e));
+            r.finish_with(&mut |e| ev.push(e));
             assert_eq!(ev, read_all(log).0, "chunk size {size}");
         }
     }

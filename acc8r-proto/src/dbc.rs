@@ -15,14 +15,9 @@
 //!
 //! # Bit numbering
 //!
-//! Bit `n` of a frame is bit `n % 8` (0 = least significant) of byte `n / 8`.
-//! * Little-endian (`@1`): the start bit is the signal's least significant
-//!   bit; the signal runs upwards through bits and on into higher bytes.
-//! * Big-endian (`@0`, Motorola): the start bit is the signal's **most**
-//!   significant bit; the signal runs downwards through the bits of that byte,
-//!   then continues at bit 7 of the next byte (the DBC "sawtooth"). So a
-//!   16-bit signal with start bit 7 is `byte0 << 8 | byte1`, and one with start
-//!   bit 3 and length 12 is `(byte0 & 0x0F) << 8 | byte1`.
+//! Start bits, byte orders and the Motorola "sawtooth" are those of the one
+//! bit codec, [`crate::bits`], which the CAN layout uses too; a [`Signal`]
+//! hands out its [`BitField`] with [`Signal::field`].
 //!
 //! ```
 //! use acc8r_proto::dbc::Dbc;
@@ -35,7 +30,8 @@
 //! assert_eq!(speed.decode_physical(&[0x12, 0x34, 0, 0, 0, 0, 0, 0]), Some(0x1234 as f64 * 0.5 - 10.0));
 //! ```
 
-use std::fmt;
+use crate::bits::BitField;
+pub use crate::bits::ByteOrder;
 
 /// A parse error, with its 1-based line and column.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -96,15 +92,6 @@ pub enum SignalError {
     },
 }
 
-/// Byte order of a signal.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum ByteOrder {
-    /// `@1`: Intel; the start bit is the least significant bit.
-    LittleEndian,
-    /// `@0`: Motorola; the start bit is the most significant bit.
-    BigEndian,
-}
-
 /// One `SG_` line.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Signal {
@@ -136,91 +123,32 @@ pub struct Signal {
     pub line: usize,
 }
 
-/// Where a signal sits in the data: the byte its window starts at, the shift
-/// of its least significant bit within a 128-bit window (little-endian window
-/// for Intel, big-endian for Motorola), and the bytes it needs.
-#[derive(Debug, Clone, Copy)]
-struct Placement {
-    first_byte: usize,
-    shift: u32,
-    needed_bytes: usize,
-}
-
 impl Signal {
-    fn placement(&self) -> Placement {
-        let start = usize::from(self.start_bit);
-        let len = u32::from(self.length.clamp(1, 64));
-        let first_byte = start / 8;
-        let in_byte = (start % 8) as u32;
-        match self.byte_order {
-            ByteOrder::LittleEndian => {
-                let end_bit = start + len as usize;
-                Placement {
-                    first_byte,
-                    shift: in_byte,
-                    needed_bytes: end_bit.div_ceil(8),
-                }
-            }
-            ByteOrder::BigEndian => {
-                // Position of the MSB counting from the top of the window.
-                let from_top = 7 - in_byte;
-                let end_bit = first_byte * 8 + (from_top + len) as usize;
-                Placement {
-                    first_byte,
-                    shift: 128 - from_top - len,
-                    needed_bytes: end_bit.div_ceil(8),
-                }
-            }
-        }
-    }
-
-    fn mask(&self) -> u128 {
-        (1u128 << self.length.clamp(1, 64)) - 1
+    /// The signal's place in the data, from the one bit codec ([`crate::bits`]).
+    pub fn field(&self) -> BitField {
+        BitField::new(self.start_bit, self.length, self.byte_order, self.signed)
     }
 
     /// Data bytes the signal needs: the frame must be at least this long.
     pub fn bytes_needed(&self) -> usize {
-        self.placement().needed_bytes
-    }
-
-    fn window(data: &[u8], first_byte: usize) -> [u8; 16] {
-        let mut w = [0u8; 16];
-        if let Some(src) = data.get(first_byte..) {
-            let n = src.len().min(16);
-            w[..n].copy_from_slice(&src[..n]);
-        }
-        w
+        self.field().bytes_needed()
     }
 
     /// The signal's bits as an unsigned number; `None` if `data` is too short.
     pub fn raw_bits(&self, data: &[u8]) -> Option<u64> {
-        let p = self.placement();
-        if p.needed_bytes > data.len() {
-            return None;
-        }
-        let w = Self::window(data, p.first_byte);
-        let word = match self.byte_order {
-            ByteOrder::LittleEndian => u128::from_le_bytes(w),
-            ByteOrder::BigEndian => u128::from_be_bytes(w),
-        };
-        Some(((word >> p.shift) & self.mask()) as u64)
+        self.field().extract(data)
     }
 
     /// Interprets `bits` (as from [`raw_bits`](Self::raw_bits)) with the
     /// signal's signedness.
     pub fn raw_from_bits(&self, bits: u64) -> i128 {
-        let len = u32::from(self.length.clamp(1, 64));
-        let v = i128::from(bits) & (self.mask() as i128);
-        if self.signed && (v >> (len - 1)) & 1 == 1 {
-            v - (1i128 << len)
-        } else {
-            v
-        }
+        self.field().value_i128(bits)
     }
 
     /// The raw integer value; `None` if `data` is too short.
     pub fn decode_raw(&self, data: &[u8]) -> Option<i128> {
-        self.raw_bits(data).map(|b| self.raw_from_bits(b))
+        let field = self.field();
+        field.extract(data).map(|b| field.value_i128(b))
     }
 
     /// raw × factor + offset.
@@ -235,18 +163,14 @@ impl Signal {
 
     /// Smallest and largest raw value the signal's bits hold.
     pub fn raw_range(&self) -> (i128, i128) {
-        let len = u32::from(self.length.clamp(1, 64));
-        if self.signed {
-            (-(1i128 << (len - 1)), (1i128 << (len - 1)) - 1)
-        } else {
-            (0, (1i128 << len) - 1)
-        }
+        self.field().raw_range()
     }
 
     /// Writes the raw value into `data`, leaving every other bit as it was.
     pub fn encode_raw(&self, data: &mut [u8], raw: i128) -> Result<(), SignalError> {
-        let (min, max) = self.raw_range();
-        if raw < min || raw > max {
+        let field = self.field();
+        if !field.holds(raw) {
+            let (min, max) = field.raw_range();
             return Err(SignalError::OutOfRange {
                 signal: self.name.clone(),
                 raw,
@@ -255,30 +179,13 @@ impl Signal {
                 bits: self.length,
             });
         }
-        let p = self.placement();
-        if p.needed_bytes > data.len() {
-            return Err(SignalError::DataTooShort {
+        field
+            .insert(data, raw as u64)
+            .map_err(|needed| SignalError::DataTooShort {
                 signal: self.name.clone(),
-                needed: p.needed_bytes,
+                needed,
                 len: data.len(),
-            });
-        }
-        let bits = (raw as u128) & self.mask();
-        let w = Self::window(data, p.first_byte);
-        let n = (data.len() - p.first_byte).min(16);
-        let clear = !(self.mask() << p.shift);
-        let dst = &mut data[p.first_byte..p.first_byte + n];
-        match self.byte_order {
-            ByteOrder::LittleEndian => {
-                let word = (u128::from_le_bytes(w) & clear) | (bits << p.shift);
-                dst.copy_from_slice(&word.to_le_bytes()[..n]);
-            }
-            ByteOrder::BigEndian => {
-                let word = (u128::from_be_bytes(w) & clear) | (bits << p.shift);
-                dst.copy_from_slice(&word.to_be_bytes()[..n]);
-            }
-        }
-        Ok(())
+            })
     }
 
     /// The raw value nearest to a physical value: `round((value − offset) / factor)`.
@@ -412,15 +319,6 @@ impl Dbc {
     /// Parses DBC text.
     pub fn parse(text: &str) -> Result<Dbc, DbcError> {
         Parser::default().run(text)
-    }
-}
-
-impl fmt::Display for ByteOrder {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
-            ByteOrder::LittleEndian => "@1 (little-endian)",
-            ByteOrder::BigEndian => "@0 (big-endian)",
-        })
     }
 }
 

@@ -57,10 +57,12 @@
 //!
 //! let mut decoder = UartDecoder::new();
 //! let mut got = Vec::new();
-//! decoder.push(&wire, &mut |e| if let UartEvent::Sample(s) = e { got.push(s) });
+//! decoder.push_with(&wire, &mut |e| if let UartEvent::Sample(s) = e { got.push(s) });
 //! assert_eq!(got, [sample]);
 //! assert!(decoder.stats().is_clean());
 //! ```
+
+use std::collections::VecDeque;
 
 use super::cobs;
 use super::crc::crc16_ccitt_false;
@@ -155,6 +157,8 @@ pub struct UartDecoder {
     /// Unwrapped sequence number and board time of the last yielded sample.
     last: Option<(u64, u64)>,
     stats: DecodeStats,
+    /// Events `push` found, waiting for `poll`.
+    pending: VecDeque<UartEvent>,
 }
 
 impl Default for UartDecoder {
@@ -175,6 +179,7 @@ impl UartDecoder {
             garbage: 0,
             last: None,
             stats: DecodeStats::new(PositionUnit::Byte),
+            pending: VecDeque::new(),
         }
     }
 
@@ -191,8 +196,36 @@ impl UartDecoder {
         &self.stats
     }
 
+    /// Feeds the next bytes of the stream. The events they complete wait, in
+    /// stream order, for [`poll`](Self::poll). Gives exactly the events of
+    /// [`push_with`](Self::push_with).
+    pub fn push(&mut self, bytes: &[u8]) {
+        let mut pending = std::mem::take(&mut self.pending);
+        self.push_with(bytes, &mut |e| pending.push_back(e));
+        self.pending = pending;
+    }
+
+    /// The next event in stream order; `None` when everything pushed so far
+    /// has been handed out.
+    pub fn poll(&mut self) -> Option<UartEvent> {
+        self.pending.pop_front()
+    }
+
+    /// Ends the stream (see [`finish_with`](Self::finish_with)); the last
+    /// events wait for [`poll`](Self::poll).
+    pub fn finish(&mut self) {
+        let mut pending = std::mem::take(&mut self.pending);
+        self.finish_with(&mut |e| pending.push_back(e));
+        self.pending = pending;
+    }
+
     /// Feeds the next bytes of the stream; events go to `out` in stream order.
-    pub fn push(&mut self, bytes: &[u8], out: &mut impl FnMut(UartEvent)) {
+    ///
+    /// The hot-path form of [`push`](Self::push): events go straight to
+    /// `out` as they are found, nothing is queued or allocated. Events still
+    /// queued by `push` go to `out` first, so the forms may be mixed.
+    pub fn push_with(&mut self, bytes: &[u8], out: &mut impl FnMut(UartEvent)) {
+        self.drain_pending(out);
         let mut rest = bytes;
         while !rest.is_empty() {
             let (seg, delimited) = match find_zero(rest) {
@@ -209,7 +242,11 @@ impl UartDecoder {
     /// Ends the stream: a packet still open is counted as `truncated`, bytes
     /// still unsynced as `garbage_before_sync`. Afterwards the decoder waits for
     /// a delimiter again (sequence tracking continues).
-    pub fn finish(&mut self, out: &mut impl FnMut(UartEvent)) {
+    ///
+    /// The callback form of [`finish`](Self::finish); events still queued by
+    /// `push` go to `out` first.
+    pub fn finish_with(&mut self, out: &mut impl FnMut(UartEvent)) {
+        self.drain_pending(out);
         match self.sync {
             Sync::Searching if self.garbage > 0 => {
                 let p = self.stats.record(
@@ -232,6 +269,14 @@ impl UartDecoder {
         }
         self.frame_len = 0;
         self.sync = Sync::Searching;
+    }
+
+    /// Hands out what `push` queued before a callback form runs.
+    #[inline]
+    fn drain_pending(&mut self, out: &mut impl FnMut(UartEvent)) {
+        while let Some(e) = self.pending.pop_front() {
+            out(e);
+        }
     }
 
     fn problem(
@@ -475,8 +520,8 @@ fn find_zero(bytes: &[u8]) -> Option<usize> {
 pub fn decode_all(bytes: &[u8]) -> (Vec<UartEvent>, DecodeStats) {
     let mut decoder = UartDecoder::new();
     let mut events = Vec::new();
-    decoder.push(bytes, &mut |e| events.push(e));
-    decoder.finish(&mut |e| events.push(e));
+    decoder.push_with(bytes, &mut |e| events.push(e));
+    decoder.finish_with(&mut |e| events.push(e));
     (events, decoder.stats)
 }
 
@@ -795,7 +840,7 @@ mod tests {
         assert_eq!(stats.count(ProblemKind::GarbageBeforeSync), 30);
         let mut d = UartDecoder::at_packet_boundary();
         let mut got = Vec::new();
-        d.push(&v, &mut |e| got.push(e));
+        d.push_with(&v, &mut |e| got.push(e));
         assert_eq!(samples(&got), [sample(1, 2000)]);
         // A tail of a packet, then a whole one.
         let mut v2 = v[10..].to_vec();
@@ -915,7 +960,7 @@ mod tests {
         let mut d = UartDecoder::new();
         let mut events = Vec::new();
         for chunk in v.chunks(7) {
-            d.push(chunk, &mut |e| events.push(e));
+            d.push_with(chunk, &mut |e| events.push(e));
         }
         assert_eq!(d.stats().count(ProblemKind::Oversize), 1);
         assert_eq!(samples(&events), [sample(1, 2000)]);

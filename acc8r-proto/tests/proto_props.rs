@@ -4,7 +4,7 @@
 #![allow(clippy::unwrap_used)]
 
 use acc8r_proto::can::{BoardTimeSource, CanEncoder, CanLayout, CAN_FLAGS_MASK};
-use acc8r_proto::candump::{self, CandumpRecord, Direction};
+use acc8r_proto::candump::{self, CandumpEvent, CandumpReader, CandumpRecord, Direction};
 use acc8r_proto::frame::{CanFrame, FrameKind};
 use acc8r_proto::slcan::{self, SlcanDecoder, SlcanEvent};
 use acc8r_proto::uart::{self, UartDecoder, UartEvent};
@@ -69,9 +69,9 @@ fn decode_chunked(bytes: &[u8], cuts: &[Index]) -> (Vec<UartEvent>, acc8r_proto:
     let mut d = UartDecoder::new();
     let mut events = Vec::new();
     for w in points.windows(2) {
-        d.push(&bytes[w[0]..w[1]], &mut |e| events.push(e));
+        d.push_with(&bytes[w[0]..w[1]], &mut |e| events.push(e));
     }
-    d.finish(&mut |e| events.push(e));
+    d.finish_with(&mut |e| events.push(e));
     (events, *d.stats())
 }
 
@@ -86,6 +86,82 @@ fn samples_of(events: &[UartEvent]) -> Vec<RawSample> {
             }
         })
         .collect()
+}
+
+/// The two forms of a byte decoder, so one driver can mix them.
+trait ByteDecoder {
+    type Event;
+    fn queue(&mut self, bytes: &[u8]);
+    fn next(&mut self) -> Option<Self::Event>;
+    fn end(&mut self);
+    fn call(&mut self, bytes: &[u8], out: &mut Vec<Self::Event>);
+    fn end_call(&mut self, out: &mut Vec<Self::Event>);
+    fn totals(&self) -> acc8r_proto::DecodeStats;
+}
+
+macro_rules! byte_decoder {
+    ($t:ty, $e:ty) => {
+        impl ByteDecoder for $t {
+            type Event = $e;
+            fn queue(&mut self, bytes: &[u8]) {
+                self.push(bytes)
+            }
+            fn next(&mut self) -> Option<$e> {
+                self.poll()
+            }
+            fn end(&mut self) {
+                self.finish()
+            }
+            fn call(&mut self, bytes: &[u8], out: &mut Vec<$e>) {
+                self.push_with(bytes, &mut |e| out.push(e))
+            }
+            fn end_call(&mut self, out: &mut Vec<$e>) {
+                self.finish_with(&mut |e| out.push(e))
+            }
+            fn totals(&self) -> acc8r_proto::DecodeStats {
+                *self.stats()
+            }
+        }
+    };
+}
+byte_decoder!(UartDecoder, UartEvent);
+byte_decoder!(SlcanDecoder, SlcanEvent);
+byte_decoder!(CandumpReader, CandumpEvent);
+
+/// Feeds `bytes` cut at `cuts`, each piece by the form `forms` picks for it:
+/// 0 `push_with`, 1 `push` then `poll` until `None`, 2 `push` and poll later.
+/// The end goes the way of the last form.
+fn mixed<D: ByteDecoder>(
+    mut d: D,
+    bytes: &[u8],
+    cuts: &[Index],
+    forms: &[u8],
+) -> (Vec<D::Event>, acc8r_proto::DecodeStats) {
+    let mut points: Vec<usize> = cuts.iter().map(|i| i.index(bytes.len() + 1)).collect();
+    points.extend([0, bytes.len()]);
+    points.sort_unstable();
+    let mut events = Vec::new();
+    let mut form = 1;
+    for (k, w) in points.windows(2).enumerate() {
+        form = forms.get(k).map_or(1, |f| f % 3);
+        let piece = &bytes[w[0]..w[1]];
+        if form == 0 {
+            d.call(piece, &mut events);
+        } else {
+            d.queue(piece);
+            if form == 1 {
+                events.extend(std::iter::from_fn(|| d.next()));
+            }
+        }
+    }
+    if form == 0 {
+        d.end_call(&mut events);
+    } else {
+        d.end();
+        events.extend(std::iter::from_fn(|| d.next()));
+    }
+    let stats = d.totals();
+    (events, stats)
 }
 
 fn layout() -> CanLayout {
@@ -151,9 +227,9 @@ proptest! {
             data[1..].copy_from_slice(&rest);
             let kind = match kind { 1 => FrameKind::Remote, 2 => FrameKind::Error, _ => FrameKind::Data };
             let f = CanFrame { id, extended: ext && kind != FrameKind::Data, kind, len, data };
-            d.push(&f, None, &mut |e| if let CanEvent::Sample(s) = e { seqs.push(s.raw.seq) });
+            d.push_with(&f, None, &mut |e| if let CanEvent::Sample(s) = e { seqs.push(s.raw.seq) });
         }
-        d.finish(&mut |e| if let CanEvent::Sample(s) = e { seqs.push(s.raw.seq) });
+        d.finish_with(&mut |e| if let CanEvent::Sample(s) = e { seqs.push(s.raw.seq) });
         prop_assert!(seqs.windows(2).all(|w| w[0] < w[1]));
         prop_assert_eq!(seqs.len() as u64, d.stats().samples);
     }
@@ -167,6 +243,7 @@ proptest! {
         insert in vec((any::<Index>(), vec(any::<u8>(), 0..50)), 0..3),
         cuts in vec(any::<Index>(), 0..25),
         status in any::<bool>(),
+        forms in vec(any::<u8>(), 0..26),
     ) {
         let mut wire = uart_stream(&samples);
         if status {
@@ -188,11 +265,14 @@ proptest! {
         let mut d = UartDecoder::new();
         let mut events = Vec::new();
         for b in &wire {
-            d.push(std::slice::from_ref(b), &mut |e| events.push(e));
+            d.push_with(std::slice::from_ref(b), &mut |e| events.push(e));
         }
-        d.finish(&mut |e| events.push(e));
+        d.finish_with(&mut |e| events.push(e));
         prop_assert_eq!(&whole.0, &events);
         prop_assert_eq!(&whole.1, d.stats());
+        // The queued form, and both forms mixed, give the same.
+        prop_assert_eq!(&whole, &mixed(UartDecoder::new(), &wire, &cuts, &[1]));
+        prop_assert_eq!(&whole, &mixed(UartDecoder::new(), &wire, &cuts, &forms));
     }
 
     #[test]
@@ -200,6 +280,7 @@ proptest! {
         frames in vec((0u32..0x800, vec(any::<u8>(), 0..=8), prop::option::of(0u16..60_000)), 0..30),
         noise in vec((any::<Index>(), any::<u8>()), 0..4),
         cuts in vec(any::<Index>(), 0..20),
+        forms in vec(any::<u8>(), 0..21),
     ) {
         let mut wire = b"\r".to_vec();
         for (id, data, ts) in &frames {
@@ -216,11 +297,13 @@ proptest! {
         let mut d = SlcanDecoder::new();
         let mut events = Vec::new();
         for w in points.windows(2) {
-            d.push(&wire[w[0]..w[1]], &mut |e| events.push(e));
+            d.push_with(&wire[w[0]..w[1]], &mut |e| events.push(e));
         }
-        d.finish(&mut |e| events.push(e));
+        d.finish_with(&mut |e| events.push(e));
         prop_assert_eq!(&whole.0, &events);
         prop_assert_eq!(&whole.1, d.stats());
+        prop_assert_eq!(&whole, &mixed(SlcanDecoder::new(), &wire, &cuts, &[1]));
+        prop_assert_eq!(&whole, &mixed(SlcanDecoder::new(), &wire, &cuts, &forms));
         if noise.is_empty() {
             let got: Vec<(CanFrame, Option<u16>)> = events.iter().filter_map(|e| match e {
                 SlcanEvent::Frame { frame, timestamp_ms } => Some((*frame, *timestamp_ms)),
@@ -230,6 +313,60 @@ proptest! {
             prop_assert_eq!(got, want);
             prop_assert!(d.stats().is_clean());
         }
+    }
+
+    #[test]
+    fn candump_chunking_gives_identical_output_in_both_forms(
+        text in "(\\([0-9]{1,3}\\.[0-9]{1,6}\\) can0 [0-9A-F]{3}#[0-9A-F]{0,16}( R)?\n|garbage\n|\n){0,15}",
+        cuts in vec(any::<Index>(), 0..20),
+        forms in vec(any::<u8>(), 0..21),
+    ) {
+        let whole = candump::read_all(text.as_bytes());
+        prop_assert_eq!(&whole, &mixed(CandumpReader::new(), text.as_bytes(), &cuts, &[0]));
+        prop_assert_eq!(&whole, &mixed(CandumpReader::new(), text.as_bytes(), &cuts, &[1]));
+        prop_assert_eq!(&whole, &mixed(CandumpReader::new(), text.as_bytes(), &cuts, &forms));
+    }
+
+    /// `push` then `poll` gives exactly the events of `push_with`, frame by
+    /// frame and with the forms mixed.
+    #[test]
+    fn can_push_poll_matches_push_with(
+        frames in vec((
+            prop_oneof![0x120u32..0x124, Just(0x12F), Just(0x140), Just(0x141), any::<u32>()],
+            0u8..4, prop_oneof![Just(8u8), any::<u8>()],
+            prop_oneof![0u8..4, any::<u8>()], any::<[u8; 7]>(), any::<u8>()), 0..120),
+    ) {
+        let mut cb = CanDecoder::with_defaults(layout());
+        let mut q = CanDecoder::with_defaults(layout());
+        let mut mix = CanDecoder::with_defaults(layout());
+        let (mut want, mut got, mut mixed_events) = (Vec::new(), Vec::new(), Vec::new());
+        for (k, (id, kind, len, seq, rest, form)) in frames.iter().enumerate() {
+            let mut data = [0u8; 8];
+            data[0] = *seq;
+            data[1..].copy_from_slice(rest);
+            let kind = match kind { 1 => FrameKind::Remote, 2 => FrameKind::Error, _ => FrameKind::Data };
+            let f = CanFrame { id: *id, extended: false, kind, len: *len, data };
+            let t = Some(1_000 * k as u64);
+            cb.push_with(&f, t, &mut |e| want.push(e));
+            q.push(&f, t);
+            got.extend(std::iter::from_fn(|| q.poll()));
+            match form % 3 {
+                0 => mix.push_with(&f, t, &mut |e| mixed_events.push(e)),
+                1 => {
+                    mix.push(&f, t);
+                    mixed_events.extend(std::iter::from_fn(|| mix.poll()));
+                }
+                _ => mix.push(&f, t), // polled by a later push_with or at the end
+            }
+        }
+        cb.finish_with(&mut |e| want.push(e));
+        q.finish();
+        got.extend(std::iter::from_fn(|| q.poll()));
+        mix.finish_with(&mut |e| mixed_events.push(e));
+        prop_assert_eq!(&want, &got);
+        prop_assert_eq!(&want, &mixed_events);
+        prop_assert_eq!(cb.stats(), q.stats());
+        prop_assert_eq!(cb.stats(), mix.stats());
     }
 
     // ---------------------------------------------------------------- round trips
@@ -298,7 +435,7 @@ proptest! {
         let mut d = CanDecoder::with_defaults(layout());
         let mut got = Vec::new();
         for f in &frames {
-            d.push(f, None, &mut |e| if let CanEvent::Sample(s) = e { got.push((s.raw, s.board_time)) });
+            d.push_with(f, None, &mut |e| if let CanEvent::Sample(s) = e { got.push((s.raw, s.board_time)) });
         }
         // The 8-bit seq is unwrapped from its first wire value, so it differs
         // from the original by a whole number of 256s.
@@ -369,7 +506,7 @@ proptest! {
         let mut d = CanDecoder::with_defaults(layout());
         let mut got = Vec::new();
         for f in &frames {
-            d.push(f, None, &mut |e| if let CanEvent::Sample(s) = e { got.push(s.raw) });
+            d.push_with(f, None, &mut |e| if let CanEvent::Sample(s) = e { got.push(s.raw) });
         }
         for s in &got {
             prop_assert_eq!(*s, sent[s.seq as usize]);

@@ -222,7 +222,7 @@ fn read_raw(
             Err(e) => panic!("raw read failed: {e}"),
         };
         let t = Instant::now();
-        decoder.push(&buf[..n], &mut |e| {
+        decoder.push_with(&buf[..n], &mut |e| {
             if let UartEvent::Sample(s) = e {
                 if let Some(slot) = out.get_mut(s.seq as usize) {
                     if slot.is_none() {

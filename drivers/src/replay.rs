@@ -75,11 +75,11 @@ impl CandumpReplay {
             }
         };
         if n == 0 {
-            reader.finish(&mut on_record);
+            reader.finish_with(&mut on_record);
             self.front.finish(self.last_ns);
             self.eof = true;
         } else {
-            reader.push(&buf[..n], &mut on_record);
+            reader.push_with(&buf[..n], &mut on_record);
         }
         Ok(())
     }

@@ -872,7 +872,7 @@ mod tests {
         while Instant::now() < end {
             match port.read(&mut buf) {
                 Ok(0) => break,
-                Ok(n) => decoder.push(&buf[..n], &mut |e| {
+                Ok(n) => decoder.push_with(&buf[..n], &mut |e| {
                     if let UartEvent::Sample(s) = e {
                         samples.push(s);
                     }
@@ -1078,7 +1078,7 @@ mod tests {
         let mut d = CanDecoder::with_defaults(CanLayout::acc8r().unwrap());
         let mut samples = Vec::new();
         for f in frames {
-            d.push(f, None, &mut |e| {
+            d.push_with(f, None, &mut |e| {
                 if let CanEvent::Sample(s) = e {
                     samples.push(s.raw);
                 }

@@ -46,7 +46,7 @@ fn mock_board_binary_streams_uart_to_a_pty() {
         assert!(Instant::now() < end, "the port never went away");
         match port.read(&mut buf) {
             Ok(0) => break,
-            Ok(n) => decoder.push(&buf[..n], &mut |e| match e {
+            Ok(n) => decoder.push_with(&buf[..n], &mut |e| match e {
                 UartEvent::Sample(s) => samples.push(s),
                 UartEvent::Status(_) => statuses += 1,
                 _ => {}

@@ -754,7 +754,7 @@ impl BoardWire {
         match self.link {
             Link::Uart => {
                 let mut packets = Vec::new();
-                self.commands.push(bytes, &mut |e| match e {
+                self.commands.push_with(bytes, &mut |e| match e {
                     UartEvent::Command(c) => packets.push(Some(c)),
                     UartEvent::Problem(_) => {}
                     _ => packets.push(None),
@@ -1175,8 +1175,8 @@ fn parse_host_frame(line: &[u8]) -> Option<CanFrame> {
             frame = Some(f);
         }
     };
-    decoder.push(line, &mut on);
-    decoder.push(b"\r", &mut on);
+    decoder.push_with(line, &mut on);
+    decoder.push_with(b"\r", &mut on);
     frame
 }
 
@@ -1328,12 +1328,14 @@ mod tests {
         let mut got = Vec::new();
         for e in events {
             match e {
-                SlcanEvent::Frame { frame, .. } => can.push(&frame, None, &mut |e| got.push(e)),
+                SlcanEvent::Frame { frame, .. } => {
+                    can.push_with(&frame, None, &mut |e| got.push(e))
+                }
                 SlcanEvent::Reply(r) => d.replies.push(r.as_str().to_owned()),
                 _ => {}
             }
         }
-        can.finish(&mut |e| got.push(e));
+        can.finish_with(&mut |e| got.push(e));
         for e in got {
             on_can(e, &mut d);
         }
@@ -1347,9 +1349,9 @@ mod tests {
         let mut can = CanDecoder::with_defaults(CanLayout::acc8r().unwrap());
         let mut got = Vec::new();
         for f in frames {
-            can.push(f, None, &mut |e| got.push(e));
+            can.push_with(f, None, &mut |e| got.push(e));
         }
-        can.finish(&mut |e| got.push(e));
+        can.finish_with(&mut |e| got.push(e));
         let mut d = Decoded::default();
         for e in got {
             on_can(e, &mut d);

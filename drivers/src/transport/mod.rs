@@ -722,7 +722,7 @@ impl CanFront {
             status,
             ..
         } = self;
-        decoder.push(frame, Some(host_time_ns), &mut |e| {
+        decoder.push_with(frame, Some(host_time_ns), &mut |e| {
             handle_can_event(e, host_time_ns, pending, side, status)
         });
     }
@@ -736,7 +736,7 @@ impl CanFront {
             status,
             ..
         } = self;
-        decoder.finish(&mut |e| handle_can_event(e, host_time_ns, pending, side, status));
+        decoder.finish_with(&mut |e| handle_can_event(e, host_time_ns, pending, side, status));
     }
 
     /// [`Source::tap_can_frames`]: installs a buffering tap unless one is there

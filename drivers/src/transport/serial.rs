@@ -224,7 +224,7 @@ impl SerialSource {
             status,
             ..
         } = self;
-        decoder.finish(&mut |e| handle_uart_event(e, now, pending, side, status));
+        decoder.finish_with(&mut |e| handle_uart_event(e, now, pending, side, status));
         // `finish` yields only problems (a packet cut off by the failure is
         // counted as truncated); samples already decoded were whole and are
         // still handed out before the error.
@@ -241,7 +241,7 @@ impl SerialSource {
             buf,
             ..
         } = self;
-        decoder.push(&buf[..n], &mut |e| {
+        decoder.push_with(&buf[..n], &mut |e| {
             handle_uart_event(e, now, pending, side, status)
         });
     }

@@ -295,8 +295,8 @@ impl SlcanSource {
             }),
         };
         match n {
-            Some(n) => lines.push(&buf[..n], &mut handle),
-            None => lines.finish(&mut handle),
+            Some(n) => lines.push_with(&buf[..n], &mut handle),
+            None => lines.finish_with(&mut handle),
         }
     }
 
@@ -370,7 +370,7 @@ impl SlcanSource {
                 }
             };
             let mut reply = None;
-            setup.push(&self.buf[..n], &mut |e| match e {
+            setup.push_with(&self.buf[..n], &mut |e| match e {
                 SlcanEvent::Accepted | SlcanEvent::Transmitted { .. } => {
                     reply = reply.or(Some(Reply::Accepted))
                 }

@@ -22,6 +22,11 @@
 //! `garbage_before_sync`) unless built with
 //! [`SlcanDecoder::at_line_boundary`], counts lines longer than any valid line
 //! as `oversize`, and gives the same output however the bytes are chunked.
+//! Like every decoder here it has the queued form (`push`, `poll`, `finish`)
+//! and the allocation-free callback form (`push_with`, `finish_with`).
+//!
+//! The adapter's open handshake (`C`, `Sn`, `O`) and the close are a sans-io
+//! state machine of their own: [`SlcanSetup`] in [`setup`].
 //!
 //! ```
 //! use acc8r_proto::frame::CanFrame;
@@ -32,12 +37,23 @@
 //! assert_eq!(wire, b"\rt1203010203\r");
 //! let mut decoder = SlcanDecoder::new();
 //! let mut frames = Vec::new();
-//! decoder.push(&wire, &mut |e| if let SlcanEvent::Frame { frame, .. } = e { frames.push(frame) });
+//! decoder.push(&wire);
+//! while let Some(e) = decoder.poll() {
+//!     if let SlcanEvent::Frame { frame, .. } = e {
+//!         frames.push(frame);
+//!     }
+//! }
 //! assert_eq!(frames, [CanFrame::new(0x120, &[1, 2, 3]).unwrap()]);
 //! ```
 
-use super::frame::{CanFrame, FrameKind, EXTENDED_ID_MAX, STANDARD_ID_MAX};
-use super::stats::{DecodeStats, Detail, PositionUnit, Problem, ProblemKind};
+use std::collections::VecDeque;
+
+use crate::frame::{CanFrame, FrameKind, EXTENDED_ID_MAX, STANDARD_ID_MAX};
+use crate::stats::{DecodeStats, Detail, PositionUnit, Problem, ProblemKind};
+
+pub mod setup;
+
+pub use setup::{Reply, SetupConfig, SetupError, SetupState, SetupStep, SlcanSetup};
 
 /// Open the channel: `O\r`.
 pub const OPEN: &[u8] = b"O\r";
@@ -231,6 +247,8 @@ pub struct SlcanDecoder {
     line_start: u64,
     garbage: u64,
     stats: DecodeStats,
+    /// Events `push` found, waiting for `poll`.
+    pending: VecDeque<SlcanEvent>,
 }
 
 impl Default for SlcanDecoder {
@@ -257,6 +275,7 @@ impl SlcanDecoder {
             line_start: 0,
             garbage: 0,
             stats: DecodeStats::new(PositionUnit::Byte),
+            pending: VecDeque::new(),
         }
     }
 
@@ -284,8 +303,36 @@ impl SlcanDecoder {
         out(SlcanEvent::Problem(self.stats.record(kind, 1, at, detail)));
     }
 
+    /// Feeds the next bytes. The events they complete wait, in
+    /// stream order, for [`poll`](Self::poll). Gives exactly the events of
+    /// [`push_with`](Self::push_with).
+    pub fn push(&mut self, bytes: &[u8]) {
+        let mut pending = std::mem::take(&mut self.pending);
+        self.push_with(bytes, &mut |e| pending.push_back(e));
+        self.pending = pending;
+    }
+
+    /// The next event in stream order; `None` when everything pushed so far
+    /// has been handed out.
+    pub fn poll(&mut self) -> Option<SlcanEvent> {
+        self.pending.pop_front()
+    }
+
+    /// Ends the stream (see [`finish_with`](Self::finish_with)); the last
+    /// events wait for [`poll`](Self::poll).
+    pub fn finish(&mut self) {
+        let mut pending = std::mem::take(&mut self.pending);
+        self.finish_with(&mut |e| pending.push_back(e));
+        self.pending = pending;
+    }
+
     /// Feeds the next bytes.
-    pub fn push(&mut self, bytes: &[u8], out: &mut impl FnMut(SlcanEvent)) {
+    ///
+    /// The hot-path form of [`push`](Self::push): events go straight to
+    /// `out` as they are found, nothing is queued or allocated. Events still
+    /// queued by `push` go to `out` first, so the forms may be mixed.
+    pub fn push_with(&mut self, bytes: &[u8], out: &mut impl FnMut(SlcanEvent)) {
+        self.drain_pending(out);
         for &b in bytes {
             let offset = self.stats.consumed;
             self.stats.consumed += 1;
@@ -340,7 +387,11 @@ impl SlcanDecoder {
     }
 
     /// Ends the stream: a line without its CR is counted as `truncated`.
-    pub fn finish(&mut self, out: &mut impl FnMut(SlcanEvent)) {
+    ///
+    /// The callback form of [`finish`](Self::finish); events still queued by
+    /// `push` go to `out` first.
+    pub fn finish_with(&mut self, out: &mut impl FnMut(SlcanEvent)) {
+        self.drain_pending(out);
         match self.sync {
             Sync::Searching if self.garbage > 0 => {
                 let n = self.garbage;
@@ -360,6 +411,14 @@ impl SlcanDecoder {
         }
         self.len = 0;
         self.sync = Sync::Searching;
+    }
+
+    /// Hands out what `push` queued before a callback form runs.
+    #[inline]
+    fn drain_pending(&mut self, out: &mut impl FnMut(SlcanEvent)) {
+        while let Some(e) = self.pending.pop_front() {
+            out(e);
+        }
     }
 
     fn start_line(&mut self, at: u64) {
@@ -469,8 +528,8 @@ impl SlcanDecoder {
 pub fn decode_all(bytes: &[u8]) -> (Vec<SlcanEvent>, DecodeStats) {
     let mut d = SlcanDecoder::new();
     let mut events = Vec::new();
-    d.push(bytes, &mut |e| events.push(e));
-    d.finish(&mut |e| events.push(e));
+    d.push_with(bytes, &mut |e| events.push(e));
+    d.finish_with(&mut |e| events.push(e));
     (events, d.stats)
 }
 
@@ -610,9 +669,9 @@ mod tests {
             let mut d = SlcanDecoder::new();
             let mut events = Vec::new();
             for chunk in input.chunks(size) {
-                d.push(chunk, &mut |e| events.push(e));
+                d.push_with(chunk, &mut |e| events.push(e));
             }
-            d.finish(&mut |e| events.push(e));
+            d.finish_with(&mut |e| events.push(e));
             assert_eq!((events, d.stats), whole, "chunk size {size}");
         }
     }
