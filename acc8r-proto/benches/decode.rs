@@ -8,7 +8,8 @@
 //!   the assembler.
 //!
 //! The target is at least 5 million samples/s for the UART and CAN paths in a
-//! release build (`cargo bench -p rig-drivers --bench decode`).
+//! release build (`cargo bench -p acc8r-proto --bench decode`). The benches use the
+//! hot-path callback form (`push_with`).
 
 use std::hint::black_box;
 

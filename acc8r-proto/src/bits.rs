@@ -284,7 +284,11 @@ mod tests {
                 // Walk down from the MSB along the sawtooth.
                 let mut bit = start;
                 for _ in 0..(len - 1 - k) {
-                    bit = if bit.is_multiple_of(8) { bit + 15 } else { bit - 1 };
+                    bit = if bit.is_multiple_of(8) {
+                        bit + 15
+                    } else {
+                        bit - 1
+                    };
                 }
                 bit
             }

@@ -7,6 +7,12 @@
 //! encodes to `n + 1` bytes. [`decode`] reverses it and rejects input that is
 //! not a valid encoding.
 //!
+//! Encoding is done by the maintained `cobs` crate; decoding is this crate's
+//! own, which reports a stray zero and an overrunning code with their offsets
+//! (the crate's ends the frame at a zero and gives no position); it is about
+//! twice as fast on long frames and somewhat slower on a 29-byte packet
+//! (`benches/checksum.rs`, figures and the reasoning in `docs/benchmarks.md`).
+//!
 //! ```
 //! use acc8r_proto::cobs;
 //!
@@ -51,31 +57,12 @@ pub const fn max_encoded_len(n: usize) -> usize {
 }
 
 /// Appends the COBS encoding of `input` to `out` (without the 0x00 delimiter).
+/// The maintained `cobs` crate does the encoding (see `docs/benchmarks.md`).
 pub fn encode(input: &[u8], out: &mut Vec<u8>) {
-    out.reserve(max_encoded_len(input.len()));
-    let mut code_at = out.len();
-    out.push(0);
-    let mut code: u8 = 1;
-    for (i, &b) in input.iter().enumerate() {
-        if b == 0 {
-            out[code_at] = code;
-            code_at = out.len();
-            out.push(0);
-            code = 1;
-        } else {
-            out.push(b);
-            code += 1;
-            // A full block of 254 data bytes: close it, and open a new one only
-            // if more input follows (a block of code 0xFF has no implied zero).
-            if code == 0xFF && i + 1 < input.len() {
-                out[code_at] = code;
-                code_at = out.len();
-                out.push(0);
-                code = 1;
-            }
-        }
-    }
-    out[code_at] = code;
+    let start = out.len();
+    out.resize(start + max_encoded_len(input.len()), 0);
+    let n = ::cobs::encode(input, &mut out[start..]);
+    out.truncate(start + n);
 }
 
 /// Decodes one COBS frame (without its delimiter) into `out`, returning the
@@ -90,9 +77,19 @@ pub(crate) fn decode_zero_free(input: &[u8], out: &mut [u8]) -> Result<usize, Co
     decode_impl::<false>(input, out)
 }
 
+/// Runs up to this long are copied byte by byte, with the zero check folded
+/// in; longer ones with `copy_from_slice` (a `memcpy` call costs more than it
+/// saves on the few bytes between a packet's zeros).
+const SHORT_RUN: usize = 16;
+
 fn decode_impl<const CHECK_ZEROS: bool>(input: &[u8], out: &mut [u8]) -> Result<usize, CobsError> {
     let full = CobsError::OutputFull {
         capacity: out.len(),
+    };
+    let zero_in = |data: &[u8], at: usize| {
+        data.iter()
+            .position(|&b| b == 0)
+            .map(|z| CobsError::ZeroByte { offset: at + z })
     };
     let mut i = 0;
     let mut o = 0;
@@ -107,13 +104,31 @@ fn decode_impl<const CHECK_ZEROS: bool>(input: &[u8], out: &mut [u8]) -> Result<
             code,
             len: input.len(),
         })?;
-        if CHECK_ZEROS {
-            if let Some(z) = data.iter().position(|&b| b == 0) {
-                return Err(CobsError::ZeroByte { offset: i + 1 + z });
+        let Some(dst) = out.get_mut(o..o + n) else {
+            return Err(if CHECK_ZEROS {
+                zero_in(data, i + 1)
+            } else {
+                None
             }
+            .unwrap_or(full));
+        };
+        if n <= SHORT_RUN {
+            let mut zero = false;
+            for (d, &b) in dst.iter_mut().zip(data) {
+                *d = b;
+                zero |= b == 0;
+            }
+            if CHECK_ZEROS && zero {
+                return Err(zero_in(data, i + 1).unwrap_or(full));
+            }
+        } else {
+            if CHECK_ZEROS {
+                if let Some(e) = zero_in(data, i + 1) {
+                    return Err(e);
+                }
+            }
+            dst.copy_from_slice(data);
         }
-        let dst = out.get_mut(o..o + n).ok_or(full)?;
-        dst.copy_from_slice(data);
         o += n;
         i += 1 + n;
         if code != 0xFF && i < input.len() {
@@ -214,6 +229,66 @@ mod tests {
             Err(CobsError::OutputFull { capacity: 2 })
         );
         assert_eq!(decode(&[], &mut small), Ok(0));
+    }
+
+    /// The plain decoder (one `copy_from_slice` per run, zero scan first) that
+    /// the run-length split must agree with, errors included.
+    fn plain_decode(input: &[u8], out: &mut [u8]) -> Result<usize, CobsError> {
+        let full = CobsError::OutputFull {
+            capacity: out.len(),
+        };
+        let (mut i, mut o) = (0, 0);
+        while i < input.len() {
+            let code = input[i];
+            if code == 0 {
+                return Err(CobsError::ZeroByte { offset: i });
+            }
+            let n = usize::from(code) - 1;
+            let data = input.get(i + 1..i + 1 + n).ok_or(CobsError::Overrun {
+                offset: i,
+                code,
+                len: input.len(),
+            })?;
+            if let Some(z) = data.iter().position(|&b| b == 0) {
+                return Err(CobsError::ZeroByte { offset: i + 1 + z });
+            }
+            out.get_mut(o..o + n).ok_or(full)?.copy_from_slice(data);
+            o += n;
+            i += 1 + n;
+            if code != 0xFF && i < input.len() {
+                *out.get_mut(o).ok_or(full)? = 0;
+                o += 1;
+            }
+        }
+        Ok(o)
+    }
+
+    #[test]
+    fn matches_the_plain_decoder_on_any_input() {
+        let mut x = 0x9E37_79B9u32;
+        let mut next = move || {
+            x ^= x << 13;
+            x ^= x >> 17;
+            x ^= x << 5;
+            x
+        };
+        for case in 0..20_000 {
+            let len = (next() % 80) as usize;
+            let input: Vec<u8> = (0..len)
+                .map(|_| match next() % 8 {
+                    0 => 0,
+                    1 => (next() % 20) as u8 + 1, // short codes, often valid
+                    _ => next() as u8,
+                })
+                .collect();
+            let cap = (next() % 90) as usize;
+            let (mut a, mut b) = (vec![0u8; cap], vec![0u8; cap]);
+            let want = plain_decode(&input, &mut a);
+            assert_eq!(decode(&input, &mut b), want, "case {case}: {input:02X?}");
+            if let Ok(n) = want {
+                assert_eq!(a[..n], b[..n], "case {case}");
+            }
+        }
     }
 
     #[test]

@@ -1,6 +1,6 @@
 //! Counted decoding problems.
 //!
-//! Every decoder in [`crate::proto`] keeps a [`DecodeStats`]: per
+//! Every decoder in this crate keeps a [`DecodeStats`]: per
 //! [`ProblemKind`], how much went wrong and where it first did. Decoders also
 //! hand each problem out as an event ([`Problem`]) at the point in the stream
 //! where it was found, so a front end can log it with its position.

@@ -17,9 +17,11 @@
 //!
 //! # Decoding
 //!
-//! [`UartDecoder`] takes bytes in chunks of any size and calls back with
-//! [`UartEvent`]s. Its output (events and [`DecodeStats`]) is the same however
-//! the stream is chunked. It decodes packets of both directions, so the
+//! [`UartDecoder`] takes bytes in chunks of any size ([`UartDecoder::push`])
+//! and hands out [`UartEvent`]s ([`UartDecoder::poll`]), or passes them to a
+//! callback on the hot path ([`UartDecoder::push_with`]). Its output (events
+//! and [`DecodeStats`]) is the same however the stream is chunked, in either
+//! form. It decodes packets of both directions, so the
 //! simulated board can read the host's commands with the same code.
 //!
 //! * Sync: bytes before the first 0x00 are discarded and counted as
@@ -57,7 +59,12 @@
 //!
 //! let mut decoder = UartDecoder::new();
 //! let mut got = Vec::new();
-//! decoder.push_with(&wire, &mut |e| if let UartEvent::Sample(s) = e { got.push(s) });
+//! decoder.push(&wire);
+//! while let Some(event) = decoder.poll() {
+//!     if let UartEvent::Sample(s) = event {
+//!         got.push(s);
+//!     }
+//! }
 //! assert_eq!(got, [sample]);
 //! assert!(decoder.stats().is_clean());
 //! ```

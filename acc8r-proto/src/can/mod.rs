@@ -4,7 +4,9 @@
 //! * [`CanLayout`]: which messages and signals carry what, compiled from a
 //!   parsed [`Dbc`] and a [`CanMap`] of names (defaults: `fixtures/acc8r.dbc`,
 //!   built in as [`ACC8R_DBC`]), optionally moved to another base identifier.
-//! * [`CanDecoder`]: frames in, [`CanEvent`]s out.
+//! * [`CanDecoder`]: frames with their receive times in ([`CanDecoder::push`]),
+//!   [`CanEvent`]s out ([`CanDecoder::poll`]); or, on the hot path,
+//!   [`CanDecoder::push_with`] with a callback.
 //! * [`CanEncoder`]: samples and heartbeats to frames, for the simulated board.
 //!
 //! # Assembly
@@ -53,12 +55,18 @@
 //! let sample = RawSample { seq: 3, board_time_us: 6000, counts: [1, 2, 3, 4, 5, 6, 7, -8], resolver: 9, flags: 0x0101 };
 //! let [a, b, c] = encoder.encode_sample(&sample).unwrap();
 //! let mut got = Vec::new();
-//! for frame in [encoder.encode_time(3, 6000), c, a, b] {
-//!     decoder.push_with(&frame, None, &mut |e| if let CanEvent::Sample(s) = e { got.push(s) });
+//! for (k, frame) in [encoder.encode_time(3, 6000), c, a, b].iter().enumerate() {
+//!     decoder.push(frame, Some(1_000_000 * k as u64)); // receive time, ns
+//!     while let Some(event) = decoder.poll() {
+//!         if let CanEvent::Sample(s) = event {
+//!             got.push(s);
+//!         }
+//!     }
 //! }
 //! assert_eq!(got.len(), 1);
 //! assert_eq!(got[0].raw, sample);
 //! assert_eq!(got[0].board_time, BoardTimeSource::Measured);
+//! assert_eq!(got[0].host_time_ns, Some(3_000_000)); // of the frame that completed it
 //! ```
 //!
 //! # Modules
