@@ -38,6 +38,7 @@ use std::fmt::Write as _;
 
 use super::frame::{CanFrame, FrameKind, CAN_ERR_FLAG, EXTENDED_ID_MAX, STANDARD_ID_MAX};
 use super::stats::{DecodeStats, Detail, PositionUnit, Problem, ProblemKind};
+use crate::queued::queued_form;
 
 /// Longest line the reader accepts, newline excluded.
 pub const MAX_LINE_LEN: usize = 512;
@@ -389,28 +390,7 @@ impl CandumpReader {
         &self.stats
     }
 
-    /// Feeds the next bytes of the log. The events they complete wait, in
-    /// stream order, for [`poll`](Self::poll). Gives exactly the events of
-    /// [`push_with`](Self::push_with).
-    pub fn push(&mut self, bytes: &[u8]) {
-        let mut pending = std::mem::take(&mut self.pending);
-        self.push_with(bytes, &mut |e| pending.push_back(e));
-        self.pending = pending;
-    }
-
-    /// The next event in stream order; `None` when everything pushed so far
-    /// has been handed out.
-    pub fn poll(&mut self) -> Option<CandumpEvent> {
-        self.pending.pop_front()
-    }
-
-    /// Ends the stream (see [`finish_with`](Self::finish_with)); the last
-    /// events wait for [`poll`](Self::poll).
-    pub fn finish(&mut self) {
-        let mut pending = std::mem::take(&mut self.pending);
-        self.finish_with(&mut |e| pending.push_back(e));
-        self.pending = pending;
-    }
+    queued_form!(CandumpEvent, bytes);
 
     /// Feeds the next bytes.
     ///
@@ -472,14 +452,6 @@ impl CandumpReader {
         self.discarding = false;
     }
 
-    /// Hands out what `push` queued before a callback form runs.
-    #[inline]
-    fn drain_pending(&mut self, out: &mut impl FnMut(CandumpEvent)) {
-        while let Some(e) = self.pending.pop_front() {
-            out(e);
-        }
-    }
-
     fn take_line(&mut self, last: bool, out: &mut impl FnMut(CandumpEvent)) {
         let line = self.line;
         let parsed = match std::str::from_utf8(&self.buf) {
@@ -516,12 +488,10 @@ impl CandumpReader {
 
 /// Reads a whole log.
 pub fn read_all(bytes: &[u8]) -> (Vec<CandumpEvent>, DecodeStats) {
-    let mut r = CandumpReader::new();
-    let mut events = Vec::new();
-    r.push_with(bytes, &mut |e| events.push(e));
-    r.finish_with(&mut |e| events.push(e));
-    (events, r.stats)
+    crate::queued::decode_whole(CandumpReader::new(), bytes)
 }
+
+crate::queued::byte_decoder!(CandumpReader, CandumpEvent);
 
 #[allow(clippy::unwrap_used)]
 #[cfg(test)]

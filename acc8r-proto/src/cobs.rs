@@ -231,36 +231,46 @@ mod tests {
         assert_eq!(decode(&[], &mut small), Ok(0));
     }
 
-    /// The plain decoder (one `copy_from_slice` per run, zero scan first) that
-    /// the run-length split must agree with, errors included.
+    /// A decoder written from the definition, run by run into a `Vec`, that
+    /// the one in use must agree with, errors included: a zero code, a code
+    /// past the end, a zero inside a run, then a full buffer, in that order.
     fn plain_decode(input: &[u8], out: &mut [u8]) -> Result<usize, CobsError> {
         let full = CobsError::OutputFull {
             capacity: out.len(),
         };
-        let (mut i, mut o) = (0, 0);
-        while i < input.len() {
-            let code = input[i];
-            if code == 0 {
-                return Err(CobsError::ZeroByte { offset: i });
+        let mut decoded = Vec::new();
+        let mut rest = input;
+        while let Some((&code, tail)) = rest.split_first() {
+            let at = input.len() - rest.len();
+            let n = usize::from(code)
+                .checked_sub(1)
+                .ok_or(CobsError::ZeroByte { offset: at })?;
+            if tail.len() < n {
+                let len = input.len();
+                return Err(CobsError::Overrun {
+                    offset: at,
+                    code,
+                    len,
+                });
             }
-            let n = usize::from(code) - 1;
-            let data = input.get(i + 1..i + 1 + n).ok_or(CobsError::Overrun {
-                offset: i,
-                code,
-                len: input.len(),
-            })?;
-            if let Some(z) = data.iter().position(|&b| b == 0) {
-                return Err(CobsError::ZeroByte { offset: i + 1 + z });
+            let (run, next) = tail.split_at(n);
+            if let Some(z) = run.iter().position(|&b| b == 0) {
+                return Err(CobsError::ZeroByte { offset: at + 1 + z });
             }
-            out.get_mut(o..o + n).ok_or(full)?.copy_from_slice(data);
-            o += n;
-            i += 1 + n;
-            if code != 0xFF && i < input.len() {
-                *out.get_mut(o).ok_or(full)? = 0;
-                o += 1;
+            decoded.extend_from_slice(run);
+            if code != 0xFF && !next.is_empty() {
+                if decoded.len() > out.len() {
+                    return Err(full);
+                }
+                decoded.push(0);
             }
+            if decoded.len() > out.len() {
+                return Err(full);
+            }
+            rest = next;
         }
-        Ok(o)
+        out[..decoded.len()].copy_from_slice(&decoded);
+        Ok(decoded.len())
     }
 
     #[test]

@@ -7,14 +7,16 @@
 //! Each decodes its input twice: whole, with the allocation-free callback
 //! form (`push_with` / `finish_with`), and in chunks chosen from the data,
 //! with the queued form (`push`, `poll`, `finish`). Both must give the same
-//! events and the same [`DecodeStats`](crate::DecodeStats).
+//! events and the same [`DecodeStats`].
 
 use std::sync::OnceLock;
 
 use crate::can::{self, CanDecoder, CanEvent, CanLayout};
 use crate::candump::{self, CandumpReader};
 use crate::frame::{CanFrame, FrameKind};
+use crate::queued::ByteDecoder;
 use crate::slcan::{self, SlcanDecoder};
+use crate::stats::DecodeStats;
 use crate::uart::{self, UartDecoder, UartEvent};
 
 /// Everything a decoder's queued form has for now.
@@ -22,6 +24,25 @@ fn drain<E>(mut poll: impl FnMut() -> Option<E>, into: &mut Vec<E>) {
     while let Some(e) = poll() {
         into.push(e);
     }
+}
+
+/// `bytes` through `d`'s queued form, first `split` bytes, then chunks of
+/// `chunk`, polling after each push: the events and the totals.
+fn queued<D: ByteDecoder>(
+    mut d: D,
+    bytes: &[u8],
+    split: usize,
+    chunk: usize,
+) -> (Vec<D::Event>, DecodeStats) {
+    let mut events = Vec::new();
+    let (head, tail) = bytes.split_at(split.min(bytes.len()));
+    for piece in std::iter::once(head).chain(tail.chunks(chunk.max(1))) {
+        d.push(piece);
+        drain(|| d.poll(), &mut events);
+    }
+    d.finish();
+    drain(|| d.poll(), &mut events);
+    (events, *d.stats())
 }
 
 /// A fuzz target for the UART decoder: decodes `bytes` whole and again in
@@ -34,24 +55,15 @@ fn drain<E>(mut poll: impl FnMut() -> Option<E>, into: &mut Vec<E>) {
 /// for. Malformed input itself never panics.
 pub fn fuzz_uart(bytes: &[u8]) {
     let (whole, stats) = uart::decode_all(bytes);
-    let mut d = UartDecoder::new();
-    let mut parts = Vec::new();
     let split = bytes
         .first()
         .map_or(0, |&b| usize::from(b) % (bytes.len() + 1));
-    d.push(&bytes[..split]);
-    drain(|| d.poll(), &mut parts);
-    for chunk in bytes[split..].chunks(7) {
-        d.push(chunk);
-        drain(|| d.poll(), &mut parts);
-    }
-    d.finish();
-    drain(|| d.poll(), &mut parts);
+    let (parts, chunked) = queued(UartDecoder::new(), bytes, split, 7);
     assert_eq!(
         whole, parts,
         "UART events depend on chunking or on the form"
     );
-    assert_eq!(&stats, d.stats(), "UART stats depend on chunking");
+    assert_eq!(stats, chunked, "UART stats depend on chunking");
     let seqs: Vec<u64> = whole
         .iter()
         .filter_map(|e| {
@@ -154,18 +166,10 @@ pub fn fuzz_can(bytes: &[u8]) {
 ///
 /// Only when the decoder's output depends on chunking or on the form.
 pub fn fuzz_slcan(bytes: &[u8]) {
-    let whole = slcan::decode_all(bytes);
-    let mut d = SlcanDecoder::new();
-    let mut events = Vec::new();
-    for chunk in bytes.chunks(bytes.first().map_or(1, |&b| usize::from(b % 16) + 1)) {
-        d.push(chunk);
-        drain(|| d.poll(), &mut events);
-    }
-    d.finish();
-    drain(|| d.poll(), &mut events);
+    let chunk = bytes.first().map_or(1, |&b| usize::from(b % 16) + 1);
     assert_eq!(
-        whole,
-        (events, *d.stats()),
+        slcan::decode_all(bytes),
+        queued(SlcanDecoder::new(), bytes, 0, chunk),
         "SLCAN output depends on chunking or on the form"
     );
 }
@@ -179,17 +183,10 @@ pub fn fuzz_slcan(bytes: &[u8]) {
 /// Only when an invariant breaks.
 pub fn fuzz_candump(bytes: &[u8]) {
     let whole = candump::read_all(bytes);
-    let mut r = CandumpReader::new();
-    let mut events = Vec::new();
-    for chunk in bytes.chunks(bytes.first().map_or(1, |&b| usize::from(b % 32) + 1)) {
-        r.push(chunk);
-        drain(|| r.poll(), &mut events);
-    }
-    r.finish();
-    drain(|| r.poll(), &mut events);
+    let chunk = bytes.first().map_or(1, |&b| usize::from(b % 32) + 1);
     assert_eq!(
         whole,
-        (events, *r.stats()),
+        queued(CandumpReader::new(), bytes, 0, chunk),
         "candump output depends on chunking or on the form"
     );
     for e in &whole.0 {

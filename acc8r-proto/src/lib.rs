@@ -20,6 +20,7 @@
 //! | [`frame`] | [`CanFrame`], our own plain CAN frame |
 //! | [`stats`] | [`ProblemKind`], [`Problem`], [`DecodeStats`]: every problem counted by kind, with its position |
 //! | [`cobs`], [`crc`] | COBS and CRC-16/CCITT-FALSE (see `docs/benchmarks.md` for which implementation and why) |
+//! | [`queued`] | the decoders' queued form written once; [`ByteDecoder`], the common shape of the byte-stream decoders |
 //! | [`fuzz`] | the fuzz targets' entry points, re-exported here ([`fuzz_uart`], [`fuzz_can`], [`fuzz_slcan`], [`fuzz_candump`], [`frames_from_bytes`]) |
 //!
 //! # Decoders: push, then poll
@@ -91,6 +92,7 @@ pub mod dbc;
 pub mod frame;
 pub mod fuzz;
 pub mod icd;
+pub mod queued;
 pub mod slcan;
 pub mod stats;
 pub mod uart;
@@ -103,6 +105,7 @@ pub use dbc::Dbc;
 pub use frame::{CanFrame, FrameKind};
 pub use fuzz::{frames_from_bytes, fuzz_can, fuzz_candump, fuzz_slcan, fuzz_uart};
 pub use icd::{flags, BoardStatus, Command, MotorCommand, MotorFeedback, MotorMode, RawSample};
+pub use queued::ByteDecoder;
 pub use slcan::{SlcanDecoder, SlcanEvent};
 pub use stats::{DecodeStats, Problem, ProblemKind};
 pub use uart::{UartDecoder, UartEvent};

@@ -77,6 +77,7 @@ use super::stats::{DecodeStats, Detail, PositionUnit, Problem, ProblemKind};
 use crate::icd::{
     check_status, BoardStatus, Command, MotorCommand, MotorFeedback, MotorMode, RawSample,
 };
+use crate::queued::queued_form;
 
 /// Packet type bytes.
 pub mod packet_type {
@@ -203,28 +204,7 @@ impl UartDecoder {
         &self.stats
     }
 
-    /// Feeds the next bytes of the stream. The events they complete wait, in
-    /// stream order, for [`poll`](Self::poll). Gives exactly the events of
-    /// [`push_with`](Self::push_with).
-    pub fn push(&mut self, bytes: &[u8]) {
-        let mut pending = std::mem::take(&mut self.pending);
-        self.push_with(bytes, &mut |e| pending.push_back(e));
-        self.pending = pending;
-    }
-
-    /// The next event in stream order; `None` when everything pushed so far
-    /// has been handed out.
-    pub fn poll(&mut self) -> Option<UartEvent> {
-        self.pending.pop_front()
-    }
-
-    /// Ends the stream (see [`finish_with`](Self::finish_with)); the last
-    /// events wait for [`poll`](Self::poll).
-    pub fn finish(&mut self) {
-        let mut pending = std::mem::take(&mut self.pending);
-        self.finish_with(&mut |e| pending.push_back(e));
-        self.pending = pending;
-    }
+    queued_form!(UartEvent, bytes);
 
     /// Feeds the next bytes of the stream; events go to `out` in stream order.
     ///
@@ -276,14 +256,6 @@ impl UartDecoder {
         }
         self.frame_len = 0;
         self.sync = Sync::Searching;
-    }
-
-    /// Hands out what `push` queued before a callback form runs.
-    #[inline]
-    fn drain_pending(&mut self, out: &mut impl FnMut(UartEvent)) {
-        while let Some(e) = self.pending.pop_front() {
-            out(e);
-        }
     }
 
     fn problem(
@@ -525,11 +497,7 @@ fn find_zero(bytes: &[u8]) -> Option<usize> {
 /// Decodes a whole stream (with [`UartDecoder::new`], then
 /// [`finish`](UartDecoder::finish)), for tests and tools.
 pub fn decode_all(bytes: &[u8]) -> (Vec<UartEvent>, DecodeStats) {
-    let mut decoder = UartDecoder::new();
-    let mut events = Vec::new();
-    decoder.push_with(bytes, &mut |e| events.push(e));
-    decoder.finish_with(&mut |e| events.push(e));
-    (events, decoder.stats)
+    crate::queued::decode_whole(UartDecoder::new(), bytes)
 }
 
 /// Appends `pkt` (type and body, with two spare bytes at the end for the CRC)
@@ -632,6 +600,8 @@ pub fn encode_motor_feedback(feedback: &MotorFeedback, out: &mut Vec<u8>) {
     ];
     frame_packet(&mut pkt, out);
 }
+
+crate::queued::byte_decoder!(UartDecoder, UartEvent);
 
 #[allow(clippy::unwrap_used)]
 #[cfg(test)]

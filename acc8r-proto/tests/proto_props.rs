@@ -4,13 +4,13 @@
 #![allow(clippy::unwrap_used)]
 
 use acc8r_proto::can::{BoardTimeSource, CanEncoder, CanLayout, CAN_FLAGS_MASK};
-use acc8r_proto::candump::{self, CandumpEvent, CandumpReader, CandumpRecord, Direction};
+use acc8r_proto::candump::{self, CandumpReader, CandumpRecord, Direction};
 use acc8r_proto::frame::{CanFrame, FrameKind};
 use acc8r_proto::slcan::{self, SlcanDecoder, SlcanEvent};
 use acc8r_proto::uart::{self, UartDecoder, UartEvent};
 use acc8r_proto::BoardStatus;
 use acc8r_proto::RawSample;
-use acc8r_proto::{self, CanDecoder, CanEvent, MotorFeedback, ProblemKind};
+use acc8r_proto::{self, ByteDecoder, CanDecoder, CanEvent, MotorFeedback, ProblemKind};
 use proptest::collection::vec;
 use proptest::prelude::*;
 use proptest::sample::Index;
@@ -88,46 +88,6 @@ fn samples_of(events: &[UartEvent]) -> Vec<RawSample> {
         .collect()
 }
 
-/// The two forms of a byte decoder, so one driver can mix them.
-trait ByteDecoder {
-    type Event;
-    fn queue(&mut self, bytes: &[u8]);
-    fn next(&mut self) -> Option<Self::Event>;
-    fn end(&mut self);
-    fn call(&mut self, bytes: &[u8], out: &mut Vec<Self::Event>);
-    fn end_call(&mut self, out: &mut Vec<Self::Event>);
-    fn totals(&self) -> acc8r_proto::DecodeStats;
-}
-
-macro_rules! byte_decoder {
-    ($t:ty, $e:ty) => {
-        impl ByteDecoder for $t {
-            type Event = $e;
-            fn queue(&mut self, bytes: &[u8]) {
-                self.push(bytes)
-            }
-            fn next(&mut self) -> Option<$e> {
-                self.poll()
-            }
-            fn end(&mut self) {
-                self.finish()
-            }
-            fn call(&mut self, bytes: &[u8], out: &mut Vec<$e>) {
-                self.push_with(bytes, &mut |e| out.push(e))
-            }
-            fn end_call(&mut self, out: &mut Vec<$e>) {
-                self.finish_with(&mut |e| out.push(e))
-            }
-            fn totals(&self) -> acc8r_proto::DecodeStats {
-                *self.stats()
-            }
-        }
-    };
-}
-byte_decoder!(UartDecoder, UartEvent);
-byte_decoder!(SlcanDecoder, SlcanEvent);
-byte_decoder!(CandumpReader, CandumpEvent);
-
 /// Feeds `bytes` cut at `cuts`, each piece by the form `forms` picks for it:
 /// 0 `push_with`, 1 `push` then `poll` until `None`, 2 `push` and poll later.
 /// The end goes the way of the last form.
@@ -146,21 +106,21 @@ fn mixed<D: ByteDecoder>(
         form = forms.get(k).map_or(1, |f| f % 3);
         let piece = &bytes[w[0]..w[1]];
         if form == 0 {
-            d.call(piece, &mut events);
+            d.push_with(piece, &mut |e| events.push(e));
         } else {
-            d.queue(piece);
+            d.push(piece);
             if form == 1 {
-                events.extend(std::iter::from_fn(|| d.next()));
+                events.extend(std::iter::from_fn(|| d.poll()));
             }
         }
     }
     if form == 0 {
-        d.end_call(&mut events);
+        d.finish_with(&mut |e| events.push(e));
     } else {
-        d.end();
-        events.extend(std::iter::from_fn(|| d.next()));
+        d.finish();
+        events.extend(std::iter::from_fn(|| d.poll()));
     }
-    let stats = d.totals();
+    let stats = *d.stats();
     (events, stats)
 }
 

@@ -14,6 +14,7 @@ use crate::frame::{CanFrame, FrameKind};
 use crate::icd::{
     check_status, rate_allowed, BoardStatus, MotorCommand, MotorFeedback, MotorMode, RawSample,
 };
+use crate::queued::queued_form;
 use crate::stats::{DecodeStats, Detail, PositionUnit, Problem, ProblemKind};
 
 /// Decoder settings.
@@ -182,19 +183,7 @@ impl CanDecoder {
         self.pending = pending;
     }
 
-    /// The next event in order; `None` when everything pushed so far has
-    /// been handed out.
-    pub fn poll(&mut self) -> Option<CanEvent> {
-        self.pending.pop_front()
-    }
-
-    /// Ends the stream (see [`finish_with`](Self::finish_with)); the last
-    /// events wait for [`poll`](Self::poll).
-    pub fn finish(&mut self) {
-        let mut pending = std::mem::take(&mut self.pending);
-        self.finish_with(&mut |e| pending.push_back(e));
-        self.pending = pending;
-    }
+    queued_form!(CanEvent);
 
     /// Feeds one frame with its host receive time, if known.
     ///
@@ -265,14 +254,6 @@ impl CanDecoder {
             let n = self.awaiting.len() as u64;
             self.awaiting.clear();
             self.problem(ProblemKind::NoBoardTime, n, at, Detail::None, out);
-        }
-    }
-
-    /// Hands out what `push` queued before a callback form runs.
-    #[inline]
-    fn drain_pending(&mut self, out: &mut impl FnMut(CanEvent)) {
-        while let Some(e) = self.pending.pop_front() {
-            out(e);
         }
     }
 

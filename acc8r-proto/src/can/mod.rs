@@ -2,7 +2,7 @@
 //! map built from the DBC, one sans-io sample assembler, one encoder.
 //!
 //! * [`CanLayout`]: which messages and signals carry what, compiled from a
-//!   parsed [`Dbc`] and a [`CanMap`] of names (defaults: `fixtures/acc8r.dbc`,
+//!   parsed [`Dbc`](crate::dbc::Dbc) and a [`CanMap`] of names (defaults: `fixtures/acc8r.dbc`,
 //!   built in as [`ACC8R_DBC`]), optionally moved to another base identifier.
 //! * [`CanDecoder`]: frames with their receive times in ([`CanDecoder::push`]),
 //!   [`CanEvent`]s out ([`CanDecoder::poll`]); or, on the hot path,

@@ -49,6 +49,7 @@
 use std::collections::VecDeque;
 
 use crate::frame::{CanFrame, FrameKind, EXTENDED_ID_MAX, STANDARD_ID_MAX};
+use crate::queued::queued_form;
 use crate::stats::{DecodeStats, Detail, PositionUnit, Problem, ProblemKind};
 
 pub mod setup;
@@ -303,28 +304,7 @@ impl SlcanDecoder {
         out(SlcanEvent::Problem(self.stats.record(kind, 1, at, detail)));
     }
 
-    /// Feeds the next bytes. The events they complete wait, in
-    /// stream order, for [`poll`](Self::poll). Gives exactly the events of
-    /// [`push_with`](Self::push_with).
-    pub fn push(&mut self, bytes: &[u8]) {
-        let mut pending = std::mem::take(&mut self.pending);
-        self.push_with(bytes, &mut |e| pending.push_back(e));
-        self.pending = pending;
-    }
-
-    /// The next event in stream order; `None` when everything pushed so far
-    /// has been handed out.
-    pub fn poll(&mut self) -> Option<SlcanEvent> {
-        self.pending.pop_front()
-    }
-
-    /// Ends the stream (see [`finish_with`](Self::finish_with)); the last
-    /// events wait for [`poll`](Self::poll).
-    pub fn finish(&mut self) {
-        let mut pending = std::mem::take(&mut self.pending);
-        self.finish_with(&mut |e| pending.push_back(e));
-        self.pending = pending;
-    }
+    queued_form!(SlcanEvent, bytes);
 
     /// Feeds the next bytes.
     ///
@@ -411,14 +391,6 @@ impl SlcanDecoder {
         }
         self.len = 0;
         self.sync = Sync::Searching;
-    }
-
-    /// Hands out what `push` queued before a callback form runs.
-    #[inline]
-    fn drain_pending(&mut self, out: &mut impl FnMut(SlcanEvent)) {
-        while let Some(e) = self.pending.pop_front() {
-            out(e);
-        }
     }
 
     fn start_line(&mut self, at: u64) {
@@ -526,12 +498,10 @@ impl SlcanDecoder {
 
 /// Decodes a whole stream (with [`SlcanDecoder::new`], then `finish`).
 pub fn decode_all(bytes: &[u8]) -> (Vec<SlcanEvent>, DecodeStats) {
-    let mut d = SlcanDecoder::new();
-    let mut events = Vec::new();
-    d.push_with(bytes, &mut |e| events.push(e));
-    d.finish_with(&mut |e| events.push(e));
-    (events, d.stats)
+    crate::queued::decode_whole(SlcanDecoder::new(), bytes)
 }
+
+crate::queued::byte_decoder!(SlcanDecoder, SlcanEvent);
 
 #[allow(clippy::unwrap_used)]
 #[cfg(test)]
