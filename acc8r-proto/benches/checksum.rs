@@ -4,13 +4,16 @@
 //! COBS) and on 4 KiB. `cargo bench -p acc8r-proto --bench checksum`; the
 //! figures and the choice they led to are in `docs/benchmarks.md`.
 //!
-//! The crate now uses `crc` for the CRC and `cobs` for encoding, and keeps its
-//! own COBS decoder. The two implementations it replaced are kept below, in
-//! [`before`], so the comparison can be run again.
+//! The crate keeps its own CRC (slice-by-4: faster than the crate's when each
+//! CRC is awaited before the next packet, as in the UART decoder; see
+//! `crc16_dependent`) and its own COBS decoder, and uses the `cobs` crate for
+//! encoding. The encoder it replaced is kept below, in [`before`], so the
+//! comparison can be run again.
 
 use std::hint::black_box;
 
 use acc8r_proto::cobs as ours_cobs;
+use acc8r_proto::crc::crc16_ccitt_false;
 use acc8r_proto::uart;
 use acc8r_proto::RawSample;
 use crc::{Crc, NoTable, Table, CRC_16_IBM_3740};
@@ -21,61 +24,8 @@ static CRATE_BYTEWISE: Crc<u16, Table<1>> = Crc::<u16, Table<1>>::new(&CRC_16_IB
 static CRATE_SLICE16: Crc<u16, Table<16>> = Crc::<u16, Table<16>>::new(&CRC_16_IBM_3740);
 static CRATE_NO_TABLE: Crc<u16, NoTable> = Crc::<u16, NoTable>::new(&CRC_16_IBM_3740);
 
-/// This crate's CRC and COBS encoder before they gave way to the crates.
+/// This crate's COBS encoder before it gave way to the crate's.
 mod before {
-    const POLY: u16 = 0x1021;
-
-    /// `TABLES[k][x]`: the register after byte `x` and `k` zero bytes, from 0.
-    const fn make_tables() -> [[u16; 256]; 4] {
-        let mut t = [[0u16; 256]; 4];
-        let mut i = 0;
-        while i < 256 {
-            let mut crc = (i as u16) << 8;
-            let mut bit = 0;
-            while bit < 8 {
-                crc = if crc & 0x8000 != 0 {
-                    (crc << 1) ^ POLY
-                } else {
-                    crc << 1
-                };
-                bit += 1;
-            }
-            t[0][i] = crc;
-            i += 1;
-        }
-        let mut k = 1;
-        while k < 4 {
-            let mut i = 0;
-            while i < 256 {
-                let prev = t[k - 1][i];
-                t[k][i] = (prev << 8) ^ t[0][(prev >> 8) as usize];
-                i += 1;
-            }
-            k += 1;
-        }
-        t
-    }
-
-    static TABLES: [[u16; 256]; 4] = make_tables();
-
-    /// CRC-16/CCITT-FALSE, slice-by-4.
-    pub fn crc16_slice4(data: &[u8]) -> u16 {
-        let mut crc = 0xFFFFu16;
-        let mut quads = data.chunks_exact(4);
-        for q in &mut quads {
-            let hi = usize::from((crc >> 8) as u8 ^ q[0]);
-            let lo = usize::from(crc as u8 ^ q[1]);
-            crc = TABLES[3][hi]
-                ^ TABLES[2][lo]
-                ^ TABLES[1][usize::from(q[2])]
-                ^ TABLES[0][usize::from(q[3])];
-        }
-        for &b in quads.remainder() {
-            crc = (crc << 8) ^ TABLES[0][usize::from((crc >> 8) as u8 ^ b)];
-        }
-        crc
-    }
-
     /// COBS, appended to `out`.
     pub fn cobs_encode(input: &[u8], out: &mut Vec<u8>) {
         let mut code_at = out.len();
@@ -142,8 +92,7 @@ fn bench_crc(c: &mut Criterion) {
         ("4KiB", long_data()),
     ];
     for (_, data) in &inputs {
-        let want = before::crc16_slice4(data);
-        assert_eq!(acc8r_proto::crc::crc16_ccitt_false(data), want);
+        let want = crc16_ccitt_false(data);
         assert_eq!(CRATE_BYTEWISE.checksum(data), want);
         assert_eq!(CRATE_SLICE16.checksum(data), want);
         assert_eq!(CRATE_NO_TABLE.checksum(data), want);
@@ -153,7 +102,7 @@ fn bench_crc(c: &mut Criterion) {
     for (name, data) in &inputs {
         group.throughput(Throughput::Bytes(data.len() as u64));
         group.bench_with_input(BenchmarkId::new("ours_slice4", name), data, |b, d| {
-            b.iter(|| before::crc16_slice4(black_box(d)))
+            b.iter(|| crc16_ccitt_false(black_box(d)))
         });
         group.bench_with_input(BenchmarkId::new("crate_table1", name), data, |b, d| {
             b.iter(|| CRATE_BYTEWISE.checksum(black_box(d)))
@@ -165,6 +114,35 @@ fn bench_crc(c: &mut Criterion) {
             b.iter(|| CRATE_NO_TABLE.checksum(black_box(d)))
         });
     }
+    group.finish();
+
+    // As the UART decoder uses it: each packet's CRC is needed before the
+    // next packet is looked at (the decoder branches on the match), so the
+    // calls do not overlap. 64 packets per iteration, each depending on the
+    // previous CRC.
+    let packet = inputs[0].1.clone();
+    let mut group = c.benchmark_group("crc16_dependent");
+    group.throughput(Throughput::Bytes(64 * packet.len() as u64));
+    let chained = |crc: &dyn Fn(&[u8]) -> u16, data: &mut [u8]| {
+        let mut x = 0u16;
+        for _ in 0..64 {
+            data[0] ^= x as u8;
+            x = crc(data);
+        }
+        x
+    };
+    group.bench_function("ours_slice4/27B", |b| {
+        let mut d = packet.clone();
+        b.iter(|| chained(&crc16_ccitt_false, black_box(&mut d)))
+    });
+    group.bench_function("crate_slice16/27B", |b| {
+        let mut d = packet.clone();
+        b.iter(|| chained(&|d| CRATE_SLICE16.checksum(d), black_box(&mut d)))
+    });
+    group.bench_function("crate_table1/27B", |b| {
+        let mut d = packet.clone();
+        b.iter(|| chained(&|d| CRATE_BYTEWISE.checksum(d), black_box(&mut d)))
+    });
     group.finish();
 }
 

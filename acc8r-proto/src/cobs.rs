@@ -9,9 +9,9 @@
 //!
 //! Encoding is done by the maintained `cobs` crate; decoding is this crate's
 //! own, which reports a stray zero and an overrunning code with their offsets
-//! (the crate's ends the frame at a zero and gives no position); it is about
-//! twice as fast on long frames and somewhat slower on a 29-byte packet
-//! (`benches/checksum.rs`, figures and the reasoning in `docs/benchmarks.md`).
+//! (the crate's ends the frame at a zero and gives no position) and was the
+//! faster in `benches/checksum.rs`, twice as fast on long frames (figures and
+//! the reasoning in `docs/benchmarks.md`).
 //!
 //! ```
 //! use acc8r_proto::cobs;
