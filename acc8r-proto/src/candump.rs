@@ -32,10 +32,13 @@
 //! assert_eq!(candump::format_record(&rec), "(1700000000.123456) can0 123#DEADBEEF R\n");
 //! ```
 
+use std::collections::VecDeque;
+
 use std::fmt::Write as _;
 
 use super::frame::{CanFrame, FrameKind, CAN_ERR_FLAG, EXTENDED_ID_MAX, STANDARD_ID_MAX};
 use super::stats::{DecodeStats, Detail, PositionUnit, Problem, ProblemKind};
+use crate::queued::queued_form;
 
 /// Longest line the reader accepts, newline excluded.
 pub const MAX_LINE_LEN: usize = 512;
@@ -360,6 +363,8 @@ pub struct CandumpReader {
     line: usize,
     discarding: bool,
     stats: DecodeStats,
+    /// Events `push` found, waiting for `poll`.
+    pending: VecDeque<CandumpEvent>,
 }
 
 impl Default for CandumpReader {
@@ -376,6 +381,7 @@ impl CandumpReader {
             line: 1,
             discarding: false,
             stats: DecodeStats::new(PositionUnit::Line),
+            pending: VecDeque::new(),
         }
     }
 
@@ -384,8 +390,15 @@ impl CandumpReader {
         &self.stats
     }
 
+    queued_form!(CandumpEvent, bytes);
+
     /// Feeds the next bytes.
-    pub fn push(&mut self, bytes: &[u8], out: &mut impl FnMut(CandumpEvent)) {
+    ///
+    /// The hot-path form of [`push`](Self::push): events go straight to
+    /// `out` as they are found, nothing is queued or allocated. Events still
+    /// queued by `push` go to `out` first, so the forms may be mixed.
+    pub fn push_with(&mut self, bytes: &[u8], out: &mut impl FnMut(CandumpEvent)) {
+        self.drain_pending(out);
         let mut rest = bytes;
         while !rest.is_empty() {
             let (seg, newline) = match rest.iter().position(|&b| b == b'\n') {
@@ -427,7 +440,11 @@ impl CandumpReader {
 
     /// Ends the log: a last line without newline is parsed; if it does not
     /// parse it is counted as `truncated`.
-    pub fn finish(&mut self, out: &mut impl FnMut(CandumpEvent)) {
+    ///
+    /// The callback form of [`finish`](Self::finish); events still queued by
+    /// `push` go to `out` first.
+    pub fn finish_with(&mut self, out: &mut impl FnMut(CandumpEvent)) {
+        self.drain_pending(out);
         if !self.discarding && !self.buf.is_empty() {
             self.take_line(true, out);
         }
@@ -471,12 +488,10 @@ impl CandumpReader {
 
 /// Reads a whole log.
 pub fn read_all(bytes: &[u8]) -> (Vec<CandumpEvent>, DecodeStats) {
-    let mut r = CandumpReader::new();
-    let mut events = Vec::new();
-    r.push(bytes, &mut |e| events.push(e));
-    r.finish(&mut |e| events.push(e));
-    (events, r.stats)
+    crate::queued::decode_whole(CandumpReader::new(), bytes)
 }
+
+crate::queued::byte_decoder!(CandumpReader, CandumpEvent);
 
 #[allow(clippy::unwrap_used)]
 #[cfg(test)]
@@ -643,9 +658,9 @@ mod tests {
             let mut r = CandumpReader::new();
             let mut ev = Vec::new();
             for c in log.chunks(size) {
-                r.push(c, &mut |e| ev.push(e));
+                r.push_with(c, &mut |e| ev.push(e));
             }
-            r.finish(&mut |e| ev.push(e));
+            r.finish_with(&mut |e| ev.push(e));
             assert_eq!(ev, read_all(log).0, "chunk size {size}");
         }
     }

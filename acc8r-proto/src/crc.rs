@@ -4,6 +4,12 @@
 //! no final XOR. Its check value (the CRC of the ASCII bytes `123456789`) is
 //! 0x29B1. Table driven, four bytes per step (slice-by-4).
 //!
+//! This is our own implementation, not the `crc` crate's: `benches/checksum.rs`
+//! finds the crate's slice-by-16 faster on independent buffers but slower
+//! when each CRC is needed before the next packet is looked at, as in the UART
+//! decoder, which decodes about 1.6× faster with this one (figures in
+//! `docs/benchmarks.md`).
+//!
 //! ```
 //! use acc8r_proto::crc::crc16_ccitt_false;
 //! assert_eq!(crc16_ccitt_false(b"123456789"), 0x29B1);

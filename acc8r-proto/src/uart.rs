@@ -17,9 +17,11 @@
 //!
 //! # Decoding
 //!
-//! [`UartDecoder`] takes bytes in chunks of any size and calls back with
-//! [`UartEvent`]s. Its output (events and [`DecodeStats`]) is the same however
-//! the stream is chunked. It decodes packets of both directions, so the
+//! [`UartDecoder`] takes bytes in chunks of any size ([`UartDecoder::push`])
+//! and hands out [`UartEvent`]s ([`UartDecoder::poll`]), or passes them to a
+//! callback on the hot path ([`UartDecoder::push_with`]). Its output (events
+//! and [`DecodeStats`]) is the same however the stream is chunked, in either
+//! form. It decodes packets of both directions, so the
 //! simulated board can read the host's commands with the same code.
 //!
 //! * Sync: bytes before the first 0x00 are discarded and counted as
@@ -57,10 +59,17 @@
 //!
 //! let mut decoder = UartDecoder::new();
 //! let mut got = Vec::new();
-//! decoder.push(&wire, &mut |e| if let UartEvent::Sample(s) = e { got.push(s) });
+//! decoder.push(&wire);
+//! while let Some(event) = decoder.poll() {
+//!     if let UartEvent::Sample(s) = event {
+//!         got.push(s);
+//!     }
+//! }
 //! assert_eq!(got, [sample]);
 //! assert!(decoder.stats().is_clean());
 //! ```
+
+use std::collections::VecDeque;
 
 use super::cobs;
 use super::crc::crc16_ccitt_false;
@@ -68,6 +77,7 @@ use super::stats::{DecodeStats, Detail, PositionUnit, Problem, ProblemKind};
 use crate::icd::{
     check_status, BoardStatus, Command, MotorCommand, MotorFeedback, MotorMode, RawSample,
 };
+use crate::queued::queued_form;
 
 /// Packet type bytes.
 pub mod packet_type {
@@ -155,6 +165,8 @@ pub struct UartDecoder {
     /// Unwrapped sequence number and board time of the last yielded sample.
     last: Option<(u64, u64)>,
     stats: DecodeStats,
+    /// Events `push` found, waiting for `poll`.
+    pending: VecDeque<UartEvent>,
 }
 
 impl Default for UartDecoder {
@@ -175,6 +187,7 @@ impl UartDecoder {
             garbage: 0,
             last: None,
             stats: DecodeStats::new(PositionUnit::Byte),
+            pending: VecDeque::new(),
         }
     }
 
@@ -191,8 +204,15 @@ impl UartDecoder {
         &self.stats
     }
 
+    queued_form!(UartEvent, bytes);
+
     /// Feeds the next bytes of the stream; events go to `out` in stream order.
-    pub fn push(&mut self, bytes: &[u8], out: &mut impl FnMut(UartEvent)) {
+    ///
+    /// The hot-path form of [`push`](Self::push): events go straight to
+    /// `out` as they are found, nothing is queued or allocated. Events still
+    /// queued by `push` go to `out` first, so the forms may be mixed.
+    pub fn push_with(&mut self, bytes: &[u8], out: &mut impl FnMut(UartEvent)) {
+        self.drain_pending(out);
         let mut rest = bytes;
         while !rest.is_empty() {
             let (seg, delimited) = match find_zero(rest) {
@@ -209,7 +229,11 @@ impl UartDecoder {
     /// Ends the stream: a packet still open is counted as `truncated`, bytes
     /// still unsynced as `garbage_before_sync`. Afterwards the decoder waits for
     /// a delimiter again (sequence tracking continues).
-    pub fn finish(&mut self, out: &mut impl FnMut(UartEvent)) {
+    ///
+    /// The callback form of [`finish`](Self::finish); events still queued by
+    /// `push` go to `out` first.
+    pub fn finish_with(&mut self, out: &mut impl FnMut(UartEvent)) {
+        self.drain_pending(out);
         match self.sync {
             Sync::Searching if self.garbage > 0 => {
                 let p = self.stats.record(
@@ -473,11 +497,7 @@ fn find_zero(bytes: &[u8]) -> Option<usize> {
 /// Decodes a whole stream (with [`UartDecoder::new`], then
 /// [`finish`](UartDecoder::finish)), for tests and tools.
 pub fn decode_all(bytes: &[u8]) -> (Vec<UartEvent>, DecodeStats) {
-    let mut decoder = UartDecoder::new();
-    let mut events = Vec::new();
-    decoder.push(bytes, &mut |e| events.push(e));
-    decoder.finish(&mut |e| events.push(e));
-    (events, decoder.stats)
+    crate::queued::decode_whole(UartDecoder::new(), bytes)
 }
 
 /// Appends `pkt` (type and body, with two spare bytes at the end for the CRC)
@@ -580,6 +600,8 @@ pub fn encode_motor_feedback(feedback: &MotorFeedback, out: &mut Vec<u8>) {
     ];
     frame_packet(&mut pkt, out);
 }
+
+crate::queued::byte_decoder!(UartDecoder, UartEvent);
 
 #[allow(clippy::unwrap_used)]
 #[cfg(test)]
@@ -795,7 +817,7 @@ mod tests {
         assert_eq!(stats.count(ProblemKind::GarbageBeforeSync), 30);
         let mut d = UartDecoder::at_packet_boundary();
         let mut got = Vec::new();
-        d.push(&v, &mut |e| got.push(e));
+        d.push_with(&v, &mut |e| got.push(e));
         assert_eq!(samples(&got), [sample(1, 2000)]);
         // A tail of a packet, then a whole one.
         let mut v2 = v[10..].to_vec();
@@ -915,7 +937,7 @@ mod tests {
         let mut d = UartDecoder::new();
         let mut events = Vec::new();
         for chunk in v.chunks(7) {
-            d.push(chunk, &mut |e| events.push(e));
+            d.push_with(chunk, &mut |e| events.push(e));
         }
         assert_eq!(d.stats().count(ProblemKind::Oversize), 1);
         assert_eq!(samples(&events), [sample(1, 2000)]);

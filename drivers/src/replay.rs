@@ -87,11 +87,11 @@ impl CandumpReplay {
             }
         };
         if n == 0 {
-            reader.finish(&mut on_event);
+            reader.finish_with(&mut on_event);
             front.finish(*last_ns);
             self.eof = true;
         } else {
-            reader.push(&buf[..n], &mut on_event);
+            reader.push_with(&buf[..n], &mut on_event);
         }
         Ok(())
     }

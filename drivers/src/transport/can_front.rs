@@ -121,7 +121,7 @@ impl CanFront {
             status,
             ..
         } = self;
-        decoder.push(frame, host_time_ns, &mut |e| {
+        decoder.push_with(frame, host_time_ns, &mut |e| {
             can_event(e, host_time_ns, pending, status)
         });
     }
@@ -153,7 +153,7 @@ impl Front for CanFront {
             status,
             ..
         } = self;
-        decoder.finish(&mut |e| can_event(e, host_time_ns, pending, status));
+        decoder.finish_with(&mut |e| can_event(e, host_time_ns, pending, status));
     }
 
     fn pop(&mut self) -> Option<SourceEvent> {

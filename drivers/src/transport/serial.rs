@@ -107,7 +107,7 @@ impl ByteFront for UartFront {
             pending,
             status,
         } = self;
-        decoder.push(bytes, &mut |e| uart_event(e, t, pending, status));
+        decoder.push_with(bytes, &mut |e| uart_event(e, t, pending, status));
     }
 }
 
@@ -118,7 +118,7 @@ impl Front for UartFront {
             pending,
             status,
         } = self;
-        decoder.finish(&mut |e| uart_event(e, t, pending, status));
+        decoder.finish_with(&mut |e| uart_event(e, t, pending, status));
     }
 
     fn pop(&mut self) -> Option<SourceEvent> {

@@ -164,8 +164,8 @@ impl SlcanFront {
             SlcanEvent::Problem(problem) => can.problem(Layer::Slcan, problem, t),
         };
         match bytes {
-            Some(b) => lines.push(b, &mut handle),
-            None => lines.finish(&mut handle),
+            Some(b) => lines.push_with(b, &mut handle),
+            None => lines.finish_with(&mut handle),
         }
     }
 }
@@ -315,7 +315,7 @@ impl SlcanSource {
                 }
             };
             let mut reply = None;
-            setup.push(&self.buf[..n], &mut |e| match e {
+            setup.push_with(&self.buf[..n], &mut |e| match e {
                 SlcanEvent::Accepted | SlcanEvent::Transmitted { .. } => {
                     reply = reply.or(Some(Reply::Accepted))
                 }

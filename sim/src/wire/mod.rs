@@ -57,11 +57,12 @@
 //!     let Some(out) = wire.pull() else { break };
 //!     // Host time: the simulation's true time of the tick.
 //!     let host_time_s = out.tick.true_time_s;
-//!     decoder.push(out.data.bytes(), &mut |e| {
+//!     decoder.push(out.data.bytes());
+//!     while let Some(e) = decoder.poll() {
 //!         if let UartEvent::Sample(s) = e {
 //!             decoded.push((host_time_s, s));
 //!         }
-//!     });
+//!     }
 //!     truth_by_seq.insert(out.tick.sample.seq, out.tick.truth);
 //! }
 //! assert!(decoder.stats().is_clean());

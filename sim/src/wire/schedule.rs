@@ -153,7 +153,7 @@ impl Schedule {
     /// command decoder.
     pub(super) fn receive_uart(&mut self, bytes: &[u8], stats: &mut WireStats) {
         let mut packets = Vec::new();
-        self.commands.push(bytes, &mut |e| match e {
+        self.commands.push_with(bytes, &mut |e| match e {
             UartEvent::Command(c) => packets.push(Some(c)),
             UartEvent::Problem(_) => {}
             _ => packets.push(None),

@@ -196,7 +196,7 @@ fn parse_host_frame(line: &[u8]) -> Option<CanFrame> {
             frame = Some(f);
         }
     };
-    decoder.push(line, &mut on);
-    decoder.push(b"\r", &mut on);
+    decoder.push_with(line, &mut on);
+    decoder.push_with(b"\r", &mut on);
     frame
 }

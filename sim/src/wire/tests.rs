@@ -172,9 +172,9 @@ fn decode_frames<'a>(frames: impl IntoIterator<Item = &'a CanFrame>, d: &mut Dec
     let mut can = CanDecoder::with_defaults(CanLayout::acc8r().unwrap());
     let mut got = Vec::new();
     for f in frames {
-        can.push(f, None, &mut |e| got.push(e));
+        can.push_with(f, None, &mut |e| got.push(e));
     }
-    can.finish(&mut |e| got.push(e));
+    can.finish_with(&mut |e| got.push(e));
     for e in got {
         match e {
             CanEvent::Sample(s) => {
