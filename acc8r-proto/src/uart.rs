@@ -142,6 +142,16 @@ pub enum UartEvent {
     Problem(Problem),
 }
 
+impl UartEvent {
+    /// The sample, when this is one.
+    pub fn sample(&self) -> Option<&RawSample> {
+        match self {
+            UartEvent::Sample(s) => Some(s),
+            _ => None,
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Sync {
     /// Discarding bytes up to the first delimiter.
@@ -611,13 +621,8 @@ mod tests {
     fn samples(events: &[UartEvent]) -> Vec<RawSample> {
         events
             .iter()
-            .filter_map(|e| {
-                if let UartEvent::Sample(s) = e {
-                    Some(*s)
-                } else {
-                    None
-                }
-            })
+            .filter_map(UartEvent::sample)
+            .copied()
             .collect()
     }
 

@@ -78,13 +78,8 @@ fn decode_chunked(bytes: &[u8], cuts: &[Index]) -> (Vec<UartEvent>, acc8r_proto:
 fn samples_of(events: &[UartEvent]) -> Vec<RawSample> {
     events
         .iter()
-        .filter_map(|e| {
-            if let UartEvent::Sample(s) = e {
-                Some(*s)
-            } else {
-                None
-            }
-        })
+        .filter_map(UartEvent::sample)
+        .copied()
         .collect()
 }
 
