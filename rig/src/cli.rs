@@ -33,6 +33,12 @@ pub enum Command {
     Validate(ValidateArgs),
     /// Run a simulated ACC8-R board on a new pseudo-terminal (prints its path first).
     MockBoard(MockBoardArgs),
+    /// Sensitivity of the knee angle to each channel and site distance
+    /// along a motion (the paper's eq. 9, Figs. 6–8).
+    Sensitivity(SensitivityArgs),
+    /// Predicted knee-angle error of a board from its error specification
+    /// along a motion (the paper's eqs. 11–13).
+    Budget(BudgetArgs),
 }
 
 /// `rig record`.
@@ -103,6 +109,40 @@ pub struct RecordArgs {
     /// Simulated sources: faults injected on the simulated link.
     #[command(flatten)]
     pub fault_args: FaultArgs,
+}
+
+/// `rig sensitivity`.
+#[derive(Debug, Args)]
+pub struct SensitivityArgs {
+    /// The motion: a recording, or a CSV (`t`, `a1`…`a8` in m/s²).
+    pub input: PathBuf,
+    /// Rig file (TOML). For a recording, overrides the one stored in it.
+    #[arg(long, value_name = "FILE")]
+    pub rig: Option<PathBuf>,
+    /// Write the summary as JSON (`per_unit`: a1…a8 in rad per m/s², s1…s4 in rad per m).
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+    /// Numeric sensitivities by the paper's one-sided differences (+1 m/s²,
+    /// +1 mm) instead of central differences of the same steps.
+    #[arg(long)]
+    pub one_sided: bool,
+}
+
+/// `rig budget`.
+#[derive(Debug, Args)]
+pub struct BudgetArgs {
+    /// Error specification (TOML): `[channels.a1] mean, std` (m/s²),
+    /// `[sites.s1] mean, std` (m), optional `[correlation] "a1,a3" = 0.5`.
+    #[arg(long, value_name = "FILE")]
+    pub spec: PathBuf,
+    /// The motion: a recording, or a CSV (`t`, `a1`…`a8` in m/s²).
+    pub input: PathBuf,
+    /// Rig file (TOML). For a recording, overrides the one stored in it.
+    #[arg(long, value_name = "FILE")]
+    pub rig: Option<PathBuf>,
+    /// Write the prediction as JSON (`predicted`: mean and std, rad).
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
 }
 
 /// `rig estimate`.

@@ -21,12 +21,12 @@ use crate::validate::{validate, ValidationOptions};
 use crate::verdict::{Limits, Outcome, Verdict};
 
 /// What an input file is.
-enum Input {
+pub(crate) enum Input {
     Csv(csvio::CsvRun),
     Mcap(Box<Recording>),
 }
 
-fn load_input(path: &Path, recover: bool) -> Result<Input> {
+pub(crate) fn load_input(path: &Path, recover: bool) -> Result<Input> {
     let mut head = [0u8; 8];
     let is_mcap = match std::fs::File::open(path) {
         Ok(mut f) => {
@@ -48,6 +48,37 @@ fn load_input(path: &Path, recover: bool) -> Result<Input> {
     } else {
         Ok(Input::Csv(csvio::read_csv(path)?))
     }
+}
+
+/// The rig a recording is analysed with: `--rig` when given, else the rig
+/// file stored in it; with the note that says which, and the estimator
+/// thresholds (the stored ones unless `--rig` overrides).
+pub(crate) fn recording_rig(
+    run_meta: &RunMeta,
+    name: &str,
+    rig_path: Option<&Path>,
+) -> Result<(RigConfig, String, estimator::EstimatorConfig)> {
+    let (rig, rig_note) = match rig_path {
+        Some(p) => (
+            RigConfig::load(p)?,
+            format!("{} (overrides the recording's)", p.display()),
+        ),
+        None => {
+            let text = run_meta.rig_toml.as_deref().ok_or_else(|| {
+                anyhow!("{name}: the recording has no rig file stored; give --rig FILE")
+            })?;
+            let origin = format!("{name} (stored rig file)");
+            (
+                RigConfig::parse(text, &origin)?,
+                run_meta.rig_origin.clone().unwrap_or(origin),
+            )
+        }
+    };
+    let config = match (rig_path, run_meta.estimator_config) {
+        (None, Some(stored)) => stored,
+        _ => rig.estimator,
+    };
+    Ok((rig, rig_note, config))
 }
 
 /// A run ready for validation, from either kind of input.
@@ -88,26 +119,7 @@ fn prepare(path: &Path, rig_path: Option<&Path>, recover: bool) -> Result<Prepar
         Input::Mcap(rec) => {
             let name = path.display().to_string();
             let run_meta = RunMeta::from_recording(&rec, &name)?;
-            let (rig, rig_note) = match rig_path {
-                Some(p) => (
-                    RigConfig::load(p)?,
-                    format!("{} (overrides the recording's)", p.display()),
-                ),
-                None => {
-                    let text = run_meta.rig_toml.as_deref().ok_or_else(|| {
-                        anyhow!("{name}: the recording has no rig file stored; give --rig FILE")
-                    })?;
-                    let origin = format!("{name} (stored rig file)");
-                    (
-                        RigConfig::parse(text, &origin)?,
-                        run_meta.rig_origin.clone().unwrap_or(origin),
-                    )
-                }
-            };
-            let config = match (rig_path, run_meta.estimator_config) {
-                (None, Some(stored)) => stored,
-                _ => rig.estimator,
-            };
+            let (rig, rig_note, config) = recording_rig(&run_meta, &name, rig_path)?;
             let phases = run_meta.phases;
             let raw: Vec<RawSample> = rec.samples.iter().map(|(_, m)| m.raw()).collect();
             if raw.is_empty() {

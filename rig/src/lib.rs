@@ -8,6 +8,7 @@
 //! * [`record`]: `rig record`, in steps on one session;
 //!   [`commands`]: `rig estimate` and `rig validate`;
 //!   [`mock_board`]: `rig mock-board`, the simulated board on a pty or CAN;
+//!   [`analysis`]: `rig sensitivity` and `rig budget` (the paper's error analysis);
 //! * [`spec`]: `--source` and `--link` parsed once into typed specs;
 //!   [`sources`]: opening a source from its spec, and the simulated rig's
 //!   configuration; [`sim_source`] (`mock:`) and [`replay`] (`mcap:`), the
@@ -22,6 +23,7 @@
 //!   [`signal`]: the one Ctrl-C handler (real-time pacing is
 //!   `drivers::clock::Pacer`).
 
+pub mod analysis;
 pub mod cli;
 pub mod commands;
 pub mod config;

@@ -9,7 +9,7 @@ use std::process::ExitCode;
 use clap::Parser;
 use rig::cli::{Cli, Command};
 use rig::verdict::Outcome;
-use rig::{commands, error, mock_board, record, signal};
+use rig::{analysis, commands, error, mock_board, record, signal};
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
@@ -18,6 +18,8 @@ fn main() -> ExitCode {
         Command::Estimate(a) => commands::estimate(a),
         Command::Validate(a) => commands::validate_cmd(a),
         Command::MockBoard(a) => mock_board::run(a, &signal::stop_flag()).map(|()| Outcome::Ok),
+        Command::Sensitivity(a) => analysis::sensitivity_cmd(a),
+        Command::Budget(a) => analysis::budget_cmd(a),
     };
     match result {
         Ok(Outcome::Ok) => ExitCode::SUCCESS,
