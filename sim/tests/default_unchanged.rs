@@ -1,0 +1,99 @@
+//! A board file that sets none of the newer errors must give exactly the
+//! samples the simulator gave before they existed.
+//!
+//! The fingerprints below were produced by the simulator as it was at commit
+//! e6a1cad (before Coulomb friction, base excitation, the torque drive, the
+//! board errors beyond gain, bias and noise density, and the model violations
+//! were added), by running this very file against that commit (x86-64 Linux;
+//! another libm may round `sin`/`cos` differently). They are not
+//! physics: they pin the default path bit for bit, which is what "a new error
+//! left at 0 changes nothing" means.
+
+use sim::{BoardModel, MockConfig, Scenario, Simulation};
+
+/// FNV-1a, 64 bit.
+struct Fnv(u64);
+
+impl Fnv {
+    fn new() -> Self {
+        Self(0xcbf2_9ce4_8422_2325)
+    }
+    fn bytes(&mut self, b: &[u8]) {
+        for &x in b {
+            self.0 ^= u64::from(x);
+            self.0 = self.0.wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+}
+
+fn fingerprint(config: &MockConfig, n: usize) -> u64 {
+    let mut sim = Simulation::new(config).expect("valid configuration");
+    let mut h = Fnv::new();
+    for _ in 0..n {
+        let (raw, truth) = sim.next_sample();
+        h.bytes(&raw.seq.to_le_bytes());
+        h.bytes(&raw.board_time_us.to_le_bytes());
+        for c in raw.counts {
+            h.bytes(&c.to_le_bytes());
+        }
+        h.bytes(&raw.resolver.to_le_bytes());
+        h.bytes(&raw.flags.to_le_bytes());
+        for v in [
+            truth.theta1_rad,
+            truth.theta2_rad,
+            truth.omega1_radps,
+            truth.omega2_radps,
+            truth.alpha1_radps2,
+            truth.alpha2_radps2,
+        ] {
+            h.bytes(&v.to_bits().to_le_bytes());
+        }
+    }
+    h.0
+}
+
+fn configs() -> Vec<(&'static str, MockConfig)> {
+    let board = BoardModel::from_toml_str(
+        "[channels.a1]\nbias = 0.05\ngain = 1.02\n[channels.a6]\nnoise_density = 1e-3\n[resolver]\nzero_offset = -0.4\n",
+    )
+    .expect("board file");
+    vec![
+        (
+            "free-swing seed 7",
+            MockConfig {
+                seed: 7,
+                ..MockConfig::new(Scenario::parse("free-swing").expect("scenario"))
+            },
+        ),
+        (
+            "forced seed 3 at 300 Hz",
+            MockConfig {
+                seed: 3,
+                fs_hz: 300.0,
+                ..MockConfig::new(Scenario::parse("forced").expect("scenario"))
+            },
+        ),
+        (
+            "free-swing with an old-style board file",
+            MockConfig {
+                seed: 11,
+                board,
+                ..MockConfig::default()
+            },
+        ),
+    ]
+}
+
+/// Pre-change fingerprints, in the order of [`configs`].
+const BEFORE: [u64; 3] = [0xc57f_8963_590f_c7f2, 0xf8a8_668a_10b7_7997, 0xa92b_cf3a_93ae_54a1];
+
+#[test]
+fn default_path_is_bit_identical_to_before() {
+    let got: Vec<u64> = configs().iter().map(|(_, c)| fingerprint(c, 5000)).collect();
+    for ((name, _), got) in configs().iter().zip(&got) {
+        println!("{name}: {got:#018x}");
+    }
+    for (((name, _), got), want) in configs().iter().zip(&got).zip(BEFORE) {
+        assert_eq!(*got, want, "{name}: samples changed");
+    }
+}
