@@ -76,9 +76,11 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
 pub use board::{BoardFileError, BoardModel, BoardModelError, ChannelModel, ResolverModel};
-pub use dynamics::{Dynamics, DynamicsError, DynamicsSpec};
+pub use dynamics::{
+    BaseExcitation, Dynamics, DynamicsError, DynamicsSpec, PivotMotion, PowerBalance,
+};
 pub use scenario::{
-    ForcedParams, FreeSwingParams, HipServo, Scenario, ScenarioError, SCENARIO_NAMES,
+    ForcedParams, FreeSwingParams, HipDrive, HipServo, Scenario, ScenarioError, SCENARIO_NAMES,
 };
 
 use scenario::Regime;
@@ -259,13 +261,17 @@ impl Simulation {
             }
         }
         let servo = match &config.scenario {
-            Scenario::Forced(p) => Some(HipServo::new(p, &dynamics)),
-            Scenario::FreeSwing(_) => None,
+            Scenario::Forced(p) if p.hip_drive == HipDrive::Servo => {
+                Some(HipServo::new(p, &dynamics))
+            }
+            _ => None,
         };
         let wc_radps = std::f64::consts::TAU * cutoff_hz;
         let rate_per_s = wc_radps
             .max(dynamics.max_linear_frequency_radps())
-            .max(servo.map_or(0.0, |s| s.fastest_rate_per_s(&dynamics)));
+            .max(servo.map_or(0.0, |s| s.fastest_rate_per_s(&dynamics)))
+            .max(dynamics.fastest_damping_rate_per_s())
+            .max(dynamics.base().max_angular_frequency_radps());
         let needed = (rate_per_s / (MAX_RATE_STEP * fs_hz))
             .ceil()
             .max(f64::from(MIN_SUBSTEPS));
@@ -328,10 +334,14 @@ impl Simulation {
         }
     }
 
-    /// Hip torque at `t_s` and joint state `s`, N·m (the servo, or none).
+    /// Hip torque at `t_s` and joint state `s`, N·m (the servo, the torque
+    /// source, or none).
     fn hip_torque_nm(&self, t_s: f64, s: &PendulumState) -> f64 {
         match (&self.servo, &self.scenario) {
             (Some(servo), Scenario::Forced(p)) => servo.torque_nm(p.reference(t_s), s),
+            (None, Scenario::Forced(p)) if p.hip_drive == HipDrive::Torque => {
+                p.drive_torque_nm(t_s)
+            }
             _ => 0.0,
         }
     }
@@ -343,7 +353,12 @@ impl Simulation {
             Regime::Dynamic => {
                 let s = dynamics::joint_state(&y[..4]);
                 let tau = self.hip_torque_nm(t_s, &s);
-                (self.dynamics.with_accelerations(&s, tau), tau)
+                let pivot = self.dynamics.base().at(t_s).accel_mps2;
+                (
+                    self.dynamics
+                        .with_accelerations_on_moving_base(&s, tau, pivot),
+                    tau,
+                )
             }
         }
     }
@@ -552,6 +567,30 @@ impl Simulation {
             ("knee_damping_nms", d.knee_damping_nms()),
         ] {
             out.push((format!("dynamics.{k}"), format!("{v}")));
+        }
+        if d.hip_coulomb_nm() != 0.0 || d.knee_coulomb_nm() != 0.0 {
+            for (k, v) in [
+                ("hip_coulomb_nm", d.hip_coulomb_nm()),
+                ("knee_coulomb_nm", d.knee_coulomb_nm()),
+                ("coulomb_velocity_radps", d.coulomb_velocity_radps()),
+            ] {
+                out.push((format!("dynamics.{k}"), format!("{v}")));
+            }
+        }
+        let b = d.base();
+        if !b.is_still() {
+            out.push((
+                "dynamics.base".to_owned(),
+                format!(
+                    "x {} m at {} Hz, phase {} rad · y {} m at {} Hz, phase {} rad",
+                    b.x_amplitude_m,
+                    b.x_frequency_hz,
+                    b.x_phase_rad,
+                    b.y_amplitude_m,
+                    b.y_frequency_hz,
+                    b.y_phase_rad
+                ),
+            ));
         }
         if let Some(s) = &self.servo {
             out.push((
@@ -921,6 +960,73 @@ mod tests {
             }
         }
         assert!(worst < 1e-6, "relative energy drift {worst}");
+    }
+
+    #[test]
+    fn torque_drive_with_friction_and_base_keeps_the_power_balance() {
+        // A simulated run (the Simulation, not the dynamics alone): the torque
+        // source, dry and viscous friction at both joints and a shaking pivot.
+        // The energy relative to the pivot must change by the integral of the
+        // power balance, taken here by Simpson's rule over the samples.
+        let params = ForcedParams {
+            hip_drive: HipDrive::Torque,
+            torque_amplitude_nm: 0.6,
+            frequency_hz: 0.8,
+            rest_s: 0.5,
+            ..ForcedParams::default()
+        };
+        let config = MockConfig {
+            dynamics: DynamicsSpec {
+                hip_coulomb_nm: Some(0.01),
+                knee_coulomb_nm: Some(0.008),
+                coulomb_velocity_radps: Some(0.05),
+                base: Some(BaseExcitation {
+                    x_amplitude_m: 0.01,
+                    x_frequency_hz: 1.3,
+                    y_amplitude_m: 0.005,
+                    y_frequency_hz: 2.1,
+                    ..Default::default()
+                }),
+                ..DynamicsSpec::default()
+            },
+            board: BoardModel::noise_free(),
+            ..MockConfig::new(Scenario::Forced(params))
+        };
+        let mut sim = Simulation::new(&config).unwrap();
+        assert!(sim.hip_servo().is_none());
+        let dy = *sim.dynamics();
+        let n = 5001; // odd: Simpson over 10 s at 500 Hz
+        let mut energy = Vec::with_capacity(n);
+        let mut power = Vec::with_capacity(n);
+        let mut terms = [0.0f64; 4];
+        for _ in 0..n {
+            let t = sim.time_s();
+            let (_, s) = sim.next_sample();
+            let tau = sim.last_hip_torque_nm();
+            assert_eq!(tau, params.drive_torque_nm(t), "a pure torque source");
+            let p = dy.power_balance(&s, tau, dy.base().at(t).accel_mps2);
+            for (acc, v) in terms
+                .iter_mut()
+                .zip([p.drive_w, p.viscous_w, p.coulomb_w, p.base_w])
+            {
+                *acc += v.abs() / 500.0;
+            }
+            energy.push(dy.energy_j(&s));
+            power.push(p.total_w());
+        }
+        // Each term must do work worth checking.
+        assert!(terms.iter().all(|&w| w > 1e-3), "{terms:?}");
+        let h = 1.0 / 500.0;
+        let mut integral = 0.0;
+        for k in (0..n - 1).step_by(2) {
+            integral += h / 3.0 * (power[k] + 4.0 * power[k + 1] + power[k + 2]);
+        }
+        let de = energy[n - 1] - energy[0];
+        let moved: f64 = terms.iter().sum();
+        assert!(
+            (de - integral).abs() < 1e-8 * moved,
+            "ΔE {de} J vs ∫P dt {integral} J (work moved {moved} J)"
+        );
     }
 
     #[test]

@@ -5,12 +5,17 @@
 //!   exact θ, θ̇ and θ̈, so the specific forces stay consistent — to a pose
 //!   `(θ1, ψ)`; held there; then released, and the dynamics take over from the
 //!   held state with zero rates. Phases `rest`, `move`, `hold`, `free-swing`.
-//! * `forced` ([`ForcedParams`]): at rest, then a hip position servo (PD on θ1
-//!   with a torque limit, [`HipServo`]) drives θ1 along a sine whose amplitude
-//!   ramps in smoothly (quintic envelope) over the first period; the knee is
-//!   free, so the lower bar swings under the dynamics. Phases `rest`, `forced`.
-//!   The servo acts for the whole run (with a zero reference during `rest`,
-//!   where the rig hangs in equilibrium and stays there).
+//! * `forced` ([`ForcedParams`]): at rest, then the hip is driven along a sine
+//!   whose amplitude ramps in smoothly (quintic envelope) over the first
+//!   period; the knee is free, so the lower bar swings under the dynamics.
+//!   Phases `rest`, `forced`. The drive ([`HipDrive`]) is either
+//!   - `servo` (the default): a hip position servo (PD on θ1 with a torque
+//!     limit, [`HipServo`]) tracks the sine in θ1. It acts for the whole run
+//!     (with a zero reference during `rest`, where the rig hangs in
+//!     equilibrium and stays there); or
+//!   - `torque`: a pure torque source, `τ(t) = torque_amplitude_nm · env(t) ·
+//!     sin(2π f (t − rest_s))` with the same envelope, zero during `rest`.
+//!     Nothing holds θ1: the rig answers the torque with its own dynamics.
 //!
 //! Times are seconds of simulated board time from the first sample; angles are
 //! radians, ICD conventions.
@@ -108,6 +113,27 @@ impl FreeSwingParams {
     }
 }
 
+/// What drives the hip in the `forced` scenario.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum HipDrive {
+    /// The PD position servo ([`HipServo`]) tracks the θ1 sine.
+    #[default]
+    Servo,
+    /// A pure torque source: the sine is a torque of `torque_amplitude_nm`.
+    Torque,
+}
+
+impl HipDrive {
+    /// `servo` or `torque`, as in the serialised form.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Servo => "servo",
+            Self::Torque => "torque",
+        }
+    }
+}
+
 /// Parameters of the `forced` scenario.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -127,7 +153,16 @@ pub struct ForcedParams {
     pub servo_bandwidth_hz: f64,
     /// Position-loop damping ratio (default 1, critical).
     pub servo_damping_ratio: f64,
+    /// The servo tracks the sine in θ1 (default) or a torque source applies
+    /// it as a torque.
+    pub hip_drive: HipDrive,
+    /// Amplitude of the torque sine with [`HipDrive::Torque`], N·m (default
+    /// 0.5; unused by the servo).
+    pub torque_amplitude_nm: f64,
 }
+
+/// Default amplitude of the torque drive, N·m.
+pub const DEFAULT_TORQUE_AMPLITUDE_NM: f64 = 0.5;
 
 impl Default for ForcedParams {
     fn default() -> Self {
@@ -139,6 +174,8 @@ impl Default for ForcedParams {
             torque_limit_nm: 20.0,
             servo_bandwidth_hz: 20.0,
             servo_damping_ratio: 1.0,
+            hip_drive: HipDrive::Servo,
+            torque_amplitude_nm: DEFAULT_TORQUE_AMPLITUDE_NM,
         }
     }
 }
@@ -162,6 +199,7 @@ impl ForcedParams {
             });
         }
         greater_than_zero("forced.servo_damping_ratio", self.servo_damping_ratio)?;
+        finite("forced.torque_amplitude_nm", self.torque_amplitude_nm)?;
         if self.servo_damping_ratio > 10.0 {
             return Err(ScenarioError::Invalid {
                 key: "forced.servo_damping_ratio",
@@ -174,6 +212,16 @@ impl ForcedParams {
 
     /// The servo's reference `(θ1, θ̇1)` at `t_s`, rad and rad/s.
     pub fn reference(&self, t_s: f64) -> (f64, f64) {
+        self.scaled_sine(self.amplitude_rad, t_s)
+    }
+
+    /// The torque source's hip torque at `t_s`, N·m (with [`HipDrive::Torque`]).
+    pub fn drive_torque_nm(&self, t_s: f64) -> f64 {
+        self.scaled_sine(self.torque_amplitude_nm, t_s).0
+    }
+
+    /// `a·env(t)·sin(ωt)` from the end of `rest`, and its rate.
+    fn scaled_sine(&self, a: f64, t_s: f64) -> (f64, f64) {
         let t = t_s - self.rest_s;
         if t <= 0.0 {
             return (0.0, 0.0);
@@ -187,7 +235,6 @@ impl ForcedParams {
             (1.0, 0.0)
         };
         let (sn, cs) = (w * t).sin_cos();
-        let a = self.amplitude_rad;
         (a * env * sn, a * (denv * sn + env * w * cs))
     }
 }
@@ -240,7 +287,7 @@ impl HipServo {
 pub enum Scenario {
     /// Move to a pose, hold, release.
     FreeSwing(FreeSwingParams),
-    /// Hip servo drives θ1 along a sine.
+    /// The hip is driven along a sine (a position servo or a torque source).
     Forced(ForcedParams),
 }
 
@@ -318,15 +365,25 @@ impl Scenario {
                 kv("theta1_rad", p.theta1_rad),
                 kv("psi_rad", p.psi_rad),
             ],
-            Self::Forced(p) => vec![
-                kv("rest_s", p.rest_s),
-                kv("frequency_hz", p.frequency_hz),
-                kv("amplitude_rad", p.amplitude_rad),
-                kv("ramp_periods", p.ramp_periods),
-                kv("torque_limit_nm", p.torque_limit_nm),
-                kv("servo_bandwidth_hz", p.servo_bandwidth_hz),
-                kv("servo_damping_ratio", p.servo_damping_ratio),
-            ],
+            Self::Forced(p) => {
+                let mut v = vec![
+                    kv("rest_s", p.rest_s),
+                    kv("frequency_hz", p.frequency_hz),
+                    kv("amplitude_rad", p.amplitude_rad),
+                    kv("ramp_periods", p.ramp_periods),
+                    kv("torque_limit_nm", p.torque_limit_nm),
+                    kv("servo_bandwidth_hz", p.servo_bandwidth_hz),
+                    kv("servo_damping_ratio", p.servo_damping_ratio),
+                ];
+                if p.hip_drive == HipDrive::Torque {
+                    v.push((
+                        "scenario.hip_drive".to_owned(),
+                        p.hip_drive.name().to_owned(),
+                    ));
+                    v.push(kv("torque_amplitude_nm", p.torque_amplitude_nm));
+                }
+                v
+            }
         }
     }
 
@@ -504,6 +561,29 @@ mod tests {
         }
         // After the ramp, a full-amplitude sine: peak at a quarter period.
         assert!((p.reference(3.25).0 - p.amplitude_rad).abs() < 1e-12);
+        // The torque drive follows the same envelope, in N·m.
+        let q = ForcedParams {
+            hip_drive: HipDrive::Torque,
+            torque_amplitude_nm: 0.7,
+            ..p
+        };
+        assert_eq!(q.drive_torque_nm(1.5), 0.0);
+        assert!((q.drive_torque_nm(3.25) - 0.7).abs() < 1e-12);
+        for t in [2.1, 2.4, 2.9, 4.3] {
+            let want = 0.7 * p.reference(t).0 / p.amplitude_rad;
+            assert!((q.drive_torque_nm(t) - want).abs() < 1e-12);
+        }
+        let parsed: ForcedParams =
+            toml::from_str("hip_drive = \"torque\"\ntorque_amplitude_nm = 0.3\n").unwrap();
+        assert_eq!(
+            (parsed.hip_drive, parsed.torque_amplitude_nm),
+            (HipDrive::Torque, 0.3)
+        );
+        let old: ForcedParams = toml::from_str("frequency_hz = 0.5\n").unwrap();
+        assert_eq!(
+            (old.hip_drive, old.torque_amplitude_nm),
+            (HipDrive::Servo, DEFAULT_TORQUE_AMPLITUDE_NM)
+        );
     }
 
     #[test]

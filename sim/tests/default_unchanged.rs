@@ -85,11 +85,18 @@ fn configs() -> Vec<(&'static str, MockConfig)> {
 }
 
 /// Pre-change fingerprints, in the order of [`configs`].
-const BEFORE: [u64; 3] = [0xc57f_8963_590f_c7f2, 0xf8a8_668a_10b7_7997, 0xa92b_cf3a_93ae_54a1];
+const BEFORE: [u64; 3] = [
+    0xc57f_8963_590f_c7f2,
+    0xf8a8_668a_10b7_7997,
+    0xa92b_cf3a_93ae_54a1,
+];
 
 #[test]
 fn default_path_is_bit_identical_to_before() {
-    let got: Vec<u64> = configs().iter().map(|(_, c)| fingerprint(c, 5000)).collect();
+    let got: Vec<u64> = configs()
+        .iter()
+        .map(|(_, c)| fingerprint(c, 5000))
+        .collect();
     for ((name, _), got) in configs().iter().zip(&got) {
         println!("{name}: {got:#018x}");
     }
