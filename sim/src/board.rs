@@ -57,6 +57,11 @@ pub const DEFAULT_ANTI_ALIAS_CUTOFF_HZ: f64 = 40.0;
 /// Default resolver mechanical zero offset, rad.
 pub const DEFAULT_RESOLVER_ZERO_OFFSET_RAD: f64 = 0.3;
 
+/// Default resolver resolution, bits per revolution (the ICD field's width).
+pub const DEFAULT_RESOLVER_BITS: u32 = 16;
+/// Largest clock drift accepted, ppm (1 %).
+pub const MAX_CLOCK_DRIFT_PPM: f64 = 1e4;
+
 /// One accelerometer channel's errors.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ChannelModel {
@@ -64,8 +69,21 @@ pub struct ChannelModel {
     pub gain: f64,
     /// Offset added after the gain, m/s².
     pub bias_mps2: f64,
-    /// White-noise amplitude spectral density (one-sided), m/s²/√Hz.
+    /// White-noise amplitude spectral density (one-sided), m/s²/√Hz, on the
+    /// analog signal before the anti-alias filter.
     pub noise_density_mps2_rthz: f64,
+    /// In-plane turn of the sensitive axis, rad, counter-clockwise (in the
+    /// bar's sensor plane) from its nominal direction.
+    #[serde(default)]
+    pub misalignment_rad: f64,
+    /// Extra white noise per sample, m/s² (standard deviation), added after
+    /// sampling (not filtered).
+    #[serde(default)]
+    pub white_std_mps2: f64,
+    /// Bias random walk, m/s² per √s: the bias wanders from `bias_mps2` with
+    /// standard deviation `σ·√t` after `t` seconds.
+    #[serde(default)]
+    pub bias_random_walk_mps2_rts: f64,
 }
 
 impl Default for ChannelModel {
@@ -74,6 +92,9 @@ impl Default for ChannelModel {
             gain: 1.0,
             bias_mps2: 0.0,
             noise_density_mps2_rthz: DEFAULT_NOISE_DENSITY_MPS2_RTHZ,
+            misalignment_rad: 0.0,
+            white_std_mps2: 0.0,
+            bias_random_walk_mps2_rts: 0.0,
         }
     }
 }
@@ -83,17 +104,198 @@ impl Default for ChannelModel {
 pub struct ResolverModel {
     /// Mechanical zero offset, rad: the ψ at which the resolver reads 0 counts.
     pub zero_offset_rad: f64,
+    /// Resolution, bits per revolution, 1 to 16: the reading is quantised to
+    /// `2^bits` steps and reported in the ICD's 16-bit field (the low
+    /// `16 − bits` bits zero).
+    #[serde(default = "default_resolver_bits")]
+    pub bits: u32,
+    /// Amplitude of the harmonic error, rad: the resolver reads
+    /// `φ + A sin(n φ + phase)` at shaft angle `φ = ψ − zero_offset`.
+    #[serde(default)]
+    pub harmonic_amplitude_rad: f64,
+    /// Order `n` of the harmonic error (cycles per revolution).
+    #[serde(default)]
+    pub harmonic_order: u32,
+    /// Phase of the harmonic error, rad.
+    #[serde(default)]
+    pub harmonic_phase_rad: f64,
+}
+
+fn default_resolver_bits() -> u32 {
+    DEFAULT_RESOLVER_BITS
 }
 
 impl Default for ResolverModel {
     fn default() -> Self {
         Self {
             zero_offset_rad: DEFAULT_RESOLVER_ZERO_OFFSET_RAD,
+            bits: DEFAULT_RESOLVER_BITS,
+            harmonic_amplitude_rad: 0.0,
+            harmonic_order: 0,
+            harmonic_phase_rad: 0.0,
         }
     }
 }
 
-/// The simulated board: per-channel errors, the resolver, the anti-alias filter.
+impl ResolverModel {
+    /// The resolver's counts for knee angle `psi_rad`, with its resolution
+    /// and harmonic error ([`resolver_counts`] when both are nominal).
+    pub fn counts(&self, psi_rad: f64) -> u16 {
+        let phi = psi_rad - self.zero_offset_rad;
+        let phi = if self.harmonic_amplitude_rad == 0.0 {
+            phi
+        } else {
+            phi + self.harmonic_amplitude_rad
+                * (f64::from(self.harmonic_order) * phi + self.harmonic_phase_rad).sin()
+        };
+        quantise_turn(phi, self.bits)
+    }
+}
+
+/// One sensor site's errors and mounting (`[sites.s1]` … `[sites.s4]`).
+/// Displacements along the bar are along its radial axis `z_i = u_i`
+/// (away from the hip on both bars).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default)]
+pub struct SiteModel {
+    /// True distance from the knee minus the rig file's, m.
+    pub distance_error_m: f64,
+    /// True site off the bar's centre line, m, along the tangential axis `y_i`.
+    pub offset_m: f64,
+    /// A non-rigid mounting: the site vibrates along the bar,
+    /// `Δr = A sin(2π ν t + φ)`; amplitude `A`, m.
+    pub vibration_amplitude_m: f64,
+    /// Vibration frequency `ν`, Hz.
+    pub vibration_frequency_hz: f64,
+    /// Vibration phase `φ` at `t = 0`, rad.
+    pub vibration_phase_rad: f64,
+    /// Burst excited at each impact ([`ImpactModel`]): after an impact at
+    /// `t_j`, `Δr = B (s/τ) e^(1 − s/τ) sin(2π ν_b s)` with `s = t − t_j`; the
+    /// envelope's peak `B`, m, reached `τ` after the impact.
+    pub burst_amplitude_m: f64,
+    /// Burst ring frequency `ν_b`, Hz.
+    pub burst_frequency_hz: f64,
+    /// Burst envelope time constant `τ`, s.
+    pub burst_decay_s: f64,
+}
+
+/// The board's clock (`[clock]`).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ClockModel {
+    /// Board time runs `(1 + drift_ppm·1e-6)` × true time: the board samples
+    /// at `k/fs` of its own time, which is `k/(fs·(1 + drift))` of true time.
+    pub drift_ppm: f64,
+}
+
+impl ClockModel {
+    /// Board seconds per true second, `1 + drift_ppm·1e-6`.
+    pub fn rate(&self) -> f64 {
+        1.0 + self.drift_ppm * 1e-6
+    }
+}
+
+/// The multiplexed ADC (`[adc]`).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default)]
+pub struct AdcModel {
+    /// Sampling skew, s of board time: channel `a(i+1)` of sample `k` is
+    /// converted at `k/fs + i·skew` (a1 at `k/fs`); the scan of all eight
+    /// must fit in one sample period, `7·skew < 1/fs`. The resolver is read
+    /// at `k/fs`.
+    pub channel_skew_s: f64,
+}
+
+/// One bar's motion out of the swing plane (`[out_of_plane.upper]`,
+/// `[out_of_plane.lower]`), each angle `β(t) = β0 + βA sin(2π f t + φ)`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default)]
+pub struct BarTilt {
+    /// Abduction `α0`, rad: the bar turned out of the plane about its
+    /// tangential axis through its proximal joint (hip or knee).
+    pub abduction_rad: f64,
+    /// Sinusoidal part of the abduction, rad.
+    pub abduction_amplitude_rad: f64,
+    /// Phase of the abduction's sinusoidal part, rad.
+    pub abduction_phase_rad: f64,
+    /// Axial rotation `ρ0`, rad: the bar turned about its own long axis.
+    pub rotation_rad: f64,
+    /// Sinusoidal part of the rotation, rad.
+    pub rotation_amplitude_rad: f64,
+    /// Phase of the rotation's sinusoidal part, rad.
+    pub rotation_phase_rad: f64,
+    /// Frequency of both sinusoidal parts, Hz.
+    pub frequency_hz: f64,
+}
+
+impl BarTilt {
+    /// True when the bar stays in the plane.
+    pub fn is_planar(&self) -> bool {
+        self.abduction_rad == 0.0
+            && self.abduction_amplitude_rad == 0.0
+            && self.rotation_rad == 0.0
+            && self.rotation_amplitude_rad == 0.0
+    }
+}
+
+/// Out-of-plane motion of the bars (`[out_of_plane]`).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default)]
+pub struct OutOfPlaneModel {
+    /// The upper bar (θ1).
+    pub upper: BarTilt,
+    /// The lower bar (θ2).
+    pub lower: BarTilt,
+}
+
+/// A knee that is not a perfect hinge (`[knee]`).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default)]
+pub struct KneeModel {
+    /// The centre of rotation slides along the lower bar with the knee angle:
+    /// the lower bar's sites sit `Δ(ψ) = c·ψ²` further along it than on a
+    /// hinge; `c`, m/rad².
+    pub slide_coefficient_m_per_rad2: f64,
+}
+
+/// When impacts excite the sites' bursts (`[impacts]`): at `first_s`, then
+/// every `period_s` (0: once), `count` of them (0: no limit).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ImpactModel {
+    /// Time of the first impact, s of true time; `None`: no impacts.
+    pub first_s: Option<f64>,
+    /// Time between impacts, s; 0 for a single impact.
+    pub period_s: f64,
+    /// Number of impacts; 0 for no limit (with a period).
+    pub count: u32,
+}
+
+impl ImpactModel {
+    /// Times of the impacts in `[from_s, to_s]`, in order.
+    pub fn times_between(&self, from_s: f64, to_s: f64) -> impl Iterator<Item = f64> {
+        let (first, period, count) = (self.first_s, self.period_s, self.count);
+        let (k0, k1) = match first {
+            None => (1, 0),
+            Some(_) if to_s < from_s => (1, 0),
+            Some(t0) if period > 0.0 => {
+                let k0 = ((from_s - t0) / period).ceil().max(0.0);
+                let mut k1 = ((to_s - t0) / period).floor();
+                if count > 0 {
+                    k1 = k1.min(f64::from(count) - 1.0);
+                }
+                (k0 as u64, if k1 < 0.0 { 0 } else { k1 as u64 + 1 })
+            }
+            Some(t0) => (0, u64::from((from_s..=to_s).contains(&t0))),
+        };
+        let t0 = first.unwrap_or(0.0);
+        (k0..k1.max(k0)).map(move |k| t0 + k as f64 * period)
+    }
+}
+
+/// The simulated board: per-channel errors, the resolver, the anti-alias
+/// filter, the ADC and clock; and the sensors' true mounting and the model
+/// violations the estimator does not know about (module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct BoardModel {
     /// Channels `a1..a8` (index 0 is `a1`).
@@ -102,6 +304,24 @@ pub struct BoardModel {
     pub resolver: ResolverModel,
     /// Anti-alias (second-order Butterworth) cut-off, Hz; at most the sample rate.
     pub anti_alias_cutoff_hz: f64,
+    /// Sites `s1..s4` (index 0 is `s1`).
+    #[serde(default)]
+    pub sites: [SiteModel; 4],
+    /// The board clock.
+    #[serde(default)]
+    pub clock: ClockModel,
+    /// The multiplexed ADC.
+    #[serde(default)]
+    pub adc: AdcModel,
+    /// Out-of-plane motion of the bars.
+    #[serde(default)]
+    pub out_of_plane: OutOfPlaneModel,
+    /// The knee's departure from a hinge.
+    #[serde(default)]
+    pub knee: KneeModel,
+    /// Impacts that excite the sites' bursts.
+    #[serde(default)]
+    pub impacts: ImpactModel,
 }
 
 impl Default for BoardModel {
@@ -110,6 +330,12 @@ impl Default for BoardModel {
             channels: [ChannelModel::default(); N_CHANNELS],
             resolver: ResolverModel::default(),
             anti_alias_cutoff_hz: DEFAULT_ANTI_ALIAS_CUTOFF_HZ,
+            sites: [SiteModel::default(); 4],
+            clock: ClockModel::default(),
+            adc: AdcModel::default(),
+            out_of_plane: OutOfPlaneModel::default(),
+            knee: KneeModel::default(),
+            impacts: ImpactModel::default(),
         }
     }
 }
@@ -157,6 +383,7 @@ enum Rule {
     Finite,
     Positive,
     NonNegative,
+    Drift,
 }
 
 impl Rule {
@@ -168,14 +395,23 @@ impl Rule {
             Rule::Positive => Err("must be a finite number greater than zero"),
             Rule::NonNegative if value.is_finite() && value >= 0.0 => Ok(()),
             Rule::NonNegative => Err("must be a finite number, zero or more"),
+            Rule::Drift if value.is_finite() && value.abs() <= MAX_CLOCK_DRIFT_PPM => Ok(()),
+            Rule::Drift => Err("must be a finite number from −10000 to 10000 ppm"),
         }
     }
 }
+
+/// An integer key's range and what it must be.
+#[derive(Debug, Clone, Copy)]
+struct IntRule(i64, i64, &'static str);
 
 const GAIN_RULE: Rule = Rule::Positive;
 const BIAS_RULE: Rule = Rule::Finite;
 const NOISE_RULE: Rule = Rule::NonNegative;
 const ZERO_OFFSET_RULE: Rule = Rule::Finite;
+const BITS_RULE: IntRule = IntRule(1, 16, "must be a whole number of bits from 1 to 16");
+const ORDER_RULE: IntRule = IntRule(0, 1000, "must be a whole number from 0 to 1000");
+const COUNT_RULE: IntRule = IntRule(0, u32::MAX as i64, "must be a whole number, zero or more");
 
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -184,6 +420,18 @@ struct BoardFile {
     channels: ChannelsFile,
     #[serde(default)]
     resolver: ResolverFile,
+    #[serde(default)]
+    sites: SitesFile,
+    #[serde(default)]
+    clock: ClockFile,
+    #[serde(default)]
+    adc: AdcFile,
+    #[serde(default)]
+    out_of_plane: OutOfPlaneFile,
+    #[serde(default)]
+    knee: KneeFile,
+    #[serde(default)]
+    impacts: ImpactsFile,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -205,12 +453,86 @@ struct ChannelFile {
     bias: Option<Spanned<f64>>,
     gain: Option<Spanned<f64>>,
     noise_density: Option<Spanned<f64>>,
+    misalignment: Option<Spanned<f64>>,
+    white_std: Option<Spanned<f64>>,
+    bias_random_walk: Option<Spanned<f64>>,
 }
 
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct ResolverFile {
     zero_offset: Option<Spanned<f64>>,
+    bits: Option<Spanned<i64>>,
+    harmonic_amplitude_rad: Option<Spanned<f64>>,
+    harmonic_order: Option<Spanned<i64>>,
+    harmonic_phase_rad: Option<Spanned<f64>>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SitesFile {
+    s1: Option<SiteFile>,
+    s2: Option<SiteFile>,
+    s3: Option<SiteFile>,
+    s4: Option<SiteFile>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SiteFile {
+    distance_error: Option<Spanned<f64>>,
+    offset: Option<Spanned<f64>>,
+    vibration_amplitude: Option<Spanned<f64>>,
+    vibration_frequency_hz: Option<Spanned<f64>>,
+    vibration_phase: Option<Spanned<f64>>,
+    burst_amplitude: Option<Spanned<f64>>,
+    burst_frequency_hz: Option<Spanned<f64>>,
+    burst_decay_s: Option<Spanned<f64>>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ClockFile {
+    drift_ppm: Option<Spanned<f64>>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct AdcFile {
+    channel_skew_s: Option<Spanned<f64>>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct OutOfPlaneFile {
+    upper: Option<BarTiltFile>,
+    lower: Option<BarTiltFile>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct BarTiltFile {
+    abduction: Option<Spanned<f64>>,
+    abduction_amplitude: Option<Spanned<f64>>,
+    abduction_phase: Option<Spanned<f64>>,
+    rotation: Option<Spanned<f64>>,
+    rotation_amplitude: Option<Spanned<f64>>,
+    rotation_phase: Option<Spanned<f64>>,
+    frequency_hz: Option<Spanned<f64>>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct KneeFile {
+    slide_coefficient: Option<Spanned<f64>>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ImpactsFile {
+    first_s: Option<Spanned<f64>>,
+    period_s: Option<Spanned<f64>>,
+    count: Option<Spanned<i64>>,
 }
 
 /// Line and column (both from 1) of byte `offset` in `text`.
@@ -219,6 +541,193 @@ fn line_column(text: &str, offset: usize) -> (usize, usize) {
     let line = before.matches('\n').count() + 1;
     let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
     (line, column)
+}
+
+/// Every real-valued key of the board model: its file key, rule and place.
+/// One table for parsing and for [`BoardModel::validate`], so the two cannot
+/// disagree.
+fn real_keys(m: &mut BoardModel) -> Vec<(String, Rule, &mut f64)> {
+    let mut out: Vec<(String, Rule, &mut f64)> = Vec::new();
+    for (i, c) in m.channels.iter_mut().enumerate() {
+        let n = i + 1;
+        out.push((format!("channels.a{n}.bias"), BIAS_RULE, &mut c.bias_mps2));
+        out.push((format!("channels.a{n}.gain"), GAIN_RULE, &mut c.gain));
+        out.push((
+            format!("channels.a{n}.noise_density"),
+            NOISE_RULE,
+            &mut c.noise_density_mps2_rthz,
+        ));
+        out.push((
+            format!("channels.a{n}.misalignment"),
+            Rule::Finite,
+            &mut c.misalignment_rad,
+        ));
+        out.push((
+            format!("channels.a{n}.white_std"),
+            Rule::NonNegative,
+            &mut c.white_std_mps2,
+        ));
+        out.push((
+            format!("channels.a{n}.bias_random_walk"),
+            Rule::NonNegative,
+            &mut c.bias_random_walk_mps2_rts,
+        ));
+    }
+    let r = &mut m.resolver;
+    out.push((
+        "resolver.zero_offset".into(),
+        ZERO_OFFSET_RULE,
+        &mut r.zero_offset_rad,
+    ));
+    out.push((
+        "resolver.harmonic_amplitude_rad".into(),
+        Rule::Finite,
+        &mut r.harmonic_amplitude_rad,
+    ));
+    out.push((
+        "resolver.harmonic_phase_rad".into(),
+        Rule::Finite,
+        &mut r.harmonic_phase_rad,
+    ));
+    for (i, st) in m.sites.iter_mut().enumerate() {
+        let n = i + 1;
+        let k = |name: &str| format!("sites.s{n}.{name}");
+        out.push((k("distance_error"), Rule::Finite, &mut st.distance_error_m));
+        out.push((k("offset"), Rule::Finite, &mut st.offset_m));
+        out.push((
+            k("vibration_amplitude"),
+            Rule::Finite,
+            &mut st.vibration_amplitude_m,
+        ));
+        out.push((
+            k("vibration_frequency_hz"),
+            Rule::NonNegative,
+            &mut st.vibration_frequency_hz,
+        ));
+        out.push((
+            k("vibration_phase"),
+            Rule::Finite,
+            &mut st.vibration_phase_rad,
+        ));
+        out.push((
+            k("burst_amplitude"),
+            Rule::Finite,
+            &mut st.burst_amplitude_m,
+        ));
+        out.push((
+            k("burst_frequency_hz"),
+            Rule::NonNegative,
+            &mut st.burst_frequency_hz,
+        ));
+        out.push((k("burst_decay_s"), Rule::NonNegative, &mut st.burst_decay_s));
+    }
+    out.push((
+        "clock.drift_ppm".into(),
+        Rule::Drift,
+        &mut m.clock.drift_ppm,
+    ));
+    out.push((
+        "adc.channel_skew_s".into(),
+        Rule::NonNegative,
+        &mut m.adc.channel_skew_s,
+    ));
+    for (bar, t) in [
+        ("upper", &mut m.out_of_plane.upper),
+        ("lower", &mut m.out_of_plane.lower),
+    ] {
+        let k = |name: &str| format!("out_of_plane.{bar}.{name}");
+        out.push((k("abduction"), Rule::Finite, &mut t.abduction_rad));
+        out.push((
+            k("abduction_amplitude"),
+            Rule::Finite,
+            &mut t.abduction_amplitude_rad,
+        ));
+        out.push((
+            k("abduction_phase"),
+            Rule::Finite,
+            &mut t.abduction_phase_rad,
+        ));
+        out.push((k("rotation"), Rule::Finite, &mut t.rotation_rad));
+        out.push((
+            k("rotation_amplitude"),
+            Rule::Finite,
+            &mut t.rotation_amplitude_rad,
+        ));
+        out.push((k("rotation_phase"), Rule::Finite, &mut t.rotation_phase_rad));
+        out.push((k("frequency_hz"), Rule::NonNegative, &mut t.frequency_hz));
+    }
+    out.push((
+        "knee.slide_coefficient".into(),
+        Rule::Finite,
+        &mut m.knee.slide_coefficient_m_per_rad2,
+    ));
+    out.push((
+        "impacts.period_s".into(),
+        Rule::NonNegative,
+        &mut m.impacts.period_s,
+    ));
+    out
+}
+
+/// The file's value for each key of [`real_keys`], in the same order.
+fn real_values(f: &BoardFile) -> Vec<&Option<Spanned<f64>>> {
+    const NONE: &Option<Spanned<f64>> = &None;
+    let mut out = Vec::new();
+    let c = &f.channels;
+    for ch in [&c.a1, &c.a2, &c.a3, &c.a4, &c.a5, &c.a6, &c.a7, &c.a8] {
+        match ch {
+            Some(ch) => out.extend([
+                &ch.bias,
+                &ch.gain,
+                &ch.noise_density,
+                &ch.misalignment,
+                &ch.white_std,
+                &ch.bias_random_walk,
+            ]),
+            None => out.extend([NONE; 6]),
+        }
+    }
+    let r = &f.resolver;
+    out.extend([
+        &r.zero_offset,
+        &r.harmonic_amplitude_rad,
+        &r.harmonic_phase_rad,
+    ]);
+    let st = &f.sites;
+    for site in [&st.s1, &st.s2, &st.s3, &st.s4] {
+        match site {
+            Some(x) => out.extend([
+                &x.distance_error,
+                &x.offset,
+                &x.vibration_amplitude,
+                &x.vibration_frequency_hz,
+                &x.vibration_phase,
+                &x.burst_amplitude,
+                &x.burst_frequency_hz,
+                &x.burst_decay_s,
+            ]),
+            None => out.extend([NONE; 8]),
+        }
+    }
+    out.push(&f.clock.drift_ppm);
+    out.push(&f.adc.channel_skew_s);
+    for bar in [&f.out_of_plane.upper, &f.out_of_plane.lower] {
+        match bar {
+            Some(t) => out.extend([
+                &t.abduction,
+                &t.abduction_amplitude,
+                &t.abduction_phase,
+                &t.rotation,
+                &t.rotation_amplitude,
+                &t.rotation_phase,
+                &t.frequency_hz,
+            ]),
+            None => out.extend([NONE; 7]),
+        }
+    }
+    out.push(&f.knee.slide_coefficient);
+    out.push(&f.impacts.period_s);
+    out
 }
 
 impl BoardModel {
@@ -234,84 +743,117 @@ impl BoardModel {
     /// Parse a board file (see the module docs); missing keys keep their defaults.
     pub fn from_toml_str(text: &str) -> Result<Self, BoardFileError> {
         let file: BoardFile = toml::from_str(text)?;
+        let invalid = |key: String, value: f64, start: usize, reason| {
+            let (line, column) = line_column(text, start);
+            BoardFileError::Invalid {
+                key,
+                value,
+                line,
+                column,
+                reason,
+            }
+        };
         let mut model = Self::default();
-        let take = |key: String, v: &Option<Spanned<f64>>, rule: Rule, dst: &mut f64| {
+        let values = real_values(&file);
+        for ((key, rule, dst), v) in real_keys(&mut model).into_iter().zip(values) {
             if let Some(s) = v {
                 let value = *s.get_ref();
-                if let Err(reason) = rule.check(value) {
-                    let (line, column) = line_column(text, s.span().start);
-                    return Err(BoardFileError::Invalid {
-                        key,
-                        value,
-                        line,
-                        column,
-                        reason,
-                    });
-                }
+                rule.check(value)
+                    .map_err(|reason| invalid(key, value, s.span().start, reason))?;
                 *dst = value;
             }
-            Ok(())
-        };
-        let c = &file.channels;
-        let files = [&c.a1, &c.a2, &c.a3, &c.a4, &c.a5, &c.a6, &c.a7, &c.a8];
-        for (i, (f, m)) in files.iter().zip(model.channels.iter_mut()).enumerate() {
-            if let Some(f) = f {
-                let n = i + 1;
-                take(
-                    format!("channels.a{n}.bias"),
-                    &f.bias,
-                    BIAS_RULE,
-                    &mut m.bias_mps2,
-                )?;
-                take(
-                    format!("channels.a{n}.gain"),
-                    &f.gain,
-                    GAIN_RULE,
-                    &mut m.gain,
-                )?;
-                take(
-                    format!("channels.a{n}.noise_density"),
-                    &f.noise_density,
-                    NOISE_RULE,
-                    &mut m.noise_density_mps2_rthz,
-                )?;
-            }
         }
-        take(
-            "resolver.zero_offset".to_owned(),
-            &file.resolver.zero_offset,
-            ZERO_OFFSET_RULE,
-            &mut model.resolver.zero_offset_rad,
-        )?;
+        let int = |key: &str, v: &Option<Spanned<i64>>, IntRule(lo, hi, reason): IntRule| {
+            v.as_ref()
+                .map(|s| {
+                    let value = *s.get_ref();
+                    if (lo..=hi).contains(&value) {
+                        Ok(value as u32)
+                    } else {
+                        Err(invalid(
+                            key.to_owned(),
+                            value as f64,
+                            s.span().start,
+                            reason,
+                        ))
+                    }
+                })
+                .transpose()
+        };
+        if let Some(b) = int("resolver.bits", &file.resolver.bits, BITS_RULE)? {
+            model.resolver.bits = b;
+        }
+        if let Some(n) = int(
+            "resolver.harmonic_order",
+            &file.resolver.harmonic_order,
+            ORDER_RULE,
+        )? {
+            model.resolver.harmonic_order = n;
+        }
+        if let Some(n) = int("impacts.count", &file.impacts.count, COUNT_RULE)? {
+            model.impacts.count = n;
+        }
+        if let Some(s) = &file.impacts.first_s {
+            let value = *s.get_ref();
+            Rule::NonNegative.check(value).map_err(|reason| {
+                invalid("impacts.first_s".into(), value, s.span().start, reason)
+            })?;
+            model.impacts.first_s = Some(value);
+        }
         Ok(model)
     }
 
-    /// Check every value (the simulator also checks the cut-off against `fs`).
+    /// Check every value (the simulator also checks the cut-off and the ADC
+    /// skew against `fs`, and the true sites against the geometry).
     pub fn validate(&self) -> Result<(), BoardModelError> {
-        let check = |key: String, value: f64, rule: Rule| {
+        let mut copy = *self;
+        for (key, rule, value) in real_keys(&mut copy) {
+            let value = *value;
             rule.check(value)
-                .map_err(|reason| BoardModelError::Invalid { key, value, reason })
-        };
-        for (i, c) in self.channels.iter().enumerate() {
-            let n = i + 1;
-            check(format!("channels.a{n}.gain"), c.gain, GAIN_RULE)?;
-            check(format!("channels.a{n}.bias"), c.bias_mps2, BIAS_RULE)?;
-            check(
-                format!("channels.a{n}.noise_density"),
-                c.noise_density_mps2_rthz,
-                NOISE_RULE,
-            )?;
+                .map_err(|reason| BoardModelError::Invalid { key, value, reason })?;
         }
-        check(
-            "resolver.zero_offset".to_owned(),
-            self.resolver.zero_offset_rad,
-            ZERO_OFFSET_RULE,
+        let int = |key: &str, value: u32, IntRule(lo, hi, reason): IntRule| {
+            if (lo..=hi).contains(&i64::from(value)) {
+                Ok(())
+            } else {
+                Err(BoardModelError::Invalid {
+                    key: key.to_owned(),
+                    value: f64::from(value),
+                    reason,
+                })
+            }
+        };
+        int("resolver.bits", self.resolver.bits, BITS_RULE)?;
+        int(
+            "resolver.harmonic_order",
+            self.resolver.harmonic_order,
+            ORDER_RULE,
         )?;
-        check(
-            "anti_alias_cutoff_hz".to_owned(),
-            self.anti_alias_cutoff_hz,
-            Rule::Positive,
-        )?;
+        if let Some(t) = self.impacts.first_s {
+            Rule::NonNegative
+                .check(t)
+                .map_err(|reason| BoardModelError::Invalid {
+                    key: "impacts.first_s".into(),
+                    value: t,
+                    reason,
+                })?;
+        }
+        for (i, st) in self.sites.iter().enumerate() {
+            if st.burst_amplitude_m != 0.0 && st.burst_decay_s <= 0.0 {
+                return Err(BoardModelError::Invalid {
+                    key: format!("sites.s{}.burst_decay_s", i + 1),
+                    value: st.burst_decay_s,
+                    reason: "must be greater than zero when the site has a burst_amplitude",
+                });
+            }
+        }
+        Rule::Positive
+            .check(self.anti_alias_cutoff_hz)
+            .map_err(|reason| BoardModelError::Invalid {
+                key: "anti_alias_cutoff_hz".to_owned(),
+                value: self.anti_alias_cutoff_hz,
+                reason,
+            })?;
         Ok(())
     }
 
@@ -346,13 +888,65 @@ impl BoardModel {
             ),
         ];
         for (i, c) in self.channels.iter().enumerate() {
+            let mut v = format!(
+                "gain {} · bias {} m/s² · noise {} m/s²/√Hz",
+                c.gain, c.bias_mps2, c.noise_density_mps2_rthz
+            );
+            if c.misalignment_rad != 0.0 {
+                v += &format!(" · misalignment {} rad", c.misalignment_rad);
+            }
+            if c.white_std_mps2 != 0.0 {
+                v += &format!(" · white {} m/s²", c.white_std_mps2);
+            }
+            if c.bias_random_walk_mps2_rts != 0.0 {
+                v += &format!(" · bias walk {} m/s²/√s", c.bias_random_walk_mps2_rts);
+            }
+            out.push((format!("board.channels.a{}", i + 1), v));
+        }
+        // The newer errors only when set, so a default board's details read
+        // as they always have.
+        let defaults = Self::default();
+        let r = &self.resolver;
+        if (r.bits, r.harmonic_amplitude_rad) != (DEFAULT_RESOLVER_BITS, 0.0) {
             out.push((
-                format!("board.channels.a{}", i + 1),
+                "board.resolver".to_owned(),
                 format!(
-                    "gain {} · bias {} m/s² · noise {} m/s²/√Hz",
-                    c.gain, c.bias_mps2, c.noise_density_mps2_rthz
+                    "{} bits · harmonic {} rad × sin({}φ + {} rad)",
+                    r.bits, r.harmonic_amplitude_rad, r.harmonic_order, r.harmonic_phase_rad
                 ),
             ));
+        }
+        for (i, st) in self.sites.iter().enumerate() {
+            if *st != SiteModel::default() {
+                out.push((format!("board.sites.s{}", i + 1), format!("{st:?}")));
+            }
+        }
+        if self.clock != defaults.clock {
+            out.push((
+                "board.clock.drift_ppm".to_owned(),
+                format!("{}", self.clock.drift_ppm),
+            ));
+        }
+        if self.adc != defaults.adc {
+            out.push((
+                "board.adc.channel_skew_s".to_owned(),
+                format!("{}", self.adc.channel_skew_s),
+            ));
+        }
+        if self.out_of_plane != defaults.out_of_plane {
+            out.push((
+                "board.out_of_plane".to_owned(),
+                format!("{:?}", self.out_of_plane),
+            ));
+        }
+        if self.knee != defaults.knee {
+            out.push((
+                "board.knee.slide_coefficient".to_owned(),
+                format!("{}", self.knee.slide_coefficient_m_per_rad2),
+            ));
+        }
+        if self.impacts != defaults.impacts {
+            out.push(("board.impacts".to_owned(), format!("{:?}", self.impacts)));
         }
         out
     }
@@ -381,10 +975,23 @@ pub fn quantise_accel(value_mps2: f64) -> (i16, bool) {
 
 /// Resolver counts for knee angle `psi_rad`: `round((ψ − zero_offset)/2π · 65536) mod 65536`.
 pub fn resolver_counts(psi_rad: f64, zero_offset_rad: f64) -> u16 {
-    let c = ((psi_rad - zero_offset_rad).rem_euclid(TAU) / TAU * RESOLVER_COUNTS_PER_REV).round();
+    quantise_turn(psi_rad - zero_offset_rad, DEFAULT_RESOLVER_BITS)
+}
+
+/// Shaft angle `phi_rad` quantised to `2^bits` steps per turn, in the ICD's
+/// 16-bit field: `(round(φ/2π · 2^bits) mod 2^bits) · 2^(16 − bits)`.
+/// `bits` is clamped to 1..=16; a non-finite angle reads 0.
+pub fn quantise_turn(phi_rad: f64, bits: u32) -> u16 {
+    let bits = bits.clamp(1, 16);
+    let steps = if bits == 16 {
+        RESOLVER_COUNTS_PER_REV
+    } else {
+        f64::from(1u32 << bits)
+    };
+    let c = (phi_rad.rem_euclid(TAU) / TAU * steps).round();
     if c.is_finite() {
-        // c ∈ [0, 65536]; 65536 is one full turn, i.e. 0.
-        ((c as u32) % 65536) as u16
+        // c ∈ [0, 2^bits]; 2^bits is one full turn, i.e. 0.
+        (((c as u32) % (1u32 << bits)) << (16 - bits)) as u16
     } else {
         0
     }

@@ -65,23 +65,27 @@ pub mod board;
 pub mod dynamics;
 mod ode;
 pub mod scenario;
+pub mod truth;
 pub mod wire;
 
 use acc8r_proto::icd::{rate_allowed, MAX_RATE_HZ, MIN_RATE_HZ};
 use acc8r_proto::RawSample;
-use estimator::forward::ideal_channels;
 use estimator::{Geometry, PendulumState, Phase, N_CHANNELS};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
-pub use board::{BoardFileError, BoardModel, BoardModelError, ChannelModel, ResolverModel};
+pub use board::{
+    AdcModel, BarTilt, BoardFileError, BoardModel, BoardModelError, ChannelModel, ClockModel,
+    ImpactModel, KneeModel, OutOfPlaneModel, ResolverModel, SiteModel,
+};
 pub use dynamics::{
     BaseExcitation, Dynamics, DynamicsError, DynamicsSpec, PivotMotion, PowerBalance,
 };
 pub use scenario::{
     ForcedParams, FreeSwingParams, HipDrive, HipServo, Scenario, ScenarioError, SCENARIO_NAMES,
 };
+pub use truth::{channels_with_pivot, SensorTruth};
 
 use scenario::Regime;
 
@@ -200,6 +204,16 @@ pub enum MockError {
     },
 }
 
+/// Cubic Hermite interpolation at fraction `s` of a step of `h` between
+/// `(x0, x0')` and `(x1, x1')`.
+fn hermite((x0, v0): (f64, f64), (x1, v1): (f64, f64), h: f64, s: f64) -> f64 {
+    let (s2, s3) = (s * s, s * s * s);
+    (2.0 * s3 - 3.0 * s2 + 1.0) * x0
+        + (s3 - 2.0 * s2 + s) * h * v0
+        + (3.0 * s2 - 2.0 * s3) * x1
+        + (s3 - s2) * h * v1
+}
+
 /// `fs_hz` as a whole number of Hz the board takes (the ICD's range), or
 /// `None`.
 fn icd_rate_hz(fs_hz: f64) -> Option<u16> {
@@ -226,6 +240,19 @@ pub struct Simulation {
     y: [f64; N_STATE],
     index: u64,
     last_hip_torque_nm: f64,
+    truth: SensorTruth,
+    /// True samples per true second, `fs · (1 + drift)`.
+    fs_true_hz: f64,
+    /// Each channel's conversion instant after `t_k`, s of true time.
+    skew_offset_s: [f64; N_CHANNELS],
+    /// White noise per sample and the bias walk's step, m/s², per channel.
+    sample_white_std: [f64; N_CHANNELS],
+    walk_step_std: [f64; N_CHANNELS],
+    /// The per-sample noise's own stream (stream 1 of the seed), so that the
+    /// analog noise (stream 0) is the same whether it is on or not.
+    sample_rng: ChaCha8Rng,
+    /// Each channel's bias walk so far, m/s².
+    walk_mps2: [f64; N_CHANNELS],
 }
 
 impl Simulation {
@@ -260,6 +287,17 @@ impl Simulation {
                 });
             }
         }
+        let truth = SensorTruth::new(&config.geometry, &config.board, dynamics.base())?;
+        let clock_rate = config.board.clock.rate();
+        let skew_s = config.board.adc.channel_skew_s;
+        if 7.0 * skew_s >= 1.0 / fs_hz {
+            return Err(MockError::Board(BoardModelError::Invalid {
+                key: "adc.channel_skew_s".to_owned(),
+                value: skew_s,
+                reason:
+                    "the scan of all eight channels must fit in one sample period (7·skew < 1/fs)",
+            }));
+        }
         let servo = match &config.scenario {
             Scenario::Forced(p) if p.hip_drive == HipDrive::Servo => {
                 Some(HipServo::new(p, &dynamics))
@@ -271,7 +309,7 @@ impl Simulation {
             .max(dynamics.max_linear_frequency_radps())
             .max(servo.map_or(0.0, |s| s.fastest_rate_per_s(&dynamics)))
             .max(dynamics.fastest_damping_rate_per_s())
-            .max(dynamics.base().max_angular_frequency_radps());
+            .max(truth.fastest_rate_per_s());
         let needed = (rate_per_s / (MAX_RATE_STEP * fs_hz))
             .ceil()
             .max(f64::from(MIN_SUBSTEPS));
@@ -282,11 +320,19 @@ impl Simulation {
             });
         }
         let substeps = needed as u32;
-        let h_s = 1.0 / (fs_hz * f64::from(substeps));
+        let fs_true_hz = fs_hz * clock_rate;
+        let h_s = 1.0 / (fs_true_hz * f64::from(substeps));
         let mut noise_step_std = [0.0; N_CHANNELS];
         for (s, c) in noise_step_std.iter_mut().zip(&config.board.channels) {
             *s = c.noise_density_mps2_rthz / (2.0 * h_s).sqrt();
         }
+        let channels = &config.board.channels;
+        let skew_offset_s = std::array::from_fn(|i| i as f64 * skew_s / clock_rate);
+        let sample_white_std = std::array::from_fn(|i| channels[i].white_std_mps2);
+        let walk_step_std =
+            std::array::from_fn(|i| channels[i].bias_random_walk_mps2_rts / fs_true_hz.sqrt());
+        let mut sample_rng = ChaCha8Rng::seed_from_u64(config.seed);
+        sample_rng.set_stream(1);
         let mut sim = Self {
             scenario: config.scenario,
             geometry: config.geometry,
@@ -304,6 +350,13 @@ impl Simulation {
             y: [0.0; N_STATE],
             index: 0,
             last_hip_torque_nm: 0.0,
+            truth,
+            fs_true_hz,
+            skew_offset_s,
+            sample_white_std,
+            walk_step_std,
+            sample_rng,
+            walk_mps2: [0.0; N_CHANNELS],
         };
         sim.initialise();
         Ok(sim)
@@ -322,7 +375,7 @@ impl Simulation {
         ]);
         let regime = self.scenario.regime(0.0);
         let (state, _) = self.state_at(0.0, &self.y, regime);
-        let f = ideal_channels(&self.geometry, &state);
+        let f = self.truth.channels(&self.geometry, &state, 0.0);
         let enbw_hz = self.board.anti_alias_enbw_hz();
         for (i, (c, f)) in self.board.channels.iter().zip(&f).enumerate() {
             let u0 = c.gain * f + c.bias_mps2;
@@ -371,7 +424,7 @@ impl Simulation {
         noise: &[f64; N_CHANNELS],
     ) -> [f64; N_STATE] {
         let (s, _) = self.state_at(t_s, y, regime);
-        let f = ideal_channels(&self.geometry, &s);
+        let f = self.truth.channels(&self.geometry, &s, t_s);
         let mut dy = [0.0; N_STATE];
         dy[0] = s.omega1_radps;
         dy[1] = s.omega2_radps;
@@ -424,45 +477,96 @@ impl Simulation {
         self.integrate(ta, t1, &noise);
     }
 
-    /// The sample at the current instant `t_k = k/fs` and the true state there;
-    /// then advance to the next instant.
+    /// The sample at the current instant `t_k = k/fs` of board time and the
+    /// true state there; then advance to the next instant. With an ADC skew
+    /// the channels are converted later in the sample period (their filter
+    /// outputs interpolated within the fine step by cubic Hermite on `x` and
+    /// `x'`); the resolver and the truth are at `t_k`.
     pub fn next_sample(&mut self) -> (RawSample, PendulumState) {
         let k = self.index;
-        let t = self.time_s();
+        let t = self.true_time_s();
         let (truth, tau) = self.state_at(t, &self.y, self.scenario.regime(t));
         self.last_hip_torque_nm = tau;
+        let resolver = self
+            .board
+            .resolver
+            .counts(truth.theta2_rad - truth.theta1_rad);
+        let skewed = self.board.adc.channel_skew_s != 0.0;
+        let mut value = [0.0; N_CHANNELS];
+        if !skewed {
+            for (i, v) in value.iter_mut().enumerate() {
+                *v = self.y[4 + 2 * i];
+            }
+        }
+        let n = f64::from(self.substeps);
+        let kf = k as f64;
+        for j in 0..self.substeps {
+            let t0 = (kf + f64::from(j) / n) / self.fs_true_hz;
+            let t1 = (kf + f64::from(j + 1) / n) / self.fs_true_hz;
+            let before = self.y;
+            self.fine_step(t0, t1);
+            if skewed {
+                let (ja, jb) = (f64::from(j), f64::from(j + 1));
+                for (i, v) in value.iter_mut().enumerate() {
+                    let steps = self.skew_offset_s[i] / self.h_s;
+                    if steps >= ja && (steps < jb || j + 1 == self.substeps) {
+                        *v = hermite(
+                            (before[4 + 2 * i], before[5 + 2 * i]),
+                            (self.y[4 + 2 * i], self.y[5 + 2 * i]),
+                            self.h_s,
+                            (steps - ja).min(1.0),
+                        );
+                    }
+                }
+            }
+        }
+        if self.sample_white_std.iter().any(|&s| s != 0.0)
+            || self.walk_step_std.iter().any(|&s| s != 0.0)
+        {
+            // Sixteen deviates per sample whatever the settings: eight white,
+            // eight walk steps. The walk of sample k is the sum of k steps.
+            let mut z = [0.0f64; 2 * N_CHANNELS];
+            for z in &mut z {
+                *z = self.sample_rng.sample(StandardNormal);
+            }
+            for i in 0..N_CHANNELS {
+                value[i] += self.walk_mps2[i] + self.sample_white_std[i] * z[i];
+                self.walk_mps2[i] += self.walk_step_std[i] * z[N_CHANNELS + i];
+            }
+        }
         let mut counts = [0i16; N_CHANNELS];
         let mut flags = 0u16;
-        for (i, c) in counts.iter_mut().enumerate() {
-            let (q, over) = board::quantise_accel(self.y[4 + 2 * i]);
+        for (i, (c, v)) in counts.iter_mut().zip(value).enumerate() {
+            let (q, over) = board::quantise_accel(v);
             *c = q;
             if over {
                 flags |= 1 << i;
             }
         }
-        let resolver = board::resolver_counts(
-            truth.theta2_rad - truth.theta1_rad,
-            self.board.resolver.zero_offset_rad,
-        );
         let raw = RawSample {
             seq: k,
-            board_time_us: (t * 1e6).round() as u64,
+            board_time_us: (self.time_s() * 1e6).round() as u64,
             counts,
             resolver,
             flags,
         };
-        let n = f64::from(self.substeps);
-        let kf = k as f64;
-        for j in 0..self.substeps {
-            let t0 = (kf + f64::from(j) / n) / self.fs_hz;
-            let t1 = (kf + f64::from(j + 1) / n) / self.fs_hz;
-            self.fine_step(t0, t1);
-        }
         self.index += 1;
         (raw, truth)
     }
 
-    /// Time of the next sample, s of board time.
+    /// Time of the next sample, s of true time (simulation time): its board
+    /// time [`Simulation::time_s`] over `1 + drift`.
+    pub fn true_time_s(&self) -> f64 {
+        self.index as f64 / self.fs_true_hz
+    }
+
+    /// The sensors' truth model in use.
+    pub fn sensor_truth(&self) -> &SensorTruth {
+        &self.truth
+    }
+
+    /// Time of the next sample, s of board time (`k/fs`; true time too
+    /// unless the board clock drifts).
     pub fn time_s(&self) -> f64 {
         self.index as f64 / self.fs_hz
     }
@@ -610,6 +714,7 @@ impl Simulation {
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
+    use estimator::forward::ideal_channels;
     use estimator::{angle::wrap_pi, G_MPS2};
     use std::f64::consts::{PI, SQRT_2, TAU};
 

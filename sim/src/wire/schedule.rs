@@ -129,7 +129,7 @@ impl Schedule {
     pub(super) fn take(&mut self, stats: &mut WireStats) -> SampleTick {
         let t_us = self.next_board_time_us();
         self.apply_pending_rate(stats);
-        let true_time_s = self.sim.time_s();
+        let true_time_s = self.sim.true_time_s();
         let (mut sample, truth) = self.sim.next_sample();
         sample.seq = self.next_seq;
         sample.board_time_us = t_us;
