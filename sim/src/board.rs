@@ -2,15 +2,20 @@
 //!
 //! # Signal chain of one accelerometer channel
 //!
-//! 1. The true specific force along the channel's axis, m/s², from the shared
-//!    forward model [`estimator::forward::ideal_channels`] at the true state
-//!    (angles, rates and accelerations).
+//! 1. The true specific force along the channel's true axis at its true site,
+//!    m/s², at the true state (angles, rates and accelerations): the shared
+//!    forward model [`estimator::forward::ideal_channels`] while nothing
+//!    departs from it, otherwise [`crate::truth::SensorTruth`] (misalignment,
+//!    site distance error and offset, vibration and bursts, out-of-plane
+//!    motion, a sliding knee, a moving pivot).
 //! 2. Gain and bias: `value · gain + bias` ([`ChannelModel`]).
 //! 3. White noise of one-sided amplitude spectral density `noise_density`,
 //!    m/s²/√Hz, added to the continuous signal. The simulator holds it
 //!    piecewise constant over each fine integration step `h` with standard
-//!    deviation `noise_density / √(2h)`, so its density below the cut-off is the
-//!    given one.
+//!    deviation `noise_density / √(2h)`: a piecewise-constant sequence of
+//!    variance `σ²` has a two-sided density `σ²h` at low frequency, one-sided
+//!    `2σ²h = noise_density²`. Over a bandwidth `B` its rms is
+//!    `noise_density · √B`.
 //! 4. An analog anti-alias low-pass, a second-order Butterworth at
 //!    `anti_alias_cutoff_hz` (default 40 Hz): `x'' + √2 ωc x' + ωc² x = ωc² u`,
 //!    integrated with the pendulum at the fine step. Its low-frequency group
@@ -18,30 +23,89 @@
 //!    and its equivalent noise bandwidth is `fc · (π/4)/sin(π/4) ≈ 1.1107 fc`, so
 //!    a static channel's noise has standard deviation
 //!    `noise_density · √(1.1107 fc)` (1.63 mm/s², 0.68 LSB, with the defaults).
-//! 5. Sampling at `fs` and quantisation at the nominal 4096 LSB/g:
+//! 5. Sampling: channel `a(i+1)` at `k/fs + i·channel_skew_s` of board time
+//!    ([`AdcModel`]; the filter output between fine steps by cubic Hermite
+//!    interpolation on `x` and `x'`); board time runs `1 + drift_ppm·1e-6`
+//!    times true time ([`ClockModel`]).
+//! 6. After sampling: the bias random walk `b_k = b_{k−1} + σ_rw·√(1/fs)·z_k`
+//!    (`b_0 = 0`, so `Var b_k = σ_rw²·t_k`; the walk is slow beside the
+//!    filter, so adding it after the filter rather than before changes
+//!    nothing measurable) and white noise of standard deviation `white_std`
+//!    per sample (one-sided density `white_std·√(2/fs)`, flat to Nyquist).
+//! 7. Quantisation at the nominal 4096 LSB/g:
 //!    `counts = round(value / g · 4096)`, saturating at −32768 and +32767; a
 //!    channel at a rail gets its overrange flag (bits 0–7 of the UART flags).
 //!
-//! The resolver reads the true knee angle with no filter and no noise:
-//! `counts = round((ψ − zero_offset) / 2π · 65536) mod 65536`, so that the ICD's
-//! `angle = counts · 2π/65536 + zero_offset` recovers ψ within half an LSB.
-//!
-//! Errors are data ([`BoardModel`]) so that misalignment, site errors or
-//! sampling skew can be added as fields later.
+//! The resolver reads the true knee angle at `k/fs` with no filter and no
+//! noise: at shaft angle `φ = ψ − zero_offset` it reads
+//! `φ + A sin(nφ + p)` (harmonic error, default none), quantised to `2^bits`
+//! steps per turn (default 16 bits) in the ICD's 16-bit field:
+//! `counts = (round(φ'/2π · 2^bits) mod 2^bits) · 2^(16 − bits)`, so that the
+//! ICD's `angle = counts · 2π/65536 + zero_offset` recovers ψ within half a
+//! step plus the harmonic.
 //!
 //! # Board file
 //!
-//! A TOML file, every key optional, unknown keys refused:
+//! A TOML file, every key optional, unknown keys refused. It describes the
+//! simulated board and everything else about the simulated truth that the
+//! estimator does not know: the sensors' true mounting and the paper's model
+//! violations. With nothing beyond `bias`, `gain`, `noise_density` and
+//! `zero_offset` set, the samples are bit-identical to what they were before
+//! the other keys existed.
 //!
 //! ```toml
-//! [channels.a3]        # any of a1..a8
-//! bias = 0.02          # m/s², added after the gain
-//! gain = 1.01          # dimensionless, > 0
-//! noise_density = 2.45e-4   # m/s²/√Hz, ≥ 0
+//! [channels.a3]             # any of a1..a8
+//! bias = 0.02               # m/s², added after the gain
+//! gain = 1.01               # dimensionless, > 0
+//! noise_density = 2.45e-4   # m/s²/√Hz, ≥ 0, before the anti-alias filter
+//! misalignment = 0.0        # rad, in-plane turn of the sensitive axis (counter-clockwise)
+//! white_std = 0.0           # m/s², extra white noise per sample, after sampling
+//! bias_random_walk = 0.0    # m/s² per √s: the bias wanders with std σ·√t
+//!
+//! [sites.s3]                # any of s1..s4
+//! distance_error = 0.0      # m, true distance from the knee minus the rig file's
+//! offset = 0.0              # m, true site off the centre line, towards the tangential axis
+//! vibration_amplitude = 0.0 # m, non-rigid mounting: Δr = A sin(2πνt + φ) along the bar
+//! vibration_frequency_hz = 0.0
+//! vibration_phase = 0.0     # rad
+//! burst_amplitude = 0.0     # m, peak of Δr = B (s/τ) e^(1−s/τ) sin(2πν_b s) after each impact
+//! burst_frequency_hz = 0.0
+//! burst_decay_s = 0.0       # τ, s (> 0 when burst_amplitude is set)
+//!
+//! [impacts]                 # when the bursts are excited
+//! first_s = 4.0             # s, the first impact (none without this key)
+//! period_s = 0.0            # s between impacts, 0 = a single impact
+//! count = 0                 # number of impacts, 0 = no limit
+//!
+//! [clock]
+//! drift_ppm = 0.0           # board time runs (1 + drift_ppm·1e-6) × true time, |·| ≤ 10⁴
+//!
+//! [adc]
+//! channel_skew_s = 0.0      # s, channel a(i+1) converted at k/fs + i·skew; 7·skew < 1/fs
 //!
 //! [resolver]
-//! zero_offset = 0.3    # rad
+//! zero_offset = 0.3         # rad
+//! bits = 16                 # resolution, 1..16 bits per turn
+//! harmonic_amplitude_rad = 0.0
+//! harmonic_order = 0        # n, cycles per turn
+//! harmonic_phase_rad = 0.0
+//!
+//! [out_of_plane.upper]      # and [out_of_plane.lower]; each angle β0 + βA sin(2πft + φ)
+//! abduction = 0.0           # rad, the bar turned out of the plane about its tangential axis
+//! abduction_amplitude = 0.0 # rad
+//! abduction_phase = 0.0     # rad
+//! rotation = 0.0            # rad, the bar turned about its own long axis
+//! rotation_amplitude = 0.0  # rad
+//! rotation_phase = 0.0      # rad
+//! frequency_hz = 0.0
+//!
+//! [knee]
+//! slide_coefficient = 0.0   # m/rad², the lower bar's sites sit Δ(ψ) = c·ψ² further out
 //! ```
+//!
+//! Displacements along a bar (`vibration_*`, `burst_*`, the knee's slide) are
+//! along its radial axis `z_i`, away from the hip. The equations of each
+//! departure are in [`crate::truth`].
 
 use std::f64::consts::{FRAC_PI_4, SQRT_2, TAU};
 
@@ -1035,6 +1099,46 @@ mod tests {
         );
         let inline = BoardModel::from_toml_str("channels.a1 = { gain = 0.98 }\n").unwrap();
         assert_eq!(inline.channels[0].gain, 0.98);
+    }
+
+    #[test]
+    fn every_real_key_is_read_from_its_own_place_in_the_file() {
+        // real_keys (the model) and real_values (the file) must list the
+        // same keys in the same order. Setting each key alone to NaN (which
+        // every rule refuses) must be refused under that key's name, and
+        // setting it to a valid value must change exactly that field.
+        let mut model = BoardModel::default();
+        let keys: Vec<(String, Rule)> = real_keys(&mut model)
+            .into_iter()
+            .map(|(k, r, _)| (k, r))
+            .collect();
+        assert_eq!(keys.len(), real_values(&BoardFile::default()).len());
+        for (i, (key, rule)) in keys.iter().enumerate() {
+            let msg = BoardModel::from_toml_str(&format!("{key} = nan\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(msg.contains(&format!("{key} = NaN")), "{key}: {msg}");
+            let value = match rule {
+                Rule::Drift => 12.5,
+                _ => 0.625,
+            };
+            let mut parsed = BoardModel::from_toml_str(&format!("{key} = {value}\n")).unwrap();
+            let fields: Vec<f64> = real_keys(&mut parsed)
+                .into_iter()
+                .map(|(_, _, v)| *v)
+                .collect();
+            let defaults: Vec<f64> = real_keys(&mut BoardModel::default())
+                .into_iter()
+                .map(|(_, _, v)| *v)
+                .collect();
+            for (j, (f, d)) in fields.iter().zip(&defaults).enumerate() {
+                if j == i {
+                    assert_eq!(*f, value, "{key}");
+                } else {
+                    assert_eq!(f, d, "{key} changed {}", keys[j].0);
+                }
+            }
+        }
     }
 
     #[test]

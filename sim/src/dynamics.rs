@@ -742,152 +742,106 @@ mod tests {
     #[test]
     fn equations_satisfy_newton_euler_on_each_bar() {
         // Independent derivation: with the accelerations from the Lagrange
-        // equations, the knee force that accelerates the lower bar's centre of
-        // mass must also balance the moments on each bar.
-        let spec = DynamicsSpec {
-            upper_mass_kg: Some(1.3),
-            lower_mass_kg: Some(0.7),
-            upper_com_m: Some(0.17),
-            lower_com_m: Some(0.23),
-            upper_inertia_kgm2: Some(0.021),
-            lower_inertia_kgm2: Some(0.009),
-            hip_damping_nms: Some(0.05),
-            knee_damping_nms: Some(0.08),
-            ..Default::default()
-        };
-        let g = Geometry::nominal();
-        let dy = spec.resolve(&g).unwrap();
+        // equations, each bar's centre of mass accelerates as the sum of the
+        // forces on it says (which gives the knee and hip forces), and its
+        // angular acceleration as the moments about its centre of mass say.
+        // Every acceleration is absolute (the pivot's included); viscous and
+        // Coulomb torques act at the joints. Once with a fixed pivot and no
+        // dry friction, once with both.
         let (m1, m2, c1, c2, i1, i2, l1) = (1.3, 0.7, 0.17, 0.23, 0.021, 0.009, 0.40);
         let (b1, b2) = (0.05, 0.08);
-        let gravity = Vector2::new(0.0, -G_MPS2);
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-        for _ in 0..200 {
-            let s = state(
-                rng.random_range(-3.0..3.0),
-                rng.random_range(-3.0..3.0),
-                rng.random_range(-6.0..6.0),
-                rng.random_range(-6.0..6.0),
-            );
-            let tau = rng.random_range(-5.0..5.0);
-            let (al1, al2) = dy.accelerations(&s, tau);
-            let u = |t: f64| Vector2::new(t.sin(), -t.cos());
-            let y = |t: f64| Vector2::new(t.cos(), t.sin());
-            let (u1, u2, y1, y2) = (
-                u(s.theta1_rad),
-                u(s.theta2_rad),
-                y(s.theta1_rad),
-                y(s.theta2_rad),
-            );
-            let (w1, w2) = (s.omega1_radps, s.omega2_radps);
-            let knee_accel = l1 * (al1 * y1 - w1 * w1 * u1);
-            let acc2 = knee_accel + c2 * (al2 * y2 - w2 * w2 * u2);
-            // Force of the upper bar on the lower bar at the knee.
-            let f_knee = m2 * (acc2 - gravity);
-            let knee_torque_on_lower = -b2 * (w2 - w1);
-            // Lower bar, moments about its centre of mass.
-            let lower = i2 * al2 - (cross(-c2 * u2, f_knee) + knee_torque_on_lower);
-            // Upper bar, moments about the fixed hip.
-            let upper = (i1 + m1 * c1 * c1) * al1
-                - (tau - b1 * w1 - knee_torque_on_lower
-                    + cross(c1 * u1, m1 * gravity)
-                    + cross(l1 * u1, -f_knee));
-            assert!(
-                lower.abs() < 1e-12 && upper.abs() < 1e-12,
-                "residuals {lower} {upper}"
-            );
-        }
-    }
-
-    #[test]
-    fn newton_euler_holds_with_friction_and_a_moving_pivot() {
-        // Each bar's centre of mass accelerates as the sum of the forces on it
-        // says, and its angular acceleration as the moments about its centre
-        // of mass say, with every acceleration absolute (the pivot's included)
-        // and the Coulomb torques as joint torques.
-        let spec = DynamicsSpec {
-            upper_mass_kg: Some(1.3),
-            lower_mass_kg: Some(0.7),
-            upper_com_m: Some(0.17),
-            lower_com_m: Some(0.23),
-            upper_inertia_kgm2: Some(0.021),
-            lower_inertia_kgm2: Some(0.009),
-            hip_damping_nms: Some(0.05),
-            knee_damping_nms: Some(0.08),
-            hip_coulomb_nm: Some(0.3),
-            knee_coulomb_nm: Some(0.2),
-            coulomb_velocity_radps: Some(0.5),
-            base: None,
+        let base_spec = DynamicsSpec {
+            upper_mass_kg: Some(m1),
+            lower_mass_kg: Some(m2),
+            upper_com_m: Some(c1),
+            lower_com_m: Some(c2),
+            upper_inertia_kgm2: Some(i1),
+            lower_inertia_kgm2: Some(i2),
+            hip_damping_nms: Some(b1),
+            knee_damping_nms: Some(b2),
+            ..Default::default()
         };
-        let dy = spec.resolve(&Geometry::nominal()).unwrap();
-        let (m1, m2, c1, c2, i1, i2, l1) = (1.3, 0.7, 0.17, 0.23, 0.021, 0.009, 0.40);
-        let (b1, b2, t1, t2, eps) = (0.05, 0.08, 0.3, 0.2, 0.5);
+        // (hip T1, knee T2, ω_ε, pivot acceleration range, seed, tolerance)
+        let cases = [
+            (0.0, 0.0, 1.0, 0.0, 7, 1e-12),
+            (0.3, 0.2, 0.5, 20.0, 8, 1e-11),
+        ];
         let gravity = Vector2::new(0.0, -G_MPS2);
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
-        for _ in 0..200 {
-            let s = state(
-                rng.random_range(-3.0..3.0),
-                rng.random_range(-3.0..3.0),
-                rng.random_range(-2.0..2.0),
-                rng.random_range(-2.0..2.0),
-            );
-            let tau = rng.random_range(-5.0..5.0);
-            let pivot = Vector2::new(rng.random_range(-20.0..20.0), rng.random_range(-20.0..20.0));
-            let (al1, al2) = dy.accelerations_on_moving_base(&s, tau, [pivot.x, pivot.y]);
-            let u = |t: f64| Vector2::new(t.sin(), -t.cos());
-            let y = |t: f64| Vector2::new(t.cos(), t.sin());
-            let (u1, u2, y1, y2) = (
-                u(s.theta1_rad),
-                u(s.theta2_rad),
-                y(s.theta1_rad),
-                y(s.theta2_rad),
-            );
-            let (w1, w2) = (s.omega1_radps, s.omega2_radps);
-            let acc1 = pivot + c1 * (al1 * y1 - w1 * w1 * u1);
-            let knee_accel = pivot + l1 * (al1 * y1 - w1 * w1 * u1);
-            let acc2 = knee_accel + c2 * (al2 * y2 - w2 * w2 * u2);
-            // Joint torques on the lower bar at the knee (viscous and dry),
-            // the reaction on the upper bar; hip torques on the upper bar.
-            let knee_torque = -b2 * (w2 - w1) - t2 * ((w2 - w1) / eps).tanh();
-            let hip_torque = tau - b1 * w1 - t1 * (w1 / eps).tanh();
-            let f_knee = m2 * (acc2 - gravity); // on the lower bar, from the upper
-            let f_hip = m1 * (acc1 - gravity) + f_knee; // on the upper bar, from the pivot
-            let lower = i2 * al2 - (cross(-c2 * u2, f_knee) + knee_torque);
-            let upper = i1 * al1
-                - (hip_torque - knee_torque
-                    + cross(-c1 * u1, f_hip)
-                    + cross((l1 - c1) * u1, -f_knee));
-            assert!(
-                lower.abs() < 1e-11 && upper.abs() < 1e-11,
-                "residuals {lower} {upper}"
-            );
+        for (t1, t2, eps, pivot_range, seed, tol) in cases {
+            let dy = DynamicsSpec {
+                hip_coulomb_nm: Some(t1),
+                knee_coulomb_nm: Some(t2),
+                coulomb_velocity_radps: Some(eps),
+                ..base_spec
+            }
+            .resolve(&Geometry::nominal())
+            .unwrap();
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            for _ in 0..200 {
+                let s = state(
+                    rng.random_range(-3.0..3.0),
+                    rng.random_range(-3.0..3.0),
+                    rng.random_range(-6.0..6.0),
+                    rng.random_range(-6.0..6.0),
+                );
+                let tau = rng.random_range(-5.0..5.0);
+                let pivot = if pivot_range > 0.0 {
+                    Vector2::new(
+                        rng.random_range(-pivot_range..pivot_range),
+                        rng.random_range(-pivot_range..pivot_range),
+                    )
+                } else {
+                    Vector2::zeros()
+                };
+                let (al1, al2) = dy.accelerations_on_moving_base(&s, tau, [pivot.x, pivot.y]);
+                let u = |t: f64| Vector2::new(t.sin(), -t.cos());
+                let y = |t: f64| Vector2::new(t.cos(), t.sin());
+                let (u1, u2, y1, y2) = (
+                    u(s.theta1_rad),
+                    u(s.theta2_rad),
+                    y(s.theta1_rad),
+                    y(s.theta2_rad),
+                );
+                let (w1, w2) = (s.omega1_radps, s.omega2_radps);
+                let acc1 = pivot + c1 * (al1 * y1 - w1 * w1 * u1);
+                let knee_accel = pivot + l1 * (al1 * y1 - w1 * w1 * u1);
+                let acc2 = knee_accel + c2 * (al2 * y2 - w2 * w2 * u2);
+                // Joint torques on the lower bar at the knee, the reaction on
+                // the upper bar; hip torques on the upper bar.
+                let knee_torque = -b2 * (w2 - w1) - t2 * ((w2 - w1) / eps).tanh();
+                let hip_torque = tau - b1 * w1 - t1 * (w1 / eps).tanh();
+                let f_knee = m2 * (acc2 - gravity); // on the lower bar, from the upper
+                let f_hip = m1 * (acc1 - gravity) + f_knee; // on the upper bar, from the pivot
+                let lower = i2 * al2 - (cross(-c2 * u2, f_knee) + knee_torque);
+                let upper = i1 * al1
+                    - (hip_torque - knee_torque
+                        + cross(-c1 * u1, f_hip)
+                        + cross((l1 - c1) * u1, -f_knee));
+                assert!(
+                    lower.abs() < tol && upper.abs() < tol,
+                    "residuals {lower} {upper}"
+                );
+                if pivot_range == 0.0 {
+                    assert_eq!((al1, al2), dy.accelerations(&s, tau));
+                }
+            }
         }
     }
 
-    /// RK4 of the rig from `s` over `n` steps of `h` from `t0`, the hip torque
-    /// `tau(t, state)` and the pivot from the dynamics' base excitation held
-    /// at their stage values; returns the power balance's trapezoidal integral
-    /// beside the energy at the end (both relative to the start) and the
-    /// integrals of each term.
-    fn integrate_power(
+    /// RK4 of the rig from `s` over `n` steps of `h` from t = 0 under hip
+    /// torque `tau(t, state)`, the pivot moving as the dynamics' base; calls
+    /// `visit(t, state)` at the start and after every step.
+    fn trajectory(
         dy: &Dynamics,
         mut s: PendulumState,
         h: f64,
         n: usize,
         tau: impl Fn(f64, &PendulumState) -> f64,
-    ) -> (f64, f64, PowerBalance) {
-        let e0 = dy.energy_j(&s);
-        let mut terms = PowerBalance::default();
-        let mut add = |p: PowerBalance, k: f64| {
-            terms.drive_w += k * p.drive_w;
-            terms.viscous_w += k * p.viscous_w;
-            terms.coulomb_w += k * p.coulomb_w;
-            terms.base_w += k * p.base_w;
-        };
-        let power =
-            |t: f64, s: &PendulumState| dy.power_balance(s, tau(t, s), dy.base().at(t).accel_mps2);
+        mut visit: impl FnMut(f64, &PendulumState),
+    ) {
+        visit(0.0, &s);
         for k in 0..n {
             let t = k as f64 * h;
-            add(power(t, &s), 0.5 * h);
             let y = [s.theta1_rad, s.theta2_rad, s.omega1_radps, s.omega2_radps];
             let y = crate::ode::rk4_step(t, &y, h, |t, y| {
                 let js = joint_state(y);
@@ -896,9 +850,37 @@ mod tests {
                 [y[2], y[3], a1, a2]
             });
             s = joint_state(&y);
-            add(power(t + h, &s), 0.5 * h);
+            visit(t + h, &s);
         }
-        (dy.energy_j(&s) - e0, terms.total_w(), terms)
+    }
+
+    /// The energy change along [`trajectory`] and the power balance's
+    /// trapezoidal integral beside it, with the integral of each term.
+    fn integrate_power(
+        dy: &Dynamics,
+        s: PendulumState,
+        h: f64,
+        n: usize,
+        tau: impl Fn(f64, &PendulumState) -> f64,
+    ) -> (f64, f64, PowerBalance) {
+        let mut terms = PowerBalance::default();
+        let (mut e0, mut e1) = (0.0, 0.0);
+        let mut prev: Option<PowerBalance> = None;
+        trajectory(dy, s, h, n, &tau, |t, s| {
+            let p = dy.power_balance(s, tau(t, s), dy.base().at(t).accel_mps2);
+            match prev {
+                Some(q) => {
+                    terms.drive_w += 0.5 * h * (p.drive_w + q.drive_w);
+                    terms.viscous_w += 0.5 * h * (p.viscous_w + q.viscous_w);
+                    terms.coulomb_w += 0.5 * h * (p.coulomb_w + q.coulomb_w);
+                    terms.base_w += 0.5 * h * (p.base_w + q.base_w);
+                }
+                None => e0 = dy.energy_j(s),
+            }
+            e1 = dy.energy_j(s);
+            prev = Some(p);
+        });
+        (e1 - e0, terms.total_w(), terms)
     }
 
     #[test]
@@ -1031,23 +1013,26 @@ mod tests {
             let force = m1 * acc1 + m2 * acc2 + (m1 + m2) * Vector2::new(0.0, G_MPS2);
             force.dot(&pv)
         };
-        let mut s = state(0.4, -0.3, 0.0, 1.0);
+        let s0 = state(0.4, -0.3, 0.0, 1.0);
         let h = 1e-4;
-        let e0 = inertial(0.0, &s);
-        let mut work = 0.0;
-        for k in 0..40_000 {
-            let t = k as f64 * h;
-            work += 0.5 * h * pivot_power(t, &s);
-            let y = [s.theta1_rad, s.theta2_rad, s.omega1_radps, s.omega2_radps];
-            let y = crate::ode::rk4_step(t, &y, h, |t, y| {
-                let (a1, a2) =
-                    dy.accelerations_on_moving_base(&joint_state(y), 0.0, base.at(t).accel_mps2);
-                [y[2], y[3], a1, a2]
-            });
-            s = joint_state(&y);
-            work += 0.5 * h * pivot_power(t + h, &s);
-        }
-        let de = inertial(4.0, &s) - e0;
+        let e0 = inertial(0.0, &s0);
+        let (mut work, mut prev, mut last) = (0.0, None::<f64>, s0);
+        trajectory(
+            &dy,
+            s0,
+            h,
+            40_000,
+            |_, _| 0.0,
+            |t, s| {
+                let p = pivot_power(t, s);
+                if let Some(q) = prev {
+                    work += 0.5 * h * (p + q);
+                }
+                prev = Some(p);
+                last = *s;
+            },
+        );
+        let de = inertial(4.0, &last) - e0;
         assert!(work.abs() > 0.01, "the base did no work: {work} J");
         assert!((de - work).abs() < 1e-6, "ΔE {de} J vs pivot work {work} J");
     }
@@ -1096,9 +1081,10 @@ mod tests {
             // Exact energy relation (large-angle correction included).
             let exact_residual = k * (a1.cos() - a0.cos()) - t_c * (a0 + a1);
             assert!(
-                exact_residual.abs() < 0.002 * t_c * (a0 + a1),
+                exact_residual.abs() < 2e-4 * t_c * (a0 + a1),
                 "{a0} → {a1}: residual {exact_residual} J"
             );
+            // Small-angle formula: off by the large-angle term A²/6 (0.17 % at 0.1 rad).
             assert!(
                 ((a0 - a1) / want_step - 1.0).abs() < 0.005,
                 "{a0} → {a1}: step {} vs 2T/k = {want_step}",

@@ -6,16 +6,22 @@
 //! # Layers
 //!
 //! * [`dynamics`]: the rigid-body model (Lagrange equations of a compound
-//!   double pendulum with hip and knee damping and a hip torque), RK4.
+//!   double pendulum with viscous and Coulomb friction at both joints, a hip
+//!   torque and an optionally moving pivot), RK4.
 //! * [`scenario`]: what the rig does — a kinematic move, hold and release
-//!   (`free-swing`) or a hip position servo tracking a sine (`forced`) — and its
-//!   named phases.
-//! * [`board`]: per-channel gain, bias and white noise, the analog anti-alias
-//!   filter, sampling, quantisation and saturation; the resolver.
+//!   (`free-swing`) or a hip driven along a sine by a position servo or a
+//!   torque source (`forced`) — and its named phases.
+//! * [`truth`]: what the sensors truly feel where the rig departs from the
+//!   estimator's model (site errors, misalignment, vibration, out-of-plane
+//!   motion, a sliding knee, a moving pivot).
+//! * [`board`]: per-channel gain, bias, noise and bias walk, the analog
+//!   anti-alias filter, the multiplexed ADC's skew, the clock's drift,
+//!   quantisation and saturation; the resolver; the board file.
 //! * [`Simulation`]: all of it integrated together at a fine step `h` (at most
-//!   `1/(10 fs)`, smaller when the anti-alias filter, the servo or the pendulum
-//!   need it), producing one [`RawSample`] and the true [`PendulumState`] at each
-//!   sample instant `t_k = k/fs`.
+//!   `1/(10 fs)`, smaller when the anti-alias filter, the servo, the pendulum,
+//!   the friction or a prescribed vibration need it), producing one
+//!   [`RawSample`] and the true [`PendulumState`] at each sample instant
+//!   `t_k = k/fs` of board time.
 //!   It never blocks and runs as fast as the machine allows: the simulation
 //!   owns its clock.
 //! * [`wire`]: the board on the wire, sans-io: the exact UART bytes, SLCAN
@@ -28,7 +34,9 @@
 //! filters]`. At every stage the pendulum state and its accelerations (from the
 //! dynamics, or the prescribed path while the rig is held) give the true specific
 //! forces via [`estimator::forward::ideal_channels`] — the forward model the
-//! estimator inverts — which drive the filters. Noise is constant over a step.
+//! estimator inverts — or, where the board file or a moving pivot departs
+//! from it, via [`truth::SensorTruth`]; they drive the filters. Noise is
+//! constant over a step.
 //! A step is split at a regime switch (the release of `free-swing`), so the
 //! dynamics start exactly from the held state. The filters start in steady state
 //! for the initial (constant) input, with their noise drawn from its stationary
@@ -39,14 +47,20 @@
 //! The noise comes from a ChaCha8 generator seeded with [`MockConfig::seed`]:
 //! the same configuration and seed give bit-identical samples. Eight normal
 //! deviates are drawn per fine step whatever the densities, so one channel's
-//! noise does not depend on another's setting.
+//! noise does not depend on another's setting. The per-sample noise (white
+//! noise after sampling, the bias walk) comes from stream 1 of the same seed,
+//! sixteen deviates per sample whenever any channel has either, so switching
+//! it on leaves the analog noise (stream 0) as it was.
 //!
 //! # Time alignment
 //!
 //! The counts of sample `k` are the anti-alias filter's output at `t_k`; the
 //! truth is the state at `t_k`. Slow signals therefore reach the counts
 //! [`BoardModel::anti_alias_delay_s`] (5.63 ms at 40 Hz) after the truth: a
-//! validation comparing the two must allow for it.
+//! validation comparing the two must allow for it. With an ADC skew channel
+//! `a(i+1)` is the filter's output `i·channel_skew_s` later. With clock drift
+//! `t_k = k/fs` is board time, and the sample is taken (and its truth is) at
+//! true time `k/(fs·(1 + drift))` ([`Simulation::true_time_s`]).
 //!
 //! ```
 //! use sim::{MockConfig, Scenario, Simulation};
@@ -194,7 +208,7 @@ pub enum MockError {
     },
     /// The configuration is too stiff for the fixed-step integrator.
     #[error(
-        "the configuration needs {substeps} integration steps per sample (fastest rate {rate_per_s:.0} 1/s), more than {MAX_SUBSTEPS}: check the dynamics' inertias and the servo bandwidth"
+        "the configuration needs {substeps} integration steps per sample (fastest rate {rate_per_s:.0} 1/s), more than {MAX_SUBSTEPS}: check the dynamics' inertias, the servo bandwidth, the Coulomb regularisation velocity and the board's vibration, burst and base frequencies"
     )]
     TooStiff {
         /// Steps per sample it would need.

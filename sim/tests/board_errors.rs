@@ -24,6 +24,22 @@ fn rest(seconds: f64) -> MockConfig {
     }))
 }
 
+/// A noise-free board on a rig held hanging for `seconds` while the pivot
+/// shakes horizontally, `x = 1 mm · sin(2π f t)`.
+fn shaken(seconds: f64, f: f64) -> MockConfig {
+    let mut c = rest(seconds);
+    c.board = BoardModel::noise_free();
+    c.dynamics = DynamicsSpec {
+        base: Some(BaseExcitation {
+            x_amplitude_m: 1e-3,
+            x_frequency_hz: f,
+            ..BaseExcitation::default()
+        }),
+        ..DynamicsSpec::default()
+    };
+    c
+}
+
 fn run(config: &MockConfig, n: usize) -> Vec<(RawSample, PendulumState)> {
     let mut sim = Simulation::new(config).unwrap();
     (0..n).map(|_| sim.next_sample()).collect()
@@ -275,21 +291,12 @@ fn adc_skew_delays_each_channel_by_its_slot() {
     let f = 4.73;
     let w = TAU * f;
     let skew = 200e-6;
-    let shaken = |skew_s: f64| {
-        let mut c = rest(30.0);
-        c.board = BoardModel::noise_free();
+    let with_skew = |skew_s: f64| {
+        let mut c = shaken(30.0, f);
         c.board.adc.channel_skew_s = skew_s;
-        c.dynamics = DynamicsSpec {
-            base: Some(BaseExcitation {
-                x_amplitude_m: 1e-3,
-                x_frequency_hz: f,
-                ..BaseExcitation::default()
-            }),
-            ..DynamicsSpec::default()
-        };
         run(&c, 10_000)
     };
-    let (plain, skewed) = (shaken(0.0), shaken(skew));
+    let (plain, skewed) = (with_skew(0.0), with_skew(skew));
     assert!(plain
         .iter()
         .zip(&skewed)
@@ -332,17 +339,8 @@ fn clock_drift_stretches_board_time() {
     let delta = drift_ppm * 1e-6;
     let f = 5.0;
     let w = TAU * f;
-    let mut c = rest(100.0);
-    c.board = BoardModel::noise_free();
+    let mut c = shaken(100.0, f);
     c.board.clock.drift_ppm = drift_ppm;
-    c.dynamics = DynamicsSpec {
-        base: Some(BaseExcitation {
-            x_amplitude_m: 1e-3,
-            x_frequency_hz: f,
-            ..BaseExcitation::default()
-        }),
-        ..DynamicsSpec::default()
-    };
     let mut sim = Simulation::new(&c).unwrap();
     let n = 40_000;
     let (mut true_t, mut board_t, mut a1) = (Vec::new(), Vec::new(), Vec::new());
