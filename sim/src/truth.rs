@@ -36,7 +36,7 @@
 //! lower bar:  p = K + (s + e + Δ(ψ) + d) u_b2 + q y_b2,   Δ(ψ) = c ψ²
 //! ```
 //!
-//! (`Δ` the knee's sliding centre of rotation, [`KneeModel`]) and feels the
+//! (`Δ` the knee's sliding centre of rotation, [`crate::board::KneeModel`]) and feels the
 //! specific force `f = p̈ + g Y`. A channel reads `f·e` on its true axis:
 //! tangential `e = cos γ y_b − sin γ u_b`, radial `e = cos γ u_b + sin γ y_b`
 //! (the nominal axis turned counter-clockwise by the misalignment `γ` in the
