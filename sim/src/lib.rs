@@ -6,16 +6,22 @@
 //! # Layers
 //!
 //! * [`dynamics`]: the rigid-body model (Lagrange equations of a compound
-//!   double pendulum with hip and knee damping and a hip torque), RK4.
+//!   double pendulum with viscous and Coulomb friction at both joints, a hip
+//!   torque and an optionally moving pivot), RK4.
 //! * [`scenario`]: what the rig does — a kinematic move, hold and release
-//!   (`free-swing`) or a hip position servo tracking a sine (`forced`) — and its
-//!   named phases.
-//! * [`board`]: per-channel gain, bias and white noise, the analog anti-alias
-//!   filter, sampling, quantisation and saturation; the resolver.
+//!   (`free-swing`) or a hip driven along a sine by a position servo or a
+//!   torque source (`forced`) — and its named phases.
+//! * [`truth`]: what the sensors truly feel where the rig departs from the
+//!   estimator's model (site errors, misalignment, vibration, out-of-plane
+//!   motion, a sliding knee, a moving pivot).
+//! * [`board`]: per-channel gain, bias, noise and bias walk, the analog
+//!   anti-alias filter, the multiplexed ADC's skew, the clock's drift,
+//!   quantisation and saturation; the resolver; the board file.
 //! * [`Simulation`]: all of it integrated together at a fine step `h` (at most
-//!   `1/(10 fs)`, smaller when the anti-alias filter, the servo or the pendulum
-//!   need it), producing one [`RawSample`] and the true [`PendulumState`] at each
-//!   sample instant `t_k = k/fs`.
+//!   `1/(10 fs)`, smaller when the anti-alias filter, the servo, the pendulum,
+//!   the friction or a prescribed vibration need it), producing one
+//!   [`RawSample`] and the true [`PendulumState`] at each sample instant
+//!   `t_k = k/fs` of board time.
 //!   It never blocks and runs as fast as the machine allows: the simulation
 //!   owns its clock.
 //! * [`wire`]: the board on the wire, sans-io: the exact UART bytes, SLCAN
@@ -28,7 +34,9 @@
 //! filters]`. At every stage the pendulum state and its accelerations (from the
 //! dynamics, or the prescribed path while the rig is held) give the true specific
 //! forces via [`estimator::forward::ideal_channels`] — the forward model the
-//! estimator inverts — which drive the filters. Noise is constant over a step.
+//! estimator inverts — or, where the board file or a moving pivot departs
+//! from it, via [`truth::SensorTruth`]; they drive the filters. Noise is
+//! constant over a step.
 //! A step is split at a regime switch (the release of `free-swing`), so the
 //! dynamics start exactly from the held state. The filters start in steady state
 //! for the initial (constant) input, with their noise drawn from its stationary
@@ -39,14 +47,20 @@
 //! The noise comes from a ChaCha8 generator seeded with [`MockConfig::seed`]:
 //! the same configuration and seed give bit-identical samples. Eight normal
 //! deviates are drawn per fine step whatever the densities, so one channel's
-//! noise does not depend on another's setting.
+//! noise does not depend on another's setting. The per-sample noise (white
+//! noise after sampling, the bias walk) comes from stream 1 of the same seed,
+//! sixteen deviates per sample whenever any channel has either, so switching
+//! it on leaves the analog noise (stream 0) as it was.
 //!
 //! # Time alignment
 //!
 //! The counts of sample `k` are the anti-alias filter's output at `t_k`; the
 //! truth is the state at `t_k`. Slow signals therefore reach the counts
 //! [`BoardModel::anti_alias_delay_s`] (5.63 ms at 40 Hz) after the truth: a
-//! validation comparing the two must allow for it.
+//! validation comparing the two must allow for it. With an ADC skew channel
+//! `a(i+1)` is the filter's output `i·channel_skew_s` later. With clock drift
+//! `t_k = k/fs` is board time, and the sample is taken (and its truth is) at
+//! true time `k/(fs·(1 + drift))` ([`Simulation::true_time_s`]).
 //!
 //! ```
 //! use sim::{MockConfig, Scenario, Simulation};
@@ -65,21 +79,27 @@ pub mod board;
 pub mod dynamics;
 mod ode;
 pub mod scenario;
+pub mod truth;
 pub mod wire;
 
 use acc8r_proto::icd::{rate_allowed, MAX_RATE_HZ, MIN_RATE_HZ};
 use acc8r_proto::RawSample;
-use estimator::forward::ideal_channels;
 use estimator::{Geometry, PendulumState, Phase, N_CHANNELS};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
-pub use board::{BoardFileError, BoardModel, BoardModelError, ChannelModel, ResolverModel};
-pub use dynamics::{Dynamics, DynamicsError, DynamicsSpec};
-pub use scenario::{
-    ForcedParams, FreeSwingParams, HipServo, Scenario, ScenarioError, SCENARIO_NAMES,
+pub use board::{
+    AdcModel, BarTilt, BoardFileError, BoardModel, BoardModelError, ChannelModel, ClockModel,
+    ImpactModel, KneeModel, OutOfPlaneModel, ResolverModel, SiteModel,
 };
+pub use dynamics::{
+    BaseExcitation, Dynamics, DynamicsError, DynamicsSpec, PivotMotion, PowerBalance,
+};
+pub use scenario::{
+    ForcedParams, FreeSwingParams, HipDrive, HipServo, Scenario, ScenarioError, SCENARIO_NAMES,
+};
+pub use truth::{channels_with_pivot, SensorTruth};
 
 use scenario::Regime;
 
@@ -188,7 +208,7 @@ pub enum MockError {
     },
     /// The configuration is too stiff for the fixed-step integrator.
     #[error(
-        "the configuration needs {substeps} integration steps per sample (fastest rate {rate_per_s:.0} 1/s), more than {MAX_SUBSTEPS}: check the dynamics' inertias and the servo bandwidth"
+        "the configuration needs {substeps} integration steps per sample (fastest rate {rate_per_s:.0} 1/s), more than {MAX_SUBSTEPS}: check the dynamics' inertias, the servo bandwidth, the Coulomb regularisation velocity and the board's vibration, burst and base frequencies"
     )]
     TooStiff {
         /// Steps per sample it would need.
@@ -196,6 +216,16 @@ pub enum MockError {
         /// The fastest rate, 1/s.
         rate_per_s: f64,
     },
+}
+
+/// Cubic Hermite interpolation at fraction `s` of a step of `h` between
+/// `(x0, x0')` and `(x1, x1')`.
+fn hermite((x0, v0): (f64, f64), (x1, v1): (f64, f64), h: f64, s: f64) -> f64 {
+    let (s2, s3) = (s * s, s * s * s);
+    (2.0 * s3 - 3.0 * s2 + 1.0) * x0
+        + (s3 - 2.0 * s2 + s) * h * v0
+        + (3.0 * s2 - 2.0 * s3) * x1
+        + (s3 - s2) * h * v1
 }
 
 /// `fs_hz` as a whole number of Hz the board takes (the ICD's range), or
@@ -224,6 +254,19 @@ pub struct Simulation {
     y: [f64; N_STATE],
     index: u64,
     last_hip_torque_nm: f64,
+    truth: SensorTruth,
+    /// True samples per true second, `fs · (1 + drift)`.
+    fs_true_hz: f64,
+    /// Each channel's conversion instant after `t_k`, s of true time.
+    skew_offset_s: [f64; N_CHANNELS],
+    /// White noise per sample and the bias walk's step, m/s², per channel.
+    sample_white_std: [f64; N_CHANNELS],
+    walk_step_std: [f64; N_CHANNELS],
+    /// The per-sample noise's own stream (stream 1 of the seed), so that the
+    /// analog noise (stream 0) is the same whether it is on or not.
+    sample_rng: ChaCha8Rng,
+    /// Each channel's bias walk so far, m/s².
+    walk_mps2: [f64; N_CHANNELS],
 }
 
 impl Simulation {
@@ -258,14 +301,29 @@ impl Simulation {
                 });
             }
         }
+        let truth = SensorTruth::new(&config.geometry, &config.board, dynamics.base())?;
+        let clock_rate = config.board.clock.rate();
+        let skew_s = config.board.adc.channel_skew_s;
+        if 7.0 * skew_s >= 1.0 / fs_hz {
+            return Err(MockError::Board(BoardModelError::Invalid {
+                key: "adc.channel_skew_s".to_owned(),
+                value: skew_s,
+                reason:
+                    "the scan of all eight channels must fit in one sample period (7·skew < 1/fs)",
+            }));
+        }
         let servo = match &config.scenario {
-            Scenario::Forced(p) => Some(HipServo::new(p, &dynamics)),
-            Scenario::FreeSwing(_) => None,
+            Scenario::Forced(p) if p.hip_drive == HipDrive::Servo => {
+                Some(HipServo::new(p, &dynamics))
+            }
+            _ => None,
         };
         let wc_radps = std::f64::consts::TAU * cutoff_hz;
         let rate_per_s = wc_radps
             .max(dynamics.max_linear_frequency_radps())
-            .max(servo.map_or(0.0, |s| s.fastest_rate_per_s(&dynamics)));
+            .max(servo.map_or(0.0, |s| s.fastest_rate_per_s(&dynamics)))
+            .max(dynamics.fastest_damping_rate_per_s())
+            .max(truth.fastest_rate_per_s());
         let needed = (rate_per_s / (MAX_RATE_STEP * fs_hz))
             .ceil()
             .max(f64::from(MIN_SUBSTEPS));
@@ -276,11 +334,19 @@ impl Simulation {
             });
         }
         let substeps = needed as u32;
-        let h_s = 1.0 / (fs_hz * f64::from(substeps));
+        let fs_true_hz = fs_hz * clock_rate;
+        let h_s = 1.0 / (fs_true_hz * f64::from(substeps));
         let mut noise_step_std = [0.0; N_CHANNELS];
         for (s, c) in noise_step_std.iter_mut().zip(&config.board.channels) {
             *s = c.noise_density_mps2_rthz / (2.0 * h_s).sqrt();
         }
+        let channels = &config.board.channels;
+        let skew_offset_s = std::array::from_fn(|i| i as f64 * skew_s / clock_rate);
+        let sample_white_std = std::array::from_fn(|i| channels[i].white_std_mps2);
+        let walk_step_std =
+            std::array::from_fn(|i| channels[i].bias_random_walk_mps2_rts / fs_true_hz.sqrt());
+        let mut sample_rng = ChaCha8Rng::seed_from_u64(config.seed);
+        sample_rng.set_stream(1);
         let mut sim = Self {
             scenario: config.scenario,
             geometry: config.geometry,
@@ -298,6 +364,13 @@ impl Simulation {
             y: [0.0; N_STATE],
             index: 0,
             last_hip_torque_nm: 0.0,
+            truth,
+            fs_true_hz,
+            skew_offset_s,
+            sample_white_std,
+            walk_step_std,
+            sample_rng,
+            walk_mps2: [0.0; N_CHANNELS],
         };
         sim.initialise();
         Ok(sim)
@@ -316,7 +389,7 @@ impl Simulation {
         ]);
         let regime = self.scenario.regime(0.0);
         let (state, _) = self.state_at(0.0, &self.y, regime);
-        let f = ideal_channels(&self.geometry, &state);
+        let f = self.truth.channels(&self.geometry, &state, 0.0);
         let enbw_hz = self.board.anti_alias_enbw_hz();
         for (i, (c, f)) in self.board.channels.iter().zip(&f).enumerate() {
             let u0 = c.gain * f + c.bias_mps2;
@@ -328,10 +401,14 @@ impl Simulation {
         }
     }
 
-    /// Hip torque at `t_s` and joint state `s`, N·m (the servo, or none).
+    /// Hip torque at `t_s` and joint state `s`, N·m (the servo, the torque
+    /// source, or none).
     fn hip_torque_nm(&self, t_s: f64, s: &PendulumState) -> f64 {
         match (&self.servo, &self.scenario) {
             (Some(servo), Scenario::Forced(p)) => servo.torque_nm(p.reference(t_s), s),
+            (None, Scenario::Forced(p)) if p.hip_drive == HipDrive::Torque => {
+                p.drive_torque_nm(t_s)
+            }
             _ => 0.0,
         }
     }
@@ -343,7 +420,12 @@ impl Simulation {
             Regime::Dynamic => {
                 let s = dynamics::joint_state(&y[..4]);
                 let tau = self.hip_torque_nm(t_s, &s);
-                (self.dynamics.with_accelerations(&s, tau), tau)
+                let pivot = self.dynamics.base().at(t_s).accel_mps2;
+                (
+                    self.dynamics
+                        .with_accelerations_on_moving_base(&s, tau, pivot),
+                    tau,
+                )
             }
         }
     }
@@ -356,7 +438,7 @@ impl Simulation {
         noise: &[f64; N_CHANNELS],
     ) -> [f64; N_STATE] {
         let (s, _) = self.state_at(t_s, y, regime);
-        let f = ideal_channels(&self.geometry, &s);
+        let f = self.truth.channels(&self.geometry, &s, t_s);
         let mut dy = [0.0; N_STATE];
         dy[0] = s.omega1_radps;
         dy[1] = s.omega2_radps;
@@ -409,45 +491,96 @@ impl Simulation {
         self.integrate(ta, t1, &noise);
     }
 
-    /// The sample at the current instant `t_k = k/fs` and the true state there;
-    /// then advance to the next instant.
+    /// The sample at the current instant `t_k = k/fs` of board time and the
+    /// true state there; then advance to the next instant. With an ADC skew
+    /// the channels are converted later in the sample period (their filter
+    /// outputs interpolated within the fine step by cubic Hermite on `x` and
+    /// `x'`); the resolver and the truth are at `t_k`.
     pub fn next_sample(&mut self) -> (RawSample, PendulumState) {
         let k = self.index;
-        let t = self.time_s();
+        let t = self.true_time_s();
         let (truth, tau) = self.state_at(t, &self.y, self.scenario.regime(t));
         self.last_hip_torque_nm = tau;
+        let resolver = self
+            .board
+            .resolver
+            .counts(truth.theta2_rad - truth.theta1_rad);
+        let skewed = self.board.adc.channel_skew_s != 0.0;
+        let mut value = [0.0; N_CHANNELS];
+        if !skewed {
+            for (i, v) in value.iter_mut().enumerate() {
+                *v = self.y[4 + 2 * i];
+            }
+        }
+        let n = f64::from(self.substeps);
+        let kf = k as f64;
+        for j in 0..self.substeps {
+            let t0 = (kf + f64::from(j) / n) / self.fs_true_hz;
+            let t1 = (kf + f64::from(j + 1) / n) / self.fs_true_hz;
+            let before = self.y;
+            self.fine_step(t0, t1);
+            if skewed {
+                let (ja, jb) = (f64::from(j), f64::from(j + 1));
+                for (i, v) in value.iter_mut().enumerate() {
+                    let steps = self.skew_offset_s[i] / self.h_s;
+                    if steps >= ja && (steps < jb || j + 1 == self.substeps) {
+                        *v = hermite(
+                            (before[4 + 2 * i], before[5 + 2 * i]),
+                            (self.y[4 + 2 * i], self.y[5 + 2 * i]),
+                            self.h_s,
+                            (steps - ja).min(1.0),
+                        );
+                    }
+                }
+            }
+        }
+        if self.sample_white_std.iter().any(|&s| s != 0.0)
+            || self.walk_step_std.iter().any(|&s| s != 0.0)
+        {
+            // Sixteen deviates per sample whatever the settings: eight white,
+            // eight walk steps. The walk of sample k is the sum of k steps.
+            let mut z = [0.0f64; 2 * N_CHANNELS];
+            for z in &mut z {
+                *z = self.sample_rng.sample(StandardNormal);
+            }
+            for i in 0..N_CHANNELS {
+                value[i] += self.walk_mps2[i] + self.sample_white_std[i] * z[i];
+                self.walk_mps2[i] += self.walk_step_std[i] * z[N_CHANNELS + i];
+            }
+        }
         let mut counts = [0i16; N_CHANNELS];
         let mut flags = 0u16;
-        for (i, c) in counts.iter_mut().enumerate() {
-            let (q, over) = board::quantise_accel(self.y[4 + 2 * i]);
+        for (i, (c, v)) in counts.iter_mut().zip(value).enumerate() {
+            let (q, over) = board::quantise_accel(v);
             *c = q;
             if over {
                 flags |= 1 << i;
             }
         }
-        let resolver = board::resolver_counts(
-            truth.theta2_rad - truth.theta1_rad,
-            self.board.resolver.zero_offset_rad,
-        );
         let raw = RawSample {
             seq: k,
-            board_time_us: (t * 1e6).round() as u64,
+            board_time_us: (self.time_s() * 1e6).round() as u64,
             counts,
             resolver,
             flags,
         };
-        let n = f64::from(self.substeps);
-        let kf = k as f64;
-        for j in 0..self.substeps {
-            let t0 = (kf + f64::from(j) / n) / self.fs_hz;
-            let t1 = (kf + f64::from(j + 1) / n) / self.fs_hz;
-            self.fine_step(t0, t1);
-        }
         self.index += 1;
         (raw, truth)
     }
 
-    /// Time of the next sample, s of board time.
+    /// Time of the next sample, s of true time (simulation time): its board
+    /// time [`Simulation::time_s`] over `1 + drift`.
+    pub fn true_time_s(&self) -> f64 {
+        self.index as f64 / self.fs_true_hz
+    }
+
+    /// The sensors' truth model in use.
+    pub fn sensor_truth(&self) -> &SensorTruth {
+        &self.truth
+    }
+
+    /// Time of the next sample, s of board time (`k/fs`; true time too
+    /// unless the board clock drifts).
     pub fn time_s(&self) -> f64 {
         self.index as f64 / self.fs_hz
     }
@@ -553,6 +686,30 @@ impl Simulation {
         ] {
             out.push((format!("dynamics.{k}"), format!("{v}")));
         }
+        if d.hip_coulomb_nm() != 0.0 || d.knee_coulomb_nm() != 0.0 {
+            for (k, v) in [
+                ("hip_coulomb_nm", d.hip_coulomb_nm()),
+                ("knee_coulomb_nm", d.knee_coulomb_nm()),
+                ("coulomb_velocity_radps", d.coulomb_velocity_radps()),
+            ] {
+                out.push((format!("dynamics.{k}"), format!("{v}")));
+            }
+        }
+        let b = d.base();
+        if !b.is_still() {
+            out.push((
+                "dynamics.base".to_owned(),
+                format!(
+                    "x {} m at {} Hz, phase {} rad · y {} m at {} Hz, phase {} rad",
+                    b.x_amplitude_m,
+                    b.x_frequency_hz,
+                    b.x_phase_rad,
+                    b.y_amplitude_m,
+                    b.y_frequency_hz,
+                    b.y_phase_rad
+                ),
+            ));
+        }
         if let Some(s) = &self.servo {
             out.push((
                 "servo".to_owned(),
@@ -571,6 +728,7 @@ impl Simulation {
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
+    use estimator::forward::ideal_channels;
     use estimator::{angle::wrap_pi, G_MPS2};
     use std::f64::consts::{PI, SQRT_2, TAU};
 
@@ -921,6 +1079,73 @@ mod tests {
             }
         }
         assert!(worst < 1e-6, "relative energy drift {worst}");
+    }
+
+    #[test]
+    fn torque_drive_with_friction_and_base_keeps_the_power_balance() {
+        // A simulated run (the Simulation, not the dynamics alone): the torque
+        // source, dry and viscous friction at both joints and a shaking pivot.
+        // The energy relative to the pivot must change by the integral of the
+        // power balance, taken here by Simpson's rule over the samples.
+        let params = ForcedParams {
+            hip_drive: HipDrive::Torque,
+            torque_amplitude_nm: 0.6,
+            frequency_hz: 0.8,
+            rest_s: 0.5,
+            ..ForcedParams::default()
+        };
+        let config = MockConfig {
+            dynamics: DynamicsSpec {
+                hip_coulomb_nm: Some(0.01),
+                knee_coulomb_nm: Some(0.008),
+                coulomb_velocity_radps: Some(0.05),
+                base: Some(BaseExcitation {
+                    x_amplitude_m: 0.01,
+                    x_frequency_hz: 1.3,
+                    y_amplitude_m: 0.005,
+                    y_frequency_hz: 2.1,
+                    ..Default::default()
+                }),
+                ..DynamicsSpec::default()
+            },
+            board: BoardModel::noise_free(),
+            ..MockConfig::new(Scenario::Forced(params))
+        };
+        let mut sim = Simulation::new(&config).unwrap();
+        assert!(sim.hip_servo().is_none());
+        let dy = *sim.dynamics();
+        let n = 5001; // odd: Simpson over 10 s at 500 Hz
+        let mut energy = Vec::with_capacity(n);
+        let mut power = Vec::with_capacity(n);
+        let mut terms = [0.0f64; 4];
+        for _ in 0..n {
+            let t = sim.time_s();
+            let (_, s) = sim.next_sample();
+            let tau = sim.last_hip_torque_nm();
+            assert_eq!(tau, params.drive_torque_nm(t), "a pure torque source");
+            let p = dy.power_balance(&s, tau, dy.base().at(t).accel_mps2);
+            for (acc, v) in terms
+                .iter_mut()
+                .zip([p.drive_w, p.viscous_w, p.coulomb_w, p.base_w])
+            {
+                *acc += v.abs() / 500.0;
+            }
+            energy.push(dy.energy_j(&s));
+            power.push(p.total_w());
+        }
+        // Each term must do work worth checking.
+        assert!(terms.iter().all(|&w| w > 1e-3), "{terms:?}");
+        let h = 1.0 / 500.0;
+        let mut integral = 0.0;
+        for k in (0..n - 1).step_by(2) {
+            integral += h / 3.0 * (power[k] + 4.0 * power[k + 1] + power[k + 2]);
+        }
+        let de = energy[n - 1] - energy[0];
+        let moved: f64 = terms.iter().sum();
+        assert!(
+            (de - integral).abs() < 1e-8 * moved,
+            "ΔE {de} J vs ∫P dt {integral} J (work moved {moved} J)"
+        );
     }
 
     #[test]
