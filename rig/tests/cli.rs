@@ -946,3 +946,79 @@ fn issue7_mock_link_and_fault_flags_are_checked_exit_2() {
     assert_usage_error(&o, "--drop-prob");
     assert!(!out.exists(), "nothing is written on a usage error");
 }
+
+#[test]
+fn issue9_budget_predicts_the_measured_white_noise_error() {
+    // A board whose only error is white noise of 0.05 m/s² per channel, per
+    // sample: rig budget's prediction for a spec with those stds on the
+    // recording, against the knee error std rig validate measures (raw,
+    // delay compensated) — the issue allows ±20 %.
+    let dir = tempfile::tempdir().unwrap();
+    let mut board = String::new();
+    let mut spec = String::new();
+    for i in 1..=8 {
+        board.push_str(&format!(
+            "[channels.a{i}]\nnoise_density = 0.0\nwhite_std = 0.05\n"
+        ));
+        spec.push_str(&format!("[channels.a{i}]\nstd = 0.05\n"));
+    }
+    let board_path = dir.path().join("white.toml");
+    let spec_path = dir.path().join("spec.toml");
+    std::fs::write(&board_path, board).unwrap();
+    std::fs::write(&spec_path, spec).unwrap();
+    let f = record(
+        dir.path(),
+        "w.mcap",
+        "mock:free-swing",
+        4,
+        "20",
+        &["--board", board_path.to_str().unwrap()],
+    );
+    let (_, v) = validate_json(&f, dir.path());
+    let measured = v["aligned"]["raw"]["std"].as_f64().unwrap();
+    let json = dir.path().join("b.json");
+    let o = run(&[
+        "budget",
+        "--spec",
+        spec_path.to_str().unwrap(),
+        f.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let b: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let predicted = b["predicted"]["std"].as_f64().unwrap();
+    assert!(
+        (measured / predicted - 1.0).abs() < 0.2,
+        "measured {measured} rad, predicted {predicted} rad"
+    );
+    assert!(b["predicted"]["mean"].as_f64().unwrap().abs() < 1e-12);
+
+    // The sensitivities behind it, analytic and numeric, side by side.
+    let json = dir.path().join("s.json");
+    let o = run(&[
+        "sensitivity",
+        f.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    for name in [
+        "a1", "a2", "a3", "a4", "a5", "a6", "a7", "a8", "s1", "s2", "s3", "s4",
+    ] {
+        let p = &s["per_unit"][name];
+        let (am, an) = (
+            p["analytic_mean"].as_f64().unwrap(),
+            p["numeric_mean"].as_f64().unwrap(),
+        );
+        let scale = am.abs().max(p["analytic_std"].as_f64().unwrap());
+        assert!((am - an).abs() <= 0.02 * scale, "{name}: {p}");
+    }
+    // The paper's A13/A14 along the bars: a near tangential channel costs
+    // more than its far sibling.
+    let mean = |n: &str| s["per_unit"][n]["analytic_mean"].as_f64().unwrap().abs();
+    assert!(mean("a1") > mean("a2") && mean("a5") > mean("a6"));
+}
