@@ -134,7 +134,7 @@ pub enum SetupState {
 
 /// Why the open handshake failed. The messages say what to check; a caller
 /// prefixes the adapter's name (and may add the serial baud rate to a
-/// timeout).
+/// timeout with [`SetupError::at_serial_baud`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SetupError {
     /// BELL in reply to `Sn`.
@@ -163,10 +163,16 @@ impl SetupError {
             SetupError::BitrateNoReply { .. } | SetupError::OpenNoReply { .. }
         )
     }
-}
 
-impl fmt::Display for SetupError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+    /// The message, with the serial baud rate the adapter's port was opened
+    /// at (if known) in the question a [`BitrateNoReply`](Self::BitrateNoReply)
+    /// asks: "…: is it an SLCAN adapter, at 921600 baud?". The other messages
+    /// are the [`Display`](fmt::Display) ones.
+    pub fn at_serial_baud(self, baud: Option<u32>) -> impl fmt::Display {
+        AtBaud { error: self, baud }
+    }
+
+    fn write(&self, f: &mut fmt::Formatter<'_>, baud: Option<u32>) -> fmt::Result {
         match *self {
             SetupError::BitrateRefused(b) => write!(
                 f,
@@ -176,8 +182,9 @@ impl fmt::Display for SetupError {
             ),
             SetupError::BitrateNoReply { bitrate, timeout } => write!(
                 f,
-                "did not answer S{} within {timeout:?}: is it an SLCAN adapter?",
-                bitrate as u8
+                "did not answer S{} within {timeout:?}: is it an SLCAN adapter{}?",
+                bitrate as u8,
+                Baud(baud)
             ),
             SetupError::OpenRefused => f.write_str(
                 "refused O (open the channel): was the bit rate accepted, and is the channel not already open?",
@@ -185,6 +192,36 @@ impl fmt::Display for SetupError {
             SetupError::OpenNoReply { timeout } => {
                 write!(f, "did not answer O (open the channel) within {timeout:?}")
             }
+        }
+    }
+}
+
+impl fmt::Display for SetupError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        self.write(f, None)
+    }
+}
+
+/// [`SetupError::at_serial_baud`].
+struct AtBaud {
+    error: SetupError,
+    baud: Option<u32>,
+}
+
+impl fmt::Display for AtBaud {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        self.error.write(f, self.baud)
+    }
+}
+
+/// `, at N baud`, or nothing.
+struct Baud(Option<u32>);
+
+impl fmt::Display for Baud {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.0 {
+            Some(b) => write!(f, ", at {b} baud"),
+            None => Ok(()),
         }
     }
 }
@@ -538,6 +575,17 @@ mod tests {
         assert_eq!(
             e.to_string(),
             "did not answer S6 within 500ms: is it an SLCAN adapter?"
+        );
+        assert_eq!(
+            e.at_serial_baud(Some(921_600)).to_string(),
+            "did not answer S6 within 500ms: is it an SLCAN adapter, at 921600 baud?"
+        );
+        assert_eq!(e.at_serial_baud(None).to_string(), e.to_string());
+        let refused = SetupError::OpenRefused;
+        assert_eq!(
+            refused.at_serial_baud(Some(921_600)).to_string(),
+            refused.to_string(),
+            "only the timeout asks about the baud rate"
         );
     }
 

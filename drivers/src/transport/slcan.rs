@@ -6,26 +6,24 @@
 //! [`SlcanSource::start`] opens the adapter's serial port ([`SlcanSource::new`]:
 //! exclusively, 8N1, 921600 baud unless told otherwise; CDC-ACM adapters
 //! ignore the baud; what the OS had buffered is discarded), or takes the
-//! [`ByteLink`] it was given ([`SlcanSource::from_link`]), and sends, waiting
-//! up to [`SlcanConfig::reply_timeout`] for each reply:
+//! [`ByteLink`] it was given ([`SlcanSource::from_link`]), and runs the
+//! codec's open handshake, [`SlcanSetup`] (its docs tell the rules), over it:
+//! `C\r` (any reply or none accepted), `Sn\r` ([`SlcanConfig::bitrate`],
+//! `S8` = 1 Mbit/s by default; must be accepted), `Z1\r`/`Z0\r` only if
+//! [`SlcanConfig::timestamps`] asks (a refusal is accepted), `O\r` (a refusal
+//! is an error; no reply is accepted only if frames arrive instead), waiting
+//! up to [`SlcanConfig::reply_timeout`] for each reply. The source writes what
+//! the handshake hands out, reads with what is left of the reply timeout, and
+//! passes the frames, problems and replies read while waiting for `O` on as
+//! when running (below); from `O` on, the handshake's [`SlcanDecoder`] is the
+//! running one, counting BELL replies (the adapter refusing a frame the host
+//! sent) as `adapter_error`.
 //!
-//! 1. `C\r`: close the channel, in case a previous program left it open. Any
-//!    reply, a refusal (BELL, which adapters send when the channel was already
-//!    closed) or none is accepted.
-//! 2. `Sn\r`: the bus bit rate ([`SlcanConfig::bitrate`], `S8` = 1 Mbit/s by
-//!    default). A refusal or no reply is an error.
-//! 3. `Z1\r` or `Z0\r` only if [`SlcanConfig::timestamps`] asks for it; a
-//!    refusal is accepted (not every adapter has timestamps) and noted in
-//!    [`SourceInfo::details`].
-//! 4. `O\r`: open the channel. A refusal is an error; no reply is accepted
-//!    only if frames arrive instead.
-//!
-//! Adapters acknowledge differently: an empty line (`\r`), or `z\r` / `Z\r`
-//! (as for a transmitted frame). Any of them counts as accepted. The replies to
-//! steps 1–3 go through a separate line decoder, so a refused `C` is not
-//! counted as a problem of the run; from `O` on, one [`SlcanDecoder`] reads the
-//! stream, counting BELL replies (the adapter refusing a frame the host sent)
-//! as `adapter_error`.
+//! A refusal fails `start` with [`ErrorKind::Config`], no reply with
+//! [`ErrorKind::Timeout`] (the message names the adapter, and the serial baud
+//! for an unanswered `Sn`); the port dying mid-setup is
+//! [`ErrorKind::Disconnected`]. The replies to `C` and `Z` are noted in
+//! [`SourceInfo::details`] (`close_reply`, `timestamps`).
 //!
 //! # Running
 //!
@@ -48,18 +46,20 @@ use super::can_front::CanFront;
 use super::port::{pump_bytes, ByteFront, Front, Port};
 use super::serial::{DEFAULT_WRITE_TIMEOUT, READ_CHUNK};
 use super::{default_layout, TransportSpec};
-use crate::clock::deadline_after;
 use crate::link::{ByteLink, CanFrameSink, SerialPortConfig};
 use crate::source::{
     CanTap, Control, ErrorKind, Layer, Source, SourceError, SourceEvent, SourceInfo,
 };
 use acc8r_proto::can::{CanConfig, CanLayout};
 use acc8r_proto::frame::CanFrame;
-use acc8r_proto::slcan::{self as codec, Bitrate, SlcanDecoder, SlcanEvent};
+use acc8r_proto::slcan::{
+    self as codec, setup, Bitrate, Reply, SetupConfig, SetupError, SetupState, SlcanDecoder,
+    SlcanEvent, SlcanSetup,
+};
 use acc8r_proto::stats::DecodeStats;
 
 /// Default time to wait for the adapter's reply to a setup command.
-pub const DEFAULT_REPLY_TIMEOUT: Duration = Duration::from_millis(500);
+pub const DEFAULT_REPLY_TIMEOUT: Duration = setup::DEFAULT_REPLY_TIMEOUT;
 
 /// How to talk to an SLCAN adapter.
 #[derive(Debug, Clone, PartialEq)]
@@ -112,61 +112,42 @@ impl SlcanConfig {
     }
 }
 
-/// How the adapter answered a command.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Reply {
-    Accepted,
-    Refused,
-}
-
 /// The line decoder in front of the CAN back half.
 #[derive(Debug)]
 struct SlcanFront {
     lines: SlcanDecoder,
     can: CanFront,
-    /// Set while waiting for the reply to `O`.
-    ack: Option<Option<Reply>>,
-    frames_seen: u64,
 }
 
 impl SlcanFront {
     /// Feeds `bytes` (or, with `None`, the end of the stream) to the line
     /// decoder and on to the CAN front.
     fn feed(&mut self, bytes: Option<&[u8]>, t: Option<u64>) {
-        let Self {
-            lines,
-            can,
-            ack,
-            frames_seen,
-        } = self;
-        let mut handle = |e: SlcanEvent| match e {
-            SlcanEvent::Frame {
-                frame,
-                timestamp_ms,
-            } => {
-                *frames_seen += 1;
-                can.push(&frame, t, timestamp_ms);
-            }
-            SlcanEvent::Accepted | SlcanEvent::Transmitted { .. } => {
-                if let Some(slot @ None) = ack {
-                    *slot = Some(Reply::Accepted);
-                }
-            }
-            SlcanEvent::Refused => {
-                if let Some(slot @ None) = ack {
-                    *slot = Some(Reply::Refused);
-                }
-            }
-            SlcanEvent::Reply(r) => can.pending.push_back(SourceEvent::AdapterReply {
-                line: r.as_str().to_string(),
-                host_time_ns: t,
-            }),
-            SlcanEvent::Problem(problem) => can.problem(Layer::Slcan, problem, t),
-        };
+        let Self { lines, can } = self;
+        let mut handle = |e| forward(can, e, t);
         match bytes {
             Some(b) => lines.push_with(b, &mut handle),
             None => lines.finish_with(&mut handle),
         }
+    }
+}
+
+/// Hands a line event read at `t` to the CAN front: frames to the decoder
+/// and the tap, problems on [`Layer::Slcan`], other lines as
+/// [`SourceEvent::AdapterReply`]; acknowledgements and refusals (the latter
+/// already counted as a problem) go no further.
+fn forward(can: &mut CanFront, e: SlcanEvent, t: Option<u64>) {
+    match e {
+        SlcanEvent::Frame {
+            frame,
+            timestamp_ms,
+        } => can.push(&frame, t, timestamp_ms),
+        SlcanEvent::Reply(r) => can.pending.push_back(SourceEvent::AdapterReply {
+            line: r.as_str().to_string(),
+            host_time_ns: t,
+        }),
+        SlcanEvent::Problem(problem) => can.problem(Layer::Slcan, problem, t),
+        SlcanEvent::Accepted | SlcanEvent::Transmitted { .. } | SlcanEvent::Refused => {}
     }
 }
 
@@ -223,8 +204,6 @@ impl SlcanSource {
             front: SlcanFront {
                 lines: SlcanDecoder::at_line_boundary(),
                 can,
-                ack: None,
-                frames_seen: 0,
             },
             buf: vec![0; READ_CHUNK],
             notes: Vec::new(),
@@ -287,139 +266,80 @@ impl SlcanSource {
         format!("SLCAN adapter {}", &self.port.spec()["slcan:".len()..])
     }
 
-    /// One read (at most `timeout`) into the running decoders.
-    fn read_once(&mut self, timeout: Duration) {
-        if let Some(c) = self.port.read(&mut self.buf, timeout) {
-            self.front.push(&self.buf[..c.len], c.host_time_ns);
-        }
-    }
-
-    /// Sends a setup command and waits for its reply through `setup`, a line
-    /// decoder of its own. `None` when nothing answered in time.
-    fn setup_command(
-        &mut self,
-        setup: &mut SlcanDecoder,
-        command: &[u8],
-    ) -> Result<Option<Reply>, SourceError> {
-        let what =
-            String::from_utf8_lossy(command.strip_suffix(b"\r").unwrap_or(command)).into_owned();
-        self.port.write(command, &what, self.config.write_timeout)?;
-        let deadline = deadline_after(self.config.reply_timeout);
+    /// Runs the open handshake `setup` over the port: writes its commands,
+    /// reads each reply within what is left of the reply timeout, and hands
+    /// the events read while waiting for `O` to the CAN front.
+    fn handshake(&mut self, setup: &mut SlcanSetup) -> Result<(), SourceError> {
+        let mut written = Instant::now();
         loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            let n = match self.port.read(&mut self.buf, left) {
-                Some(c) => c.len,
-                None => {
-                    self.port.link()?;
-                    0
-                }
-            };
-            let mut reply = None;
-            setup.push_with(&self.buf[..n], &mut |e| match e {
-                SlcanEvent::Accepted | SlcanEvent::Transmitted { .. } => {
-                    reply = reply.or(Some(Reply::Accepted))
-                }
-                SlcanEvent::Refused => reply = reply.or(Some(Reply::Refused)),
+            match setup.state() {
+                SetupState::Open => return Ok(()),
+                SetupState::Failed(e) => return Err(self.setup_error(e)),
                 _ => {}
-            });
-            if reply.is_some() {
-                return Ok(reply);
             }
-            if Instant::now() >= deadline {
-                return Ok(None);
+            if let Some(command) = setup.poll_transmit() {
+                let what = String::from_utf8_lossy(command.strip_suffix(b"\r").unwrap_or(command))
+                    .into_owned();
+                self.port.write(command, &what, self.config.write_timeout)?;
+                written = Instant::now();
             }
+            let Some(timeout) = setup.reply_timeout() else {
+                // Not reached: an open handshake waits after each command.
+                return Err(SourceError::new(
+                    ErrorKind::Io,
+                    format!(
+                        "{}: the setup stopped in {:?}",
+                        self.adapter(),
+                        setup.state()
+                    ),
+                ));
+            };
+            let left = timeout.saturating_sub(written.elapsed());
+            let (n, t) = match self.port.read(&mut self.buf, left) {
+                Some(c) => (c.len, c.host_time_ns),
+                None => (0, None),
+            };
+            setup.push(&self.buf[..n], written.elapsed());
+            while let Some(e) = setup.poll_event() {
+                forward(&mut self.front.can, e, t);
+            }
+            self.port.link()?;
         }
     }
 
-    fn setup(&mut self) -> Result<(), SourceError> {
-        let adapter = self.adapter();
-        let mut setup = SlcanDecoder::at_line_boundary();
-        let close = self.setup_command(&mut setup, codec::CLOSE)?;
-        self.notes.push((
-            "close_reply".into(),
-            match close {
+    /// `e` as the driver's error: the adapter's name first, and the serial
+    /// baud rate in the question a bit-rate timeout asks.
+    fn setup_error(&self, e: SetupError) -> SourceError {
+        let kind = if e.is_timeout() {
+            ErrorKind::Timeout
+        } else {
+            ErrorKind::Config
+        };
+        let baud = self.port_config.as_ref().map(|p| p.baud);
+        SourceError::new(
+            kind,
+            format!("{} {}", self.adapter(), e.at_serial_baud(baud)),
+        )
+    }
+
+    /// The handshake's replies worth keeping, for [`SourceInfo::details`].
+    fn note_replies(&mut self, setup: &SlcanSetup) {
+        if let Some(close) = setup.close_reply() {
+            let note = match close {
                 Some(Reply::Accepted) => "accepted",
                 Some(Reply::Refused) => "refused (the channel was closed)",
                 None => "none",
-            }
-            .into(),
-        ));
-        let bitrate = self.config.bitrate;
-        let what = format!("S{}", bitrate as u8);
-        match self.setup_command(&mut setup, &bitrate.command())? {
-            Some(Reply::Accepted) => {}
-            Some(Reply::Refused) => {
-                return Err(SourceError::new(
-                    ErrorKind::Config,
-                    format!(
-                        "{adapter} refused {what} ({} bit/s): is the channel held open by another program, or is that bit rate unsupported?",
-                        bitrate.bps()
-                    ),
-                ))
-            }
-            None => {
-                let baud = self
-                    .port_config
-                    .as_ref()
-                    .map(|p| format!(", at {} baud", p.baud))
-                    .unwrap_or_default();
-                return Err(SourceError::new(
-                    ErrorKind::Timeout,
-                    format!(
-                        "{adapter} did not answer {what} within {:?}: is it an SLCAN adapter{baud}?",
-                        self.config.reply_timeout
-                    ),
-                ));
-            }
-        }
-        if let Some(on) = self.config.timestamps {
-            let command = if on {
-                codec::TIMESTAMPS_ON
-            } else {
-                codec::TIMESTAMPS_OFF
             };
-            let reply = self.setup_command(&mut setup, command)?;
-            self.notes.push((
-                "timestamps".into(),
-                match (on, reply) {
-                    (true, Some(Reply::Accepted)) => "on",
-                    (false, Some(Reply::Accepted)) => "off",
-                    (_, Some(Reply::Refused)) => "refused by the adapter",
-                    (_, None) => "no reply",
-                }
-                .into(),
-            ));
+            self.notes.push(("close_reply".into(), note.into()));
         }
-        // From `O` on, the running decoder reads the stream; the adapter's
-        // channel is closed, so nothing is in flight and it starts on a line.
-        self.front.lines = SlcanDecoder::at_line_boundary();
-        self.front.ack = Some(None);
-        self.front.frames_seen = 0;
-        self.port
-            .write(codec::OPEN, "O", self.config.write_timeout)?;
-        let deadline = deadline_after(self.config.reply_timeout);
-        while matches!(self.front.ack, Some(None)) {
-            let left = deadline.saturating_duration_since(Instant::now());
-            if left.is_zero() {
-                break;
-            }
-            self.read_once(left);
-            self.port.link()?;
-        }
-        match self.front.ack.take().flatten() {
-            Some(Reply::Accepted) => Ok(()),
-            None if self.front.frames_seen > 0 => Ok(()),
-            Some(Reply::Refused) => Err(SourceError::new(
-                ErrorKind::Config,
-                format!("{adapter} refused O (open the channel): was the bit rate accepted, and is the channel not already open?"),
-            )),
-            None => Err(SourceError::new(
-                ErrorKind::Timeout,
-                format!(
-                    "{adapter} did not answer O (open the channel) within {:?}",
-                    self.config.reply_timeout
-                ),
-            )),
+        if let Some(reply) = setup.timestamps_reply() {
+            let note = match (self.config.timestamps, reply) {
+                (Some(true), Some(Reply::Accepted)) => "on",
+                (_, Some(Reply::Accepted)) => "off",
+                (_, Some(Reply::Refused)) => "refused by the adapter",
+                (_, None) => "no reply",
+            };
+            self.notes.push(("timestamps".into(), note.into()));
         }
     }
 }
@@ -438,14 +358,21 @@ impl Source for SlcanSource {
     /// the decoders and their totals. On a setup failure the port is closed.
     fn start(&mut self) -> Result<(), SourceError> {
         self.notes.clear();
-        self.front.ack = None;
         self.front.lines = SlcanDecoder::at_line_boundary();
         self.front.can.reset()?;
         self.port.start()?;
-        let result = self.setup();
+        let mut setup = SlcanSetup::open(SetupConfig {
+            bitrate: self.config.bitrate,
+            timestamps: self.config.timestamps,
+            reply_timeout: self.config.reply_timeout,
+        });
+        let result = self.handshake(&mut setup);
+        self.note_replies(&setup);
+        // From `O` on (whether or not the channel opened), the handshake's
+        // running decoder is the source's.
+        self.front.lines = setup.into_decoder();
         if result.is_err() {
             self.port.stop();
-            self.front.ack = None;
         }
         result
     }
