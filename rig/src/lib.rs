@@ -18,6 +18,11 @@
 //! * [`recording`]: MCAP recordings (typed writers per topic, the `rig.run`
 //!   [`recording::RunMeta`]); [`config`]: the rig and board files;
 //!   [`csvio`]: CSV input and output; [`link`]: the link budget;
+//! * [`output`]: standard output and error that never panic (a closed
+//!   stdout ends quietly, [`diag!`] drops what stderr cannot take), output
+//!   files written under a temporary or `.partial` name and renamed into
+//!   place, an output that is an input refused; [`input`]: an input opened
+//!   once, a pipe or FIFO too;
 //! * [`error`]: the usage error `main` maps to exit code 2;
 //!   [`signal`]: the one Ctrl-C handler (real-time pacing is
 //!   `drivers::clock::Pacer`).
@@ -27,8 +32,10 @@ pub mod commands;
 pub mod config;
 pub mod csvio;
 pub mod error;
+pub mod input;
 pub mod link;
 pub mod mock_board;
+pub mod output;
 pub mod pipeline;
 pub mod record;
 pub mod recording;
