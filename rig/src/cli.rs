@@ -22,6 +22,29 @@ pub struct Cli {
     pub command: Command,
 }
 
+/// A command line that is not a command to run, rendered by clap.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum NotACommand {
+    /// `--help`, `--version`: for standard output (exit 0).
+    Text(String),
+    /// A usage error: for standard error (exit 2).
+    Usage(String),
+}
+
+/// The command line of this process, parsed; help, version and usage
+/// errors are handed back as text (never printed here: `main` writes them
+/// without panicking on a closed stream).
+pub fn parse() -> Result<Cli, NotACommand> {
+    Cli::try_parse().map_err(|e| {
+        let text = e.render().to_string();
+        if e.use_stderr() {
+            NotACommand::Usage(text)
+        } else {
+            NotACommand::Text(text)
+        }
+    })
+}
+
 /// Subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
@@ -33,6 +56,20 @@ pub enum Command {
     Validate(ValidateArgs),
     /// Run a simulated ACC8-R board on a new pseudo-terminal (prints its path first).
     MockBoard(MockBoardArgs),
+    /// Make a recording that was cut short (a killed `rig record` leaves
+    /// `FILE.partial`; a full disk; a truncated copy) whole: a clean, indexed
+    /// MCAP file of everything complete in it.
+    Recover(RecoverArgs),
+}
+
+/// `rig recover`.
+#[derive(Debug, Args)]
+pub struct RecoverArgs {
+    /// The recording cut short, e.g. `run.mcap.partial`.
+    pub input: PathBuf,
+    /// The recovered recording (written under a temporary name, renamed when complete).
+    #[arg(long, value_name = "FILE.mcap")]
+    pub out: PathBuf,
 }
 
 /// `rig record`.

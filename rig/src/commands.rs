@@ -3,10 +3,11 @@
 //! `record.rs`, above this module: it validates with [`validate_file`].)
 
 use std::collections::BTreeMap;
+use std::io::Write as _;
 use std::path::Path;
 
 use acc8r_proto::RawSample;
-use anyhow::{anyhow, bail, Context, Result};
+use anyhow::{anyhow, bail, Result};
 use estimator::Phase;
 use estimator::{KneeEstimate, KneeEstimator};
 
@@ -14,6 +15,8 @@ use crate::cli::{EstimateArgs, ValidateArgs};
 use crate::config::RigConfig;
 use crate::csvio::{self, EstimateRow};
 use crate::error::{positive, UsageError};
+use crate::input::{self, Kind};
+use crate::output::{self, Named, OutFile};
 use crate::pipeline::{self, ResolverZero};
 use crate::recording::{self, Recording, RunMeta, TOPIC_SAMPLE};
 use crate::report;
@@ -26,28 +29,34 @@ enum Input {
     Mcap(Box<Recording>),
 }
 
+/// Reads an input opened once ([`input::open`]): a regular file from its
+/// path, a pipe or FIFO from the bytes already read on.
 fn load_input(path: &Path, recover: bool) -> Result<Input> {
-    let mut head = [0u8; 8];
-    let is_mcap = match std::fs::File::open(path) {
-        Ok(mut f) => {
-            use std::io::Read;
-            let n = f.read(&mut head).unwrap_or(0);
-            n >= 8 && head == *mcap::MAGIC
-        }
-        Err(e) => return Err(anyhow!("cannot open {}: {e}", path.display())),
-    };
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .unwrap_or("")
-        .to_ascii_lowercase();
-    if is_mcap || ext == "mcap" {
-        Ok(Input::Mcap(Box::new(recording::read_recording(
+    let opened = input::open(path)?;
+    match opened.kind {
+        Kind::Mcap if opened.regular => Ok(Input::Mcap(Box::new(recording::read_recording(
             path, recover,
-        )?)))
-    } else {
-        Ok(Input::Csv(csvio::read_csv(path)?))
+        )?))),
+        Kind::Mcap => {
+            let name = opened.name.clone();
+            let bytes = opened.read_all()?;
+            Ok(Input::Mcap(Box::new(recording::read_recording_bytes(
+                &bytes, &name, recover,
+            )?)))
+        }
+        Kind::Csv => {
+            let name = opened.name.clone();
+            Ok(Input::Csv(csvio::read_csv_from(opened.reader(), &name)?))
+        }
     }
+}
+
+/// Refuses an output that is one of the inputs (exit 2), before anything
+/// is opened for writing.
+fn refuse_same_files(input: &Path, rig: Option<&Path>, outputs: &[Named<'_>]) -> Result<()> {
+    let mut inputs: Vec<Named<'_>> = vec![("the input".into(), input)];
+    inputs.extend(rig.map(|r| ("--rig".to_string(), r)));
+    Ok(output::refuse_same_files(&inputs, outputs)?)
 }
 
 /// A run ready for validation, from either kind of input.
@@ -142,6 +151,11 @@ fn prepare(path: &Path, rig_path: Option<&Path>, recover: bool) -> Result<Prepar
 
 /// `rig estimate`.
 pub fn estimate(args: &EstimateArgs) -> Result<Outcome> {
+    refuse_same_files(
+        &args.input,
+        args.rig.as_deref(),
+        &[("--output".into(), args.output.as_path())],
+    )?;
     let p = prepare(&args.input, args.rig.as_deref(), args.recover)?;
     let rows: Vec<EstimateRow> = (0..p.t_s.len())
         .map(|i| EstimateRow {
@@ -152,14 +166,14 @@ pub fn estimate(args: &EstimateArgs) -> Result<Outcome> {
         .collect();
     csvio::write_estimates(&args.output, &rows, p.reference.is_some())?;
     let valid = rows.iter().filter(|r| r.knee_rad.is_some()).count();
-    eprintln!(
+    crate::diag!(
         "rig estimate: {} samples, {} valid, written to {}",
         rows.len(),
         valid,
         args.output.display()
     );
     if let Some(t) = &p.truncated {
-        eprintln!("rig estimate: warning: {t}");
+        crate::diag!("rig estimate: warning: {t}");
         return Ok(Outcome::DataQualityFailed);
     }
     Ok(Outcome::Ok)
@@ -168,6 +182,13 @@ pub fn estimate(args: &EstimateArgs) -> Result<Outcome> {
 /// `rig validate`.
 pub fn validate_cmd(args: &ValidateArgs) -> Result<Outcome> {
     let limits = args.limits.limits()?;
+    if let Some(json) = &args.json {
+        refuse_same_files(
+            &args.input,
+            args.rig.as_deref(),
+            &[("--json".into(), json.as_path())],
+        )?;
+    }
     validate_file(
         &args.input,
         args.rig.as_deref(),
@@ -179,7 +200,8 @@ pub fn validate_cmd(args: &ValidateArgs) -> Result<Outcome> {
 }
 
 /// Validates `input` (a CSV or a recording) against `limits`, prints the
-/// report and writes it as JSON to `json`. `rig validate`, and `rig record
+/// report and writes it as JSON to `json` (through a temporary file; the
+/// caller has refused a `json` that is an input). `rig validate`, and `rig record
 /// --validate` on the file it wrote.
 pub fn validate_file(
     input: &Path,
@@ -221,10 +243,12 @@ pub fn validate_file(
         verdict: &verdict,
     };
     if let Some(path) = json {
-        let text = serde_json::to_string_pretty(&report::json(&rep))?;
-        std::fs::write(path, text + "\n")
-            .with_context(|| format!("cannot write {}", path.display()))?;
+        let text = serde_json::to_string_pretty(&report::json(&rep))? + "\n";
+        let mut out = OutFile::temp(path)?;
+        out.write_all(text.as_bytes())
+            .map_err(|e| anyhow!("{}", out.error_text(&output::io_cause(&e))))?;
+        out.commit()?;
     }
-    print!("{}", report::human(&rep));
+    output::print(&report::human(&rep))?;
     Ok(verdict.outcome())
 }

@@ -8,6 +8,8 @@ use std::path::Path;
 use anyhow::{anyhow, bail, Context, Result};
 use estimator::{AccelSample, N_CHANNELS};
 
+use crate::output::OutFile;
+
 /// A CSV run: calibrated channels, optional reference.
 #[derive(Debug, Clone, Default)]
 pub struct CsvRun {
@@ -119,12 +121,14 @@ pub struct EstimateRow {
 }
 
 /// Write `t,knee,valid` (+ `reference,error` when `with_reference`) in
-/// shortest round-trip form. `error` is `wrap(knee − reference)`.
+/// shortest round-trip form. `error` is `wrap(knee − reference)`. Written
+/// under a temporary name and renamed into place when complete
+/// ([`OutFile::temp`]): an existing file is never half-replaced.
 pub fn write_estimates(path: &Path, rows: &[EstimateRow], with_reference: bool) -> Result<()> {
-    let file =
-        std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-    let mut w = std::io::BufWriter::new(file);
-    let io = |e: std::io::Error| anyhow!("cannot write {}: {e}", path.display());
+    let mut w = OutFile::temp(path)?;
+    let (name, kept) = (w.describe(), w.kept());
+    let io =
+        |e: std::io::Error| anyhow!("cannot write {name}: {}{kept}", crate::output::io_cause(&e));
     if with_reference {
         writeln!(w, "t,knee,valid,reference,error").map_err(io)?;
     } else {
@@ -150,7 +154,7 @@ pub fn write_estimates(path: &Path, rows: &[EstimateRow], with_reference: bool) 
             writeln!(w, "{},{knee},{valid}", row.t_s).map_err(io)?;
         }
     }
-    w.flush().map_err(io)
+    w.commit()
 }
 
 /// Rust's `{}` for f64 is the shortest string that parses back to the same value.

@@ -7,6 +7,7 @@
 //!   `mock-board`) and the conversions from flags to checked values;
 //! * [`record`]: `rig record`, in steps on one session;
 //!   [`commands`]: `rig estimate` and `rig validate`;
+//!   [`recover`]: `rig recover`, a recording cut short made whole;
 //!   [`mock_board`]: `rig mock-board`, the simulated board on a pty or CAN;
 //! * [`spec`]: `--source` and `--link` parsed once into typed specs;
 //!   [`sources`]: opening a source from its spec, and the simulated rig's
@@ -39,6 +40,7 @@ pub mod output;
 pub mod pipeline;
 pub mod record;
 pub mod recording;
+pub mod recover;
 pub mod replay;
 pub mod report;
 pub mod signal;

@@ -1,31 +1,55 @@
-//! `rig`: record, estimate and validate. Only this function chooses exit codes:
-//! 0 passed, 1 hard failure, 2 usage (clap, or a [`UsageError`] found after
-//! parsing), 3 accuracy outside limits, 4 data quality below limits.
+//! `rig`: record, estimate, validate and recover. Only this function chooses
+//! exit codes: 0 passed, 1 hard failure, 2 usage (clap, or a [`UsageError`]
+//! found after parsing), 3 accuracy outside limits, 4 data quality below
+//! limits. Nothing here or below prints with `println!`/`eprintln!`: a closed
+//! standard output ends the output quietly, a full one is exit 1, and
+//! diagnostics are dropped when standard error is closed ([`rig::output`]).
 //!
 //! [`UsageError`]: rig::error::UsageError
 
 use std::process::ExitCode;
 
-use clap::Parser;
-use rig::cli::{Cli, Command};
+use rig::cli::{self, Command, NotACommand};
 use rig::verdict::Outcome;
-use rig::{commands, error, mock_board, record, signal};
+use rig::{commands, diag, error, mock_board, output, record, recover, signal};
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = match cli::parse() {
+        Ok(cli) => cli,
+        Err(not) => return not_a_command(&not),
+    };
     let result = match &cli.command {
         Command::Record(a) => record::record(a, &signal::stop_flag()),
         Command::Estimate(a) => commands::estimate(a),
         Command::Validate(a) => commands::validate_cmd(a),
         Command::MockBoard(a) => mock_board::run(a, &signal::stop_flag()).map(|()| Outcome::Ok),
+        Command::Recover(a) => recover::run(a),
     };
     match result {
         Ok(Outcome::Ok) => ExitCode::SUCCESS,
         Ok(Outcome::AccuracyFailed) => ExitCode::from(3),
         Ok(Outcome::DataQualityFailed) => ExitCode::from(4),
         Err(e) => {
-            eprintln!("rig: error: {e:#}");
+            diag!("rig: error: {e:#}");
             ExitCode::from(if error::is_usage(&e) { 2 } else { 1 })
         }
+    }
+}
+
+/// Help and version (standard output, exit 0; exit 1 when it cannot be
+/// written) and clap's usage errors (standard error, exit 2).
+fn not_a_command(not: &NotACommand) -> ExitCode {
+    match not {
+        NotACommand::Usage(text) => {
+            diag!("{}", text.trim_end());
+            ExitCode::from(2)
+        }
+        NotACommand::Text(text) => match output::print(text) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                diag!("rig: error: {e:#}");
+                ExitCode::FAILURE
+            }
+        },
     }
 }

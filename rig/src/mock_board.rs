@@ -153,12 +153,11 @@ pub enum Ending {
 /// standard output, then serves the simulated board on it until the run
 /// ends or `stop` is set.
 pub fn run(args: &MockBoardArgs, stop: &StopFlag) -> Result<()> {
+    // A closed stdout is no reason to stop serving; a full one is an error.
     let (ending, stats) = serve(args, stop, &mut |path| {
-        let mut out = io::stdout().lock();
-        writeln!(out, "{path}")?;
-        out.flush()
+        crate::output::print(&format!("{path}\n")).map_err(|e| io::Error::other(format!("{e:#}")))
     })?;
-    eprintln!("mock-board: {}", summary(ending, &stats));
+    crate::diag!("mock-board: {}", summary(ending, &stats));
     Ok(())
 }
 
@@ -200,7 +199,7 @@ pub fn summary(ending: Ending, s: &WireStats) -> String {
 
 /// The line that says a board is up, on standard error.
 fn announce_board(args: &MockBoardArgs, board: &str, wire: &BoardWire) {
-    eprintln!(
+    crate::diag!(
         "mock-board: {board}: {} at {} Hz, seed {}{}; Ctrl-C to stop",
         args.scenario,
         wire.fs_hz(),
@@ -388,7 +387,7 @@ fn serve_can(
         announce_board(args, &format!("CAN board on {iface}"), &wire);
         let (ending, discarded) = send_frames(args, &mut wire, &mut bus, stop)?;
         if discarded > 0 {
-            eprintln!(
+            crate::diag!(
                 "mock-board: {discarded} samples discarded (or cut short) while the transmit queue of {iface} was full"
             );
         }
@@ -438,7 +437,7 @@ pub fn send_frames(
                     Ok(()) => break,
                     Err(e) if e.kind() == ErrorKind::Bus && realtime => {
                         if discarded == 0 {
-                            eprintln!(
+                            crate::diag!(
                                 "mock-board: warning: {e}; discarding samples while the transmit queue is full"
                             );
                         }
@@ -484,20 +483,20 @@ impl Watch {
         if wire.is_streaming() != self.streaming {
             self.streaming = wire.is_streaming();
             let what = if self.streaming { "START" } else { "STOP" };
-            eprintln!("mock-board: {t:.3} s: host sent {what}");
+            crate::diag!("mock-board: {t:.3} s: host sent {what}");
         }
         if wire.is_channel_open() != self.open {
             self.open = wire.is_channel_open();
             let what = if self.open { "opened" } else { "closed" };
-            eprintln!("mock-board: {t:.3} s: host {what} the SLCAN channel");
+            crate::diag!("mock-board: {t:.3} s: host {what} the SLCAN channel");
         }
         if wire.fs_hz() != self.fs_hz {
             self.fs_hz = wire.fs_hz();
-            eprintln!("mock-board: {t:.3} s: sample rate now {} Hz", self.fs_hz);
+            crate::diag!("mock-board: {t:.3} s: sample rate now {} Hz", self.fs_hz);
         }
         let rejected = wire.stats().rejected_commands;
         if rejected != self.rejected {
-            eprintln!(
+            crate::diag!(
                 "mock-board: {t:.3} s: refused {} host command(s)",
                 rejected - self.rejected
             );
@@ -574,7 +573,7 @@ impl Port {
                 Ok(()) => return Ok(()),
                 Err(TrySendError::Full(c)) if self.discard_when_full => {
                     if self.discarded_bytes == 0 {
-                        eprintln!(
+                        crate::diag!(
                             "mock-board: warning: nobody is reading the port; discarding output \
                              (as a UART with nobody listening would)"
                         );
@@ -628,7 +627,7 @@ impl Port {
         self.tx = None;
         let _ = self.done.recv_timeout(2 * POLL);
         if self.discarded_bytes > 0 {
-            eprintln!(
+            crate::diag!(
                 "mock-board: {} bytes discarded while nobody read the port",
                 self.discarded_bytes
             );

@@ -1,11 +1,20 @@
 //! `rig record`: a source into an MCAP recording, in small steps on one
-//! `Session`: open the source, open the recording, run the loop (every
-//! source event through `Session::handle_event`), flush the resolver zero,
-//! finish the file (whatever happened, so it stays readable), summarise.
+//! `Session`: check the files, open the source, open the recording, run the
+//! loop (every source event through `Session::handle_event`), flush the
+//! resolver zero, finish the file (whatever happened, so it stays
+//! readable), summarise.
+//!
+//! Files: an output that is one of the inputs is refused before anything is
+//! opened for writing (exit 2). The recording is written as `OUT.partial`
+//! and renamed to `OUT` once finished (after the duration, the end of the
+//! stream, Ctrl-C or a source that failed: the file is then complete); a
+//! `.partial` left behind means the process was killed or its disk filled,
+//! and `rig recover` makes it whole. The `--candump-out` log is written
+//! under a temporary name and renamed when complete. A pipe as `--out` is
+//! written straight (not seekable: the MCAP is streamed).
 
 use std::collections::BTreeMap;
-use std::fs::File;
-use std::io::{BufWriter, Write as _};
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -16,7 +25,10 @@ use estimator::{KneeEstimate, KneeEstimator, Phase, StreamingEstimator};
 
 use crate::cli::RecordArgs;
 use crate::config::RigConfig;
+use crate::diag;
+use crate::error::UsageError;
 use crate::link::Link;
+use crate::output::{self, io_cause, with_suffix, Named, OutFile, PARTIAL_SUFFIX};
 use crate::pipeline::{self, ResolverZero, SequenceCheck};
 use crate::recording::{
     DriveFeedbackMsg, KneeMsg, LinkMsg, ProblemMsg, Recorder, ReferenceMsg, RunMeta, SampleMsg,
@@ -42,11 +54,11 @@ pub fn record(args: &RecordArgs, stop: &StopFlag) -> Result<Outcome> {
     let spec = args.source_spec()?;
     let duration_s = args.duration_s()?;
     let limits = args.limits.limits()?;
+    check_files(args, &spec)?;
     let started = open_source(args, &spec)?;
     let mut session = Session::open_recording(args, &spec, duration_s, started)?;
-    let result = session.run(stop).and_then(|()| session.flush_zero());
-    let summary = session.finish(result.is_err())?;
-    result?;
+    let run = session.run(stop).and_then(|()| session.flush_zero());
+    let summary = session.finish(run)?;
     summary.print();
     if args.validate {
         return crate::commands::validate_file(
@@ -59,6 +71,50 @@ pub fn record(args: &RecordArgs, stop: &StopFlag) -> Result<Outcome> {
         );
     }
     Ok(Outcome::Ok)
+}
+
+/// Step 0: no output may be an input, nor another output (exit 2); and
+/// `--validate` needs a recording it can read back.
+fn check_files(args: &RecordArgs, spec: &SourceSpec) -> Result<(), UsageError> {
+    let source = format!("--source {}", args.source);
+    let mut inputs: Vec<Named<'_>> = Vec::new();
+    match spec {
+        SourceSpec::Candump { path, .. } | SourceSpec::Mcap { path, .. } => {
+            inputs.push((source.clone(), path.as_path()))
+        }
+        SourceSpec::Serial { path, .. } | SourceSpec::Slcan { path, .. } => {
+            inputs.push((source.clone(), Path::new(path)))
+        }
+        SourceSpec::Mock(_) | SourceSpec::Can { .. } => {}
+    }
+    inputs.extend(args.rig.as_deref().map(|p| ("--rig".to_string(), p)));
+    inputs.extend(args.board.as_deref().map(|p| ("--board".to_string(), p)));
+    let partial = with_suffix(&args.out, PARTIAL_SUFFIX);
+    let mut outputs: Vec<Named<'_>> = vec![
+        ("--out".into(), args.out.as_path()),
+        (
+            format!("--out {} (written as", args.out.display()),
+            partial.as_path(),
+        ),
+    ];
+    outputs.extend(
+        args.candump_out
+            .as_deref()
+            .map(|p| ("--candump-out".to_string(), p)),
+    );
+    outputs.extend(args.json.as_deref().map(|p| ("--json".to_string(), p)));
+    output::refuse_same_files(&inputs, &outputs)?;
+    if args.validate {
+        if let Ok(m) = std::fs::metadata(&args.out) {
+            if !m.is_file() {
+                return Err(UsageError::new(format!(
+                    "--validate reads the recording back, and --out {} is not a regular file",
+                    args.out.display()
+                )));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// A started source with what the recording keeps about it.
@@ -160,7 +216,7 @@ impl Budget {
         if let (Some(link), true) = (self.link, self.checked_hz != Some(fs_hz)) {
             self.checked_hz = Some(fs_hz);
             if let Some(w) = crate::link::check(link, fs_hz) {
-                eprintln!("rig record: warning: {w}");
+                diag!("rig record: warning: {w}");
             }
         }
     }
@@ -174,7 +230,11 @@ struct Session {
     source: Box<dyn Source>,
     phases: Vec<Phase>,
     tap: Option<FrameLog>,
-    rec: Recorder<BufWriter<File>>,
+    rec: Recorder<OutFile>,
+    /// The name the recording has while it is written (`OUT.partial`), and
+    /// whether it is a `.partial` (renamed when finished).
+    writing: PathBuf,
+    partial: bool,
     budget: Budget,
     streaming: StreamingEstimator,
     /// Samples are buffered until the rest phase is over (its end, or the
@@ -212,8 +272,17 @@ impl Session {
         if let Some(fs) = info.sample_rate_hz {
             budget.check(fs);
         }
-        let mut rec = Recorder::create(&args.out)?;
-        rec.run_meta(&RunMeta {
+        let out = OutFile::partial(&args.out)?;
+        let (writing, partial) = (out.while_written(), out.is_partial());
+        if !out.is_seekable() {
+            diag!(
+                "rig record: --out {} is not seekable (a pipe or terminal): the recording is \
+                 streamed to it, each chunk built in memory first",
+                args.out.display()
+            );
+        }
+        let mut rec = Recorder::on(out)?;
+        let meta = RunMeta {
             software: Some(format!("rig {}", env!("CARGO_PKG_VERSION"))),
             command: Some(std::env::args().collect::<Vec<_>>().join(" ")),
             source: Some(args.source.clone()),
@@ -226,7 +295,10 @@ impl Session {
             phases: info.phases.clone(),
             estimator_config: Some(rig.estimator),
             calibration: Some(CALIBRATION.into()),
-        })?;
+        };
+        if let Err(e) = rec.run_meta(&meta) {
+            bail!("{e:#}; {}", kept(&writing, partial));
+        }
         Ok(Self {
             source_name: args.source.clone(),
             out: args.out.clone(),
@@ -236,6 +308,8 @@ impl Session {
             phases: info.phases,
             tap,
             rec,
+            writing,
+            partial,
             budget,
             streaming: StreamingEstimator::new(KneeEstimator::new(rig.geometry, rig.estimator)),
             pending: Vec::new(),
@@ -392,7 +466,7 @@ impl Session {
 
     fn note_silence(&mut self) {
         if self.last_progress.elapsed() > SILENCE_REPORT {
-            eprintln!(
+            diag!(
                 "rig record: no data from {} for {:.0} s",
                 self.source_name,
                 self.last_progress.elapsed().as_secs_f64()
@@ -437,20 +511,72 @@ impl Session {
     }
 
     /// Step 5: stops the source, closes the frame log, writes the decode,
-    /// zero and summary records and finishes the file. `failed`: the run
-    /// ended with an error (the summary says so).
-    fn finish(mut self, failed: bool) -> Result<Summary> {
+    /// zero and summary records, finishes the file and renames it from
+    /// `OUT.partial` to `OUT`. `run` is how the loop ended: a failed run is
+    /// `ended_by = "error"` in the summary, and its error is returned (after
+    /// the summary is printed) saying the recording is finished. A recording
+    /// that cannot be written (a full disk) stays `OUT.partial`, and the
+    /// error says what it holds.
+    fn finish(mut self, run: Result<()>) -> Result<Summary> {
         let _ = self.source.stop();
-        if let Some(log) = self.tap.as_mut() {
-            if let Some(can) = self.source.can_tap() {
-                can.drain_frames(&mut log.buf);
+        let tap = match self.tap.take() {
+            Some(mut log) => {
+                if let Some(can) = self.source.can_tap() {
+                    can.drain_frames(&mut log.buf);
+                }
+                log.close()
             }
-            log.write()?;
-            log.out
-                .flush()
-                .with_context(|| format!("cannot write {}", log.path.display()))?;
-        }
+            None => Ok(()),
+        };
         let decode = self.source.decode_stats();
+        // A run that failed because the recording could not be written has
+        // said so already; any other failure is the source's or the log's.
+        let recording_failed = self.rec.failed().is_some();
+        let other_failure = match (&run, &tap) {
+            (Err(e), _) if !recording_failed => Some(format!("{e:#}")),
+            (_, Err(e)) => Some(format!("{e:#}")),
+            _ => None,
+        };
+        let ended = self.end_records(&decode, run.is_err() || tap.is_err());
+        let t = &self.totals;
+        let summary = Summary {
+            source: self.source_name.clone(),
+            out: self.out.clone(),
+            samples: t.samples,
+            valid: t.valid,
+            lost: t.sequence.lost,
+            wall_s: self.wall_start.elapsed().as_secs_f64(),
+            zero: self.zero,
+            decode: decode
+                .into_iter()
+                .map(|(layer, stats)| (layer.name().to_string(), stats))
+                .collect(),
+            interrupted: self.ended_by == Ending::Interrupted,
+        };
+        if let Err(write) = ended.and_then(|()| self.rec.finish()) {
+            let kept = kept(&self.writing, self.partial);
+            return Err(match other_failure {
+                Some(first) => anyhow!("{first}; then {write:#}; {kept}"),
+                None => anyhow!("{write:#}; {kept}"),
+            });
+        }
+        if let Some(failure) = other_failure {
+            summary.print();
+            bail!(
+                "{failure}; the recording {} is finished and readable ({} samples)",
+                summary.out.display(),
+                summary.samples
+            );
+        }
+        Ok(summary)
+    }
+
+    /// The decode, zero and summary records.
+    fn end_records(
+        &mut self,
+        decode: &[(drivers::Layer, DecodeStats)],
+        failed: bool,
+    ) -> Result<()> {
         self.rec.metadata(
             META_DECODE,
             decode
@@ -482,22 +608,38 @@ impl Session {
                 ("ended_by".into(), ended_by.into()),
                 ("wall_s".into(), wall_s.to_string()),
             ]),
-        )?;
-        self.rec.finish()?;
-        Ok(Summary {
-            source: self.source_name,
-            out: self.out,
-            samples: t.samples,
-            valid: t.valid,
-            lost: t.sequence.lost,
-            wall_s: self.wall_start.elapsed().as_secs_f64(),
-            zero: self.zero,
-            decode: decode
-                .into_iter()
-                .map(|(layer, stats)| (layer.name().to_string(), stats))
-                .collect(),
-            interrupted: self.ended_by == Ending::Interrupted,
-        })
+        )
+    }
+}
+
+/// What is kept of a recording that could not be finished: a `.partial`
+/// with its complete samples (removed when it holds none), or, written
+/// straight to a pipe or device, nothing that can be named.
+fn kept(writing: &Path, partial: bool) -> String {
+    if !partial {
+        return format!(
+            "{} is not a regular file: nothing of the recording can be kept there",
+            writing.display()
+        );
+    }
+    if !writing.exists() {
+        return format!("nothing was kept ({} was never written)", writing.display());
+    }
+    match crate::recover::scan(writing) {
+        Ok(scan) if scan.samples() > 0 => format!(
+            "the partial recording is kept as {} with {} complete samples; \
+             `rig recover {} --out FILE` makes it whole",
+            writing.display(),
+            scan.samples(),
+            writing.display()
+        ),
+        _ => match std::fs::remove_file(writing) {
+            Ok(()) => format!(
+                "{} held no complete sample and was removed",
+                writing.display()
+            ),
+            Err(_) => format!("{} holds no complete sample", writing.display()),
+        },
     }
 }
 
@@ -516,7 +658,7 @@ struct Summary {
 
 impl Summary {
     fn print(&self) {
-        eprintln!(
+        diag!(
             "rig record: {} samples ({} valid, {} lost) from {} in {:.2} s wall, written to {}{}",
             self.samples,
             self.valid,
@@ -548,13 +690,13 @@ impl Summary {
                 })
                 .collect();
             if problems.is_empty() {
-                eprintln!("rig record: {layer}: no decode problems");
+                diag!("rig record: {layer}: no decode problems");
             } else {
-                eprintln!("rig record: {layer}: {}", problems.join(", "));
+                diag!("rig record: {layer}: {}", problems.join(", "));
             }
         }
         if self.interrupted {
-            eprintln!("rig record: interrupted; the recording is complete up to the interruption");
+            diag!("rig record: interrupted; the recording is complete up to the interruption");
         }
     }
 }
@@ -594,33 +736,41 @@ fn decode_stats_json(stats: &DecodeStats) -> serde_json::Value {
     })
 }
 
-/// `--candump-out`: raw frames as `candump -L` lines.
+/// `--candump-out`: raw frames as `candump -L` lines, written under a
+/// temporary name and renamed when the recording ends.
 struct FrameLog {
-    out: BufWriter<File>,
+    out: Option<OutFile>,
     iface: String,
     buf: Vec<drivers::TappedFrame>,
-    path: PathBuf,
+    /// The error of the first failed write: the log is then given up (its
+    /// temporary removed) and every later call gives the same error.
+    failed: Option<String>,
 }
 
 impl FrameLog {
     /// The log at `path`, its lines naming the source's interface (`can0`
     /// for sources without one).
     fn create(path: &Path, info: &SourceInfo) -> Result<Self> {
-        let file =
-            File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+        let out = OutFile::temp(path)?;
         let iface = match info.backend.as_str() {
             "can" => info.port.clone().unwrap_or_else(|| "can0".into()),
             _ => "can0".to_string(),
         };
         Ok(Self {
-            out: BufWriter::new(file),
+            out: Some(out),
             iface,
             buf: Vec::new(),
-            path: path.to_path_buf(),
+            failed: None,
         })
     }
 
     fn write(&mut self) -> Result<()> {
+        if let Some(f) = &self.failed {
+            bail!("{f}");
+        }
+        let Some(out) = self.out.as_mut() else {
+            return Ok(());
+        };
         let mut line = String::new();
         for t in self.buf.drain(..) {
             let rec = acc8r_proto::candump::CandumpRecord {
@@ -631,11 +781,28 @@ impl FrameLog {
             };
             line.clear();
             acc8r_proto::candump::write_record(&rec, &mut line);
-            self.out
-                .write_all(line.as_bytes())
-                .with_context(|| format!("cannot write {}", self.path.display()))?;
+            if let Err(e) = out.write_all(line.as_bytes()) {
+                let text = format!(
+                    "{}; the candump log is given up",
+                    out.error_text(&io_cause(&e))
+                );
+                self.failed = Some(text.clone());
+                self.out = None;
+                bail!("{text}");
+            }
         }
         Ok(())
+    }
+
+    /// Writes what is left and renames the log into place.
+    fn close(mut self) -> Result<()> {
+        self.write()?;
+        match self.out.take() {
+            Some(out) => out
+                .commit()
+                .map_err(|e| anyhow!("{e:#}; the candump log is given up")),
+            None => Ok(()),
+        }
     }
 }
 

@@ -10,9 +10,9 @@
 //! every complete chunk of a file that has no footer (`--recover`).
 
 use std::collections::{BTreeMap, HashMap};
-use std::fs::File;
-use std::io::{BufWriter, Seek, Write};
+use std::io::{Seek, Write};
 use std::path::Path;
+use std::sync::{Arc, Mutex};
 
 use acc8r_proto::{BoardStatus, RawSample};
 use anyhow::{anyhow, bail, Context, Result};
@@ -21,6 +21,8 @@ use estimator::{EstimatorConfig, PendulumState, Phase, N_CHANNELS};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
+
+use crate::output::OutFile;
 
 /// Topic of raw samples.
 pub const TOPIC_SAMPLE: &str = "/acc8r/sample";
@@ -449,13 +451,21 @@ struct Channels {
     link: Channel,
 }
 
-/// Writes a recording: one typed method per topic.
+/// Writes a recording: one typed method per topic. Usually on an
+/// [`OutFile`] ([`Recorder::create`], [`Recorder::create_partial`]); a write
+/// that fails names the file and the cause (`no space left on device`,
+/// `not seekable`), and every later write gives the same error.
 pub struct Recorder<W: Write + Seek> {
     writer: mcap::Writer<W>,
     channels: Channels,
     last_flush_ns: u64,
+    /// The file in messages: `r.mcap (as r.mcap.partial)`.
     path: String,
     buf: Vec<u8>,
+    /// The cause of the first I/O error, kept by an [`OutFile`] below.
+    cause: Option<Arc<Mutex<Option<String>>>>,
+    /// Set by the first failed write: the error every later call gives.
+    failed: Option<String>,
 }
 
 impl<W: Write + Seek> std::fmt::Debug for Recorder<W> {
@@ -469,26 +479,65 @@ impl<W: Write + Seek> std::fmt::Debug for Recorder<W> {
 /// Flush a chunk at least this often (data time).
 const FLUSH_EVERY_NS: u64 = 1_000_000_000;
 
-impl Recorder<BufWriter<File>> {
-    /// Create a recording file.
+/// How rig writes MCAP: zstd chunks of about 1 MiB, one thread. `seekable`
+/// false for a pipe: each chunk is then built in memory before it is
+/// written (the writer cannot go back to fill in its header).
+pub(crate) fn write_options(seekable: bool, library: String) -> mcap::WriteOptions {
+    mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        // One thread: with worker threads every small write takes a lock,
+        // which cost about 15 % of a candump replay's time (perf).
+        .compression_threads(0)
+        .chunk_size(Some(1 << 20))
+        .disable_seeking(!seekable)
+        .profile("")
+        .library(library)
+}
+
+/// The `library` of the MCAP header rig writes.
+pub(crate) fn library() -> String {
+    format!("rig {}", env!("CARGO_PKG_VERSION"))
+}
+
+impl Recorder<OutFile> {
+    /// A recording at `path`, written under a temporary name and renamed
+    /// into place by [`finish`](Self::finish).
     pub fn create(path: &Path) -> Result<Self> {
-        let file = File::create(path)
-            .with_context(|| format!("cannot create recording {}", path.display()))?;
-        Self::new(BufWriter::new(file), &path.display().to_string())
+        Self::on(OutFile::temp(path)?)
+    }
+
+    /// A recording at `path`, written as `path.partial` and renamed by
+    /// [`finish`](Self::finish); a recording cut short stays `.partial`.
+    /// Written straight to a device or a pipe (not seekable: streamed).
+    pub fn create_partial(path: &Path) -> Result<Self> {
+        Self::on(OutFile::partial(path)?)
+    }
+
+    /// A recording on an output file.
+    pub fn on(out: OutFile) -> Result<Self> {
+        let name = out.describe();
+        let cause = out.failure_cell();
+        let seekable = out.is_seekable();
+        let mut rec = Self::with_options(out, &name, write_options(seekable, library()))?;
+        rec.cause = Some(cause);
+        Ok(rec)
+    }
+
+    /// Finishes the file (summary, footer), writes it out and gives it its
+    /// name (a `.partial` or temporary is renamed).
+    pub fn finish(self) -> Result<()> {
+        self.finish_into_inner()?.commit()
     }
 }
 
 impl<W: Write + Seek> Recorder<W> {
     /// A recorder on any seekable writer; `name` appears in errors.
     pub fn new(w: W, name: &str) -> Result<Self> {
-        let mut writer = mcap::WriteOptions::new()
-            .compression(Some(mcap::Compression::Zstd))
-            // One thread: with worker threads every small write takes a lock,
-            // which cost about 15 % of a candump replay's time (perf).
-            .compression_threads(0)
-            .chunk_size(Some(1 << 20))
-            .profile("")
-            .library(format!("rig {}", env!("CARGO_PKG_VERSION")))
+        Self::with_options(w, name, write_options(true, library()))
+    }
+
+    fn with_options(w: W, name: &str, options: mcap::WriteOptions) -> Result<Self> {
+        let mut writer = options
             .create(w)
             .with_context(|| format!("cannot start MCAP file {name}"))?;
         let mut channel = |topic: &str, title: &str, schema: &str| -> Result<Channel> {
@@ -516,7 +565,37 @@ impl<W: Write + Seek> Recorder<W> {
             last_flush_ns: 0,
             path: name.to_string(),
             buf: Vec::with_capacity(256),
+            cause: None,
+            failed: None,
         })
+    }
+
+    /// The error of the first failed write, if one failed: nothing more can
+    /// be written (the file holds what was complete before it).
+    pub fn failed(&self) -> Option<&str> {
+        self.failed.as_deref()
+    }
+
+    /// The error every call gives once a write has failed.
+    fn check(&self) -> Result<()> {
+        match &self.failed {
+            Some(f) => Err(anyhow!("{f}")),
+            None => Ok(()),
+        }
+    }
+
+    /// Records the first failure, with the cause the file kept (the MCAP
+    /// writer's own error says only "a write failed").
+    fn fail(&mut self, e: mcap::McapError) -> anyhow::Error {
+        let kept = self.cause.as_ref().and_then(|c| c.lock().ok()?.clone());
+        let cause = match (kept, &e) {
+            (Some(c), _) => c,
+            (None, mcap::McapError::Io(io)) => crate::output::io_cause(io),
+            (None, other) => other.to_string(),
+        };
+        let text = format!("cannot write recording {}: {cause}", self.path);
+        self.failed = Some(text.clone());
+        anyhow!(text)
     }
 
     /// A raw sample on `/acc8r/sample`, at `log_time_ns`.
@@ -565,6 +644,7 @@ impl<W: Write + Seek> Recorder<W> {
         log_time_ns: u64,
         msg: &T,
     ) -> Result<()> {
+        self.check()?;
         let channel = channel(&mut self.channels);
         channel.sequence = channel.sequence.wrapping_add(1);
         let header = mcap::records::MessageHeader {
@@ -575,39 +655,54 @@ impl<W: Write + Seek> Recorder<W> {
         };
         self.buf.clear();
         serde_json::to_writer(&mut self.buf, msg)?;
-        self.writer
-            .write_to_known_channel(&header, &self.buf)
-            .with_context(|| format!("cannot write to recording {}", self.path))?;
+        if let Err(e) = self.writer.write_to_known_channel(&header, &self.buf) {
+            return Err(self.fail(e));
+        }
         if log_time_ns >= self.last_flush_ns + FLUSH_EVERY_NS {
-            self.writer
-                .flush()
-                .with_context(|| format!("cannot flush recording {}", self.path))?;
+            self.flush()?;
             self.last_flush_ns = log_time_ns;
         }
         Ok(())
     }
 
-    /// The `rig.run` record.
+    /// Ends the chunk being written and writes everything out: what was
+    /// recorded so far survives the process being killed.
+    fn flush(&mut self) -> Result<()> {
+        match self.writer.flush() {
+            Ok(()) => Ok(()),
+            Err(e) => Err(self.fail(e)),
+        }
+    }
+
+    /// The `rig.run` record, written out at once (with the channels before
+    /// it), so a recording killed at any later moment says how it was made.
     pub fn run_meta(&mut self, meta: &RunMeta) -> Result<()> {
-        self.metadata(META_RUN, meta.to_metadata()?)
+        self.metadata(META_RUN, meta.to_metadata()?)?;
+        self.flush()
     }
 
     /// Write a metadata record.
     pub fn metadata(&mut self, name: &str, entries: BTreeMap<String, String>) -> Result<()> {
-        self.writer
-            .write_metadata(&mcap::records::Metadata {
-                name: name.to_string(),
-                metadata: entries,
-            })
-            .with_context(|| format!("cannot write metadata to {}", self.path))
+        self.check()?;
+        let record = mcap::records::Metadata {
+            name: name.to_string(),
+            metadata: entries,
+        };
+        match self.writer.write_metadata(&record) {
+            Ok(()) => Ok(()),
+            Err(e) => Err(self.fail(e)),
+        }
     }
 
-    /// Finish the file (summary, footer).
-    pub fn finish(mut self) -> Result<()> {
-        self.writer
-            .finish()
-            .with_context(|| format!("cannot finish recording {}", self.path))?;
-        Ok(())
+    /// Finishes the file (summary, footer) and hands back the writer, its
+    /// bytes not yet flushed.
+    pub fn finish_into_inner(mut self) -> Result<W> {
+        self.check()?;
+        if let Err(e) = self.writer.finish() {
+            return Err(self.fail(e));
+        }
+        let Self { writer, .. } = self;
+        Ok(writer.into_inner())
     }
 }
 

@@ -36,7 +36,9 @@ impl StopFlag {
 pub fn stop_flag() -> StopFlag {
     HANDLER.call_once(|| {
         if let Err(e) = ctrlc::set_handler(|| SIGNALLED.store(true, Ordering::SeqCst)) {
-            eprintln!("rig: warning: cannot catch Ctrl-C ({e}); it will end the process at once");
+            crate::diag!(
+                "rig: warning: cannot catch Ctrl-C ({e}); it will end the process at once"
+            );
         }
     });
     SIGNALLED.store(false, Ordering::SeqCst);
