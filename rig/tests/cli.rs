@@ -5,26 +5,12 @@
 
 #![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-fn rig() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_rig"))
-}
-
-fn run(args: &[&str]) -> Output {
-    rig().args(args).output().expect("rig runs")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../fixtures")
-        .join(name)
-}
+use common::{fixture, mock_board, python_has, run, stderr};
 
 /// `rig record --source SOURCE --duration S EXTRA… --out OUT`, as it ran.
 fn try_record(out: &Path, source: &str, duration: &str, extra: &[&str]) -> Output {
@@ -536,22 +522,6 @@ fn issue3_mcap_replay_reproduces_raw_samples_and_figures() {
     assert!(rec.status.is_empty());
 }
 
-fn python_has(modules: &str) -> bool {
-    let have = Command::new("python3")
-        .args(["-c", &format!("import {modules}")])
-        .status()
-        .map(|s| s.success())
-        .unwrap_or(false);
-    if !have {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "CI must have the Python modules {modules} (.ci/run installs them)"
-        );
-        eprintln!("skipping: python3 lacks {modules} (pip install {modules})");
-    }
-    have
-}
-
 #[test]
 fn issue3_candump_from_python_can_and_cantools_decodes_exactly() {
     // Frames encoded by cantools from the DBC and logged by python-can (with
@@ -628,24 +598,6 @@ fn issue3_candump_from_python_can_and_cantools_decodes_exactly() {
         std::fs::read_to_string(&tap).unwrap().lines().count(),
         frames_in
     );
-}
-
-/// Start `rig mock-board` and return the child and the pty path it printed.
-fn mock_board(args: &[&str]) -> (std::process::Child, String) {
-    use std::io::BufRead;
-    let mut child = rig()
-        .arg("mock-board")
-        .args(args)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .expect("mock-board starts");
-    let stdout = child.stdout.take().unwrap();
-    let mut line = String::new();
-    std::io::BufReader::new(stdout)
-        .read_line(&mut line)
-        .unwrap();
-    (child, line.trim().to_string())
 }
 
 fn issue3_pty_link(link: &str, backend: &str) {

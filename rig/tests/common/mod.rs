@@ -1,0 +1,70 @@
+//! What the process-boundary tests of the `rig` binary share: running it,
+//! its fixtures, the Python cross-check modules and a simulated board on a
+//! pseudo-terminal. `RIG_UNDER_TEST=PATH` runs the tests against another
+//! build of the binary (one without a fix, to see its test fail).
+
+#![allow(dead_code)] // each test crate uses its own part
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+
+/// The binary under test.
+pub fn rig_path() -> PathBuf {
+    std::env::var_os("RIG_UNDER_TEST")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_BIN_EXE_rig")))
+}
+
+pub fn rig() -> Command {
+    Command::new(rig_path())
+}
+
+pub fn run(args: &[&str]) -> Output {
+    rig().args(args).output().expect("rig runs")
+}
+
+pub fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+pub fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../fixtures")
+        .join(name)
+}
+
+/// Whether python3 has `modules`; skipped with a message when not, except
+/// under CI, which must have them.
+pub fn python_has(modules: &str) -> bool {
+    let have = Command::new("python3")
+        .args(["-c", &format!("import {modules}")])
+        .status()
+        .map(|s| s.success())
+        .unwrap_or(false);
+    if !have {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI must have the Python modules {modules} (.ci/run installs them)"
+        );
+        eprintln!("skipping: python3 lacks {modules} (pip install {modules})");
+    }
+    have
+}
+
+/// Start `rig mock-board` and return the child and the pty path it printed.
+pub fn mock_board(args: &[&str]) -> (Child, String) {
+    use std::io::BufRead;
+    let mut child = rig()
+        .arg("mock-board")
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("mock-board starts");
+    let stdout = child.stdout.take().expect("piped");
+    let mut line = String::new();
+    std::io::BufReader::new(stdout)
+        .read_line(&mut line)
+        .expect("the port's path");
+    (child, line.trim().to_string())
+}
