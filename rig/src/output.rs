@@ -1,6 +1,6 @@
 //! Where `rig`'s output goes, and how it gets there without harm:
 //!
-//! * standard output ([`print`]): a closed stdout (the reader went away, as
+//! * standard output ([`print()`]): a closed stdout (the reader went away, as
 //!   in `| head -0`) ends the output quietly, as other Unix tools do, and the
 //!   command keeps its own outcome; any other failure (`> /dev/full`) is an
 //!   error naming standard output;
@@ -233,13 +233,20 @@ impl OutFile {
         if written_straight(path) {
             return Self::straight(path);
         }
+        Self::check_partial_free(path)?;
         let target = final_path(path);
-        let partial = with_suffix(&target, PARTIAL_SUFFIX);
-        if partial.exists() {
-            return Err(partial_exists(&partial, path));
-        }
         let (file, temp) = create_temp(path, &target)?;
         Ok(Self::new(file, path, temp, target, Naming::Partial))
+    }
+
+    /// The check [`partial`](Self::partial) makes, alone: an error when
+    /// `path.partial` exists already (checked again when it is created).
+    pub fn check_partial_free(path: &Path) -> Result<()> {
+        let partial = with_suffix(&final_path(path), PARTIAL_SUFFIX);
+        if !written_straight(path) && partial.exists() {
+            return Err(partial_exists(&partial, path));
+        }
+        Ok(())
     }
 
     /// Gives a `.partial` its name, not replacing one that exists.

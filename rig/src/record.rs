@@ -55,6 +55,8 @@ pub fn record(args: &RecordArgs, stop: &StopFlag) -> Result<Outcome> {
     let duration_s = args.duration_s()?;
     let limits = args.limits.limits()?;
     check_files(args, &spec)?;
+    // Before the source starts (a board is sent START).
+    OutFile::check_partial_free(&args.out)?;
     let started = open_source(args, &spec)?;
     let mut session = Session::open_recording(args, &spec, duration_s, started)?;
     let run = session.run(stop).and_then(|()| session.flush_zero());

@@ -5,9 +5,13 @@
 //! Topics: `/acc8r/sample` (raw, as decoded), `/knee`, `/reference`, `/truth`
 //! (simulated rigs only), `/acc8r/status`; the [`Recorder`] writes each
 //! through its own typed method. The `rig.run` record is a [`RunMeta`],
-//! written and read in one place. The writer flushes a chunk every second of
-//! data so a killed process loses at most about a second; the reader recovers
-//! every complete chunk of a file that has no footer (`--recover`).
+//! written and read in one place. The writer writes the header, channels and
+//! `rig.run` out at once and flushes a chunk every second of data, so a
+//! killed process loses at most about a second; it sits on an
+//! [`OutFile`] (`OUT.partial` until finished, or a pipe, streamed), and a
+//! write that fails names the file and the cause, the same on every later
+//! call. The reader recovers every complete chunk of a file that has no
+//! footer (`--recover`); `rig recover` makes such a file whole.
 
 use std::collections::{BTreeMap, HashMap};
 use std::io::{Seek, Write};
