@@ -7,6 +7,7 @@
 //!   `mock-board`) and the conversions from flags to checked values;
 //! * [`record`]: `rig record`, in steps on one session;
 //!   [`commands`]: `rig estimate` and `rig validate`;
+//!   [`recover`]: `rig recover`, a recording cut short made whole;
 //!   [`mock_board`]: `rig mock-board`, the simulated board on a pty or CAN;
 //!   [`analysis`]: `rig sensitivity` and `rig budget` (the paper's error analysis);
 //! * [`spec`]: `--source` and `--link` parsed once into typed specs;
@@ -19,6 +20,11 @@
 //! * [`recording`]: MCAP recordings (typed writers per topic, the `rig.run`
 //!   [`recording::RunMeta`]); [`config`]: the rig and board files;
 //!   [`csvio`]: CSV input and output; [`link`]: the link budget;
+//! * [`output`]: standard output and error that never panic (a closed
+//!   stdout ends quietly, [`diag!`] drops what stderr cannot take), output
+//!   files written under a temporary or `.partial` name and renamed into
+//!   place, an output that is an input refused; [`input`]: an input opened
+//!   once, a pipe or FIFO too;
 //! * [`error`]: the usage error `main` maps to exit code 2;
 //!   [`signal`]: the one Ctrl-C handler (real-time pacing is
 //!   `drivers::clock::Pacer`).
@@ -29,11 +35,14 @@ pub mod commands;
 pub mod config;
 pub mod csvio;
 pub mod error;
+pub mod input;
 pub mod link;
 pub mod mock_board;
+pub mod output;
 pub mod pipeline;
 pub mod record;
 pub mod recording;
+pub mod recover;
 pub mod replay;
 pub mod report;
 pub mod signal;
