@@ -39,6 +39,9 @@ pub enum Command {
     /// Predicted knee-angle error of a board from its error specification
     /// along a motion (the paper's eqs. 11–13).
     Budget(BudgetArgs),
+    /// The paper's error table (one row per model violation) reproduced on
+    /// the simulated rig, the paper's figure beside ours.
+    ErrorTable(ErrorTableArgs),
 }
 
 /// `rig record`.
@@ -373,4 +376,15 @@ impl MockBoardArgs {
     pub fn checked_faults(&self) -> Result<Faults, UsageError> {
         self.fault_args.checked_faults()
     }
+}
+
+/// `rig error-table`.
+#[derive(Debug, Args)]
+pub struct ErrorTableArgs {
+    /// Write the table as JSON (`rows`: name, paper_rad, ours_rad, …; rad).
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+    /// Seed of the simulated board's noise.
+    #[arg(long, default_value_t = spec::DEFAULT_SEED)]
+    pub seed: u64,
 }

@@ -9,6 +9,7 @@
 //!   [`commands`]: `rig estimate` and `rig validate`;
 //!   [`mock_board`]: `rig mock-board`, the simulated board on a pty or CAN;
 //!   [`analysis`]: `rig sensitivity` and `rig budget` (the paper's error analysis);
+//!   [`error_table`]: `rig error-table` (the paper's error table, simulated);
 //! * [`spec`]: `--source` and `--link` parsed once into typed specs;
 //!   [`sources`]: opening a source from its spec, and the simulated rig's
 //!   configuration; [`sim_source`] (`mock:`) and [`replay`] (`mcap:`), the
@@ -29,6 +30,7 @@ pub mod commands;
 pub mod config;
 pub mod csvio;
 pub mod error;
+pub mod error_table;
 pub mod link;
 pub mod mock_board;
 pub mod pipeline;

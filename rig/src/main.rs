@@ -9,7 +9,7 @@ use std::process::ExitCode;
 use clap::Parser;
 use rig::cli::{Cli, Command};
 use rig::verdict::Outcome;
-use rig::{analysis, commands, error, mock_board, record, signal};
+use rig::{analysis, commands, error, error_table, mock_board, record, signal};
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
@@ -20,6 +20,7 @@ fn main() -> ExitCode {
         Command::MockBoard(a) => mock_board::run(a, &signal::stop_flag()).map(|()| Outcome::Ok),
         Command::Sensitivity(a) => analysis::sensitivity_cmd(a),
         Command::Budget(a) => analysis::budget_cmd(a),
+        Command::ErrorTable(a) => error_table::error_table_cmd(a),
     };
     match result {
         Ok(Outcome::Ok) => ExitCode::SUCCESS,
