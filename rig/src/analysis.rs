@@ -136,7 +136,7 @@ pub fn sensitivity_cmd(args: &SensitivityArgs) -> Result<Outcome> {
             );
         }
     }
-    print!("{out}");
+    crate::output::print(&out)?;
     if let Some(path) = &args.json {
         let mut v = serde_json::to_value(&summary)?;
         v["input"] = serde_json::json!(m.name);
@@ -218,7 +218,7 @@ pub fn budget_cmd(args: &BudgetArgs) -> Result<Outcome> {
             );
         }
     }
-    print!("{out}");
+    crate::output::print(&out)?;
     if let Some(path) = &args.json {
         write_json(path, &budget_json(&b, &m.name, &args.spec))?;
     }

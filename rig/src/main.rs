@@ -11,7 +11,9 @@ use std::process::ExitCode;
 
 use rig::cli::{self, Command, NotACommand};
 use rig::verdict::Outcome;
-use rig::{analysis, commands, diag, error, mock_board, output, record, recover, signal};
+use rig::{
+    analysis, commands, diag, error, error_table, mock_board, output, record, recover, signal,
+};
 
 fn main() -> ExitCode {
     let cli = match cli::parse() {
@@ -26,6 +28,7 @@ fn main() -> ExitCode {
         Command::Sensitivity(a) => analysis::sensitivity_cmd(a),
         Command::Budget(a) => analysis::budget_cmd(a),
         Command::Recover(a) => recover::run(a),
+        Command::ErrorTable(a) => error_table::error_table_cmd(a),
     };
     match result {
         Ok(Outcome::Ok) => ExitCode::SUCCESS,
