@@ -47,7 +47,7 @@ use drivers::{
 };
 use rig::recording::{Recorder, SampleMsg, META_RUN};
 use rig::replay::McapReplay;
-use rig::sim_source::{MockLink, MockSource};
+use rig::sim_source::MockLink;
 use sim::wire::Faults;
 use sim::{MockConfig, Scenario, Simulation};
 
@@ -635,35 +635,10 @@ fn mcap_fixture(dir: &Path) -> Fixture {
     }
 }
 
-/// The simulated rig for one second: the samples of an identical simulation.
-fn mock_fixture() -> Fixture {
-    let config = MockConfig {
-        seed: 3,
-        duration_s: Some(1.0),
-        ..MockConfig::new(Scenario::parse("free-swing").unwrap())
-    };
-    let mut sim = Simulation::new(&config).unwrap();
-    let wire: BTreeMap<u64, RawSample> = (0..500)
-        .map(|_| {
-            let s = sim.next_sample().0;
-            (s.seq, s)
-        })
-        .collect();
-    Fixture {
-        name: "simulated rig",
-        source: Box::new(MockSource::new(&config).unwrap()),
-        expected: wire.keys().copied().collect(),
-        wire,
-        problems: Vec::new(),
-        provenance: |_| Bt::Native,
-        ending: Ending::EndOfStream,
-        after_start: None,
-    }
-}
-
-/// The simulated rig through a simulated link and the real transport and
-/// decoder (`--mock-link uart|can`): the same samples as the simulation's.
-fn sim_board_fixture(link: MockLink) -> Fixture {
+/// The simulated rig for one second, directly (`MockLink::None`) or through a
+/// simulated link and the real transport and decoder (`--mock-link uart|can`):
+/// the samples of an identical simulation either way.
+fn sim_fixture(link: MockLink) -> Fixture {
     let config = MockConfig {
         seed: 3,
         duration_s: Some(1.0),
@@ -679,23 +654,26 @@ fn sim_board_fixture(link: MockLink) -> Fixture {
     let source = rig::sim_source::open(&config, link, Faults::none()).unwrap();
     Fixture {
         name: match link {
+            MockLink::None => "simulated rig",
             MockLink::Uart => "simulated rig over its UART",
-            _ => "simulated rig over CAN",
+            MockLink::Can => "simulated rig over CAN",
+            MockLink::Slcan => "simulated rig over SLCAN",
         },
         source,
         expected: wire.keys().copied().collect(),
         wire,
         problems: Vec::new(),
-        // The simulated board sends a TIME frame with every 500th sample (once a second).
+        // On CAN the simulated board sends a TIME frame with every 500th
+        // sample (once a second); board time is in every UART sample.
         provenance: match link {
-            MockLink::Uart => |_| Bt::Native,
-            _ => |seq| {
+            MockLink::Can | MockLink::Slcan => |seq| {
                 if seq % 500 == 0 {
                     Bt::Measured
                 } else {
                     Bt::Extrapolated
                 }
             },
+            _ => |_| Bt::Native,
         },
         ending: Ending::EndOfStream,
         after_start: None,
@@ -760,7 +738,7 @@ fn mcap_replay_meets_the_contract() {
 
 #[test]
 fn the_simulated_rig_meets_the_contract() {
-    let seen = assert_contract(mock_fixture());
+    let seen = assert_contract(sim_fixture(MockLink::None));
     // Board time steps by 1/fs, truth rides along.
     for w in seen.samples.windows(2) {
         assert_eq!(w[1].raw.board_time_us - w[0].raw.board_time_us, PERIOD_US);
@@ -771,7 +749,7 @@ fn the_simulated_rig_meets_the_contract() {
 #[test]
 fn the_simulated_rig_over_its_links_meets_the_contract() {
     for link in [MockLink::Uart, MockLink::Can] {
-        let seen = assert_contract(sim_board_fixture(link));
+        let seen = assert_contract(sim_fixture(link));
         assert!(seen.samples.iter().all(|s| s.truth.is_some()));
         // Host time is the simulation's true time: 2 ms a sample at 500 Hz.
         for w in seen.samples.windows(2) {
@@ -928,7 +906,7 @@ fn a_fabricating_source_fails_the_suite() {
 
 #[test]
 fn a_repeated_sample_fails_the_suite() {
-    let v = broken(mock_fixture(), Breakage::Repeat);
+    let v = broken(sim_fixture(MockLink::None), Breakage::Repeat);
     assert!(
         v.iter().any(|m| m.contains("not strictly increasing")),
         "{v:?}"
@@ -949,6 +927,6 @@ fn a_source_swallowing_problems_fails_the_suite() {
 
 #[test]
 fn a_source_streaming_before_start_fails_the_suite() {
-    let v = broken(mock_fixture(), Breakage::IgnoreStart);
+    let v = broken(sim_fixture(MockLink::None), Breakage::IgnoreStart);
     assert!(v.iter().any(|m| m.contains("before start")), "{v:?}");
 }
