@@ -108,9 +108,8 @@ fn extrapolation_partials(
     x_near: f64,
     x_far: f64,
 ) -> (f64, f64, f64, f64) {
+    let (w_near, w_far) = crate::knee::extrapolation_weights(s_near_m, s_far_m, target_m);
     let d = s_far_m - s_near_m;
-    let w_far = (target_m - s_near_m) / d;
-    let w_near = (s_far_m - target_m) / d;
     let slope = (x_far - x_near) / (d * d);
     (
         w_near,
@@ -479,6 +478,32 @@ pub fn series(
         }
     }
     Ok(out)
+}
+
+/// The analytic sensitivities of ψ alone at every valid sample, with the
+/// skipped samples counted by reason — what an error budget needs, without
+/// the perturbation method's 20 extra estimates per sample.
+pub fn analytic_psi_series(
+    estimator: &KneeEstimator,
+    samples: &[AccelSample],
+) -> (Vec<Coefficients>, BTreeMap<String, usize>) {
+    let mut out = Vec::with_capacity(samples.len());
+    let mut skipped = BTreeMap::new();
+    for sample in samples {
+        let kind = match estimator.estimate(sample).invalid {
+            Some(why) => why.kind(),
+            None => {
+                let s = analytic_unchecked(estimator.geometry(), &sample.accel_mps2);
+                if s.psi.is_finite() {
+                    out.push(s.psi);
+                    continue;
+                }
+                "non_finite"
+            }
+        };
+        *skipped.entry(kind.to_string()).or_default() += 1;
+    }
+    (out, skipped)
 }
 
 /// Mean and std over the valid samples of one source's coefficient

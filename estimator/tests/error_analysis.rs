@@ -838,3 +838,40 @@ fn correlation_matrix_must_be_positive_semi_definite() {
     c.channel_rad_per_mps2[1] = 0.4;
     assert!((model.sample_error(&c).std_rad - 0.7).abs() < 1e-15);
 }
+
+#[test]
+fn the_analytic_psi_series_is_the_series_analytic_part() {
+    // Independent of how each is computed: the cheap path must give exactly
+    // the analytic ψ coefficients of the full series, skipping the same samples.
+    let g = estimator::Geometry::nominal();
+    let est = estimator::KneeEstimator::new(g, estimator::EstimatorConfig::default());
+    let samples: Vec<estimator::AccelSample> = (0..300)
+        .map(|k| {
+            let t = f64::from(k) * 0.01;
+            let state = estimator::PendulumState {
+                theta1_rad: 0.4 * (2.0 * t).sin(),
+                theta2_rad: 0.9 * (1.5 * t).cos(),
+                omega1_radps: 0.8 * (2.0 * t).cos(),
+                omega2_radps: -1.35 * (1.5 * t).sin(),
+                alpha1_radps2: -1.6 * (2.0 * t).sin(),
+                alpha2_radps2: -2.0 * (1.5 * t).cos(),
+            };
+            let mut s = estimator::AccelSample::new(estimator::forward::ideal_channels(&g, &state));
+            if k % 50 == 0 {
+                s.accel_mps2 = [0.0; 8];
+            }
+            s
+        })
+        .collect();
+    let full = estimator::sensitivity::series(
+        &est,
+        estimator::sensitivity::Perturbation::PAPER_CENTRAL,
+        &samples,
+    )
+    .unwrap();
+    let (cheap, skipped) = estimator::sensitivity::analytic_psi_series(&est, &samples);
+    let expected: Vec<_> = full.points.iter().map(|p| p.analytic.psi).collect();
+    assert_eq!(cheap, expected);
+    assert_eq!(skipped, full.skipped);
+    assert_eq!(skipped.values().sum::<usize>(), 6);
+}
