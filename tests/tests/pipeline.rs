@@ -100,3 +100,45 @@ fn record_read_back_round_trip_is_lossless() {
         assert_eq!(m.theta1, ev.truth.unwrap().theta1_rad);
     }
 }
+
+#[test]
+fn issue7_link_topics_read_back_as_written() {
+    use rig::recording::{DriveFeedbackMsg, LinkMsg, ProblemMsg};
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("t.mcap");
+    let mut rec = Recorder::create(&path).unwrap();
+    let mut meta = std::collections::BTreeMap::new();
+    meta.insert(
+        "rig_toml".to_string(),
+        rig::config::NOMINAL_RIG_TOML.to_string(),
+    );
+    rec.metadata(rig::recording::META_RUN, meta).unwrap();
+    let problem = ProblemMsg {
+        layer: "uart".into(),
+        kind: "crc_mismatch".into(),
+        count: 1,
+        position: 1234,
+        position_unit: "byte".into(),
+        sample_index: 40,
+        text: "crc_mismatch ×1 at offset 1234".into(),
+        host_time_ns: Some(7),
+    };
+    let feedback = DriveFeedbackMsg {
+        hip_angle_rad: 0.25,
+        hip_velocity_radps: -1.5,
+        state: 0b101,
+        counter: Some(9),
+        host_time_ns: None,
+    };
+    let time = LinkMsg::board_time(500, 1_000_000, Some(8));
+    let reply = LinkMsg::text("adapter_reply", "V1013".into(), None);
+    rec.write_problem(10, &problem).unwrap();
+    rec.write_drive_feedback(11, &feedback).unwrap();
+    rec.write_link(12, &time).unwrap();
+    rec.write_link(13, &reply).unwrap();
+    rec.finish().unwrap();
+    let back = read_recording(&path, false).unwrap();
+    assert_eq!(back.problems, vec![(10, problem)]);
+    assert_eq!(back.drive_feedback, vec![(11, feedback)]);
+    assert_eq!(back.link, vec![(12, time), (13, reply)]);
+}
