@@ -113,28 +113,21 @@ pub struct BoardStatus {
 }
 
 /// Counts `bad_value` for a STATUS whose sample rate is outside 100–2000 Hz or
-/// whose state is not 0, 1 or 2 (the ICD defines no others).
-pub fn check_status(
+/// whose state is not 0, 1 or 2 (the ICD defines no others), handing each
+/// problem to `out` (as a [`Problem`], or as a decoder's event).
+pub fn check_status<E: From<Problem>>(
     status: &BoardStatus,
     stats: &mut DecodeStats,
     at: u64,
-    out: &mut impl FnMut(Problem),
+    out: &mut impl FnMut(E),
 ) {
     if !rate_allowed(status.fs_hz) {
-        out(stats.record(
-            ProblemKind::BadValue,
-            1,
-            at,
-            Detail::Value(i64::from(status.fs_hz)),
-        ));
+        let value = Detail::Value(i64::from(status.fs_hz));
+        stats.report(ProblemKind::BadValue, 1, at, value, out);
     }
     if status.state > 2 {
-        out(stats.record(
-            ProblemKind::BadValue,
-            1,
-            at,
-            Detail::Value(i64::from(status.state)),
-        ));
+        let value = Detail::Value(i64::from(status.state));
+        stats.report(ProblemKind::BadValue, 1, at, value, out);
     }
 }
 

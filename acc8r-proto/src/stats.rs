@@ -362,6 +362,19 @@ impl DecodeStats {
         }
     }
 
+    /// [`record`](Self::record), handing the problem to `out` as the
+    /// decoder's event: the one way every decoder reports a problem.
+    pub(crate) fn report<E: From<Problem>>(
+        &mut self,
+        kind: ProblemKind,
+        count: u64,
+        offset: u64,
+        detail: Detail,
+        out: &mut impl FnMut(E),
+    ) {
+        out(E::from(self.record(kind, count, offset, detail)));
+    }
+
     /// Totals for one kind.
     pub fn get(&self, kind: ProblemKind) -> &ProblemCount {
         &self.problems[kind as usize]

@@ -142,6 +142,13 @@ pub enum UartEvent {
     Problem(Problem),
 }
 
+/// A problem as the decoder hands it out.
+impl From<Problem> for UartEvent {
+    fn from(p: Problem) -> Self {
+        UartEvent::Problem(p)
+    }
+}
+
 impl UartEvent {
     /// The sample, when this is one.
     pub fn sample(&self) -> Option<&RawSample> {
@@ -246,38 +253,29 @@ impl UartDecoder {
         self.drain_pending(out);
         match self.sync {
             Sync::Searching if self.garbage > 0 => {
-                let p = self.stats.record(
+                self.stats.report(
                     ProblemKind::GarbageBeforeSync,
                     self.garbage,
                     0,
                     Detail::None,
+                    out,
                 );
-                out(UartEvent::Problem(p));
                 self.garbage = 0;
             }
             Sync::InFrame if self.frame_len > 0 => {
                 self.stats.frames += 1;
-                let p =
-                    self.stats
-                        .record(ProblemKind::Truncated, 1, self.frame_start, Detail::None);
-                out(UartEvent::Problem(p));
+                self.stats.report(
+                    ProblemKind::Truncated,
+                    1,
+                    self.frame_start,
+                    Detail::None,
+                    out,
+                );
             }
             _ => {}
         }
         self.frame_len = 0;
         self.sync = Sync::Searching;
-    }
-
-    fn problem(
-        &mut self,
-        kind: ProblemKind,
-        count: u64,
-        at: u64,
-        detail: Detail,
-        out: &mut impl FnMut(UartEvent),
-    ) {
-        let p = self.stats.record(kind, count, at, detail);
-        out(UartEvent::Problem(p));
     }
 
     /// `seg` holds no 0x00 and starts at offset `self.stats.consumed`;
@@ -291,7 +289,8 @@ impl UartDecoder {
                     if self.garbage > 0 {
                         let n = self.garbage;
                         self.garbage = 0;
-                        self.problem(ProblemKind::GarbageBeforeSync, n, 0, Detail::None, out);
+                        self.stats
+                            .report(ProblemKind::GarbageBeforeSync, n, 0, Detail::None, out);
                     }
                     self.sync = Sync::InFrame;
                     self.frame_start = next_frame;
@@ -311,7 +310,8 @@ impl UartDecoder {
                         expected: MAX_FRAME_LEN as u32,
                         found: (MAX_FRAME_LEN + 1) as u32,
                     };
-                    self.problem(ProblemKind::Oversize, 1, self.frame_start, detail, out);
+                    self.stats
+                        .report(ProblemKind::Oversize, 1, self.frame_start, detail, out);
                     self.frame_len = 0;
                     if delimited {
                         self.frame_start = next_frame;
@@ -346,19 +346,25 @@ impl UartDecoder {
         let mut pkt = [0u8; MAX_PACKET_LEN];
         let n = match cobs::decode_zero_free(encoded, &mut pkt) {
             Ok(n) => n,
-            Err(_) => return self.problem(ProblemKind::CobsError, 1, at, Detail::None, out),
+            Err(_) => {
+                return self
+                    .stats
+                    .report(ProblemKind::CobsError, 1, at, Detail::None, out)
+            }
         };
         if n < 3 {
             let detail = Detail::Length {
                 expected: 3,
                 found: n as u32,
             };
-            return self.problem(ProblemKind::Truncated, 1, at, detail, out);
+            return self
+                .stats
+                .report(ProblemKind::Truncated, 1, at, detail, out);
         }
         let stored = u16::from_le_bytes([pkt[n - 2], pkt[n - 1]]);
         let computed = crc16_ccitt_false(&pkt[..n - 2]);
         if stored != computed {
-            return self.problem(
+            return self.stats.report(
                 ProblemKind::CrcMismatch,
                 1,
                 at,
@@ -368,14 +374,18 @@ impl UartDecoder {
         }
         let ty = pkt[0];
         let Some(len) = packet_len(ty) else {
-            return self.problem(ProblemKind::UnknownType, 1, at, Detail::Type(ty), out);
+            return self
+                .stats
+                .report(ProblemKind::UnknownType, 1, at, Detail::Type(ty), out);
         };
         if n != len {
             let detail = Detail::Length {
                 expected: len as u32,
                 found: n as u32,
             };
-            return self.problem(ProblemKind::BadLength, 1, at, detail, out);
+            return self
+                .stats
+                .report(ProblemKind::BadLength, 1, at, detail, out);
         }
         let b = &pkt[1..n - 2];
         let u16_at = |i: usize| u16::from_le_bytes([b[i], b[i + 1]]);
@@ -396,9 +406,7 @@ impl UartDecoder {
                     state: b[4],
                     error_count: b[5],
                 };
-                check_status(&status, &mut self.stats, at, &mut |p| {
-                    out(UartEvent::Problem(p))
-                });
+                check_status(&status, &mut self.stats, at, out);
                 out(UartEvent::Status(status));
             }
             packet_type::START => out(UartEvent::Command(Command::Start)),
@@ -413,7 +421,7 @@ impl UartDecoder {
                         setpoint,
                     }));
                 }
-                None => self.problem(
+                None => self.stats.report(
                     ProblemKind::BadValue,
                     1,
                     at,
@@ -451,12 +459,16 @@ impl UartDecoder {
                     wire: u64::from(seq16),
                 };
                 if d == 0 {
-                    return self.problem(ProblemKind::SeqRepeat, 1, at, seq_detail, out);
+                    return self
+                        .stats
+                        .report(ProblemKind::SeqRepeat, 1, at, seq_detail, out);
                 }
                 if d >= 0x8000 {
-                    self.problem(ProblemKind::SeqBackward, 1, at, seq_detail, out);
+                    self.stats
+                        .report(ProblemKind::SeqBackward, 1, at, seq_detail, out);
                 } else if d > 1 {
-                    self.problem(ProblemKind::SeqGap, d - 1, at, seq_detail, out);
+                    self.stats
+                        .report(ProblemKind::SeqGap, d - 1, at, seq_detail, out);
                 }
                 let dt = u64::from(time32.wrapping_sub(last_time as u32));
                 let time = last_time + dt;
@@ -466,7 +478,8 @@ impl UartDecoder {
                         found_us: time,
                         expected_us: None,
                     };
-                    self.problem(ProblemKind::BoardTimeJump, 1, at, detail, out);
+                    self.stats
+                        .report(ProblemKind::BoardTimeJump, 1, at, detail, out);
                 }
                 (last_seq + d, time)
             }

@@ -83,6 +83,13 @@ pub enum CanEvent {
     Problem(Problem),
 }
 
+/// A problem as the decoder hands it out.
+impl From<Problem> for CanEvent {
+    fn from(p: Problem) -> Self {
+        CanEvent::Problem(p)
+    }
+}
+
 /// The sample being assembled (or the last one finished).
 #[derive(Debug, Clone, Copy)]
 struct Assembly {
@@ -160,19 +167,6 @@ impl CanDecoder {
         &self.layout
     }
 
-    fn problem(
-        &mut self,
-        kind: ProblemKind,
-        count: u64,
-        at: u64,
-        detail: Detail,
-        out: &mut impl FnMut(CanEvent),
-    ) {
-        out(CanEvent::Problem(
-            self.stats.record(kind, count, at, detail),
-        ));
-    }
-
     /// Feeds one frame with its host receive time (ns, on whatever clock the
     /// caller uses; the decoder never reads a clock), if known. The events it
     /// completes wait, in order, for [`poll`](Self::poll). Gives exactly the
@@ -205,20 +199,20 @@ impl CanDecoder {
             extended: frame.extended,
         };
         if frame.kind == FrameKind::Error {
-            return self.problem(ProblemKind::ErrorFrame, 1, at, id, out);
+            return self.stats.report(ProblemKind::ErrorFrame, 1, at, id, out);
         }
         let Some((route, dlc)) = self.layout.route(frame.id, frame.extended) else {
-            return self.problem(ProblemKind::UnknownId, 1, at, id, out);
+            return self.stats.report(ProblemKind::UnknownId, 1, at, id, out);
         };
         if frame.kind == FrameKind::Remote {
-            return self.problem(ProblemKind::RemoteFrame, 1, at, id, out);
+            return self.stats.report(ProblemKind::RemoteFrame, 1, at, id, out);
         }
         if frame.len != dlc {
             let detail = Detail::Length {
                 expected: u32::from(dlc),
                 found: u32::from(frame.len),
             };
-            return self.problem(ProblemKind::BadDlc, 1, at, detail, out);
+            return self.stats.report(ProblemKind::BadDlc, 1, at, detail, out);
         }
         let mut data = [0u8; 8];
         let n = usize::from(dlc);
@@ -247,13 +241,15 @@ impl CanDecoder {
                     previous: cur.seq,
                     wire: cur.seq % self.seq_modulus(),
                 };
-                self.problem(ProblemKind::Truncated, 1, at, detail, out);
+                self.stats
+                    .report(ProblemKind::Truncated, 1, at, detail, out);
             }
         }
         if !self.awaiting.is_empty() {
             let n = self.awaiting.len() as u64;
             self.awaiting.clear();
-            self.problem(ProblemKind::NoBoardTime, n, at, Detail::None, out);
+            self.stats
+                .report(ProblemKind::NoBoardTime, n, at, Detail::None, out);
         }
     }
 
@@ -286,9 +282,11 @@ impl CanDecoder {
             Some(mut cur) if cur.seq % m == seq_raw => {
                 if cur.got & bit != 0 {
                     if cur.frames[part] == data {
-                        self.problem(ProblemKind::DuplicateFrame, 1, at, Detail::None, out);
+                        self.stats
+                            .report(ProblemKind::DuplicateFrame, 1, at, Detail::None, out);
                     } else {
-                        self.problem(ProblemKind::ConflictingFrame, 1, at, Detail::None, out);
+                        self.stats
+                            .report(ProblemKind::ConflictingFrame, 1, at, Detail::None, out);
                         cur.poisoned = true;
                         self.current = Some(cur);
                     }
@@ -304,7 +302,8 @@ impl CanDecoder {
                             previous: cur.seq,
                             wire: seq_raw,
                         };
-                        self.problem(ProblemKind::IncompleteSample, 1, at, detail, out);
+                        self.stats
+                            .report(ProblemKind::IncompleteSample, 1, at, detail, out);
                     } else {
                         let raw = self.assemble(&cur);
                         self.emit(raw, host, at, out);
@@ -318,7 +317,13 @@ impl CanDecoder {
                 // A late identical copy of the previous sample's frame.
                 if let Some(prev) = self.previous {
                     if prev.seq % m == seq_raw && prev.got & bit != 0 && prev.frames[part] == data {
-                        return self.problem(ProblemKind::DuplicateFrame, 1, at, Detail::None, out);
+                        return self.stats.report(
+                            ProblemKind::DuplicateFrame,
+                            1,
+                            at,
+                            Detail::None,
+                            out,
+                        );
                     }
                 }
                 let d = (seq_raw + m - cur.seq % m) % m;
@@ -327,10 +332,12 @@ impl CanDecoder {
                     wire: seq_raw,
                 };
                 if !cur.done {
-                    self.problem(ProblemKind::IncompleteSample, 1, at, detail, out);
+                    self.stats
+                        .report(ProblemKind::IncompleteSample, 1, at, detail, out);
                 }
                 if d > 1 {
-                    self.problem(ProblemKind::SeqGap, d - 1, at, detail, out);
+                    self.stats
+                        .report(ProblemKind::SeqGap, d - 1, at, detail, out);
                 }
                 self.previous = Some(cur);
                 cur.seq + d
@@ -345,7 +352,8 @@ impl CanDecoder {
                             previous: r.seq,
                             wire: seq_raw,
                         };
-                        self.problem(ProblemKind::SeqGap, seq - r.seq, at, detail, out);
+                        self.stats
+                            .report(ProblemKind::SeqGap, seq - r.seq, at, detail, out);
                     }
                     seq
                 }
@@ -415,7 +423,7 @@ impl CanDecoder {
                         host_time_ns: host,
                     }));
                 }
-                None => self.problem(
+                None => self.stats.report(
                     ProblemKind::NoBoardTime,
                     1,
                     at,
@@ -431,7 +439,8 @@ impl CanDecoder {
                     if self.config.max_samples_awaiting_time > 0 {
                         self.awaiting.pop_front();
                     }
-                    self.problem(ProblemKind::NoBoardTime, 1, at, Detail::None, out);
+                    self.stats
+                        .report(ProblemKind::NoBoardTime, 1, at, Detail::None, out);
                 }
                 if self.config.max_samples_awaiting_time > 0 {
                     self.awaiting.push_back((raw, host));
@@ -459,7 +468,13 @@ impl CanDecoder {
                 let anchor = predicted.clamp(0.0, (u64::MAX / 2) as f64) as u64;
                 let t = Self::nearest(anchor, t_raw, tm);
                 if seq == r.seq && t == r.time_us {
-                    return self.problem(ProblemKind::DuplicateFrame, 1, at, Detail::None, out);
+                    return self.stats.report(
+                        ProblemKind::DuplicateFrame,
+                        1,
+                        at,
+                        Detail::None,
+                        out,
+                    );
                 }
                 let tolerance = (0.5 * period_us).max(1e-3 * (predicted - r.time_us as f64).abs());
                 if (t as f64 - predicted).abs() > tolerance {
@@ -468,7 +483,8 @@ impl CanDecoder {
                         found_us: t,
                         expected_us: Some(predicted.round().max(0.0) as u64),
                     };
-                    self.problem(ProblemKind::BoardTimeJump, 1, at, detail, out);
+                    self.stats
+                        .report(ProblemKind::BoardTimeJump, 1, at, detail, out);
                 }
                 t
             }
@@ -495,9 +511,7 @@ impl CanDecoder {
             state: l.state.read(&w) as u8,
             error_count: l.error_count.read(&w) as u8,
         };
-        check_status(&status, &mut self.stats, at, &mut |p| {
-            out(CanEvent::Problem(p))
-        });
+        check_status(&status, &mut self.stats, at, out);
         if rate_allowed(status.fs_hz) {
             self.fs_hz = f64::from(status.fs_hz);
         }
@@ -517,7 +531,7 @@ impl CanDecoder {
         };
         match MotorMode::from_u8(mode as u8) {
             Some(mode) => out(CanEvent::MotorCommand(MotorCommand { mode, ..command })),
-            None => self.problem(
+            None => self.stats.report(
                 ProblemKind::BadValue,
                 1,
                 at,

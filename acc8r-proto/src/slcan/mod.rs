@@ -232,6 +232,13 @@ pub enum SlcanEvent {
     Problem(Problem),
 }
 
+/// A problem as the decoder hands it out.
+impl From<Problem> for SlcanEvent {
+    fn from(p: Problem) -> Self {
+        SlcanEvent::Problem(p)
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Sync {
     Searching,
@@ -294,16 +301,6 @@ impl SlcanDecoder {
         &self.stats
     }
 
-    fn problem(
-        &mut self,
-        kind: ProblemKind,
-        at: u64,
-        detail: Detail,
-        out: &mut impl FnMut(SlcanEvent),
-    ) {
-        out(SlcanEvent::Problem(self.stats.record(kind, 1, at, detail)));
-    }
-
     queued_form!(SlcanEvent, bytes);
 
     /// Feeds the next bytes.
@@ -322,12 +319,8 @@ impl SlcanDecoder {
                     if self.garbage > 0 {
                         let n = self.garbage;
                         self.garbage = 0;
-                        out(SlcanEvent::Problem(self.stats.record(
-                            ProblemKind::GarbageBeforeSync,
-                            n,
-                            0,
-                            Detail::None,
-                        )));
+                        self.stats
+                            .report(ProblemKind::GarbageBeforeSync, n, 0, Detail::None, out);
                     }
                     self.start_line(offset + 1);
                 }
@@ -342,9 +335,16 @@ impl SlcanDecoder {
                 (Sync::InLine, 0x07) => {
                     if self.len > 0 {
                         self.stats.frames += 1;
-                        self.problem(ProblemKind::BadLine, self.line_start, Detail::None, out);
+                        self.stats.report(
+                            ProblemKind::BadLine,
+                            1,
+                            self.line_start,
+                            Detail::None,
+                            out,
+                        );
                     }
-                    self.problem(ProblemKind::AdapterError, offset, Detail::None, out);
+                    self.stats
+                        .report(ProblemKind::AdapterError, 1, offset, Detail::None, out);
                     out(SlcanEvent::Refused);
                     self.start_line(offset + 1);
                 }
@@ -355,7 +355,8 @@ impl SlcanDecoder {
                             expected: MAX_LINE_LEN as u32,
                             found: MAX_LINE_LEN as u32 + 1,
                         };
-                        self.problem(ProblemKind::Oversize, self.line_start, detail, out);
+                        self.stats
+                            .report(ProblemKind::Oversize, 1, self.line_start, detail, out);
                         self.sync = Sync::Discarding;
                     } else {
                         self.line[self.len] = b;
@@ -376,16 +377,18 @@ impl SlcanDecoder {
             Sync::Searching if self.garbage > 0 => {
                 let n = self.garbage;
                 self.garbage = 0;
-                out(SlcanEvent::Problem(self.stats.record(
-                    ProblemKind::GarbageBeforeSync,
-                    n,
-                    0,
-                    Detail::None,
-                )));
+                self.stats
+                    .report(ProblemKind::GarbageBeforeSync, n, 0, Detail::None, out);
             }
             Sync::InLine if self.len > 0 => {
                 self.stats.frames += 1;
-                self.problem(ProblemKind::Truncated, self.line_start, Detail::None, out);
+                self.stats.report(
+                    ProblemKind::Truncated,
+                    1,
+                    self.line_start,
+                    Detail::None,
+                    out,
+                );
             }
             _ => {}
         }
@@ -424,14 +427,20 @@ impl SlcanDecoder {
                 reply.bytes[..line.len()].copy_from_slice(line);
                 return out(SlcanEvent::Reply(reply));
             }
-            _ => return self.problem(ProblemKind::BadLine, at, Detail::None, out),
+            _ => {
+                return self
+                    .stats
+                    .report(ProblemKind::BadLine, 1, at, Detail::None, out)
+            }
         };
         let id_digits = if extended { 8 } else { 3 };
         let (Some(id), Some(dlc)) = (
             line.get(1..1 + id_digits).and_then(hex),
             line.get(1 + id_digits..2 + id_digits).and_then(hex),
         ) else {
-            return self.problem(ProblemKind::BadLine, at, Detail::None, out);
+            return self
+                .stats
+                .report(ProblemKind::BadLine, 1, at, Detail::None, out);
         };
         let max = if extended {
             EXTENDED_ID_MAX
@@ -439,11 +448,18 @@ impl SlcanDecoder {
             STANDARD_ID_MAX
         };
         if id > max {
-            return self.problem(ProblemKind::BadLine, at, Detail::Id { id, extended }, out);
+            return self.stats.report(
+                ProblemKind::BadLine,
+                1,
+                at,
+                Detail::Id { id, extended },
+                out,
+            );
         }
         if dlc > 8 {
-            return self.problem(
+            return self.stats.report(
                 ProblemKind::BadDlc,
+                1,
                 at,
                 Detail::Length {
                     expected: 8,
@@ -460,19 +476,29 @@ impl SlcanDecoder {
                 expected: (head + data_digits) as u32,
                 found: line.len() as u32,
             };
-            return self.problem(ProblemKind::BadLength, at, detail, out);
+            return self
+                .stats
+                .report(ProblemKind::BadLength, 1, at, detail, out);
         }
         let mut data = [0u8; 8];
         for (i, d) in data.iter_mut().take(data_digits / 2).enumerate() {
             match hex(&line[head + 2 * i..head + 2 * i + 2]) {
                 Some(v) => *d = v as u8,
-                None => return self.problem(ProblemKind::BadLine, at, Detail::None, out),
+                None => {
+                    return self
+                        .stats
+                        .report(ProblemKind::BadLine, 1, at, Detail::None, out)
+                }
             }
         }
         let timestamp_ms = if tail == data_digits + 4 {
             match hex(&line[head + data_digits..]) {
                 Some(v) => Some(v as u16),
-                None => return self.problem(ProblemKind::BadLine, at, Detail::None, out),
+                None => {
+                    return self
+                        .stats
+                        .report(ProblemKind::BadLine, 1, at, Detail::None, out)
+                }
             }
         } else {
             None
