@@ -248,8 +248,9 @@ pub(crate) fn pump<L: ?Sized, F: Front>(
     timeout: Duration,
     mut read_once: impl FnMut(&mut Port<L>, &mut F, Duration),
 ) -> Result<Option<SourceEvent>, SourceError> {
-    let deadline = deadline_after(timeout);
-    let mut tried = false;
+    // Read the clock only once a read is needed: most calls hand out an
+    // event the previous read already decoded.
+    let mut deadline = None;
     loop {
         if !port.started {
             return Err(SourceError::not_started(&port.spec));
@@ -261,11 +262,19 @@ pub(crate) fn pump<L: ?Sized, F: Front>(
             return Ok(Some(e));
         }
         port.link()?;
-        let left = deadline.saturating_duration_since(Instant::now());
-        if tried && left.is_zero() {
-            return Ok(None);
-        }
-        tried = true;
+        let left = match deadline {
+            None => {
+                deadline = Some(deadline_after(timeout));
+                timeout
+            }
+            Some(d) => {
+                let left = d.saturating_duration_since(Instant::now());
+                if left.is_zero() {
+                    return Ok(None);
+                }
+                left
+            }
+        };
         read_once(port, front, left);
     }
 }
