@@ -109,7 +109,7 @@ impl Source for CandumpReplay {
             )
         })?;
         self.reader = CandumpReader::new();
-        self.front.reset()?;
+        self.front.reset();
         self.eof = false;
         self.last_ns = None;
         if let Some(p) = self.pacer.as_mut() {

@@ -152,6 +152,13 @@ impl CanDecoder {
         }
     }
 
+    /// Starts again, for a new stream: the same layout and settings, nothing
+    /// of the old stream kept (totals, samples in assembly, board-time
+    /// reference, the sample rate a STATUS set, queued events).
+    pub fn reset(&mut self) {
+        *self = Self::build(self.layout.clone(), self.config);
+    }
+
     /// Totals so far.
     pub fn stats(&self) -> &DecodeStats {
         &self.stats

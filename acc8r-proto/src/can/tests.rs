@@ -452,3 +452,51 @@ fn big_endian_layouts_work_too() {
         Err(CanEncodeError::NotMapped(_))
     ));
 }
+
+/// After `reset` a decoder reads a new stream as a new decoder with its
+/// layout and settings would: nothing of the old stream (totals, a half
+/// sample, the TIME reference, the rate a STATUS set) carries over.
+#[test]
+fn reset_forgets_the_old_stream() {
+    let enc = CanEncoder::new(layout());
+    let config = CanConfig {
+        nominal_fs_hz: 250.0,
+        max_samples_awaiting_time: 4,
+    };
+    let status = BoardStatus {
+        fw_major: 1,
+        fw_minor: 0,
+        fs_hz: 1000,
+        state: 1,
+        error_count: 0,
+    };
+    let mut old = vec![
+        enc.encode_status(&status).unwrap(),
+        enc.encode_time(7, 99_000),
+    ];
+    old.extend(enc.encode_sample(&sample(7, 99_000)).unwrap());
+    old.push(enc.encode_sample(&sample(8, 100_000)).unwrap()[0]);
+    // The new stream: two samples without a TIME frame, then the end.
+    let new: Vec<CanFrame> = [sample(3, 0), sample(4, 4000)]
+        .iter()
+        .flat_map(|s| enc.encode_sample(s).unwrap())
+        .collect();
+    let mut reused = CanDecoder::new(layout(), config).unwrap();
+    run(&mut reused, &old);
+    reused.push(&old[0], None); // queued, never polled
+    assert_eq!(reused.fs_hz(), 1000.0);
+    reused.reset();
+    assert_eq!(reused.poll(), None);
+    assert_eq!(reused.fs_hz(), 250.0);
+    assert!(reused.stats().is_clean());
+    assert_eq!(reused.stats().frames, 0);
+    let mut fresh = CanDecoder::new(layout(), config).unwrap();
+    let mut want = run(&mut fresh, &new);
+    fresh.finish_with(&mut |e| want.push(e));
+    let mut got = run(&mut reused, &new);
+    reused.finish_with(&mut |e| got.push(e));
+    assert_eq!(got, want);
+    assert_eq!(reused.stats(), fresh.stats());
+    // Without a TIME frame in the new stream, no sample gets a board time.
+    assert!(samples(&got).is_empty());
+}

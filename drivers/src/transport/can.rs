@@ -184,7 +184,7 @@ super::can_front::can_control!(CanBusSource);
 impl Source for CanBusSource {
     /// Opens the link and resets the decoder and its totals.
     fn start(&mut self) -> Result<(), SourceError> {
-        self.front.can.reset()?;
+        self.front.can.reset();
         self.front.link = DecodeStats::new(PositionUnit::Frame);
         self.port.start()
     }

@@ -57,39 +57,33 @@ pub(crate) struct CanFront {
     pub(crate) tap: FrameBuffer,
     pub(crate) status: Option<BoardStatus>,
     encoder: CanEncoder,
-    layout: CanLayout,
-    config: CanConfig,
 }
 
 impl CanFront {
     pub(crate) fn new(layout: CanLayout, config: CanConfig) -> Result<Self, SourceError> {
+        let encoder = CanEncoder::new(layout.clone());
+        let decoder = CanDecoder::new(layout, config).map_err(|e| {
+            SourceError::new(ErrorKind::Config, format!("CAN decoder settings: {e}"))
+        })?;
         Ok(Self {
-            decoder: Self::decoder(&layout, config)?,
+            decoder,
             pending: VecDeque::new(),
             tap: FrameBuffer::default(),
             status: None,
-            encoder: CanEncoder::new(layout.clone()),
-            layout,
-            config,
+            encoder,
         })
-    }
-
-    fn decoder(layout: &CanLayout, config: CanConfig) -> Result<CanDecoder, SourceError> {
-        CanDecoder::new(layout.clone(), config)
-            .map_err(|e| SourceError::new(ErrorKind::Config, format!("CAN decoder settings: {e}")))
     }
 
     /// A fresh decoder for a new run (pending events dropped, status
     /// forgotten); the tap stays as it is.
-    pub(crate) fn reset(&mut self) -> Result<(), SourceError> {
-        self.decoder = Self::decoder(&self.layout, self.config)?;
+    pub(crate) fn reset(&mut self) {
+        self.decoder.reset();
         self.pending.clear();
         self.status = None;
-        Ok(())
     }
 
     pub(crate) fn layout(&self) -> &CanLayout {
-        &self.layout
+        self.decoder.layout()
     }
 
     /// The MOTOR_CMD frame of the map for `command` (`spec` names the source).

@@ -359,7 +359,7 @@ impl Source for SlcanSource {
     fn start(&mut self) -> Result<(), SourceError> {
         self.notes.clear();
         self.front.lines = SlcanDecoder::at_line_boundary();
-        self.front.can.reset()?;
+        self.front.can.reset();
         self.port.start()?;
         let mut setup = SlcanSetup::open(SetupConfig {
             bitrate: self.config.bitrate,
