@@ -15,7 +15,7 @@
 //! | [`can`] | CAN (ICD sections 4 and 6): [`can::map`] the frame map ([`CanMap`]), [`can::layout`] the layout compiler ([`CanLayout`]), [`can::decoder`] the ACC_A/B/C assembler with board-time provenance ([`CanDecoder`], [`BoardTimeSource`]), [`can::encoder`] ([`CanEncoder`]) |
 //! | [`bits`] | the one bit codec: Intel and Motorola signals, used by both [`dbc`] and [`can`] |
 //! | [`dbc`] | a DBC parser and physical-value signal codec |
-//! | [`slcan`] | the SLCAN (Lawicel) line codec [`SlcanDecoder`], and the `C` / `Sn` / `O` open and the close as a sans-io state machine ([`slcan::SlcanSetup`]) |
+//! | [`slcan`] | the SLCAN (Lawicel) line codec [`SlcanDecoder`], and the `C` / `Sn` / `O` open as a sans-io state machine ([`slcan::SlcanSetup`]) |
 //! | [`candump`] | the `candump -L` log format, reader [`CandumpReader`] and writer |
 //! | [`frame`] | [`CanFrame`], our own plain CAN frame |
 //! | [`stats`] | [`ProblemKind`], [`Problem`], [`DecodeStats`]: every problem counted by kind, with its position |

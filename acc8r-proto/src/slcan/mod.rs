@@ -25,8 +25,9 @@
 //! Like every decoder here it has the queued form (`push`, `poll`, `finish`)
 //! and the allocation-free callback form (`push_with`, `finish_with`).
 //!
-//! The adapter's open handshake (`C`, `Sn`, `O`) and the close are a sans-io
-//! state machine of their own: [`SlcanSetup`] in [`setup`].
+//! The adapter's open handshake (`C`, `Sn`, `O`) is a sans-io state machine
+//! of its own: [`SlcanSetup`] in [`setup`]; the close is [`CLOSE`], no reply
+//! waited for.
 //!
 //! ```
 //! use acc8r_proto::frame::CanFrame;

@@ -1,8 +1,8 @@
 //! The SLCAN adapter's open handshake (`C`, `Sn`, optionally `Z1`/`Z0`,
-//! `O`) and its close (`C`), as a sans-io state machine: bytes from the
-//! adapter and the time elapsed since the last command was written go in;
-//! the bytes to write, the state and the outcome come out. It owns no port
-//! and reads no clock.
+//! `O`) as a sans-io state machine: bytes from the adapter and the time
+//! elapsed since the last command was written go in; the bytes to write, the
+//! state and the outcome come out. It owns no port and reads no clock. The
+//! close needs no machine: write [`CLOSE`], wait for nothing.
 //!
 //! # The open handshake
 //!
@@ -33,10 +33,6 @@
 //! before `O` are consumed without effect. A command's reply times out when a
 //! push reports at least [`SetupConfig::reply_timeout`] elapsed since the
 //! command was written without one.
-//!
-//! # The close
-//!
-//! [`SlcanSetup::close`] hands out `C\r` and is done: no reply is waited for.
 //!
 //! ```
 //! use std::time::Duration;
@@ -126,8 +122,6 @@ pub enum SetupState {
     Waiting(SetupStep),
     /// The channel is open: carry on with [`SlcanSetup::into_decoder`].
     Open,
-    /// A close handed out its `C`: nothing more to do.
-    Closed,
     /// The adapter refused a command that must succeed, or did not answer it.
     Failed(SetupError),
 }
@@ -228,7 +222,7 @@ impl fmt::Display for Baud {
 
 impl std::error::Error for SetupError {}
 
-/// The open handshake or the close, sans-io. See the [module docs](self).
+/// The open handshake, sans-io. See the [module docs](self).
 #[derive(Debug, Clone)]
 pub struct SlcanSetup {
     config: SetupConfig,
@@ -247,10 +241,11 @@ pub struct SlcanSetup {
 }
 
 impl SlcanSetup {
-    fn with_state(config: SetupConfig, state: SetupState) -> Self {
+    /// The open handshake, starting with `C\r`.
+    pub fn open(config: SetupConfig) -> Self {
         let mut s = Self {
             config,
-            state,
+            state: SetupState::Sending(SetupStep::Close),
             command: [0; 3],
             command_len: 0,
             setup_lines: SlcanDecoder::at_line_boundary(),
@@ -262,16 +257,6 @@ impl SlcanSetup {
         };
         s.enter(SetupStep::Close);
         s
-    }
-
-    /// The open handshake, starting with `C\r`.
-    pub fn open(config: SetupConfig) -> Self {
-        Self::with_state(config, SetupState::Sending(SetupStep::Close))
-    }
-
-    /// The close: `C\r`, no reply waited for.
-    pub fn close() -> Self {
-        Self::with_state(SetupConfig::default(), SetupState::Closed)
     }
 
     /// The settings.
@@ -292,12 +277,9 @@ impl SlcanSetup {
             return None;
         }
         let n = std::mem::take(&mut self.command_len);
-        self.state = match self.state {
-            SetupState::Sending(step) => SetupState::Waiting(step),
-            // A close: its `C` is all there is.
-            SetupState::Closed => SetupState::Closed,
-            other => other,
-        };
+        if let SetupState::Sending(step) = self.state {
+            self.state = SetupState::Waiting(step);
+        }
         Some(&self.command[..n])
     }
 
@@ -316,7 +298,6 @@ impl SlcanSetup {
                 self.run(bytes);
                 return;
             }
-            SetupState::Closed => return,
         };
         let reply = if step == SetupStep::Open {
             self.run(bytes)
@@ -449,9 +430,7 @@ impl SlcanSetup {
         };
         self.command[..command.len()].copy_from_slice(command);
         self.command_len = command.len();
-        if self.state != SetupState::Closed {
-            self.state = SetupState::Sending(step);
-        }
+        self.state = SetupState::Sending(step);
     }
 }
 
@@ -697,16 +676,5 @@ mod tests {
         assert_eq!(s.state(), SetupState::Waiting(SetupStep::Bitrate));
         s.push(b"", ms(10));
         assert_eq!(s.state(), SetupState::Waiting(SetupStep::Bitrate));
-    }
-
-    #[test]
-    fn close_is_one_command() {
-        let mut s = SlcanSetup::close();
-        assert_eq!(s.state(), SetupState::Closed);
-        assert_eq!(sent(&mut s), "C\r");
-        assert_eq!(s.poll_transmit(), None);
-        s.push(b"\r", ms(1));
-        assert_eq!(s.state(), SetupState::Closed);
-        assert_eq!(s.reply_timeout(), None);
     }
 }
