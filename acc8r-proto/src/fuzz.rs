@@ -66,13 +66,8 @@ pub fn fuzz_uart(bytes: &[u8]) {
     assert_eq!(stats, chunked, "UART stats depend on chunking");
     let seqs: Vec<u64> = whole
         .iter()
-        .filter_map(|e| {
-            if let UartEvent::Sample(s) = e {
-                Some(s.seq)
-            } else {
-                None
-            }
-        })
+        .filter_map(UartEvent::sample)
+        .map(|s| s.seq)
         .collect();
     assert!(
         seqs.windows(2).all(|w| w[0] < w[1]),
