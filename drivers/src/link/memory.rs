@@ -1,6 +1,7 @@
 //! In-memory links: a byte duplex ([`MemoryLink`]) and a CAN bus of two
-//! nodes ([`MemoryFrameLink`]), for tests and for running the simulated
-//! board's wire encoding through the real transports without a device.
+//! nodes ([`MemoryFrameLink`]), for tests that play the board or the
+//! adapter themselves, in a thread or between reads. (The simulated rig uses
+//! links of its own, in `rig::sim_source`, that follow its simulated clock.)
 //!
 //! [`MemoryLink::pair`] gives two ends; each reads what the other wrote, in
 //! order, through an unbounded buffer (writes never block). Dropping one end
