@@ -25,7 +25,7 @@ pub fn deadline_after(timeout: Duration) -> Instant {
 /// Real-time pacing of a stream that carries its own clock (a log's
 /// timestamps, board time, a simulated board's schedule): item `t` of the
 /// stream is due at `wall₀ + (t − t₀)`, where `(wall₀, t₀)` is the wall
-/// clock and stream time of the first item (or of [`Pacer::starting_at`]).
+/// clock and stream time of the first item.
 /// Stream times that go backwards are due at once.
 ///
 /// ```
@@ -46,13 +46,6 @@ impl Pacer {
     /// A pacer whose origin is the first stream time it is asked about.
     pub fn new() -> Self {
         Self::default()
-    }
-
-    /// A pacer whose origin is stream time `t0_ns` now.
-    pub fn starting_at(t0_ns: u64) -> Self {
-        Self {
-            origin: Some((Instant::now(), t0_ns)),
-        }
     }
 
     /// Forgets the origin (the next item is due at once).
@@ -121,9 +114,8 @@ mod tests {
         let t1 = Instant::now();
         assert!(!p.wait(9_000_000_000, Duration::from_millis(5)));
         assert!(t1.elapsed() < Duration::from_millis(500));
-        let mut q = Pacer::starting_at(0);
-        assert!(q.due(1_000_000) > Instant::now() - Duration::from_millis(1));
-        q.reset();
-        assert!(q.wait(7, Duration::ZERO));
+        // After a reset the next item is the new origin: due at once.
+        p.reset();
+        assert!(p.wait(20_000_000_000, Duration::ZERO));
     }
 }
