@@ -48,9 +48,10 @@
 //! the same configuration and seed give bit-identical samples. Eight normal
 //! deviates are drawn per fine step whatever the densities, so one channel's
 //! noise does not depend on another's setting. The per-sample noise (white
-//! noise after sampling, the bias walk) comes from stream 1 of the same seed,
+//! noise after sampling, the bias walk) comes from stream 6 of the same seed,
 //! sixteen deviates per sample whenever any channel has either, so switching
-//! it on leaves the analog noise (stream 0) as it was.
+//! it on leaves the analog noise (stream 0) as it was; the wire's faults draw
+//! from streams 1–5 ([`wire::Faults`]), so none shares another's bits.
 //!
 //! # Time alignment
 //!
@@ -85,7 +86,7 @@ pub mod wire;
 use acc8r_proto::icd::{rate_allowed, MAX_RATE_HZ, MIN_RATE_HZ};
 use acc8r_proto::RawSample;
 use estimator::{Geometry, PendulumState, Phase, N_CHANNELS};
-use rand::{Rng, SeedableRng};
+use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
@@ -116,6 +117,46 @@ pub const MAX_RATE_STEP: f64 = 0.2;
 pub const MOCK_FIRMWARE: (u8, u8) = (1, 0);
 
 const N_STATE: usize = 4 + 2 * N_CHANNELS;
+
+/// The ChaCha8 stream of [`MockConfig::seed`] each generator draws from, in
+/// one place so that no two share one (shared, one generator's draws would
+/// repeat another's bits).
+pub(crate) mod rng_stream {
+    /// The analog noise, eight deviates per fine step ([`super::Simulation`]).
+    pub const ANALOG_NOISE: u64 = 0;
+    /// The wire's fault kinds ([`crate::wire::Faults`]): corruption, drops,
+    /// truncation, garbage, reordering.
+    pub const FAULT_CORRUPT: u64 = 1;
+    /// See [`FAULT_CORRUPT`].
+    pub const FAULT_DROP: u64 = 2;
+    /// See [`FAULT_CORRUPT`].
+    pub const FAULT_TRUNCATE: u64 = 3;
+    /// See [`FAULT_CORRUPT`].
+    pub const FAULT_GARBAGE: u64 = 4;
+    /// See [`FAULT_CORRUPT`].
+    pub const FAULT_REORDER: u64 = 5;
+    /// The per-sample noise: white noise after sampling and the bias walk.
+    pub const SAMPLE_NOISE: u64 = 6;
+    /// Every stream above.
+    #[cfg(test)]
+    pub const ALL: [u64; 7] = [
+        ANALOG_NOISE,
+        FAULT_CORRUPT,
+        FAULT_DROP,
+        FAULT_TRUNCATE,
+        FAULT_GARBAGE,
+        FAULT_REORDER,
+        SAMPLE_NOISE,
+    ];
+
+    /// The generator of `stream` for `seed`.
+    pub fn generator(seed: u64, stream: u64) -> rand_chacha::ChaCha8Rng {
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(stream);
+        rng
+    }
+}
 
 /// Everything that defines a simulated run.
 #[derive(Debug, Clone, PartialEq)]
@@ -262,8 +303,8 @@ pub struct Simulation {
     /// White noise per sample and the bias walk's step, m/s², per channel.
     sample_white_std: [f64; N_CHANNELS],
     walk_step_std: [f64; N_CHANNELS],
-    /// The per-sample noise's own stream (stream 1 of the seed), so that the
-    /// analog noise (stream 0) is the same whether it is on or not.
+    /// The per-sample noise's own stream ([`rng_stream::SAMPLE_NOISE`]), so
+    /// that the analog noise is the same whether it is on or not.
     sample_rng: ChaCha8Rng,
     /// Each channel's bias walk so far, m/s².
     walk_mps2: [f64; N_CHANNELS],
@@ -345,8 +386,7 @@ impl Simulation {
         let sample_white_std = std::array::from_fn(|i| channels[i].white_std_mps2);
         let walk_step_std =
             std::array::from_fn(|i| channels[i].bias_random_walk_mps2_rts / fs_true_hz.sqrt());
-        let mut sample_rng = ChaCha8Rng::seed_from_u64(config.seed);
-        sample_rng.set_stream(1);
+        let sample_rng = rng_stream::generator(config.seed, rng_stream::SAMPLE_NOISE);
         let mut sim = Self {
             scenario: config.scenario,
             geometry: config.geometry,
@@ -360,7 +400,7 @@ impl Simulation {
             wc_radps,
             breakpoints_s: config.scenario.breakpoints_s(),
             noise_step_std,
-            rng: ChaCha8Rng::seed_from_u64(config.seed),
+            rng: rng_stream::generator(config.seed, rng_stream::ANALOG_NOISE),
             y: [0.0; N_STATE],
             index: 0,
             last_hip_torque_nm: 0.0,
@@ -749,6 +789,27 @@ mod tests {
         let n = x.clone().count() as f64;
         let mean = x.clone().sum::<f64>() / n;
         (x.map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+    }
+
+    #[test]
+    fn every_generator_draws_from_its_own_stream() {
+        // The per-sample noise once shared stream 1 with the wire's byte
+        // corruption: a white-noise board with corruption on drew both from
+        // the same bits.
+        let all = rng_stream::ALL;
+        for (i, a) in all.iter().enumerate() {
+            for b in &all[i + 1..] {
+                assert_ne!(a, b, "two generators share stream {a}");
+            }
+        }
+        let config = MockConfig {
+            board: BoardModel::from_toml_str("[channels.a1]\nwhite_std = 0.1\n").unwrap(),
+            ..MockConfig::default()
+        };
+        use rand::RngCore;
+        let mut sample = Simulation::new(&config).unwrap().sample_rng;
+        let mut corrupt = rng_stream::generator(config.seed, rng_stream::FAULT_CORRUPT);
+        assert_ne!(sample.next_u64(), corrupt.next_u64());
     }
 
     #[test]

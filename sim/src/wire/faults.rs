@@ -13,7 +13,7 @@
 use acc8r_proto::cobs;
 use acc8r_proto::crc::crc16_ccitt_false;
 use acc8r_proto::frame::{CanFrame, FrameKind, EXTENDED_ID_MAX, STANDARD_ID_MAX};
-use rand::{Rng, SeedableRng};
+use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 use super::slcan_adapter::SLCAN_BELL;
@@ -288,19 +288,16 @@ struct FaultRngs {
 }
 
 impl FaultRngs {
-    /// Streams 1–5 of the seed (the simulation's noise uses stream 0).
+    /// The fault kinds' streams of the seed ([`crate::rng_stream`]), none
+    /// shared with the simulation's noise.
     fn new(seed: u64) -> Self {
-        let stream = |n: u64| {
-            let mut rng = ChaCha8Rng::seed_from_u64(seed);
-            rng.set_stream(n);
-            rng
-        };
+        use crate::rng_stream::{self as s, generator};
         Self {
-            corrupt: stream(1),
-            drop: stream(2),
-            truncate: stream(3),
-            garbage: stream(4),
-            reorder: stream(5),
+            corrupt: generator(seed, s::FAULT_CORRUPT),
+            drop: generator(seed, s::FAULT_DROP),
+            truncate: generator(seed, s::FAULT_TRUNCATE),
+            garbage: generator(seed, s::FAULT_GARBAGE),
+            reorder: generator(seed, s::FAULT_REORDER),
         }
     }
 }
