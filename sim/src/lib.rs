@@ -46,8 +46,9 @@
 //!
 //! The noise comes from a ChaCha8 generator seeded with [`MockConfig::seed`]:
 //! the same configuration and seed give bit-identical samples. Eight normal
-//! deviates are drawn per fine step whatever the densities, so one channel's
-//! noise does not depend on another's setting. The per-sample noise (white
+//! deviates are drawn per fine step whatever the densities (none when every
+//! density is zero), so one channel's noise does not depend on another's
+//! setting. The per-sample noise (white
 //! noise after sampling, the bias walk) comes from stream 6 of the same seed,
 //! sixteen deviates per sample whenever any channel has either, so switching
 //! it on leaves the analog noise (stream 0) as it was; the wire's faults draw
@@ -291,6 +292,8 @@ pub struct Simulation {
     wc_radps: f64,
     breakpoints_s: Vec<f64>,
     noise_step_std: [f64; N_CHANNELS],
+    /// Any channel has a noise density: the fine steps draw noise.
+    analog_noise: bool,
     rng: ChaCha8Rng,
     y: [f64; N_STATE],
     index: u64,
@@ -400,6 +403,7 @@ impl Simulation {
             wc_radps,
             breakpoints_s: config.scenario.breakpoints_s(),
             noise_step_std,
+            analog_noise: noise_step_std.iter().any(|&s| s != 0.0),
             rng: rng_stream::generator(config.seed, rng_stream::ANALOG_NOISE),
             y: [0.0; N_STATE],
             index: 0,
@@ -460,7 +464,13 @@ impl Simulation {
             Regime::Dynamic => {
                 let s = dynamics::joint_state(&y[..4]);
                 let tau = self.hip_torque_nm(t_s, &s);
-                let pivot = self.dynamics.base().at(t_s).accel_mps2;
+                let base = self.dynamics.base();
+                // A still base's motion is zero: no sines to evaluate.
+                let pivot = if base.is_still() {
+                    [0.0; 2]
+                } else {
+                    base.at(t_s).accel_mps2
+                };
                 (
                     self.dynamics
                         .with_accelerations_on_moving_base(&s, tau, pivot),
@@ -516,9 +526,13 @@ impl Simulation {
     /// One fine step `[t0, t1]` with one noise draw, split at regime switches.
     fn fine_step(&mut self, t0: f64, t1: f64) {
         let mut noise = [0.0; N_CHANNELS];
-        for (n, s) in noise.iter_mut().zip(&self.noise_step_std) {
-            let z: f64 = self.rng.sample(StandardNormal);
-            *n = s * z;
+        // Nothing else draws from this generator after `initialise`, so with
+        // every density zero the draws, all multiplied by zero, can go.
+        if self.analog_noise {
+            for (n, s) in noise.iter_mut().zip(&self.noise_step_std) {
+                let z: f64 = self.rng.sample(StandardNormal);
+                *n = s * z;
+            }
         }
         let mut ta = t0;
         for i in 0..self.breakpoints_s.len() {

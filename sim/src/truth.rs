@@ -97,16 +97,23 @@ impl Jet {
         Self { v, d: 0.0, dd: 0.0 }
     }
 
+    /// `(sin, cos)` of the jet, from one `sin_cos` of its value.
+    pub fn sin_cos(self) -> (Self, Self) {
+        let (s, c) = self.v.sin_cos();
+        (
+            Self::new(s, c * self.d, c * self.dd - s * self.d * self.d),
+            Self::new(c, -s * self.d, -s * self.dd - c * self.d * self.d),
+        )
+    }
+
     /// `sin` of the jet.
     pub fn sin(self) -> Self {
-        let (s, c) = self.v.sin_cos();
-        Self::new(s, c * self.d, c * self.dd - s * self.d * self.d)
+        self.sin_cos().0
     }
 
     /// `cos` of the jet.
     pub fn cos(self) -> Self {
-        let (s, c) = self.v.sin_cos();
-        Self::new(c, -s * self.d, -s * self.dd - c * self.d * self.d)
+        self.sin_cos().1
     }
 
     /// `exp` of the jet.
@@ -221,7 +228,8 @@ pub struct SensorTruth {
     /// True distance of each site from the knee, m.
     distance_m: [f64; 4],
     sites: [SiteModel; 4],
-    misalignment_rad: [f64; N_CHANNELS],
+    /// `(sin γ, cos γ)` of each channel's misalignment `γ`.
+    misalignment_sin_cos: [(f64, f64); N_CHANNELS],
     upper: BarTilt,
     lower: BarTilt,
     slide_m_per_rad2: f64,
@@ -266,7 +274,7 @@ impl SensorTruth {
             upper_length_m: geometry.upper_length_m(),
             distance_m,
             sites: board.sites,
-            misalignment_rad,
+            misalignment_sin_cos: misalignment_rad.map(f64::sin_cos),
             upper: board.out_of_plane.upper,
             lower: board.out_of_plane.lower,
             slide_m_per_rad2: board.knee.slide_coefficient_m_per_rad2,
@@ -341,7 +349,7 @@ impl SensorTruth {
             let (ct, cr) = site.channels();
             for (ch, axis) in [(ct, Axis::Tangential), (cr, Axis::Radial)] {
                 let Some(o) = out.get_mut(ch) else { continue };
-                let (sg, cg) = self.misalignment_rad[ch].sin_cos();
+                let (sg, cg) = self.misalignment_sin_cos[ch];
                 let e: [f64; 3] = match axis {
                     Axis::Tangential => std::array::from_fn(|k| cg * yb[k] - sg * ub[k]),
                     Axis::Radial => std::array::from_fn(|k| cg * ub[k] + sg * yb[k]),
@@ -387,7 +395,7 @@ struct Frame {
 }
 
 fn bar_frame(theta: Jet, tilt: &BarTilt, t_s: f64) -> Frame {
-    let (s, c) = (theta.sin(), theta.cos());
+    let (s, c) = theta.sin_cos();
     let zero = Jet::default();
     let u = V3([s, zero - c, zero]);
     let y = V3([c, s, zero]);
@@ -409,8 +417,8 @@ fn bar_frame(theta: Jet, tilt: &BarTilt, t_s: f64) -> Frame {
             tilt.rotation_phase_rad,
             t_s,
         );
-    let (sa, ca) = (alpha.sin(), alpha.cos());
-    let (sr, cr) = (rho.sin(), rho.cos());
+    let (sa, ca) = alpha.sin_cos();
+    let (sr, cr) = rho.sin_cos();
     let ub = u.scale(ca) + n.scale(sa);
     let n1 = n.scale(ca) + u.scale(zero - sa);
     let yb = y.scale(cr) + n1.scale(sr);
