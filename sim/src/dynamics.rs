@@ -504,12 +504,6 @@ impl Dynamics {
     pub fn base(&self) -> &BaseExcitation {
         &self.base
     }
-    /// First moments `(h1, h2) = (m1c1 + m2L1, m2c2)`, kg·m: the pivot
-    /// acceleration's (and gravity's) lever on each equation.
-    pub fn first_moments_kgm(&self) -> (f64, f64) {
-        (self.h1, self.h2)
-    }
-
     /// The regularised Coulomb torques `(F1(θ̇1), F2(θ̇2 − θ̇1))`, N·m, with the
     /// sign of the rate they oppose.
     pub fn coulomb_torques_nm(&self, state: &PendulumState) -> (f64, f64) {
