@@ -442,8 +442,10 @@ pub enum BoardFileError {
     },
 }
 
+/// What a real-valued key must be (board file, [`BoardModel::validate`] and
+/// the scenarios' parameters), with the reason given when it is not.
 #[derive(Debug, Clone, Copy)]
-enum Rule {
+pub(crate) enum Rule {
     Finite,
     Positive,
     NonNegative,
@@ -451,7 +453,7 @@ enum Rule {
 }
 
 impl Rule {
-    fn check(self, value: f64) -> Result<(), &'static str> {
+    pub(crate) fn check(self, value: f64) -> Result<(), &'static str> {
         match self {
             Rule::Finite if value.is_finite() => Ok(()),
             Rule::Finite => Err("must be a finite number"),

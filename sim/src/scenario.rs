@@ -26,6 +26,7 @@ use std::str::FromStr;
 use estimator::PendulumState;
 use serde::{Deserialize, Serialize};
 
+use super::board::Rule;
 use super::dynamics::Dynamics;
 use estimator::Phase;
 
@@ -88,11 +89,11 @@ impl FreeSwingParams {
     }
 
     fn validate(&self) -> Result<(), ScenarioError> {
-        at_least_zero("free-swing.rest_s", self.rest_s)?;
-        greater_than_zero("free-swing.move_s", self.move_s)?;
-        at_least_zero("free-swing.hold_s", self.hold_s)?;
-        finite("free-swing.theta1_rad", self.theta1_rad)?;
-        finite("free-swing.psi_rad", self.psi_rad)?;
+        check("free-swing.rest_s", self.rest_s, Rule::NonNegative)?;
+        check("free-swing.move_s", self.move_s, Rule::Positive)?;
+        check("free-swing.hold_s", self.hold_s, Rule::NonNegative)?;
+        check("free-swing.theta1_rad", self.theta1_rad, Rule::Finite)?;
+        check("free-swing.psi_rad", self.psi_rad, Rule::Finite)?;
         Ok(())
     }
 
@@ -185,12 +186,20 @@ pub const MAX_SERVO_BANDWIDTH_HZ: f64 = 200.0;
 
 impl ForcedParams {
     fn validate(&self) -> Result<(), ScenarioError> {
-        at_least_zero("forced.rest_s", self.rest_s)?;
-        greater_than_zero("forced.frequency_hz", self.frequency_hz)?;
-        finite("forced.amplitude_rad", self.amplitude_rad)?;
-        at_least_zero("forced.ramp_periods", self.ramp_periods)?;
-        greater_than_zero("forced.torque_limit_nm", self.torque_limit_nm)?;
-        greater_than_zero("forced.servo_bandwidth_hz", self.servo_bandwidth_hz)?;
+        check("forced.rest_s", self.rest_s, Rule::NonNegative)?;
+        check("forced.frequency_hz", self.frequency_hz, Rule::Positive)?;
+        check("forced.amplitude_rad", self.amplitude_rad, Rule::Finite)?;
+        check("forced.ramp_periods", self.ramp_periods, Rule::NonNegative)?;
+        check(
+            "forced.torque_limit_nm",
+            self.torque_limit_nm,
+            Rule::Positive,
+        )?;
+        check(
+            "forced.servo_bandwidth_hz",
+            self.servo_bandwidth_hz,
+            Rule::Positive,
+        )?;
         if self.servo_bandwidth_hz > MAX_SERVO_BANDWIDTH_HZ {
             return Err(ScenarioError::Invalid {
                 key: "forced.servo_bandwidth_hz",
@@ -198,8 +207,16 @@ impl ForcedParams {
                 reason: "must be at most 200 Hz",
             });
         }
-        greater_than_zero("forced.servo_damping_ratio", self.servo_damping_ratio)?;
-        finite("forced.torque_amplitude_nm", self.torque_amplitude_nm)?;
+        check(
+            "forced.servo_damping_ratio",
+            self.servo_damping_ratio,
+            Rule::Positive,
+        )?;
+        check(
+            "forced.torque_amplitude_nm",
+            self.torque_amplitude_nm,
+            Rule::Finite,
+        )?;
         if self.servo_damping_ratio > 10.0 {
             return Err(ScenarioError::Invalid {
                 key: "forced.servo_damping_ratio",
@@ -438,40 +455,10 @@ pub fn min_jerk(tau: f64) -> (f64, f64, f64) {
     )
 }
 
-fn finite(key: &'static str, value: f64) -> Result<(), ScenarioError> {
-    if value.is_finite() {
-        Ok(())
-    } else {
-        Err(ScenarioError::Invalid {
-            key,
-            value,
-            reason: "must be a finite number",
-        })
-    }
-}
-
-fn at_least_zero(key: &'static str, value: f64) -> Result<(), ScenarioError> {
-    if value.is_finite() && value >= 0.0 {
-        Ok(())
-    } else {
-        Err(ScenarioError::Invalid {
-            key,
-            value,
-            reason: "must be a finite number, zero or more",
-        })
-    }
-}
-
-fn greater_than_zero(key: &'static str, value: f64) -> Result<(), ScenarioError> {
-    if value.is_finite() && value > 0.0 {
-        Ok(())
-    } else {
-        Err(ScenarioError::Invalid {
-            key,
-            value,
-            reason: "must be a finite number greater than zero",
-        })
-    }
+/// `value` of `key` against `rule`.
+fn check(key: &'static str, value: f64, rule: Rule) -> Result<(), ScenarioError> {
+    rule.check(value)
+        .map_err(|reason| ScenarioError::Invalid { key, value, reason })
 }
 
 #[cfg(test)]
