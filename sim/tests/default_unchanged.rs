@@ -7,7 +7,11 @@
 //! were added), by running this very file against that commit (x86-64 Linux;
 //! another libm may round `sin`/`cos` differently). They are not
 //! physics: they pin the default path bit for bit, which is what "a new error
-//! left at 0 changes nothing" means.
+//! left at 0 changes nothing" means. It is a change detector, and the only
+//! guard of that bit identity (the physics tests allow tolerances): it cannot
+//! say whether samples are right, only that they moved. A change that means
+//! to alter the default samples must say so and take new fingerprints (the
+//! test prints them); the physics tests then carry the burden of correctness.
 
 use sim::{BoardModel, MockConfig, Scenario, Simulation};
 
