@@ -239,8 +239,12 @@ impl BaseExcitation {
         self.x_amplitude_m == 0.0 && self.y_amplitude_m == 0.0
     }
 
-    /// The pivot's motion at `t_s`.
+    /// The pivot's motion at `t_s` (called at every stage of every fine
+    /// step: a still base returns zero without evaluating its sines).
     pub fn at(&self, t_s: f64) -> PivotMotion {
+        if self.is_still() {
+            return PivotMotion::default();
+        }
         let axis = |a: f64, f: f64, phi: f64| {
             let w = TAU * f;
             let (s, c) = (w * t_s + phi).sin_cos();

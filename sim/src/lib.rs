@@ -301,8 +301,9 @@ pub struct Simulation {
     truth: SensorTruth,
     /// True samples per true second, `fs · (1 + drift)`.
     fs_true_hz: f64,
-    /// Each channel's conversion instant after `t_k`, s of true time.
-    skew_offset_s: [f64; N_CHANNELS],
+    /// Each channel's conversion instant after `t_k`, in fine steps `h` of
+    /// true time.
+    skew_offset_steps: [f64; N_CHANNELS],
     /// White noise per sample and the bias walk's step, m/s², per channel.
     sample_white_std: [f64; N_CHANNELS],
     walk_step_std: [f64; N_CHANNELS],
@@ -385,7 +386,7 @@ impl Simulation {
             *s = c.noise_density_mps2_rthz / (2.0 * h_s).sqrt();
         }
         let channels = &config.board.channels;
-        let skew_offset_s = std::array::from_fn(|i| i as f64 * skew_s / clock_rate);
+        let skew_offset_steps = std::array::from_fn(|i| i as f64 * skew_s / clock_rate / h_s);
         let sample_white_std = std::array::from_fn(|i| channels[i].white_std_mps2);
         let walk_step_std =
             std::array::from_fn(|i| channels[i].bias_random_walk_mps2_rts / fs_true_hz.sqrt());
@@ -410,7 +411,7 @@ impl Simulation {
             last_hip_torque_nm: 0.0,
             truth,
             fs_true_hz,
-            skew_offset_s,
+            skew_offset_steps,
             sample_white_std,
             walk_step_std,
             sample_rng,
@@ -464,13 +465,7 @@ impl Simulation {
             Regime::Dynamic => {
                 let s = dynamics::joint_state(&y[..4]);
                 let tau = self.hip_torque_nm(t_s, &s);
-                let base = self.dynamics.base();
-                // A still base's motion is zero: no sines to evaluate.
-                let pivot = if base.is_still() {
-                    [0.0; 2]
-                } else {
-                    base.at(t_s).accel_mps2
-                };
+                let pivot = self.dynamics.base().at(t_s).accel_mps2;
                 (
                     self.dynamics
                         .with_accelerations_on_moving_base(&s, tau, pivot),
@@ -576,7 +571,7 @@ impl Simulation {
             if skewed {
                 let (ja, jb) = (f64::from(j), f64::from(j + 1));
                 for (i, v) in value.iter_mut().enumerate() {
-                    let steps = self.skew_offset_s[i] / self.h_s;
+                    let steps = self.skew_offset_steps[i];
                     if steps >= ja && (steps < jb || j + 1 == self.substeps) {
                         *v = hermite(
                             (before[4 + 2 * i], before[5 + 2 * i]),
