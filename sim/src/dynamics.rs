@@ -239,8 +239,12 @@ impl BaseExcitation {
         self.x_amplitude_m == 0.0 && self.y_amplitude_m == 0.0
     }
 
-    /// The pivot's motion at `t_s`.
+    /// The pivot's motion at `t_s` (called at every stage of every fine
+    /// step: a still base returns zero without evaluating its sines).
     pub fn at(&self, t_s: f64) -> PivotMotion {
+        if self.is_still() {
+            return PivotMotion::default();
+        }
         let axis = |a: f64, f: f64, phi: f64| {
             let w = TAU * f;
             let (s, c) = (w * t_s + phi).sin_cos();
@@ -504,12 +508,6 @@ impl Dynamics {
     pub fn base(&self) -> &BaseExcitation {
         &self.base
     }
-    /// First moments `(h1, h2) = (m1c1 + m2L1, m2c2)`, kg·m: the pivot
-    /// acceleration's (and gravity's) lever on each equation.
-    pub fn first_moments_kgm(&self) -> (f64, f64) {
-        (self.h1, self.h2)
-    }
-
     /// The regularised Coulomb torques `(F1(θ̇1), F2(θ̇2 − θ̇1))`, N·m, with the
     /// sign of the rate they oppose.
     pub fn coulomb_torques_nm(&self, state: &PendulumState) -> (f64, f64) {
