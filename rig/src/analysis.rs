@@ -15,6 +15,7 @@ use estimator::{AccelSample, KneeEstimator};
 use crate::cli::{BudgetArgs, SensitivityArgs};
 use crate::commands::{load_input, recording_rig, Input};
 use crate::config::RigConfig;
+use crate::output::{self, Named};
 use crate::recording::{RunMeta, TOPIC_SAMPLE};
 use crate::verdict::Outcome;
 
@@ -79,9 +80,27 @@ fn series(m: &Motion, one_sided: bool) -> Result<(SensitivitySeries, Perturbatio
     Ok((s, perturbation))
 }
 
+/// Refuses (exit 2) a `--json` that is one of the inputs (the motion,
+/// `--rig`, `--spec`), before anything is read or written.
+fn refuse_json_over_inputs(
+    json: Option<&Path>,
+    input: &Path,
+    rig: Option<&Path>,
+    spec: Option<&Path>,
+) -> Result<()> {
+    let Some(json) = json else { return Ok(()) };
+    let mut inputs: Vec<Named<'_>> = vec![("the input".into(), input)];
+    inputs.extend(rig.map(|r| ("--rig".to_string(), r)));
+    inputs.extend(spec.map(|s| ("--spec".to_string(), s)));
+    Ok(output::refuse_same_files(
+        &inputs,
+        &[("--json".into(), json)],
+    )?)
+}
+
+/// `--json`: written whole ([`output::write_whole`]).
 fn write_json(path: &Path, value: &serde_json::Value) -> Result<()> {
-    let text = serde_json::to_string_pretty(value)?;
-    std::fs::write(path, text + "\n").with_context(|| format!("cannot write {}", path.display()))
+    output::write_whole(path, &(serde_json::to_string_pretty(value)? + "\n"))
 }
 
 /// The unit a source's coefficient is in.
@@ -95,6 +114,7 @@ fn unit_of(name: &str) -> &'static str {
 
 /// `rig sensitivity`.
 pub fn sensitivity_cmd(args: &SensitivityArgs) -> Result<Outcome> {
+    refuse_json_over_inputs(args.json.as_deref(), &args.input, args.rig.as_deref(), None)?;
     let m = load_motion(&args.input, args.rig.as_deref())?;
     let (s, perturbation) = series(&m, args.one_sided)?;
     let summary = s.summary();
@@ -182,6 +202,12 @@ fn budget_json(b: &Budget, input: &str, spec: &Path) -> serde_json::Value {
 
 /// `rig budget`.
 pub fn budget_cmd(args: &BudgetArgs) -> Result<Outcome> {
+    refuse_json_over_inputs(
+        args.json.as_deref(),
+        &args.input,
+        args.rig.as_deref(),
+        Some(&args.spec),
+    )?;
     let model = load_spec(&args.spec)?;
     let m = load_motion(&args.input, args.rig.as_deref())?;
     let (s, _) = series(&m, false)?;

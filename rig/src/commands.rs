@@ -3,7 +3,6 @@
 //! `record.rs`, above this module: it validates with [`validate_file`].)
 
 use std::collections::BTreeMap;
-use std::io::Write as _;
 use std::path::Path;
 
 use acc8r_proto::RawSample;
@@ -16,7 +15,7 @@ use crate::config::RigConfig;
 use crate::csvio::{self, EstimateRow};
 use crate::error::{positive, UsageError};
 use crate::input::{self, Kind};
-use crate::output::{self, Named, OutFile};
+use crate::output::{self, Named};
 use crate::pipeline::{self, ResolverZero};
 use crate::recording::{self, Recording, RunMeta, TOPIC_SAMPLE};
 use crate::report;
@@ -255,11 +254,10 @@ pub fn validate_file(
         verdict: &verdict,
     };
     if let Some(path) = json {
-        let text = serde_json::to_string_pretty(&report::json(&rep))? + "\n";
-        let mut out = OutFile::temp(path)?;
-        out.write_all(text.as_bytes())
-            .map_err(|e| anyhow!("{}", out.error_text(&output::io_cause(&e))))?;
-        out.commit()?;
+        output::write_whole(
+            path,
+            &(serde_json::to_string_pretty(&report::json(&rep))? + "\n"),
+        )?;
     }
     output::print(&report::human(&rep))?;
     Ok(verdict.outcome())

@@ -27,9 +27,8 @@
 use std::collections::BTreeMap;
 use std::f64::consts::{FRAC_PI_2, TAU};
 use std::fmt::Write as _;
-use std::path::Path;
 
-use anyhow::{anyhow, bail, Context, Result};
+use anyhow::{anyhow, bail, Result};
 use estimator::angle::wrap_pi;
 use estimator::{
     filtfilt, AccelSample, Butterworth, EstimatorConfig, Geometry, KneeEstimate, KneeEstimator,
@@ -813,12 +812,7 @@ pub fn error_table_cmd(args: &ErrorTableArgs) -> Result<Outcome> {
     let t = error_table(args.seed)?;
     crate::output::print(&human(&t))?;
     if let Some(path) = &args.json {
-        write_json(path, &t)?;
+        crate::output::write_whole(path, &(serde_json::to_string_pretty(&t)? + "\n"))?;
     }
     Ok(Outcome::Ok)
-}
-
-fn write_json(path: &Path, t: &ErrorTable) -> Result<()> {
-    let text = serde_json::to_string_pretty(t)?;
-    std::fs::write(path, text + "\n").with_context(|| format!("cannot write {}", path.display()))
 }

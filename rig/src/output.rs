@@ -125,6 +125,16 @@ pub fn with_suffix(path: &Path, suffix: &str) -> PathBuf {
     PathBuf::from(s)
 }
 
+/// Writes `text` as the whole of `path` ([`OutFile::temp`]: an existing file
+/// is replaced only once the new one is complete); an error names the file,
+/// the cause and what was kept.
+pub fn write_whole(path: &Path, text: &str) -> Result<()> {
+    let mut out = OutFile::temp(path)?;
+    out.write_all(text.as_bytes())
+        .map_err(|e| anyhow!("{}", out.error_text(&io_cause(&e))))?;
+    out.commit()
+}
+
 /// The suffix of a recording while it is being written.
 pub const PARTIAL_SUFFIX: &str = ".partial";
 

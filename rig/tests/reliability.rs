@@ -342,7 +342,13 @@ fn issue8_an_output_that_is_an_input_is_refused_exit_2() {
     std::os::unix::fs::symlink(&r, &link).unwrap();
     let hard = d.join("hard.mcap");
     std::fs::hard_link(&r, &hard).unwrap();
-    let before = (std::fs::read(&r).unwrap(), std::fs::read(&x).unwrap());
+    let spec = d.join("spec.toml");
+    std::fs::write(&spec, "[channels.a1]\nstd = 0.05\n").unwrap();
+    let before = (
+        std::fs::read(&r).unwrap(),
+        std::fs::read(&x).unwrap(),
+        std::fs::read(&spec).unwrap(),
+    );
     let listing = names(d);
     let c = d.join("c.mcap");
     let n = d.join("n.mcap");
@@ -419,6 +425,16 @@ fn issue8_an_output_that_is_an_input_is_refused_exit_2() {
             vec!["recover", s(&r), "--out", s(&hard)],
             ["--out", "the input"],
         ),
+        // The analysis commands' --json (a fix: they wrote it with
+        // std::fs::write, over their own input).
+        (
+            vec!["sensitivity", s(&r), "--json", s(&link)],
+            ["--json", "the input"],
+        ),
+        (
+            vec!["budget", "--spec", s(&spec), s(&r), "--json", s(&spec)],
+            ["--json", "--spec"],
+        ),
     ];
     for (args, flags) in cases {
         let o = run(&args);
@@ -428,7 +444,11 @@ fn issue8_an_output_that_is_an_input_is_refused_exit_2() {
             assert!(stderr(&o).contains(f), "{what}: names {f}: {}", stderr(&o));
         }
         assert_eq!(
-            (std::fs::read(&r).unwrap(), std::fs::read(&x).unwrap()),
+            (
+                std::fs::read(&r).unwrap(),
+                std::fs::read(&x).unwrap(),
+                std::fs::read(&spec).unwrap(),
+            ),
             before,
             "{what}: the input is unchanged"
         );
