@@ -106,6 +106,27 @@ pub fn open(
     }
 }
 
+/// What both sources report of `sim`: `port` and the details beyond the
+/// simulation's own.
+fn mock_info(sim: &Simulation, port: Option<String>, extra: Vec<(String, String)>) -> SourceInfo {
+    let mut details = sim.details();
+    details.extend(extra);
+    SourceInfo {
+        backend: "mock".to_owned(),
+        spec: format!("mock:{}", sim.scenario().name()),
+        port,
+        firmware: Some(format!("mock {}.{}", MOCK_FIRMWARE.0, MOCK_FIRMWARE.1)),
+        sample_rate_hz: Some(sim.fs_hz()),
+        phases: sim.phases(),
+        details,
+    }
+}
+
+/// The first seq past the configured duration (none: no end).
+fn end_seq(config: &MockConfig, fs_hz: f64) -> Option<u64> {
+    config.duration_s.map(|d| (d * fs_hz).round() as u64)
+}
+
 /// Sim-side state shared by the in-memory link and the source around it.
 #[derive(Debug)]
 struct Shared {
@@ -117,6 +138,11 @@ struct Shared {
     /// Samples at or after this seq are not sent (the configured duration).
     end_seq: Option<u64>,
 }
+
+/// Truths kept at most for samples the decoder has not yielded: those lost
+/// to faults are never asked for, and must not pile up (4096 samples: 8 s
+/// at 500 Hz, far beyond what a decoder holds back).
+const TRUTH_KEPT: usize = 4096;
 
 /// Ticks pulled per read at most while the board sends nothing (stopped, a
 /// closed SLCAN channel), before the read reports a timeout.
@@ -142,8 +168,7 @@ impl Shared {
             if tick.tick.sent {
                 self.truth
                     .push_back((tick.tick.sample.seq, tick.tick.truth));
-                // Samples the decoder never yields (lost to faults) must not pile up.
-                while self.truth.len() > 4096 {
+                while self.truth.len() > TRUTH_KEPT {
                     self.truth.pop_front();
                 }
             }
@@ -183,6 +208,17 @@ struct SimByteLink {
     pending: Vec<u8>,
     pending_time_ns: Option<u64>,
     name: String,
+}
+
+impl SimByteLink {
+    fn new(shared: &SharedRef, name: String) -> Box<Self> {
+        Box::new(Self {
+            shared: shared.clone(),
+            pending: Vec::new(),
+            pending_time_ns: None,
+            name,
+        })
+    }
 }
 
 impl ByteLink for SimByteLink {
@@ -273,47 +309,26 @@ impl SimulatedBoard {
             .wire()
             .ok_or_else(|| "SimulatedBoard needs a link (uart, slcan or can)".to_string())?;
         let wire = BoardWire::new(config, wire_link, faults).map_err(|e| e.to_string())?;
-        let sim = wire.simulation();
-        let fs = sim.fs_hz();
-        let mut details = sim.details();
-        details.push(("mock_link".into(), link.name().into()));
+        let name = format!("simulated {} link", link.name());
+        let mut extra = vec![("mock_link".to_owned(), link.name().to_owned())];
         if !faults.is_none() {
-            details.push(("faults".into(), format!("{faults:?}")));
+            extra.push(("faults".into(), format!("{faults:?}")));
         }
-        let info = SourceInfo {
-            backend: "mock".to_owned(),
-            spec: format!("mock:{}", sim.scenario().name()),
-            port: Some(format!("simulated {} link", link.name())),
-            firmware: Some(format!("mock {}.{}", MOCK_FIRMWARE.0, MOCK_FIRMWARE.1)),
-            sample_rate_hz: Some(fs),
-            phases: sim.phases(),
-            details,
-        };
+        let info = mock_info(wire.simulation(), Some(name.clone()), extra);
         let shared = Arc::new(Mutex::new(Shared {
+            end_seq: end_seq(config, wire.simulation().fs_hz()),
             wire,
             truth: VecDeque::new(),
             exhausted: false,
-            end_seq: config.duration_s.map(|d| (d * fs).round() as u64),
         }));
-        let name = format!("simulated {} link", link.name());
         let inner: Box<dyn Source> = match link {
             MockLink::Uart => Box::new(SerialSource::from_link(
-                Box::new(SimByteLink {
-                    shared: shared.clone(),
-                    pending: Vec::new(),
-                    pending_time_ns: None,
-                    name,
-                }),
+                SimByteLink::new(&shared, name),
                 SerialConfig::default(),
             )),
             MockLink::Slcan => Box::new(
                 SlcanSource::from_link(
-                    Box::new(SimByteLink {
-                        shared: shared.clone(),
-                        pending: Vec::new(),
-                        pending_time_ns: None,
-                        name,
-                    }),
+                    SimByteLink::new(&shared, name),
                     SlcanConfig::new().map_err(|e| e.to_string())?,
                 )
                 .map_err(|e| e.to_string())?,
@@ -420,7 +435,7 @@ impl MockSource {
         let sim = Simulation::new(config)?;
         let fs = sim.fs_hz();
         Ok(Self {
-            end_seq: config.duration_s.map(|d| (d * fs).round() as u64),
+            end_seq: end_seq(config, fs),
             status_every: config
                 .status_interval_s
                 .map(|s| ((s * fs).round() as u64).max(1)),
@@ -489,15 +504,7 @@ impl Source for MockSource {
     }
 
     fn info(&self) -> SourceInfo {
-        SourceInfo {
-            backend: "mock".to_owned(),
-            spec: self.spec(),
-            port: None,
-            firmware: Some(format!("mock {}.{}", MOCK_FIRMWARE.0, MOCK_FIRMWARE.1)),
-            sample_rate_hz: Some(self.sim.fs_hz()),
-            phases: self.sim.phases(),
-            details: self.sim.details(),
-        }
+        mock_info(&self.sim, None, Vec::new())
     }
 }
 
