@@ -10,23 +10,7 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use common::{fixture, mock_board, python_has, run, stderr};
-
-/// `rig record --source SOURCE --duration S EXTRA… --out OUT`, as it ran.
-fn try_record(out: &Path, source: &str, duration: &str, extra: &[&str]) -> Output {
-    let mut args = vec!["record", "--source", source, "--duration", duration];
-    args.extend_from_slice(extra);
-    args.extend_from_slice(&["--out", out.to_str().expect("utf-8 path")]);
-    run(&args)
-}
-
-/// Records `source` into `dir/name`, which must succeed.
-fn record_from(dir: &Path, name: &str, source: &str, duration: &str, extra: &[&str]) -> PathBuf {
-    let out = dir.join(name);
-    let o = try_record(&out, source, duration, extra);
-    assert!(o.status.success(), "record failed: {}", stderr(&o));
-    out
-}
+use common::{fixture, mock_board, python_has, record_from, run, stderr, try_record};
 
 /// Records the simulated `source` (`mock:…`) with `seed` into `dir/name`.
 fn record(

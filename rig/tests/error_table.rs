@@ -7,8 +7,10 @@
 
 #![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
 
+mod common;
+
 use std::path::Path;
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 
 use estimator::G_MPS2;
 use serde_json::Value;
@@ -24,7 +26,7 @@ const WINDOW_S: (f64, f64) = (4.0, 11.0);
 const FLOOR_RAD: f64 = 0.003;
 
 fn spawn(json: &Path, seed: Option<u64>) -> std::process::Child {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_rig"));
+    let mut c = common::rig();
     c.arg("error-table").arg("--json").arg(json);
     if let Some(s) = seed {
         c.arg("--seed").arg(s.to_string());

@@ -4,8 +4,10 @@
 
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use std::io::{BufRead, BufReader, Read};
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 use acc8r_proto::uart::{UartDecoder, UartEvent};
@@ -14,7 +16,7 @@ use sim::{MockConfig, Scenario, Simulation};
 
 #[test]
 fn mock_board_binary_streams_uart_to_a_pty() {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_rig"))
+    let mut child = common::rig()
         .args([
             "mock-board",
             "--link",
@@ -88,7 +90,7 @@ fn mock_board_binary_streams_uart_to_a_pty() {
 /// runs instead, and this only checks that it announced the interface.
 #[test]
 fn mock_board_binary_on_can_without_can_exits_1_saying_why() {
-    let out = Command::new(env!("CARGO_BIN_EXE_rig"))
+    let out = common::rig()
         .args(["mock-board", "--link", "can:vcan0", "--duration", "0.5"])
         .stdin(Stdio::null())
         .output()

@@ -25,7 +25,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{fixture, mock_board, python_has, rig, run, stderr};
+use common::{fixture, mock_board, python_has, record_from, rig, run, stderr};
 use rig::recording::{read_recording, read_recording_bytes, META_RUN, META_SUMMARY};
 
 fn s(p: &Path) -> &str {
@@ -85,10 +85,7 @@ fn assert_no_panic(o: &Output, what: &str) {
 
 /// Records `mock:free-swing` (seed 1) for `duration` s into `dir/name`.
 fn record(dir: &Path, name: &str, duration: &str) -> PathBuf {
-    let out = dir.join(name);
-    let o = run(&mock(duration, s(&out), &["--seed", "1"]));
-    assert!(o.status.success(), "record failed: {}", stderr(&o));
-    out
+    record_from(dir, name, "mock:free-swing", duration, &["--seed", "1"])
 }
 
 /// Every file in `dir`, by name.

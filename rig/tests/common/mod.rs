@@ -33,6 +33,28 @@ pub fn fixture(name: &str) -> PathBuf {
         .join(name)
 }
 
+/// `rig record --source SOURCE --duration S EXTRA… --out OUT`, as it ran.
+pub fn try_record(out: &Path, source: &str, duration: &str, extra: &[&str]) -> Output {
+    let mut args = vec!["record", "--source", source, "--duration", duration];
+    args.extend_from_slice(extra);
+    args.extend_from_slice(&["--out", out.to_str().expect("utf-8 path")]);
+    run(&args)
+}
+
+/// Records `source` into `dir/name`, which must succeed.
+pub fn record_from(
+    dir: &Path,
+    name: &str,
+    source: &str,
+    duration: &str,
+    extra: &[&str],
+) -> PathBuf {
+    let out = dir.join(name);
+    let o = try_record(&out, source, duration, extra);
+    assert!(o.status.success(), "record failed: {}", stderr(&o));
+    out
+}
+
 /// Whether python3 has `modules`; skipped with a message when not, except
 /// under CI, which must have them.
 pub fn python_has(modules: &str) -> bool {
