@@ -351,8 +351,11 @@ impl Session {
     fn handle_event(&mut self, event: SourceEvent) -> Result<Flow> {
         match event {
             SourceEvent::Sample(ev) => self.record_sample(ev),
-            SourceEvent::Status { status, .. } => {
-                self.record_status(&status)?;
+            SourceEvent::Status {
+                status,
+                host_time_ns,
+            } => {
+                self.record_status(&status, host_time_ns)?;
                 Ok(Flow::Go)
             }
             SourceEvent::Problem(p) => {
@@ -415,11 +418,11 @@ impl Session {
         Ok(Flow::Go)
     }
 
-    fn record_status(&mut self, status: &BoardStatus) -> Result<()> {
+    fn record_status(&mut self, status: &BoardStatus, host_time_ns: Option<u64>) -> Result<()> {
         self.totals.status += 1;
         self.budget.check(f64::from(status.fs_hz));
-        // Stamped at the latest sample's time (board STATUS carries none of its own).
-        self.rec.write_status(self.totals.last_log_ns, status)
+        let t = self.log_time(host_time_ns);
+        self.rec.write_status(t, status)
     }
 
     fn record_sample(&mut self, ev: SampleEvent) -> Result<Flow> {

@@ -737,6 +737,38 @@ fn decode_meta(path: &Path) -> std::collections::BTreeMap<String, serde_json::Va
 }
 
 #[test]
+fn status_messages_are_stamped_at_their_own_receive_time() {
+    // The simulated board sends its STATUS once a second (500 samples at
+    // 500 Hz) in the tick of sample seq 0, 500, 1000, …, just before that
+    // sample: both arrive at the tick's true time. So a STATUS's log_time is
+    // that sample's — not the latest sample's before it (seq 499, …).
+    let dir = tempfile::tempdir().unwrap();
+    for link in ["uart", "slcan", "can"] {
+        let name = format!("{link}.mcap");
+        let f = record(
+            dir.path(),
+            &name,
+            "mock:free-swing",
+            1,
+            "3",
+            &["--mock-link", link],
+        );
+        let rec = rig::recording::read_recording(&f, false).expect("readable");
+        // The last STATUS came with the sample that ended the recording
+        // (at 3 s), which is not recorded.
+        let last_ns = rec.samples.last().expect("samples").0;
+        assert!(rec.status.len() >= 2, "{link}: STATUS recorded");
+        for (t, _) in rec.status.iter().filter(|(t, _)| *t <= last_ns) {
+            let seq = rec.samples.iter().find(|(s, _)| s == t).map(|(_, m)| m.seq);
+            assert!(
+                seq.is_some_and(|q| q % 500 == 0),
+                "{link}: STATUS at {t} ns is at the time of sample {seq:?}"
+            );
+        }
+    }
+}
+
+#[test]
 fn issue7_the_simulated_rig_runs_through_the_real_decoders() {
     let dir = tempfile::tempdir().unwrap();
     // Default link: the board's UART packets through SerialSource and UartDecoder.
