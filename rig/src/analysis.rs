@@ -7,16 +7,17 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
 
+use acc8r_proto::RawSample;
 use anyhow::{bail, Context, Result};
 use estimator::budget::{Budget, ErrorSpec};
 use estimator::sensitivity::{self, Perturbation, SensitivitySeries, SOURCE_NAMES};
 use estimator::{AccelSample, KneeEstimator};
 
 use crate::cli::{BudgetArgs, SensitivityArgs};
-use crate::commands::{load_input, recording_rig, Input};
+use crate::commands::{load_input, raw_samples, recording_rig, Input};
 use crate::config::RigConfig;
 use crate::output::{self, Named};
-use crate::recording::{RunMeta, TOPIC_SAMPLE};
+use crate::recording::RunMeta;
 use crate::verdict::Outcome;
 
 /// A motion to analyse: the estimator it is read with and its samples.
@@ -44,14 +45,10 @@ fn load_motion(path: &Path, rig_path: Option<&Path>) -> Result<Motion> {
         Input::Mcap(rec) => {
             let meta = RunMeta::from_recording(&rec, &name)?;
             let (rig, rig_note, config) = recording_rig(&meta, &name, rig_path)?;
-            let samples: Vec<AccelSample> = rec
-                .samples
+            let samples = raw_samples(&rec, &name)?
                 .iter()
-                .map(|(_, m)| m.raw().to_accel_nominal())
+                .map(RawSample::to_accel_nominal)
                 .collect();
-            if samples.is_empty() {
-                bail!("{name}: the recording holds no samples on {TOPIC_SAMPLE}");
-            }
             Ok(Motion {
                 name,
                 rig_note,

@@ -50,6 +50,15 @@ pub(crate) fn load_input(path: &Path, recover: bool) -> Result<Input> {
     }
 }
 
+/// The raw samples of a recording, which must hold some.
+pub(crate) fn raw_samples(rec: &Recording, name: &str) -> Result<Vec<RawSample>> {
+    let raw: Vec<RawSample> = rec.samples.iter().map(|(_, m)| m.raw()).collect();
+    if raw.is_empty() {
+        bail!("{name}: the recording holds no samples on {TOPIC_SAMPLE}");
+    }
+    Ok(raw)
+}
+
 /// The rig a recording is analysed with: `--rig` when given, else the rig
 /// file stored in it; with the note that says which, and the estimator
 /// thresholds (the stored ones unless `--rig` overrides).
@@ -129,10 +138,7 @@ fn prepare(path: &Path, rig_path: Option<&Path>, recover: bool) -> Result<Prepar
             let run_meta = RunMeta::from_recording(&rec, &name)?;
             let (rig, rig_note, config) = recording_rig(&run_meta, &name, rig_path)?;
             let phases = run_meta.phases;
-            let raw: Vec<RawSample> = rec.samples.iter().map(|(_, m)| m.raw()).collect();
-            if raw.is_empty() {
-                bail!("{name}: the recording holds no samples on {TOPIC_SAMPLE}");
-            }
+            let raw = raw_samples(&rec, &name)?;
             let run = pipeline::analyze_raw(&raw, rig.geometry, config, &phases);
             let mut context = BTreeMap::new();
             context.insert("input".into(), serde_json::json!(name));
