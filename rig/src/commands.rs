@@ -3,7 +3,6 @@
 //! `record.rs`, above this module: it validates with [`validate_file`].)
 
 use std::collections::BTreeMap;
-use std::io::Write as _;
 use std::path::Path;
 
 use acc8r_proto::RawSample;
@@ -16,7 +15,7 @@ use crate::config::RigConfig;
 use crate::csvio::{self, EstimateRow};
 use crate::error::{positive, UsageError};
 use crate::input::{self, Kind};
-use crate::output::{self, Named, OutFile};
+use crate::output::{self, Named};
 use crate::pipeline::{self, ResolverZero};
 use crate::recording::{self, Recording, RunMeta, TOPIC_SAMPLE};
 use crate::report;
@@ -49,6 +48,15 @@ pub(crate) fn load_input(path: &Path, recover: bool) -> Result<Input> {
             Ok(Input::Csv(csvio::read_csv_from(opened.reader(), &name)?))
         }
     }
+}
+
+/// The raw samples of a recording, which must hold some.
+pub(crate) fn raw_samples(rec: &Recording, name: &str) -> Result<Vec<RawSample>> {
+    let raw: Vec<RawSample> = rec.samples.iter().map(|(_, m)| m.raw()).collect();
+    if raw.is_empty() {
+        bail!("{name}: the recording holds no samples on {TOPIC_SAMPLE}");
+    }
+    Ok(raw)
 }
 
 /// The rig a recording is analysed with: `--rig` when given, else the rig
@@ -130,10 +138,7 @@ fn prepare(path: &Path, rig_path: Option<&Path>, recover: bool) -> Result<Prepar
             let run_meta = RunMeta::from_recording(&rec, &name)?;
             let (rig, rig_note, config) = recording_rig(&run_meta, &name, rig_path)?;
             let phases = run_meta.phases;
-            let raw: Vec<RawSample> = rec.samples.iter().map(|(_, m)| m.raw()).collect();
-            if raw.is_empty() {
-                bail!("{name}: the recording holds no samples on {TOPIC_SAMPLE}");
-            }
+            let raw = raw_samples(&rec, &name)?;
             let run = pipeline::analyze_raw(&raw, rig.geometry, config, &phases);
             let mut context = BTreeMap::new();
             context.insert("input".into(), serde_json::json!(name));
@@ -255,11 +260,10 @@ pub fn validate_file(
         verdict: &verdict,
     };
     if let Some(path) = json {
-        let text = serde_json::to_string_pretty(&report::json(&rep))? + "\n";
-        let mut out = OutFile::temp(path)?;
-        out.write_all(text.as_bytes())
-            .map_err(|e| anyhow!("{}", out.error_text(&output::io_cause(&e))))?;
-        out.commit()?;
+        output::write_whole(
+            path,
+            &(serde_json::to_string_pretty(&report::json(&rep))? + "\n"),
+        )?;
     }
     output::print(&report::human(&rep))?;
     Ok(verdict.outcome())

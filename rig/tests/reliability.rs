@@ -25,7 +25,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{fixture, mock_board, python_has, rig, run, stderr};
+use common::{fixture, mock_board, python_has, record_from, rig, run, stderr};
 use rig::recording::{read_recording, read_recording_bytes, META_RUN, META_SUMMARY};
 
 fn s(p: &Path) -> &str {
@@ -85,10 +85,7 @@ fn assert_no_panic(o: &Output, what: &str) {
 
 /// Records `mock:free-swing` (seed 1) for `duration` s into `dir/name`.
 fn record(dir: &Path, name: &str, duration: &str) -> PathBuf {
-    let out = dir.join(name);
-    let o = run(&mock(duration, s(&out), &["--seed", "1"]));
-    assert!(o.status.success(), "record failed: {}", stderr(&o));
-    out
+    record_from(dir, name, "mock:free-swing", duration, &["--seed", "1"])
 }
 
 /// Every file in `dir`, by name.
@@ -342,7 +339,13 @@ fn issue8_an_output_that_is_an_input_is_refused_exit_2() {
     std::os::unix::fs::symlink(&r, &link).unwrap();
     let hard = d.join("hard.mcap");
     std::fs::hard_link(&r, &hard).unwrap();
-    let before = (std::fs::read(&r).unwrap(), std::fs::read(&x).unwrap());
+    let spec = d.join("spec.toml");
+    std::fs::write(&spec, "[channels.a1]\nstd = 0.05\n").unwrap();
+    let before = (
+        std::fs::read(&r).unwrap(),
+        std::fs::read(&x).unwrap(),
+        std::fs::read(&spec).unwrap(),
+    );
     let listing = names(d);
     let c = d.join("c.mcap");
     let n = d.join("n.mcap");
@@ -419,6 +422,16 @@ fn issue8_an_output_that_is_an_input_is_refused_exit_2() {
             vec!["recover", s(&r), "--out", s(&hard)],
             ["--out", "the input"],
         ),
+        // The analysis commands' --json (a fix: they wrote it with
+        // std::fs::write, over their own input).
+        (
+            vec!["sensitivity", s(&r), "--json", s(&link)],
+            ["--json", "the input"],
+        ),
+        (
+            vec!["budget", "--spec", s(&spec), s(&r), "--json", s(&spec)],
+            ["--json", "--spec"],
+        ),
     ];
     for (args, flags) in cases {
         let o = run(&args);
@@ -428,7 +441,11 @@ fn issue8_an_output_that_is_an_input_is_refused_exit_2() {
             assert!(stderr(&o).contains(f), "{what}: names {f}: {}", stderr(&o));
         }
         assert_eq!(
-            (std::fs::read(&r).unwrap(), std::fs::read(&x).unwrap()),
+            (
+                std::fs::read(&r).unwrap(),
+                std::fs::read(&x).unwrap(),
+                std::fs::read(&spec).unwrap(),
+            ),
             before,
             "{what}: the input is unchanged"
         );
