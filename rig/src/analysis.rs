@@ -207,8 +207,8 @@ pub fn budget_cmd(args: &BudgetArgs) -> Result<Outcome> {
     )?;
     let model = load_spec(&args.spec)?;
     let m = load_motion(&args.input, args.rig.as_deref())?;
-    let (s, _) = series(&m, false)?;
-    let Some(b) = model.predict(s.points.iter().map(|p| &p.analytic.psi)) else {
+    let (psi, _skipped) = sensitivity::analytic_psi_series(&m.estimator, &m.samples);
+    let Some(b) = model.predict(psi.iter()) else {
         bail!("{}: no valid sample to predict over", m.name);
     };
     let mut out = String::new();
