@@ -932,7 +932,15 @@ fn issue8_tier_kill_9_at_seeded_moments_leaves_readable_recordings() {
             .len();
         let o = run(&["validate", "--recover", s(&partial)]);
         assert_no_panic(&o, &what);
-        if samples > 0 {
+        if read_recording(&partial, false).is_ok() {
+            // Killed after the footer was written but before the rename: the
+            // file is whole, so it validates as a finished recording would.
+            assert!(
+                matches!(o.status.code(), Some(0 | 3 | 4)),
+                "{what}: {}",
+                stderr(&o)
+            );
+        } else if samples > 0 {
             assert_eq!(o.status.code(), Some(4), "{what}: {}", stderr(&o));
         } else {
             // Killed before the first second of data was written out.
