@@ -133,9 +133,9 @@ pub struct ValidateArgs {
     /// Write the validation as JSON (radians).
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
-    /// Zero-phase low-pass cutoff, Hz.
-    #[arg(long, value_name = "HZ", default_value_t = crate::validate::DEFAULT_LOWPASS_HZ)]
-    pub lowpass_hz: f64,
+    /// Zero-phase low-pass cutoff, Hz (default 5, the paper's).
+    #[arg(long, value_name = "HZ")]
+    pub lowpass_hz: Option<f64>,
     /// Use the complete part of a truncated recording (exit code 4 marks it).
     #[arg(long)]
     pub recover: bool,

@@ -2,164 +2,46 @@
 //! an [`Outcome`]; only `main` maps it to an exit code. (`rig record` is in
 //! `record.rs`, above this module: it validates with [`validate_file`].)
 
-use std::collections::BTreeMap;
 use std::path::Path;
 
-use acc8r_proto::RawSample;
-use anyhow::{anyhow, bail, Context, Result};
-use estimator::Phase;
-use estimator::{KneeEstimate, KneeEstimator};
+use anyhow::{anyhow, Context, Result};
 
 use crate::cli::{EstimateArgs, ValidateArgs};
-use crate::config::RigConfig;
-use crate::csvio::{self, EstimateRow};
-use crate::error::{positive, UsageError};
-use crate::pipeline::{self, ResolverZero};
-use crate::recording::{self, Recording, RunMeta, TOPIC_SAMPLE};
+use crate::csvio::EstimateWriter;
+use crate::input::{self, EstimateEvent};
 use crate::report;
-use crate::validate::{validate, ValidationOptions};
-use crate::verdict::{Limits, Outcome, Verdict};
+use crate::validate::{check_lowpass, validate_store, ValidationOptions};
+use crate::verdict::{DataQuality, Limits, Outcome, Verdict};
 
-/// What an input file is.
-enum Input {
-    Csv(csvio::CsvRun),
-    Mcap(Box<Recording>),
-}
-
-fn load_input(path: &Path, recover: bool) -> Result<Input> {
-    let mut head = [0u8; 8];
-    let is_mcap = match std::fs::File::open(path) {
-        Ok(mut f) => {
-            use std::io::Read;
-            let n = f.read(&mut head).unwrap_or(0);
-            n >= 8 && head == *mcap::MAGIC
-        }
-        Err(e) => return Err(anyhow!("cannot open {}: {e}", path.display())),
-    };
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .unwrap_or("")
-        .to_ascii_lowercase();
-    if is_mcap || ext == "mcap" {
-        Ok(Input::Mcap(Box::new(recording::read_recording(
-            path, recover,
-        )?)))
-    } else {
-        Ok(Input::Csv(csvio::read_csv(path)?))
-    }
-}
-
-/// A run ready for validation, from either kind of input.
-struct Prepared {
-    t_s: Vec<f64>,
-    estimates: Vec<KneeEstimate>,
-    reference: Option<Vec<Option<f64>>>,
-    phases: Vec<Phase>,
-    zero: Option<ResolverZero>,
-    sequence: Option<pipeline::SequenceCheck>,
-    truncated: Option<String>,
-    context: BTreeMap<String, serde_json::Value>,
-}
-
-fn prepare(path: &Path, rig_path: Option<&Path>, recover: bool) -> Result<Prepared> {
-    match load_input(path, recover)? {
-        Input::Csv(run) => {
-            let rig = RigConfig::load_or_nominal(rig_path)?;
-            let est = KneeEstimator::new(rig.geometry, rig.estimator);
-            let estimates = run.samples.iter().map(|s| est.estimate(s)).collect();
-            let mut context = BTreeMap::new();
-            context.insert(
-                "input".into(),
-                serde_json::json!(path.display().to_string()),
-            );
-            context.insert("rig".into(), serde_json::json!(rig.origin));
-            Ok(Prepared {
-                t_s: run.t_s,
-                estimates,
-                reference: run.reference_rad.map(|r| r.into_iter().map(Some).collect()),
-                phases: Vec::new(),
-                zero: None,
-                sequence: None,
-                truncated: None,
-                context,
-            })
-        }
-        Input::Mcap(rec) => {
-            let name = path.display().to_string();
-            let run_meta = RunMeta::from_recording(&rec, &name)?;
-            let (rig, rig_note) = match rig_path {
-                Some(p) => (
-                    RigConfig::load(p)?,
-                    format!("{} (overrides the recording's)", p.display()),
-                ),
-                None => {
-                    let text = run_meta.rig_toml.as_deref().ok_or_else(|| {
-                        anyhow!("{name}: the recording has no rig file stored; give --rig FILE")
-                    })?;
-                    let origin = format!("{name} (stored rig file)");
-                    (
-                        RigConfig::parse(text, &origin)?,
-                        run_meta.rig_origin.clone().unwrap_or(origin),
-                    )
-                }
-            };
-            let config = match (rig_path, run_meta.estimator_config) {
-                (None, Some(stored)) => stored,
-                _ => rig.estimator,
-            };
-            let phases = run_meta.phases;
-            let raw: Vec<RawSample> = rec.samples.iter().map(|(_, m)| m.raw()).collect();
-            if raw.is_empty() {
-                bail!("{name}: the recording holds no samples on {TOPIC_SAMPLE}");
-            }
-            let run = pipeline::analyze_raw(&raw, rig.geometry, config, &phases);
-            let mut context = BTreeMap::new();
-            context.insert("input".into(), serde_json::json!(name));
-            context.insert("rig".into(), serde_json::json!(rig_note));
-            for (key, value) in [
-                ("source", run_meta.source),
-                ("seed", run_meta.seed.map(|s| s.to_string())),
-                ("software", run_meta.software),
-            ] {
-                if let Some(v) = value {
-                    context.insert(key.into(), serde_json::json!(v));
-                }
-            }
-            Ok(Prepared {
-                t_s: run.t_s,
-                estimates: run.estimates,
-                reference: Some(run.reference_rad),
-                phases,
-                zero: run.zero,
-                sequence: Some(run.sequence),
-                truncated: rec.truncated.clone(),
-                context,
-            })
-        }
-    }
-}
-
-/// `rig estimate`.
+/// `rig estimate`: a row per sample, written as it is read.
 pub fn estimate(args: &EstimateArgs) -> Result<Outcome> {
-    let p = prepare(&args.input, args.rig.as_deref(), args.recover)?;
-    let rows: Vec<EstimateRow> = (0..p.t_s.len())
-        .map(|i| EstimateRow {
-            t_s: p.t_s[i],
-            knee_rad: p.estimates[i].valid_psi_rad(),
-            reference_rad: p.reference.as_ref().and_then(|r| r[i]),
-        })
-        .collect();
-    csvio::write_estimates(&args.output, &rows, p.reference.is_some())?;
-    let valid = rows.iter().filter(|r| r.knee_rad.is_some()).count();
+    let mut out: Option<EstimateWriter<std::fs::File>> = None;
+    let summary = input::for_estimate(&args.input, args.rig.as_deref(), args.recover, &mut |ev| {
+        match ev {
+            EstimateEvent::Begin { with_reference } => {
+                out = Some(EstimateWriter::create(&args.output, with_reference)?);
+            }
+            EstimateEvent::Row(row) => {
+                if let Some(w) = out.as_mut() {
+                    w.write(&row)?;
+                }
+            }
+        }
+        Ok(())
+    })?;
+    if let Some(w) = out {
+        w.finish()?;
+    }
     eprintln!(
         "rig estimate: {} samples, {} valid, written to {}",
-        rows.len(),
-        valid,
+        summary.rows,
+        summary.valid,
         args.output.display()
     );
-    if let Some(t) = &p.truncated {
-        eprintln!("rig estimate: warning: {t}");
+    if !summary.problems.is_empty() {
+        for p in &summary.problems {
+            eprintln!("rig estimate: warning: {p}");
+        }
         return Ok(Outcome::DataQualityFailed);
     }
     Ok(Outcome::Ok)
@@ -180,44 +62,46 @@ pub fn validate_cmd(args: &ValidateArgs) -> Result<Outcome> {
 
 /// Validates `input` (a CSV or a recording) against `limits`, prints the
 /// report and writes it as JSON to `json`. `rig validate`, and `rig record
-/// --validate` on the file it wrote.
+/// --validate` on the file it wrote. `lowpass_hz`: `--lowpass-hz` when given.
 pub fn validate_file(
     input: &Path,
     rig: Option<&Path>,
     json: Option<&Path>,
-    lowpass_hz: f64,
+    lowpass_hz: Option<f64>,
     recover: bool,
     limits: &Limits,
 ) -> Result<Outcome> {
-    positive("--lowpass-hz", lowpass_hz, "frequency")?;
-    let p = prepare(input, rig, recover)?;
-    let reference = p.reference.as_ref().ok_or_else(|| {
-        anyhow!(
+    if let Some(hz) = lowpass_hz {
+        crate::error::positive("--lowpass-hz", hz, "frequency")?;
+    }
+    let p = input::for_validation(input, rig, recover)?;
+    if !p.has_reference {
+        return Err(anyhow!(
             "{}: no `reference` column: validation needs an independent reference angle",
             input.display()
-        )
-    })?;
-    if let Some(fs) = crate::validate::sample_rate_hz(&p.t_s) {
-        if lowpass_hz >= fs / 2.0 {
-            return Err(UsageError::new(format!(
-                "--lowpass-hz {lowpass_hz}: must be below half the sample rate ({:.1} Hz)",
-                fs / 2.0
-            ))
-            .into());
-        }
+        ));
     }
+    let name = input.display().to_string();
+    let lowpass_hz = check_lowpass(lowpass_hz, p.store.sample_rate_hz(), &name)?;
     let opts = ValidationOptions {
         lowpass_hz,
         ..ValidationOptions::default()
     };
-    let v = validate(&p.t_s, &p.estimates, reference, &p.phases, &opts);
-    let verdict = Verdict::judge(&v, p.sequence.as_ref(), p.truncated.as_deref(), limits);
+    let v = validate_store(&p.store, p.excluded.by_reason.clone(), &p.phases, &opts);
+    let quality = DataQuality {
+        sequence: p.sequence.as_ref(),
+        problems: &p.problems,
+    };
+    let verdict = Verdict::judge(&v, &quality, limits);
     let rep = report::Report {
         validation: &v,
         context: &p.context,
         zero: p.zero.as_ref(),
         sequence: p.sequence.as_ref(),
-        truncated: p.truncated.as_deref(),
+        truncated: p.incomplete.as_deref(),
+        timing: p.timing.as_ref(),
+        ending: p.ending.as_ref(),
+        problems: &p.problems,
         verdict: &verdict,
     };
     if let Some(path) = json {

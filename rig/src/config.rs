@@ -3,7 +3,13 @@
 //!
 //! Untrusted input: every key of `[geometry]` and `[sites]` is required, any
 //! unknown key or section is an error, and every error names the file, the key
-//! and its line.
+//! as the user wrote it and its line. Values must be physical: bars
+//! [`LENGTH_RANGE_M`], the two sites of a bar at least
+//! [`MIN_SITE_SEPARATION_M`] apart, masses [`MASS_RANGE_KG`], each inertia
+//! positive and no more than a mass on its bar can have about its centre of
+//! mass (`I ≤ m·c·(L − c)`), damping [`DAMPING_RANGE_NMS`]; so the
+//! simulation is never handed a rig it cannot integrate, and no error names a
+//! value derived from another (a huge `upper_length` is refused as itself).
 //!
 //! Also the board file of the simulated board ([`load_board`]), read the same
 //! way for `rig record --source mock:…` and `rig mock-board`.
@@ -16,6 +22,22 @@ use serde::Deserialize;
 use sim::board::line_column;
 use sim::{BoardModel, DynamicsSpec};
 use toml::Spanned;
+
+use crate::text::num;
+
+/// Bar lengths accepted, m.
+pub const LENGTH_RANGE_M: (f64, f64) = (0.05, 5.0);
+/// Smallest distance between the two sites of a bar, m (eq. 5 divides by it).
+pub const MIN_SITE_SEPARATION_M: f64 = 0.01;
+/// Bar masses accepted, kg.
+pub const MASS_RANGE_KG: (f64, f64) = (0.001, 100.0);
+/// Joint damping accepted, N·m·s/rad.
+pub const DAMPING_RANGE_NMS: (f64, f64) = (0.0, 10.0);
+/// Largest |channel value| of a physical accelerometer reading unless the
+/// rig file's `[estimator] max_abs_accel_mps2` says otherwise: 50 g, m/s².
+pub const DEFAULT_MAX_ABS_ACCEL_MPS2: f64 = 50.0 * 9.80665;
+/// Mass of a bar the rig file does not give, kg (the simulation's default).
+const DEFAULT_MASS_KG: f64 = 1.0;
 
 /// The nominal rig file, written into recordings made without `--rig`.
 pub const NOMINAL_RIG_TOML: &str = "\
@@ -36,7 +58,7 @@ struct RigFileToml {
     geometry: GeometryToml,
     sites: SitesToml,
     #[serde(default)]
-    dynamics: Option<DynamicsSpec>,
+    dynamics: Option<DynamicsToml>,
     #[serde(default)]
     estimator: Option<EstimatorToml>,
 }
@@ -66,6 +88,39 @@ struct EstimatorToml {
     length_tolerance: Option<Spanned<f64>>,
     /// fraction
     length_tolerance_rel: Option<Spanned<f64>>,
+    /// m/s²
+    max_abs_accel_mps2: Option<Spanned<f64>>,
+}
+
+/// `[dynamics]` as written, with where each value is (the keys of
+/// [`DynamicsSpec`]).
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct DynamicsToml {
+    upper_mass_kg: Option<Spanned<f64>>,
+    lower_mass_kg: Option<Spanned<f64>>,
+    upper_com_m: Option<Spanned<f64>>,
+    lower_com_m: Option<Spanned<f64>>,
+    upper_inertia_kgm2: Option<Spanned<f64>>,
+    lower_inertia_kgm2: Option<Spanned<f64>>,
+    hip_damping_nms: Option<Spanned<f64>>,
+    knee_damping_nms: Option<Spanned<f64>>,
+}
+
+impl DynamicsToml {
+    fn spec(&self) -> DynamicsSpec {
+        let v = |x: &Option<Spanned<f64>>| x.as_ref().map(|s| *s.get_ref());
+        DynamicsSpec {
+            upper_mass_kg: v(&self.upper_mass_kg),
+            lower_mass_kg: v(&self.lower_mass_kg),
+            upper_com_m: v(&self.upper_com_m),
+            lower_com_m: v(&self.lower_com_m),
+            upper_inertia_kgm2: v(&self.upper_inertia_kgm2),
+            lower_inertia_kgm2: v(&self.lower_inertia_kgm2),
+            hip_damping_nms: v(&self.hip_damping_nms),
+            knee_damping_nms: v(&self.knee_damping_nms),
+        }
+    }
 }
 
 /// A parsed, validated rig file.
@@ -77,6 +132,9 @@ pub struct RigConfig {
     pub dynamics: DynamicsSpec,
     /// Validity thresholds.
     pub estimator: EstimatorConfig,
+    /// Largest |channel value| of a physical reading, m/s² (`[estimator]
+    /// max_abs_accel_mps2`): a CSV value beyond it is refused.
+    pub max_abs_accel_mps2: f64,
     /// The file's text, stored verbatim in recordings.
     pub text: String,
     /// Where it came from (a path, or `nominal`).
@@ -91,6 +149,7 @@ impl RigConfig {
             geometry: Geometry::nominal(),
             dynamics: DynamicsSpec::default(),
             estimator: EstimatorConfig::default(),
+            max_abs_accel_mps2: DEFAULT_MAX_ABS_ACCEL_MPS2,
             text: NOMINAL_RIG_TOML.to_string(),
             origin: "nominal rig".into(),
         })
@@ -108,8 +167,17 @@ impl RigConfig {
         let file: RigFileToml = toml::from_str(text)
             .map_err(|e| anyhow!("rig file {origin}: {}", e.to_string().trim_end()))?;
         let line_of = |span: std::ops::Range<usize>| line_column(text, span.start).0;
+        let at = |v: &Spanned<f64>, key: &str| {
+            format!("rig file {origin}, line {}, key {key}", line_of(v.span()))
+        };
         let g = &file.geometry;
         let s = &file.sites;
+        for (key, v) in [
+            ("geometry.upper_length", &g.upper_length),
+            ("geometry.lower_length", &g.lower_length),
+        ] {
+            in_range(at(v, key), *v.get_ref(), LENGTH_RANGE_M, "m", "a bar")?;
+        }
         let geometry = Geometry::new(
             *g.upper_length.get_ref(),
             *g.lower_length.get_ref(),
@@ -119,31 +187,67 @@ impl RigConfig {
             *s.s4.get_ref(),
         )
         .map_err(|e| {
-            let key = match &e {
-                GeometryError::NotPositive { field, .. } | GeometryError::OffBar { field, .. } => {
-                    *field
-                }
-                GeometryError::EqualSites { far, .. } => *far,
+            let (key, why) = match &e {
+                GeometryError::NotPositive { field, value } => (
+                    *field,
+                    format!(
+                        "{} m: must be a finite number greater than zero",
+                        num(*value)
+                    ),
+                ),
+                GeometryError::OffBar {
+                    field,
+                    value,
+                    bar_field,
+                    bar_length,
+                } => (
+                    *field,
+                    format!(
+                        "{} m lies beyond the bar ({bar_field} = {} m)",
+                        num(*value),
+                        num(*bar_length)
+                    ),
+                ),
+                GeometryError::EqualSites { near, far, value } => (
+                    *far,
+                    format!(
+                        "{near} and {far} are both {} m: the two sites of a bar must differ \
+                         (eq. 5 divides by their difference)",
+                        num(*value)
+                    ),
+                ),
             };
-            let span = match key {
-                "geometry.upper_length" => g.upper_length.span(),
-                "geometry.lower_length" => g.lower_length.span(),
-                "sites.s1" => s.s1.span(),
-                "sites.s2" => s.s2.span(),
-                "sites.s3" => s.s3.span(),
-                _ => s.s4.span(),
-            };
-            anyhow!("rig file {origin}, line {}, key {key}: {e}", line_of(span))
+            anyhow!("{}: {why}", at(site_or_length(g, s, key), key))
         })?;
+        for (near, far, nk, fk) in [
+            (&s.s1, &s.s2, "sites.s1", "sites.s2"),
+            (&s.s3, &s.s4, "sites.s3", "sites.s4"),
+        ] {
+            let gap = (near.get_ref() - far.get_ref()).abs();
+            if gap < MIN_SITE_SEPARATION_M {
+                return Err(anyhow!(
+                    "{}: {} m is {} m from {nk} = {} m: the two sites of a bar must be at least \
+                     {} m apart (eq. 5 divides by their difference)",
+                    at(far, fk),
+                    num(*far.get_ref()),
+                    num(gap),
+                    num(*near.get_ref()),
+                    num(MIN_SITE_SEPARATION_M)
+                ));
+            }
+        }
         let mut estimator = EstimatorConfig::default();
+        let mut max_abs_accel_mps2 = DEFAULT_MAX_ABS_ACCEL_MPS2;
         if let Some(est) = &file.estimator {
             let set = |value: &Option<Spanned<f64>>, key: &str, min_ok: f64, target: &mut f64| {
                 if let Some(v) = value {
                     let x = *v.get_ref();
                     if !(x.is_finite() && x >= min_ok) {
                         return Err(anyhow!(
-                            "rig file {origin}, line {}, key estimator.{key}: {x} must be a finite number ≥ {min_ok}",
-                            line_of(v.span())
+                            "{}: {} must be a finite number ≥ {}",
+                            at(v, &format!("estimator.{key}")),
+                            num(x),
+                            num(min_ok)
                         ));
                     }
                     *target = x;
@@ -168,9 +272,22 @@ impl RigConfig {
                 0.0,
                 &mut estimator.length_tolerance_rel,
             )?;
+            if let Some(v) = &est.max_abs_accel_mps2 {
+                let x = *v.get_ref();
+                if !(x.is_finite() && x > 0.0) {
+                    return Err(anyhow!(
+                        "{}: {} m/s² must be a finite number greater than zero",
+                        at(v, "estimator.max_abs_accel_mps2"),
+                        num(x)
+                    ));
+                }
+                max_abs_accel_mps2 = x;
+            }
         }
-        let dynamics = file.dynamics.unwrap_or_default();
-        // Check the dynamics now so a bad value is reported against the rig file.
+        let dynamics_toml = file.dynamics.unwrap_or_default();
+        check_dynamics(&dynamics_toml, &geometry, &at)?;
+        let dynamics = dynamics_toml.spec();
+        // The simulation's own check, against the rig file too.
         dynamics
             .resolve(&geometry)
             .map_err(|e| anyhow!("rig file {origin}, section [dynamics]: {e}"))?;
@@ -178,6 +295,7 @@ impl RigConfig {
             geometry,
             dynamics,
             estimator,
+            max_abs_accel_mps2,
             text: text.to_string(),
             origin: origin.to_string(),
         })
@@ -190,6 +308,120 @@ impl RigConfig {
             None => Ok(Self::nominal()),
         }
     }
+}
+
+/// The spanned value of a geometry or site key.
+fn site_or_length<'a>(g: &'a GeometryToml, s: &'a SitesToml, key: &str) -> &'a Spanned<f64> {
+    match key {
+        "geometry.upper_length" => &g.upper_length,
+        "geometry.lower_length" => &g.lower_length,
+        "sites.s1" => &s.s1,
+        "sites.s2" => &s.s2,
+        "sites.s3" => &s.s3,
+        _ => &s.s4,
+    }
+}
+
+/// `value` within `range` (in `unit`), or an error `at` naming it.
+fn in_range(at: String, value: f64, range: (f64, f64), unit: &str, what: &str) -> Result<()> {
+    if value.is_finite() && value >= range.0 && value <= range.1 {
+        Ok(())
+    } else {
+        Err(anyhow!(
+            "{at}: {} {unit} is not physical for {what}: must be from {} to {} {unit}",
+            num(value),
+            num(range.0),
+            num(range.1)
+        ))
+    }
+}
+
+/// The physical bounds of `[dynamics]`, each error naming the key written
+/// (a default the file did not give is never named).
+fn check_dynamics(
+    d: &DynamicsToml,
+    geometry: &Geometry,
+    at: &dyn Fn(&Spanned<f64>, &str) -> String,
+) -> Result<()> {
+    let bars = [
+        (
+            "upper",
+            geometry.upper_length_m(),
+            "geometry.upper_length",
+            &d.upper_mass_kg,
+            &d.upper_com_m,
+            &d.upper_inertia_kgm2,
+        ),
+        (
+            "lower",
+            geometry.lower_length_m(),
+            "geometry.lower_length",
+            &d.lower_mass_kg,
+            &d.lower_com_m,
+            &d.lower_inertia_kgm2,
+        ),
+    ];
+    for (bar, length, length_key, mass, com, inertia) in bars {
+        let mass_key = format!("dynamics.{bar}_mass_kg");
+        let com_key = format!("dynamics.{bar}_com_m");
+        let inertia_key = format!("dynamics.{bar}_inertia_kgm2");
+        if let Some(m) = mass {
+            in_range(
+                at(m, &mass_key),
+                *m.get_ref(),
+                MASS_RANGE_KG,
+                "kg",
+                "a bar's mass",
+            )?;
+        }
+        if let Some(c) = com {
+            let x = *c.get_ref();
+            if !(x.is_finite() && (0.0..=length).contains(&x)) {
+                return Err(anyhow!(
+                    "{}: {} m: the centre of mass must lie on its bar, from 0 to {length_key} = \
+                     {} m (measured from the proximal joint)",
+                    at(c, &com_key),
+                    num(x),
+                    num(length)
+                ));
+            }
+        }
+        if let Some(i) = inertia {
+            let x = *i.get_ref();
+            let m = mass.as_ref().map_or(DEFAULT_MASS_KG, |m| *m.get_ref());
+            let c = com.as_ref().map_or(0.5 * length, |c| *c.get_ref());
+            // Bhatia–Davis: mass on [0, L] with its centre at c has at most
+            // m·c·(L − c) about it.
+            let most = m * c * (length - c);
+            if !(x.is_finite() && x > 0.0 && x <= most) {
+                return Err(anyhow!(
+                    "{}: {} kg·m² is not a consistent inertia: a bar of {} kg on {length_key} = \
+                     {} m with its centre of mass at {} m has between 0 and {} kg·m² about it",
+                    at(i, &inertia_key),
+                    num(x),
+                    num(m),
+                    num(length),
+                    num(c),
+                    num(most)
+                ));
+            }
+        }
+    }
+    for (key, v) in [
+        ("dynamics.hip_damping_nms", &d.hip_damping_nms),
+        ("dynamics.knee_damping_nms", &d.knee_damping_nms),
+    ] {
+        if let Some(v) = v {
+            in_range(
+                at(v, key),
+                *v.get_ref(),
+                DAMPING_RANGE_NMS,
+                "N·m·s/rad",
+                "a joint's damping",
+            )?;
+        }
+    }
+    Ok(())
 }
 
 /// Reads and checks a board file (TOML): the simulated board's true errors,

@@ -1,12 +1,28 @@
 //! CSV input (`t`, `a1`…`a8`, optional `reference`) and the `estimate` output
-//! (`t,knee,valid[,reference,error]`). Input is untrusted: every error names
-//! the file, the line (counting the header as line 1) and the column.
+//! (`t,knee,valid[,reference,error]`), both a row at a time, so memory does
+//! not grow with the file. Input is untrusted: every error names the file,
+//! the line (counting the header as line 1) and the column; no line may be
+//! longer than [`MAX_LINE_BYTES`] (a cell is never echoed whole); a header
+//! naming a column twice is refused; a channel value beyond
+//! `max_abs_accel_mps2` (the rig file's `[estimator]`) is not physical and
+//! is refused.
 
-use std::io::Write;
+use std::io::{Read, Write};
 use std::path::Path;
 
 use anyhow::{anyhow, bail, Context, Result};
 use estimator::{AccelSample, N_CHANNELS};
+
+use crate::text::{clip, num};
+
+/// Longest CSV line accepted, bytes (a row of ten numbers is under 300).
+pub const MAX_LINE_BYTES: usize = 64 << 10;
+
+/// Largest |reference| accepted, rad: an angle, unwrapped, of a knee.
+pub const MAX_ABS_REFERENCE_RAD: f64 = 1000.0;
+
+/// Largest |t| accepted, s.
+pub const MAX_ABS_T_S: f64 = 1e9;
 
 /// A CSV run: calibrated channels, optional reference.
 #[derive(Debug, Clone, Default)]
@@ -19,88 +35,304 @@ pub struct CsvRun {
     pub reference_rad: Option<Vec<f64>>,
 }
 
+/// One row of a CSV input.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CsvRow {
+    /// Time, s.
+    pub t_s: f64,
+    /// Calibrated channels.
+    pub sample: AccelSample,
+    /// Reference knee angle, rad, when the file has a `reference` column.
+    pub reference_rad: Option<f64>,
+}
+
 const CHANNEL_NAMES: [&str; N_CHANNELS] = ["a1", "a2", "a3", "a4", "a5", "a6", "a7", "a8"];
 
-/// Read a run from a CSV file.
+/// Read a whole run from a CSV file (every row in memory; [`CsvReader`]
+/// reads a row at a time).
 pub fn read_csv(path: &Path) -> Result<CsvRun> {
     let file =
         std::fs::File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
     read_csv_from(file, &path.display().to_string())
 }
 
-/// Read a run from any reader; `origin` names it in errors.
-pub fn read_csv_from(reader: impl std::io::Read, origin: &str) -> Result<CsvRun> {
-    let mut rdr = csv::ReaderBuilder::new()
-        .has_headers(true)
-        .trim(csv::Trim::All)
-        .from_reader(reader);
-    let headers = rdr
-        .headers()
-        .map_err(|e| anyhow!("{origin}, line 1: cannot read the header row: {e}"))?
-        .clone();
-    let find = |name: &str| headers.iter().position(|h| h == name);
-    let t_col = find("t").ok_or_else(|| {
-        anyhow!(
-            "{origin}, line 1: missing column `t` (header: {})",
-            join(&headers)
-        )
-    })?;
-    let mut ch_cols = [0usize; N_CHANNELS];
-    for (i, name) in CHANNEL_NAMES.iter().enumerate() {
-        ch_cols[i] = find(name).ok_or_else(|| {
-            anyhow!(
-                "{origin}, line 1: missing column `{name}` (header: {})",
-                join(&headers)
-            )
-        })?;
-    }
-    let ref_col = find("reference");
+/// Read a whole run from any reader; `origin` names it in errors. Channel
+/// values are limited to the nominal rig's `max_abs_accel_mps2`.
+pub fn read_csv_from(reader: impl Read, origin: &str) -> Result<CsvRun> {
+    let mut rdr = CsvReader::new(reader, origin, estimator_defaults_max_accel())?;
     let mut run = CsvRun {
-        reference_rad: ref_col.map(|_| Vec::new()),
+        reference_rad: rdr.has_reference().then(Vec::new),
         ..Default::default()
     };
-    let mut record = csv::StringRecord::new();
-    loop {
-        let more = rdr.read_record(&mut record).map_err(|e| {
-            let line = e.position().map(|p| p.line()).unwrap_or(0);
-            anyhow!("{origin}, line {line}: {e}")
-        })?;
-        if !more {
-            break;
+    while let Some(row) = rdr.next_row()? {
+        run.t_s.push(row.t_s);
+        run.samples.push(row.sample);
+        if let (Some(r), Some(v)) = (run.reference_rad.as_mut(), row.reference_rad) {
+            r.push(v);
         }
-        let line = record.position().map(|p| p.line()).unwrap_or(0);
-        let cell = |col: usize, name: &str| -> Result<f64> {
+    }
+    Ok(run)
+}
+
+fn estimator_defaults_max_accel() -> f64 {
+    crate::config::DEFAULT_MAX_ABS_ACCEL_MPS2
+}
+
+/// A CSV input read a row at a time.
+pub struct CsvReader<R: Read> {
+    rdr: csv::Reader<LineLimit<R>>,
+    origin: String,
+    t_col: usize,
+    ch_cols: [usize; N_CHANNELS],
+    ref_col: Option<usize>,
+    max_abs_accel_mps2: f64,
+    record: csv::StringRecord,
+    prev_t: Option<(f64, String)>,
+    rows: u64,
+}
+
+impl<R: Read> std::fmt::Debug for CsvReader<R> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CsvReader")
+            .field("origin", &self.origin)
+            .field("rows", &self.rows)
+            .finish_non_exhaustive()
+    }
+}
+
+impl<R: Read> CsvReader<R> {
+    /// Reads and checks the header of `reader` (named `origin` in errors);
+    /// channel values beyond `max_abs_accel_mps2` will be refused.
+    pub fn new(reader: R, origin: &str, max_abs_accel_mps2: f64) -> Result<Self> {
+        let mut rdr = csv::ReaderBuilder::new()
+            .has_headers(true)
+            .trim(csv::Trim::All)
+            .from_reader(LineLimit::new(reader));
+        let headers = rdr
+            .headers()
+            .map_err(|e| csv_error(origin, e, "cannot read the header row"))?
+            .clone();
+        if headers.len() <= 1 && headers.get(0).is_none_or(|h| h.is_empty()) {
+            bail!("{origin}: empty, or no header row: a CSV with columns t, a1 … a8 is needed");
+        }
+        for (i, h) in headers.iter().enumerate() {
+            if let Some(j) = headers.iter().take(i).position(|other| other == h) {
+                bail!(
+                    "{origin}, line 1: column `{}` appears twice (columns {} and {}): which one \
+                     is meant cannot be told",
+                    clip(h, 40),
+                    j + 1,
+                    i + 1
+                );
+            }
+        }
+        let find = |name: &str| headers.iter().position(|h| h == name);
+        let missing = |name: &str| {
+            anyhow!(
+                "{origin}, line 1: missing column `{name}` (header: {})",
+                clip(&join(&headers), 200)
+            )
+        };
+        let t_col = find("t").ok_or_else(|| missing("t"))?;
+        let mut ch_cols = [0usize; N_CHANNELS];
+        for (i, name) in CHANNEL_NAMES.iter().enumerate() {
+            ch_cols[i] = find(name).ok_or_else(|| missing(name))?;
+        }
+        Ok(Self {
+            rdr,
+            origin: origin.to_string(),
+            t_col,
+            ch_cols,
+            ref_col: find("reference"),
+            max_abs_accel_mps2,
+            record: csv::StringRecord::new(),
+            prev_t: None,
+            rows: 0,
+        })
+    }
+
+    /// Whether the file has a `reference` column.
+    pub fn has_reference(&self) -> bool {
+        self.ref_col.is_some()
+    }
+
+    /// Rows read so far.
+    pub fn rows(&self) -> u64 {
+        self.rows
+    }
+
+    /// The next row, checked; `None` at the end (an error if the file has
+    /// no data row at all).
+    pub fn next_row(&mut self) -> Result<Option<CsvRow>> {
+        let origin = &self.origin;
+        let more = self
+            .rdr
+            .read_record(&mut self.record)
+            .map_err(|e| csv_error(origin, e, "cannot read the row"))?;
+        if !more {
+            if self.rows == 0 {
+                bail!("{origin}: no data rows after the header");
+            }
+            return Ok(None);
+        }
+        let line = self.record.position().map(|p| p.line()).unwrap_or(0);
+        let record = &self.record;
+        let cell = |col: usize, name: &str| -> Result<(f64, &str)> {
             let text = record.get(col).ok_or_else(|| {
                 anyhow!("{origin}, line {line}, column `{name}`: the row is too short")
             })?;
             let v: f64 = text.parse().map_err(|_| {
-                anyhow!("{origin}, line {line}, column `{name}`: `{text}` is not a number")
+                anyhow!(
+                    "{origin}, line {line}, column `{name}`: `{}` is not a number",
+                    clip(text, 40)
+                )
             })?;
             if !v.is_finite() {
-                bail!("{origin}, line {line}, column `{name}`: `{text}` is not finite");
+                bail!(
+                    "{origin}, line {line}, column `{name}`: `{}` is not finite",
+                    clip(text, 40)
+                );
             }
-            Ok(v)
+            Ok((v, text))
         };
-        let t = cell(t_col, "t")?;
-        if let Some(&prev) = run.t_s.last() {
-            if t <= prev {
-                bail!("{origin}, line {line}, column `t`: {t} s does not increase (previous row {prev} s)");
+        let (t, t_text) = cell(self.t_col, "t")?;
+        if t.abs() > MAX_ABS_T_S {
+            bail!(
+                "{origin}, line {line}, column `t`: {} s is not a plausible time (at most {} s)",
+                num(t),
+                num(MAX_ABS_T_S)
+            );
+        }
+        if let Some((prev, prev_text)) = &self.prev_t {
+            if t <= *prev {
+                bail!(
+                    "{origin}, line {line}, column `t`: {} s does not increase (previous row {} s)",
+                    clip(t_text, 40),
+                    clip(prev_text, 40)
+                );
             }
         }
         let mut accel = [0.0; N_CHANNELS];
         for (i, a) in accel.iter_mut().enumerate() {
-            *a = cell(ch_cols[i], CHANNEL_NAMES[i])?;
+            let (v, _) = cell(self.ch_cols[i], CHANNEL_NAMES[i])?;
+            if v.abs() > self.max_abs_accel_mps2 {
+                bail!(
+                    "{origin}, line {line}, column `{}`: {} m/s² is not physical: beyond any \
+                     accelerometer's range (limit {} m/s², `max_abs_accel_mps2` in the rig \
+                     file's [estimator])",
+                    CHANNEL_NAMES[i],
+                    num(v),
+                    num(self.max_abs_accel_mps2)
+                );
+            }
+            *a = v;
         }
-        if let (Some(col), Some(r)) = (ref_col, run.reference_rad.as_mut()) {
-            r.push(cell(col, "reference")?);
+        let reference_rad = match self.ref_col {
+            Some(col) => {
+                let (r, _) = cell(col, "reference")?;
+                if r.abs() > MAX_ABS_REFERENCE_RAD {
+                    bail!(
+                        "{origin}, line {line}, column `reference`: {} rad is not a plausible \
+                         knee angle (at most {} rad)",
+                        num(r),
+                        num(MAX_ABS_REFERENCE_RAD)
+                    );
+                }
+                Some(r)
+            }
+            None => None,
+        };
+        self.prev_t = Some((t, t_text.to_string()));
+        self.rows += 1;
+        Ok(Some(CsvRow {
+            t_s: t,
+            sample: AccelSample::new(accel),
+            reference_rad,
+        }))
+    }
+}
+
+/// A CSV error in words, with its line when the parser knows it. A line
+/// too long is named with its byte offset (and never echoed).
+fn csv_error(origin: &str, e: csv::Error, what: &str) -> anyhow::Error {
+    let line = e.position().map(|p| p.line());
+    if let csv::ErrorKind::Io(io) = e.kind() {
+        if let Some(long) = io.get_ref().and_then(|r| r.downcast_ref::<LineTooLong>()) {
+            return anyhow!(
+                "{origin}, line {} (from byte {}): longer than {} KiB: not a CSV of numbers",
+                long.line,
+                long.start_offset,
+                MAX_LINE_BYTES >> 10
+            );
         }
-        run.t_s.push(t);
-        run.samples.push(AccelSample::new(accel));
+        return anyhow!("cannot read {origin}: {io}");
     }
-    if run.t_s.is_empty() {
-        bail!("{origin}: no data rows after the header");
+    match line {
+        Some(l) => anyhow!("{origin}, line {l}: {what}: {}", clip(&e.to_string(), 200)),
+        None => anyhow!("{origin}: {what}: {}", clip(&e.to_string(), 200)),
     }
-    Ok(run)
+}
+
+/// A line longer than [`MAX_LINE_BYTES`]: where it starts.
+#[derive(Debug)]
+struct LineTooLong {
+    line: u64,
+    start_offset: u64,
+}
+
+impl std::fmt::Display for LineTooLong {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "line {} (from byte {}) is longer than {} bytes",
+            self.line, self.start_offset, MAX_LINE_BYTES
+        )
+    }
+}
+
+impl std::error::Error for LineTooLong {}
+
+/// A reader that fails on a line longer than [`MAX_LINE_BYTES`] (so a file
+/// without newlines, `/dev/zero`, cannot grow the parser's buffers).
+struct LineLimit<R> {
+    inner: R,
+    offset: u64,
+    line: u64,
+    line_start: u64,
+}
+
+impl<R> LineLimit<R> {
+    fn new(inner: R) -> Self {
+        Self {
+            inner,
+            offset: 0,
+            line: 1,
+            line_start: 0,
+        }
+    }
+}
+
+impl<R: Read> Read for LineLimit<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        for (i, &b) in buf[..n].iter().enumerate() {
+            if b == b'\n' {
+                self.line += 1;
+                self.line_start = self.offset + i as u64 + 1;
+            }
+        }
+        self.offset += n as u64;
+        if self.offset - self.line_start > MAX_LINE_BYTES as u64 {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidData,
+                LineTooLong {
+                    line: self.line,
+                    start_offset: self.line_start,
+                },
+            ));
+        }
+        Ok(n)
+    }
 }
 
 fn join(headers: &csv::StringRecord) -> String {
@@ -108,7 +340,7 @@ fn join(headers: &csv::StringRecord) -> String {
 }
 
 /// One row of `estimate` output.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EstimateRow {
     /// Time, s.
     pub t_s: f64,
@@ -121,36 +353,86 @@ pub struct EstimateRow {
 /// Write `t,knee,valid` (+ `reference,error` when `with_reference`) in
 /// shortest round-trip form. `error` is `wrap(knee − reference)`.
 pub fn write_estimates(path: &Path, rows: &[EstimateRow], with_reference: bool) -> Result<()> {
-    let file =
-        std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-    let mut w = std::io::BufWriter::new(file);
-    let io = |e: std::io::Error| anyhow!("cannot write {}: {e}", path.display());
-    if with_reference {
-        writeln!(w, "t,knee,valid,reference,error").map_err(io)?;
-    } else {
-        writeln!(w, "t,knee,valid").map_err(io)?;
-    }
+    let mut w = EstimateWriter::create(path, with_reference)?;
     for row in rows {
+        w.write(row)?;
+    }
+    w.finish()
+}
+
+/// The `estimate` output written a row at a time.
+#[derive(Debug)]
+pub struct EstimateWriter<W: Write> {
+    w: std::io::BufWriter<W>,
+    with_reference: bool,
+    name: String,
+    rows: u64,
+}
+
+impl EstimateWriter<std::fs::File> {
+    /// Creates `path` and writes the header.
+    pub fn create(path: &Path, with_reference: bool) -> Result<Self> {
+        let file = std::fs::File::create(path)
+            .with_context(|| format!("cannot create {}", path.display()))?;
+        Self::new(file, &path.display().to_string(), with_reference)
+    }
+}
+
+impl<W: Write> EstimateWriter<W> {
+    /// On any writer (`name` in errors); writes the header.
+    pub fn new(w: W, name: &str, with_reference: bool) -> Result<Self> {
+        let mut me = Self {
+            w: std::io::BufWriter::with_capacity(1 << 16, w),
+            with_reference,
+            name: name.to_string(),
+            rows: 0,
+        };
+        let header = if with_reference {
+            "t,knee,valid,reference,error"
+        } else {
+            "t,knee,valid"
+        };
+        writeln!(me.w, "{header}").map_err(|e| me.io(e))?;
+        Ok(me)
+    }
+
+    fn io(&self, e: std::io::Error) -> anyhow::Error {
+        anyhow!("cannot write {}: {e}", self.name)
+    }
+
+    /// One row.
+    pub fn write(&mut self, row: &EstimateRow) -> Result<()> {
         let knee = fmt_opt(row.knee_rad);
         let valid = u8::from(row.knee_rad.is_some());
-        if with_reference {
+        let result = if self.with_reference {
             let error = match (row.knee_rad, row.reference_rad) {
                 (Some(k), Some(r)) => Some(estimator::angle::wrap_pi(k - r)),
                 _ => None,
             };
             writeln!(
-                w,
+                self.w,
                 "{},{knee},{valid},{},{}",
                 row.t_s,
                 fmt_opt(row.reference_rad),
                 fmt_opt(error)
             )
-            .map_err(io)?;
         } else {
-            writeln!(w, "{},{knee},{valid}", row.t_s).map_err(io)?;
-        }
+            writeln!(self.w, "{},{knee},{valid}", row.t_s)
+        };
+        result.map_err(|e| self.io(e))?;
+        self.rows += 1;
+        Ok(())
     }
-    w.flush().map_err(io)
+
+    /// Rows written.
+    pub fn rows(&self) -> u64 {
+        self.rows
+    }
+
+    /// Flushes; the output is complete.
+    pub fn finish(mut self) -> Result<()> {
+        self.w.flush().map_err(|e| self.io(e))
+    }
 }
 
 /// Rust's `{}` for f64 is the shortest string that parses back to the same value.

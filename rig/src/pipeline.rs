@@ -202,6 +202,150 @@ pub fn analyze_raw(
     }
 }
 
+/// Samples an [`Ingest`] holds at most while it waits for the rest phase to
+/// end (33 s at 2 kHz): a longer rest phase is cut there.
+pub const MAX_HELD: usize = 1 << 16;
+
+/// One sample out of an [`Ingest`]: as [`analyze_raw`] would give it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Ingested {
+    /// Its index in the run, from 0.
+    pub index: u64,
+    /// Board time from the first sample, µs.
+    pub t_rel_us: u64,
+    /// The same, s.
+    pub t_s: f64,
+    /// The raw sample.
+    pub raw: RawSample,
+    /// Its estimate.
+    pub estimate: KneeEstimate,
+    /// Its reference (`None` on a resolver fault or without a zero offset).
+    pub reference_rad: Option<f64>,
+    /// The run's resolver zero offset (`None`: none could be found).
+    pub zero_offset_rad: Option<f64>,
+}
+
+/// [`analyze_raw`] one sample at a time, in bounded memory: samples are
+/// held until the rest phase is over (the run's `rest` phase, else the
+/// first [`DEFAULT_REST_S`] in which [`detect_rest`] looks), the resolver
+/// zero is found from them, and from then on each sample goes out as it
+/// comes, with its reference.
+#[derive(Debug)]
+pub struct Ingest {
+    estimator: KneeEstimator,
+    phases: Vec<Phase>,
+    /// The zero is found once a sample this late (s) arrives.
+    zero_after_s: f64,
+    t0: Option<u64>,
+    held: Vec<(u64, RawSample, KneeEstimate)>,
+    zero: Option<Option<ResolverZero>>,
+    sequence: SequenceCheck,
+    last_seq: Option<u64>,
+    count: u64,
+}
+
+impl Ingest {
+    /// For a run on `geometry` with `config`, whose source named `phases`.
+    pub fn new(geometry: Geometry, config: EstimatorConfig, phases: &[Phase]) -> Self {
+        let zero_after_s = if phases.iter().any(|p| p.name == "rest") {
+            rest_interval(phases).1
+        } else {
+            DEFAULT_REST_S.1
+        };
+        Self {
+            estimator: KneeEstimator::new(geometry, config),
+            phases: phases.to_vec(),
+            zero_after_s,
+            t0: None,
+            held: Vec::new(),
+            zero: None,
+            sequence: SequenceCheck::default(),
+            last_seq: None,
+            count: 0,
+        }
+    }
+
+    /// The next raw sample; what is ready goes to `out`.
+    pub fn push(
+        &mut self,
+        raw: RawSample,
+        out: &mut dyn FnMut(Ingested) -> anyhow::Result<()>,
+    ) -> anyhow::Result<()> {
+        let t0 = *self.t0.get_or_insert(raw.board_time_us);
+        let t_rel_us = raw.board_time_us.saturating_sub(t0);
+        if let Some(prev) = self.last_seq {
+            self.sequence.next(prev, raw.seq);
+        }
+        self.last_seq = Some(raw.seq);
+        let estimate = self.estimator.estimate(&raw.to_accel_nominal());
+        match self.zero {
+            Some(zero) => self.emit(t_rel_us, raw, estimate, zero, out),
+            None => {
+                self.held.push((t_rel_us, raw, estimate));
+                if t_rel_us as f64 * 1e-6 >= self.zero_after_s || self.held.len() >= MAX_HELD {
+                    self.find_zero(out)?;
+                }
+                Ok(())
+            }
+        }
+    }
+
+    fn emit(
+        &mut self,
+        t_rel_us: u64,
+        raw: RawSample,
+        estimate: KneeEstimate,
+        zero: Option<ResolverZero>,
+        out: &mut dyn FnMut(Ingested) -> anyhow::Result<()>,
+    ) -> anyhow::Result<()> {
+        let index = self.count;
+        self.count += 1;
+        out(Ingested {
+            index,
+            t_rel_us,
+            t_s: t_rel_us as f64 * 1e-6,
+            raw,
+            estimate,
+            reference_rad: zero.and_then(|z| reference_rad(&raw, z.offset_rad)),
+            zero_offset_rad: zero.map(|z| z.offset_rad),
+        })
+    }
+
+    /// Finds the zero from the held samples (but the one that ended the
+    /// rest phase, which is not in it) and lets them all out.
+    fn find_zero(
+        &mut self,
+        out: &mut dyn FnMut(Ingested) -> anyhow::Result<()>,
+    ) -> anyhow::Result<()> {
+        let held = std::mem::take(&mut self.held);
+        let t: Vec<f64> = held.iter().map(|h| h.0 as f64 * 1e-6).collect();
+        let est: Vec<KneeEstimate> = held.iter().map(|h| h.2).collect();
+        let raw: Vec<RawSample> = held.iter().map(|h| h.1).collect();
+        let zero = resolver_zero(&t, &est, &raw, rest_interval_of_run(&self.phases, &t, &est));
+        self.zero = Some(zero);
+        for (t_rel_us, raw, estimate) in held {
+            self.emit(t_rel_us, raw, estimate, zero, out)?;
+        }
+        Ok(())
+    }
+
+    /// The zero offset, once found (`Some(None)`: none could be).
+    pub fn zero(&self) -> Option<Option<ResolverZero>> {
+        self.zero
+    }
+
+    /// Lets out what is still held; the run's zero and sequence accounting.
+    pub fn finish(
+        mut self,
+        out: &mut dyn FnMut(Ingested) -> anyhow::Result<()>,
+    ) -> anyhow::Result<(Option<ResolverZero>, SequenceCheck)> {
+        if self.zero.is_none() {
+            self.find_zero(out)?;
+        }
+        Ok((self.zero.flatten(), self.sequence))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -239,5 +383,63 @@ mod tests {
         assert!(
             (reference_rad(&r, 0.1).unwrap() - (std::f64::consts::FRAC_PI_2 + 0.1)).abs() < 1e-12
         );
+    }
+
+    #[test]
+    fn ingest_is_analyze_raw_one_sample_at_a_time() {
+        // A run that starts at rest and then moves, with a resolver fault.
+        let geometry = Geometry::nominal();
+        let config = EstimatorConfig::default();
+        let raws: Vec<RawSample> = (0..3000u64)
+            .map(|k| {
+                let moving = k > 1500;
+                let a = if moving {
+                    (k as f64 * 0.01).sin() * 0.3
+                } else {
+                    0.0
+                };
+                let mut counts = [0i16; 8];
+                // Gravity along the bars, a little tilt when moving.
+                for (i, c) in counts.iter_mut().enumerate() {
+                    *c = if i % 4 < 2 { (4096.0 * a) as i16 } else { 4096 };
+                }
+                RawSample {
+                    seq: k,
+                    board_time_us: 5_000_000 + 2000 * k,
+                    counts,
+                    resolver: (10_000.0 + 2000.0 * a) as u16,
+                    flags: if k == 2222 {
+                        acc8r_proto::flags::LOT
+                    } else {
+                        0
+                    },
+                }
+            })
+            .collect();
+        for phases in [
+            vec![],
+            vec![Phase {
+                name: "rest".into(),
+                start_s: 0.0,
+                end_s: Some(1.5),
+            }],
+        ] {
+            let want = analyze_raw(&raws, geometry, config, &phases);
+            let mut ingest = Ingest::new(geometry, config, &phases);
+            let mut got = Vec::new();
+            for r in &raws {
+                ingest.push(*r, &mut |s| Ok(got.push(s))).unwrap();
+            }
+            let (zero, sequence) = ingest.finish(&mut |s| Ok(got.push(s))).unwrap();
+            assert_eq!(zero, want.zero);
+            assert_eq!(sequence, want.sequence);
+            assert_eq!(got.len(), raws.len());
+            for (i, s) in got.iter().enumerate() {
+                assert_eq!(s.index, i as u64);
+                assert_eq!(s.t_s, want.t_s[i]);
+                assert_eq!(s.estimate, want.estimates[i]);
+                assert_eq!(s.reference_rad, want.reference_rad[i]);
+            }
+        }
     }
 }

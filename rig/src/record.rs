@@ -53,7 +53,7 @@ pub fn record(args: &RecordArgs, stop: &StopFlag) -> Result<Outcome> {
             &args.out,
             None,
             args.json.as_deref(),
-            crate::validate::DEFAULT_LOWPASS_HZ,
+            None,
             false,
             &limits,
         );

@@ -9,9 +9,9 @@
 //! data so a killed process loses at most about a second; the reader recovers
 //! every complete chunk of a file that has no footer (`--recover`).
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::{BufWriter, Seek, Write};
+use std::io::{BufWriter, Read, Seek, Write};
 use std::path::Path;
 
 use acc8r_proto::{BoardStatus, RawSample};
@@ -21,6 +21,9 @@ use estimator::{EstimatorConfig, PendulumState, Phase, N_CHANNELS};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
+
+pub use crate::mcap_read::ReadOptions;
+use crate::mcap_read::{read_mcap, Event, ReadReport};
 
 /// Topic of raw samples.
 pub const TOPIC_SAMPLE: &str = "/acc8r/sample";
@@ -107,7 +110,17 @@ impl RunMeta {
                     .transpose()?,
             ),
             ("seed", self.seed.map(|s| s.to_string())),
-            ("duration_s", self.duration_s.map(|d| d.to_string())),
+            // JSON has no NaN: a non-finite duration reads back as absent.
+            (
+                "duration_s",
+                self.duration_s.map(|d| {
+                    if d.is_finite() {
+                        d.to_string()
+                    } else {
+                        "null".into()
+                    }
+                }),
+            ),
             ("phases", Some(serde_json::to_string(&self.phases)?)),
             (
                 "estimator_config",
@@ -119,14 +132,19 @@ impl RunMeta {
         ])
     }
 
-    /// The metadata entries (absent values are left out).
+    /// The metadata entries (absent values are left out). They are read
+    /// back before they are written: a value the reader would refuse (a
+    /// phase starting at NaN s) is an error here, naming its key, so no
+    /// recording carries a `rig.run` its own reader refuses.
     pub fn to_metadata(&self) -> Result<BTreeMap<String, String>> {
         let text = self.text_fields().map(|(key, value)| (key, value.clone()));
-        Ok(text
+        let entries: BTreeMap<String, String> = text
             .into_iter()
             .chain(self.json_fields()?)
             .filter_map(|(key, value)| Some((key.to_string(), value?)))
-            .collect())
+            .collect();
+        Self::from_metadata(&entries, "the recording being written")?;
+        Ok(entries)
     }
 
     /// Parses the entries of a `rig.run` record; a bad value is an error
@@ -245,19 +263,31 @@ pub struct ReferenceMsg {
     pub valid: bool,
 }
 
-/// `/truth` message.
+/// `/truth` message. JSON has no NaN or infinity: a non-finite value is
+/// written as `null` and read back as NaN, so what the recorder writes its
+/// reader always takes.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TruthMsg {
     /// θ1, rad.
+    #[serde(deserialize_with = "nan_if_null")]
     pub theta1: f64,
     /// θ2, rad.
+    #[serde(deserialize_with = "nan_if_null")]
     pub theta2: f64,
     /// ψ = θ2 − θ1, rad, wrapped.
+    #[serde(deserialize_with = "nan_if_null")]
     pub psi: f64,
     /// dθ1/dt, rad/s.
+    #[serde(deserialize_with = "nan_if_null")]
     pub omega1: f64,
     /// dθ2/dt, rad/s.
+    #[serde(deserialize_with = "nan_if_null")]
     pub omega2: f64,
+}
+
+/// A number, or NaN for the `null` that JSON writes for a non-finite one.
+fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 impl From<&PendulumState> for TruthMsg {
@@ -315,9 +345,11 @@ impl ProblemMsg {
 /// Hip-drive feedback on `/drive/feedback`, in SI units beside the wire values.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DriveFeedbackMsg {
-    /// Hip angle θ1, rad.
+    /// Hip angle θ1, rad (`null` in JSON when not finite, read as NaN).
+    #[serde(deserialize_with = "nan_if_null")]
     pub hip_angle_rad: f64,
-    /// Hip angular velocity, rad/s.
+    /// Hip angular velocity, rad/s (as `hip_angle_rad`).
+    #[serde(deserialize_with = "nan_if_null")]
     pub hip_velocity_radps: f64,
     /// State bits: 0 enabled, 1 fault, 2 watchdog tripped.
     pub state: u8,
@@ -391,7 +423,7 @@ const PROBLEM_SCHEMA: &str = r#"{"type":"object","title":"acc8r.Problem","proper
 "host_time_ns":{"type":"integer","description":"host receive time, ns since the Unix epoch"}},
 "required":["layer","kind","count","position","position_unit","sample_index","text"]}"#;
 const DRIVE_FEEDBACK_SCHEMA: &str = r#"{"type":"object","title":"drive.Feedback","properties":{
-"hip_angle_rad":{"type":"number"},"hip_velocity_radps":{"type":"number"},
+"hip_angle_rad":{"type":["number","null"]},"hip_velocity_radps":{"type":["number","null"]},
 "state":{"type":"integer","description":"bit 0 enabled, bit 1 fault, bit 2 watchdog tripped"},
 "counter":{"type":"integer"},"host_time_ns":{"type":"integer"}},
 "required":["hip_angle_rad","hip_velocity_radps","state"]}"#;
@@ -425,9 +457,9 @@ const STATUS_SCHEMA: &str = r#"{"type":"object","title":"acc8r.Status","properti
 "error_count":{"type":"integer","description":"board error counter"}},
 "required":["fw_major","fw_minor","fs_hz","state","error_count"]}"#;
 const TRUTH_SCHEMA: &str = r#"{"type":"object","title":"rig.Truth","properties":{
-"theta1":{"type":"number","description":"rad"},"theta2":{"type":"number","description":"rad"},
-"psi":{"type":"number","description":"rad"},"omega1":{"type":"number","description":"rad/s"},
-"omega2":{"type":"number","description":"rad/s"}},"required":["theta1","theta2","psi","omega1","omega2"]}"#;
+"theta1":{"type":["number","null"],"description":"rad; null when not finite"},"theta2":{"type":["number","null"],"description":"rad"},
+"psi":{"type":["number","null"],"description":"rad"},"omega1":{"type":["number","null"],"description":"rad/s"},
+"omega2":{"type":["number","null"],"description":"rad/s"}},"required":["theta1","theta2","psi","omega1","omega2"]}"#;
 
 /// An MCAP channel: its id and the sequence number of its last message.
 #[derive(Debug, Clone, Copy)]
@@ -636,98 +668,119 @@ pub struct Recording {
     pub truncated: Option<String>,
 }
 
-/// Read a recording. A file without a valid footer is an error unless
-/// `recover` is set, in which case every complete record before the damage is
-/// returned and [`Recording::truncated`] says so.
+/// Read a recording. A file without a valid footer, or with a damaged
+/// chunk, is an error unless `recover` is set, in which case every intact
+/// record is returned and [`Recording::truncated`] says what was lost. The
+/// refusal advises `--recover` (for commands that have it).
 pub fn read_recording(path: &Path, recover: bool) -> Result<Recording> {
+    read_recording_with(
+        path,
+        ReadOptions {
+            recover,
+            offers_recover: true,
+        },
+    )
+}
+
+/// [`read_recording`] with every reading option.
+pub fn read_recording_with(path: &Path, options: ReadOptions) -> Result<Recording> {
     let name = path.display().to_string();
-    let buf = std::fs::read(path).with_context(|| format!("cannot read recording {name}"))?;
-    read_recording_bytes(&buf, &name, recover)
+    let file = File::open(path).with_context(|| format!("cannot read recording {name}"))?;
+    read_recording_from(
+        std::io::BufReader::with_capacity(1 << 16, file),
+        &name,
+        options,
+    )
 }
 
 /// [`read_recording`] on bytes in memory.
 pub fn read_recording_bytes(buf: &[u8], name: &str, recover: bool) -> Result<Recording> {
-    if buf.len() < mcap::MAGIC.len() || &buf[..mcap::MAGIC.len()] != mcap::MAGIC {
-        bail!(
-            "{name} is not an MCAP file (it does not start with the MCAP magic bytes; {} bytes)",
-            buf.len()
-        );
-    }
-    let complete = buf.len() >= 2 * mcap::MAGIC.len() && buf.ends_with(mcap::MAGIC);
-    let options = if complete {
-        enumset::EnumSet::empty()
-    } else {
-        mcap::read::Options::IgnoreEndMagic.into()
-    };
-    let reader = mcap::read::ChunkFlattener::new_with_options(buf, options)
-        .with_context(|| format!("cannot read MCAP file {name}"))?;
+    read_recording_from(
+        buf,
+        name,
+        ReadOptions {
+            recover,
+            offers_recover: true,
+        },
+    )
+}
+
+/// A recording from any byte stream (a file, a pipe), every topic kept.
+pub fn read_recording_from(
+    input: impl Read,
+    name: &str,
+    options: ReadOptions,
+) -> Result<Recording> {
     let mut rec = Recording::default();
-    let mut topics: HashMap<u16, String> = HashMap::new();
-    let mut n_messages = 0usize;
-    let mut problem: Option<String> = None;
-    for record in reader {
-        let record = match record {
-            Ok(r) => r,
-            Err(e) => {
-                problem = Some(format!("{e} after {n_messages} messages"));
-                break;
+    let report = read_mcap(input, name, options, |event| {
+        match event {
+            Event::Metadata { name, entries } => {
+                rec.metadata.insert(name.to_string(), entries.clone());
             }
-        };
-        match record {
-            mcap::records::Record::Channel(c) => {
-                topics.insert(c.id, c.topic.clone());
-            }
-            mcap::records::Record::Metadata(m) => {
-                rec.metadata.insert(m.name.clone(), m.metadata.clone());
-            }
-            mcap::records::Record::Message { header, data } => {
-                n_messages += 1;
-                let Some(topic) = topics.get(&header.channel_id) else {
-                    bail!(
-                        "{name}: message {n_messages} is on channel {} that was never declared",
-                        header.channel_id
-                    );
-                };
-                let t = header.log_time;
-                fn parse<T: DeserializeOwned>(data: &[u8]) -> serde_json::Result<T> {
-                    serde_json::from_slice(data)
-                }
-                let bad = |e| anyhow!("{name}: message {n_messages} on {topic} is not valid: {e}");
-                match topic.as_str() {
-                    TOPIC_SAMPLE => rec.samples.push((t, parse(&data).map_err(bad)?)),
-                    TOPIC_KNEE => rec.knee.push((t, parse(&data).map_err(bad)?)),
-                    TOPIC_REFERENCE => rec.reference.push((t, parse(&data).map_err(bad)?)),
-                    TOPIC_TRUTH => rec.truth.push((t, parse(&data).map_err(bad)?)),
-                    TOPIC_STATUS => rec.status.push((t, parse(&data).map_err(bad)?)),
-                    TOPIC_PROBLEMS => rec.problems.push((t, parse(&data).map_err(bad)?)),
-                    TOPIC_DRIVE_FEEDBACK => {
-                        rec.drive_feedback.push((t, parse(&data).map_err(bad)?))
-                    }
-                    TOPIC_LINK => rec.link.push((t, parse(&data).map_err(bad)?)),
+            Event::Message {
+                topic,
+                log_time_ns: t,
+                data,
+                number,
+                ..
+            } => {
+                let bad = |e| anyhow!("{name}: message {number} on {topic} is not valid: {e}");
+                match topic {
+                    TOPIC_SAMPLE => rec.samples.push((t, parse_message(data).map_err(bad)?)),
+                    TOPIC_KNEE => rec.knee.push((t, parse_message(data).map_err(bad)?)),
+                    TOPIC_REFERENCE => rec.reference.push((t, parse_message(data).map_err(bad)?)),
+                    TOPIC_TRUTH => rec.truth.push((t, parse_message(data).map_err(bad)?)),
+                    TOPIC_STATUS => rec.status.push((t, parse_message(data).map_err(bad)?)),
+                    TOPIC_PROBLEMS => rec.problems.push((t, parse_message(data).map_err(bad)?)),
+                    TOPIC_DRIVE_FEEDBACK => rec
+                        .drive_feedback
+                        .push((t, parse_message(data).map_err(bad)?)),
+                    TOPIC_LINK => rec.link.push((t, parse_message(data).map_err(bad)?)),
                     _ => {}
                 }
             }
-            _ => {}
         }
+        Ok(())
+    })?;
+    let problems = report.problems();
+    if !problems.is_empty() {
+        rec.truncated = Some(incomplete_text(name, &report));
     }
-    if !complete && problem.is_none() {
-        problem = Some(format!("no footer after {n_messages} messages"));
-    }
-    if let Some(p) = problem {
-        let what = format!(
-            "{name} is truncated or damaged ({p}; file is {} bytes): {} complete raw samples are recoverable",
-            buf.len(),
-            rec.samples.len()
+    check_is_rig_recording(name, &report)?;
+    Ok(rec)
+}
+
+/// One message's JSON payload, at most [`MAX_MESSAGE_BYTES`].
+pub fn parse_message<T: DeserializeOwned>(data: &[u8]) -> Result<T> {
+    if data.len() > MAX_MESSAGE_BYTES {
+        bail!(
+            "{} bytes, more than the {} KiB a message may have",
+            data.len(),
+            MAX_MESSAGE_BYTES >> 10
         );
-        if !recover {
-            bail!("{what}; rerun with --recover to use them (exit code 4 marks the data as incomplete)");
-        }
-        rec.truncated = Some(what);
     }
-    if !rec.metadata.contains_key(META_RUN) && rec.truncated.is_none() {
+    Ok(serde_json::from_slice(data)?)
+}
+
+/// Longest JSON message accepted, bytes (a sample is about 200).
+pub const MAX_MESSAGE_BYTES: usize = 64 << 10;
+
+/// What a recording read with `--recover` lacks, in words.
+pub fn incomplete_text(name: &str, report: &ReadReport) -> String {
+    format!(
+        "{name} is incomplete ({}; file is {} bytes): {} complete raw samples recovered",
+        report.problems().join("; "),
+        report.bytes,
+        report.count(TOPIC_SAMPLE)
+    )
+}
+
+/// A complete MCAP file without a `rig.run` record is not a rig recording.
+pub fn check_is_rig_recording(name: &str, report: &ReadReport) -> Result<()> {
+    if !report.metadata_names.contains(META_RUN) && report.problems().is_empty() {
         bail!("{name} is an MCAP file but not a rig recording: it has no `{META_RUN}` metadata record");
     }
-    Ok(rec)
+    Ok(())
 }
 
 #[cfg(test)]

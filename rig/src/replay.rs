@@ -18,7 +18,7 @@ use drivers::clock::Pacer;
 use drivers::{BoardTimeProvenance, SampleEvent, Source, SourceError, SourceEvent, SourceInfo};
 use estimator::Phase;
 
-use crate::recording::{read_recording, RunMeta, SampleMsg};
+use crate::recording::{read_recording_with, ReadOptions, RunMeta, SampleMsg};
 
 /// A replay of a recording.
 #[derive(Debug)]
@@ -41,7 +41,14 @@ impl McapReplay {
     /// `rig.run` value is an error naming its key.
     pub fn open(path: &Path, realtime: bool, recover: bool) -> anyhow::Result<Self> {
         let name = path.display().to_string();
-        let rec = read_recording(path, recover)?;
+        // `rig record` has no --recover: the refusal must not advise it.
+        let rec = read_recording_with(
+            path,
+            ReadOptions {
+                recover,
+                offers_recover: false,
+            },
+        )?;
         let run = RunMeta::from_recording(&rec, &name)?;
         let board_time = match run.source_info.as_ref().map(|i| i.backend.as_str()) {
             Some("can" | "slcan" | "candump") => BoardTimeProvenance::Extrapolated,

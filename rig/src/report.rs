@@ -6,7 +6,9 @@ use std::fmt::Write as _;
 
 use serde_json::{json, Value};
 
+use crate::input::Ending;
 use crate::pipeline::{ResolverZero, SequenceCheck};
+use crate::timing::TimingReport;
 use crate::validate::{PhaseReport, Stats, Validation};
 use crate::verdict::{Outcome, Verdict};
 
@@ -21,8 +23,14 @@ pub struct Report<'a> {
     pub zero: Option<&'a ResolverZero>,
     /// Sequence accounting, for recordings.
     pub sequence: Option<&'a SequenceCheck>,
-    /// Set when the recording was truncated.
+    /// Set when the recording was truncated or damaged (what was lost).
     pub truncated: Option<&'a str>,
+    /// Timing of a recording.
+    pub timing: Option<&'a TimingReport>,
+    /// How a recording ended, against what was asked.
+    pub ending: Option<&'a Ending>,
+    /// Data-quality problems found while reading the input.
+    pub problems: &'a [String],
     /// Against the limits.
     pub verdict: &'a Verdict,
 }
@@ -35,6 +43,9 @@ pub fn json(r: &Report<'_>) -> Value {
         map.insert("resolver_zero".into(), json!(r.zero));
         map.insert("sequence".into(), json!(r.sequence));
         map.insert("truncated".into(), json!(r.truncated));
+        map.insert("timing".into(), json!(r.timing));
+        map.insert("recording".into(), json!(r.ending));
+        map.insert("data_problems".into(), json!(r.problems));
         map.insert("verdict".into(), json!(r.verdict));
         map.insert("units".into(), json!("rad, s"));
     }
@@ -104,6 +115,26 @@ pub fn human(r: &Report<'_>) -> String {
             out,
             "  sequence: {} lost, {} repeated or backwards",
             s.lost, s.repeated_or_backwards
+        );
+    }
+    if let Some(t) = r.timing {
+        let period = match (t.period_us, t.period_from) {
+            (Some(p), Some(from)) => format!("period {} µs (from the {from})", crate::text::num(p)),
+            _ => "period unknown".to_string(),
+        };
+        let problems: Vec<String> = t
+            .kinds
+            .iter()
+            .map(|(k, tally)| format!("{k} {}", tally.count))
+            .collect();
+        let _ = writeln!(
+            out,
+            "  timing: {period}; {}",
+            if problems.is_empty() {
+                "no problem".to_string()
+            } else {
+                problems.join(", ")
+            }
         );
     }
     if let Some(t) = r.truncated {

@@ -15,10 +15,12 @@
 //!   `|d| ≤ max_delay_s`, first on a one-sample grid, then by golden-section
 //!   search, with the reference interpolated by cubic Hermite.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
+use std::f64::consts::TAU;
 
-use estimator::angle::{unwrap_in_place, wrap_pi};
-use estimator::{filtfilt, Butterworth, KneeEstimate};
+use acc8r_proto::RawSample;
+use estimator::angle::wrap_pi;
+use estimator::{Butterworth, CausalFilter, KneeEstimate};
 use serde::Serialize;
 
 use estimator::Phase;
@@ -153,6 +155,7 @@ pub struct Validation {
 
 /// Validate `estimate` against `reference_rad` (`None` where the reference is
 /// not valid). `t_s` is strictly increasing; phases use the same time base.
+/// (A [`SampleStore`] and [`validate_store`] do the same in less memory.)
 pub fn validate(
     t_s: &[f64],
     estimate: &[KneeEstimate],
@@ -161,115 +164,120 @@ pub fn validate(
     opts: &ValidationOptions,
 ) -> Validation {
     let n = t_s.len().min(estimate.len()).min(reference_rad.len());
-    let t = &t_s[..n];
-    let est: Vec<Option<f64>> = estimate[..n].iter().map(|e| e.valid_psi_rad()).collect();
-    let reference = &reference_rad[..n];
-
-    let mut excluded_by_reason = BTreeMap::new();
-    let mut used = vec![false; n];
+    let mut store = SampleStore::radians();
+    let mut excluded = Exclusions::default();
     for i in 0..n {
-        match (&estimate[i].invalid, reference[i]) {
-            (Some(reason), _) => {
-                *excluded_by_reason
-                    .entry(reason.kind().to_string())
-                    .or_insert(0) += 1
+        excluded.count(&estimate[i], reference_rad[i]);
+        store.push(t_s[i], estimate[i].valid_psi_rad(), reference_rad[i]);
+    }
+    validate_store(&store, excluded.by_reason, phases, opts)
+}
+
+/// Excluded samples counted by reason, as [`Validation::excluded_by_reason`]
+/// names them: the estimator's reason, else `reference_invalid`.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Exclusions {
+    /// Count per reason.
+    pub by_reason: BTreeMap<String, usize>,
+}
+
+impl Exclusions {
+    /// Counts one sample (nothing when it is used).
+    pub fn count(&mut self, estimate: &KneeEstimate, reference_rad: Option<f64>) {
+        let reason = match (&estimate.invalid, reference_rad) {
+            (Some(reason), _) => reason.kind(),
+            (None, None) => "reference_invalid",
+            (None, Some(_)) => return,
+        };
+        match self.by_reason.get_mut(reason) {
+            Some(c) => *c += 1,
+            None => {
+                self.by_reason.insert(reason.to_string(), 1);
             }
-            (None, None) => {
-                *excluded_by_reason
-                    .entry("reference_invalid".to_string())
-                    .or_insert(0) += 1
-            }
-            (None, Some(_)) => used[i] = true,
         }
     }
-    let samples = used.iter().filter(|&&u| u).count();
+}
 
-    let raw_err: Vec<f64> = (0..n)
-        .map(|i| {
-            if used[i] {
-                wrap_pi(est[i].unwrap_or(0.0) - reference[i].unwrap_or(0.0))
-            } else {
-                0.0
-            }
-        })
-        .collect();
-
-    // Unwrapped, bridged, filtered series, on a uniform grid of the sample
-    // rate so that lost samples are gaps in time, not silently closed up.
-    let fs_hz = sample_rate_hz(t);
-    let grid = Grid::new(t, fs_hz);
-    let est_grid = unwrapped(&grid.spread(&est));
-    let ref_grid = unwrapped(&grid.spread(reference));
-    let ref_uw = ref_grid.as_ref().map(|(v, b)| (grid.gather(v), *b));
-    let design =
-        fs_hz.and_then(|fs| Butterworth::lowpass(opts.lowpass_order, opts.lowpass_hz, fs).ok());
-    let filtered = |x: &Option<(Vec<f64>, usize)>| -> Option<Vec<f64>> {
-        let ((x, _), d) = (x.as_ref()?, design.as_ref()?);
-        Some(grid.gather(&filtfilt(d, x)))
-    };
-    let est_lp = filtered(&est_grid);
-    let ref_lp = filtered(&ref_grid);
-    let lp_err: Option<Vec<f64>> = match (&est_lp, &ref_lp) {
-        (Some(e), Some(r)) => Some((0..n).map(|i| wrap_pi(e[i] - r[i])).collect()),
-        _ => None,
-    };
-
-    // Delay.
-    let delay_s = match (&est_lp, &ref_lp, fs_hz) {
-        (Some(e), Some(r), Some(fs)) => estimate_delay(t, e, r, &used, fs, opts.max_delay_s),
-        _ => None,
-    };
-    type Series = Option<Vec<Option<f64>>>;
-    let (aligned_raw, aligned_lp): (Series, Series) = match delay_s {
-        Some(d) => {
-            let ref_valid: Vec<bool> = reference.iter().map(|r| r.is_some()).collect();
-            let raw = ref_uw.as_ref().map(|(r, _)| {
-                (0..n)
-                    .map(|i| {
-                        let ri = interp_hermite(t, r, t[i] - d, Some(&ref_valid))?;
-                        used[i].then(|| wrap_pi(est[i].unwrap_or(0.0) - ri))
-                    })
-                    .collect()
-            });
-            let lp = match (&est_lp, &ref_lp) {
-                (Some(e), Some(r)) => Some(
-                    (0..n)
-                        .map(|i| {
-                            let ri = interp_hermite(t, r, t[i] - d, Some(&ref_valid))?;
-                            used[i].then(|| wrap_pi(e[i] - ri))
-                        })
-                        .collect(),
-                ),
-                _ => None,
-            };
-            (raw, lp)
+/// Validate the run in `store`: the figures of [`validate`], from passes
+/// over the compact store (the low-passed series are recomputed block by
+/// block for each pass, never held whole). `excluded_by_reason` as counted
+/// when the store was filled ([`Exclusions`]).
+pub fn validate_store(
+    store: &SampleStore,
+    excluded_by_reason: BTreeMap<String, usize>,
+    phases: &[Phase],
+    opts: &ValidationOptions,
+) -> Validation {
+    let n = store.len();
+    let samples = (0..n).filter(|&i| store.used(i)).count();
+    let fs_hz = store.sample_rate_hz();
+    let streams = Streams::new(store, fs_hz, opts);
+    let delay_s = match fs_hz {
+        Some(fs) if streams.has_lowpass() && store.strictly_increasing() => {
+            estimate_delay(&streams, fs, opts.max_delay_s)
         }
-        None => (None, None),
+        _ => None,
     };
 
-    let select = |values: &[f64], keep: &dyn Fn(usize) -> bool| -> Option<Stats> {
-        let v: Vec<f64> = (0..n)
-            .filter(|&i| used[i] && keep(i))
-            .map(|i| values[i])
-            .collect();
-        Stats::of(&v)
-    };
-    let select_opt =
-        |values: &Option<Vec<Option<f64>>>, keep: &dyn Fn(usize) -> bool| -> Option<Stats> {
-            let values = values.as_ref()?;
-            let v: Vec<f64> = (0..n)
-                .filter(|&i| keep(i))
-                .filter_map(|i| values[i])
-                .collect();
-            Stats::of(&v)
-        };
-    let all = |_: usize| true;
+    // One set of statistics per kind (raw, low-pass, aligned raw, aligned
+    // low-pass) and selection (whole run, then each phase).
+    let sel = 1 + phases.len();
+    let set = |kind: usize, s: usize| kind * sel + s;
+    let ts = (store.t_first(), store.t_last());
+    let stats = stats_of_sets(4 * sel, &mut |add: &mut dyn FnMut(usize, f64)| {
+        let mut lp = streams.lowpass().map(Window::new);
+        let mut ref_uw = streams.reference_unwrapped().map(Window::new);
+        let (mut hint_raw, mut hint_lp) = (0usize, 0usize);
+        for i in 0..n {
+            if !store.used(i) {
+                continue;
+            }
+            let t = store.t_s(i);
+            let inside: &dyn Fn(usize) -> bool = &|p: usize| p == 0 || phases[p - 1].contains(t);
+            let mut put = |kind: usize, e: f64| {
+                for p in 0..sel {
+                    if inside(p) {
+                        add(set(kind, p), e);
+                    }
+                }
+            };
+            let (est, reference) = match (store.estimate_rad(i), store.reference_rad(i)) {
+                (Some(e), Some(r)) => (e, r),
+                _ => continue,
+            };
+            put(0, wrap_pi(est - reference));
+            let here = lp.as_mut().and_then(|w| w.get(i));
+            if let Some([e_lp, r_lp]) = here {
+                put(1, wrap_pi(e_lp - r_lp));
+            }
+            let Some(d) = delay_s else { continue };
+            let x = t - d;
+            if let Some(w) = ref_uw.as_mut() {
+                if let Some(ri) = hermite(store, ts, w, |v| v, x, &mut hint_raw, true) {
+                    put(2, wrap_pi(est - ri));
+                }
+                w.trim(i.min(hint_raw.saturating_sub(1)));
+            }
+            if let (Some(w), Some([e_lp, _])) = (lp.as_mut(), here) {
+                if let Some(ri) = hermite(store, ts, w, |v| v[1], x, &mut hint_lp, true) {
+                    put(3, wrap_pi(e_lp - ri));
+                }
+                w.trim(i.min(hint_lp.saturating_sub(1)));
+            }
+        }
+    });
+    let get = |kind: usize, s: usize| stats[set(kind, s)];
 
     let mut phase_reports = BTreeMap::new();
-    for phase in phases {
-        let inside = |i: usize| phase.contains(t[i]);
-        let total_in = (0..n).filter(|&i| inside(i)).count();
-        let used_in = (0..n).filter(|&i| inside(i) && used[i]).count();
+    for (p, phase) in phases.iter().enumerate() {
+        let (mut total_in, mut used_in) = (0usize, 0usize);
+        for i in 0..n {
+            if phase.contains(store.t_s(i)) {
+                total_in += 1;
+                used_in += usize::from(store.used(i));
+            }
+        }
+        let s = p + 1;
         phase_reports.insert(
             phase.name.clone(),
             PhaseReport {
@@ -277,11 +285,11 @@ pub fn validate(
                 end_s: phase.end_s,
                 samples: used_in,
                 excluded: total_in - used_in,
-                raw: select(&raw_err, &inside),
-                lowpass: lp_err.as_ref().and_then(|e| select(e, &inside)),
+                raw: get(0, s),
+                lowpass: get(1, s),
                 aligned: PhaseAligned {
-                    raw: select_opt(&aligned_raw, &inside),
-                    lowpass: select_opt(&aligned_lp, &inside),
+                    raw: get(2, s),
+                    lowpass: get(3, s),
                 },
             },
         );
@@ -293,106 +301,1174 @@ pub fn validate(
         excluded_by_reason,
         total: n,
         lowpass_hz: opts.lowpass_hz,
-        raw: select(&raw_err, &all),
-        lowpass: lp_err.as_ref().and_then(|e| select(e, &all)),
+        raw: get(0, 0),
+        lowpass: get(1, 0),
         aligned: Aligned {
             delay_s,
-            raw: select_opt(&aligned_raw, &all),
-            lowpass: select_opt(&aligned_lp, &all),
+            raw: get(2, 0),
+            lowpass: get(3, 0),
         },
         phases: phase_reports,
     }
 }
 
+// ---------------------------------------------------------------------------
+// Compact per-sample storage.
+
+/// What validation keeps per sample, compactly: about 10 bytes for a
+/// recording (board time as µs from the first sample in 4 bytes, the
+/// resolver counts, the estimate as an `f32` offset from the reference, the
+/// fault bit), 24 for a CSV (everything in `f64`). An hour at 2 kHz is
+/// about 75 MB.
+///
+/// A recording's estimate is kept as `wrap(estimate − reference)` in `f32`:
+/// the error itself, to about 1e-10 rad (its own size times 6e-8; where the
+/// resolver faulted, to 2e-7 rad of the angle), so the figures are those of
+/// the full-precision series to far below their printed digits. Times and
+/// references are exact.
+#[derive(Debug, Clone)]
+pub struct SampleStore {
+    time: TimeStore,
+    reference: RefStore,
+    /// The estimate (`f32`: as `wrap(estimate − base)`); NaN when invalid.
+    est: EstStore,
+}
+
+#[derive(Debug, Clone)]
+enum EstStore {
+    F32(Vec<f32>),
+    F64(Vec<f64>),
+}
+
+impl EstStore {
+    fn len(&self) -> usize {
+        match self {
+            Self::F32(v) => v.len(),
+            Self::F64(v) => v.len(),
+        }
+    }
+
+    fn get(&self, i: usize) -> f64 {
+        match self {
+            Self::F32(v) => f64::from(v[i]),
+            Self::F64(v) => v[i],
+        }
+    }
+
+    /// F32 keeps `wrap(estimate − base)`, F64 the estimate itself.
+    fn push(&mut self, estimate_rad: Option<f64>, base: f64) {
+        let e = estimate_rad.filter(|e| e.is_finite());
+        match self {
+            Self::F32(v) => v.push(e.map_or(f32::NAN, |e| wrap_pi(e - base) as f32)),
+            Self::F64(v) => v.push(e.unwrap_or(f64::NAN)),
+        }
+    }
+
+    fn bytes(&self) -> usize {
+        match self {
+            Self::F32(v) => v.capacity() * 4,
+            Self::F64(v) => v.capacity() * 8,
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+enum TimeStore {
+    /// µs from the first sample, while it fits in 32 bits (71 minutes).
+    Micros32(Vec<u32>),
+    /// µs from the first sample.
+    Micros64(Vec<u64>),
+    /// s, as given (CSV).
+    Seconds(Vec<f64>),
+}
+
+#[derive(Debug, Clone)]
+enum RefStore {
+    /// Resolver counts, fault bits, and the zero offset that makes them the
+    /// reference (`None`: no reference at all).
+    Resolver {
+        counts: Vec<u16>,
+        fault: Vec<u64>,
+        offset_rad: Option<f64>,
+    },
+    /// Reference angles, rad (NaN: not valid).
+    Radians(Vec<f64>),
+}
+
+impl SampleStore {
+    /// For a recording: raw samples with the resolver zero offset found
+    /// (`None`: the run has no reference).
+    pub fn resolver(zero_offset_rad: Option<f64>) -> Self {
+        Self {
+            time: TimeStore::Micros32(Vec::new()),
+            reference: RefStore::Resolver {
+                counts: Vec::new(),
+                fault: Vec::new(),
+                offset_rad: zero_offset_rad,
+            },
+            est: EstStore::F32(Vec::new()),
+        }
+    }
+
+    /// For times in s and references in rad (CSV input).
+    pub fn radians() -> Self {
+        Self {
+            time: TimeStore::Seconds(Vec::new()),
+            reference: RefStore::Radians(Vec::new()),
+            est: EstStore::F64(Vec::new()),
+        }
+    }
+
+    /// Samples held.
+    pub fn len(&self) -> usize {
+        self.est.len()
+    }
+
+    /// No sample held.
+    pub fn is_empty(&self) -> bool {
+        self.est.len() == 0
+    }
+
+    /// Heap bytes in use.
+    pub fn heap_bytes(&self) -> usize {
+        let time = match &self.time {
+            TimeStore::Micros32(v) => v.capacity() * 4,
+            TimeStore::Micros64(v) => v.capacity() * 8,
+            TimeStore::Seconds(v) => v.capacity() * 8,
+        };
+        let reference = match &self.reference {
+            RefStore::Resolver { counts, fault, .. } => {
+                counts.capacity() * 2 + fault.capacity() * 8
+            }
+            RefStore::Radians(v) => v.capacity() * 8,
+        };
+        time + reference + self.est.bytes()
+    }
+
+    /// A raw sample `t_rel_us` µs after the first, with its estimate (rad,
+    /// `None` when invalid). The reference is the resolver with the zero
+    /// offset, as [`crate::pipeline::reference_rad`] computes it. On a store
+    /// made by [`SampleStore::radians`], the sample is kept in seconds with
+    /// that reference.
+    pub fn push_raw(&mut self, t_rel_us: u64, raw: &RawSample, estimate_rad: Option<f64>) {
+        match &mut self.reference {
+            RefStore::Resolver {
+                counts,
+                fault,
+                offset_rad,
+            } => {
+                let i = counts.len();
+                counts.push(raw.resolver);
+                if i % 64 == 0 {
+                    fault.push(0);
+                }
+                if raw.resolver_fault() {
+                    if let Some(w) = fault.last_mut() {
+                        *w |= 1 << (i % 64);
+                    }
+                }
+                let base = wrap_pi(raw.resolver_raw_rad() + offset_rad.unwrap_or(0.0));
+                self.est.push(estimate_rad, base);
+                match &mut self.time {
+                    TimeStore::Micros32(v) => match u32::try_from(t_rel_us) {
+                        Ok(us) => v.push(us),
+                        Err(_) => {
+                            let mut wide: Vec<u64> = v.iter().map(|&x| u64::from(x)).collect();
+                            wide.push(t_rel_us);
+                            self.time = TimeStore::Micros64(wide);
+                        }
+                    },
+                    TimeStore::Micros64(v) => v.push(t_rel_us),
+                    TimeStore::Seconds(v) => v.push(t_rel_us as f64 * 1e-6),
+                }
+            }
+            RefStore::Radians(_) => {
+                let offset = 0.0;
+                let reference = crate::pipeline::reference_rad(raw, offset);
+                self.push(t_rel_us as f64 * 1e-6, estimate_rad, reference);
+            }
+        }
+    }
+
+    /// A sample at `t_s` with its estimate and reference (rad, `None` when
+    /// invalid). On a store made by [`SampleStore::resolver`] the reference
+    /// cannot be kept; use [`SampleStore::push_raw`] there.
+    pub fn push(&mut self, t_s: f64, estimate_rad: Option<f64>, reference_rad: Option<f64>) {
+        if let RefStore::Radians(r) = &mut self.reference {
+            let base = reference_rad.unwrap_or(0.0);
+            r.push(reference_rad.unwrap_or(f64::NAN));
+            self.est.push(estimate_rad, base);
+            match &mut self.time {
+                TimeStore::Seconds(v) => v.push(t_s),
+                TimeStore::Micros32(v) => v.push((t_s * 1e6).round() as u32),
+                TimeStore::Micros64(v) => v.push((t_s * 1e6).round() as u64),
+            }
+        }
+    }
+
+    /// Time of sample `i`, s.
+    pub fn t_s(&self, i: usize) -> f64 {
+        match &self.time {
+            TimeStore::Micros32(v) => f64::from(v[i]) * 1e-6,
+            TimeStore::Micros64(v) => v[i] as f64 * 1e-6,
+            TimeStore::Seconds(v) => v[i],
+        }
+    }
+
+    fn t_first(&self) -> f64 {
+        if self.is_empty() {
+            0.0
+        } else {
+            self.t_s(0)
+        }
+    }
+
+    fn t_last(&self) -> f64 {
+        if self.is_empty() {
+            0.0
+        } else {
+            self.t_s(self.len() - 1)
+        }
+    }
+
+    /// The angle the estimate is kept relative to.
+    fn base(&self, i: usize) -> f64 {
+        match &self.reference {
+            RefStore::Resolver {
+                counts, offset_rad, ..
+            } => wrap_pi(resolver_rad(counts[i]) + offset_rad.unwrap_or(0.0)),
+            RefStore::Radians(r) => {
+                let v = r[i];
+                if v.is_nan() {
+                    0.0
+                } else {
+                    v
+                }
+            }
+        }
+    }
+
+    /// The estimate of sample `i`, rad; `None` when invalid.
+    pub fn estimate_rad(&self, i: usize) -> Option<f64> {
+        let e = self.est.get(i);
+        if e.is_nan() {
+            return None;
+        }
+        Some(match self.est {
+            EstStore::F32(_) => wrap_pi(self.base(i) + e),
+            EstStore::F64(_) => e,
+        })
+    }
+
+    /// The reference of sample `i`, rad; `None` when not valid.
+    pub fn reference_rad(&self, i: usize) -> Option<f64> {
+        match &self.reference {
+            RefStore::Resolver {
+                counts,
+                fault,
+                offset_rad,
+            } => {
+                let faulted = fault[i / 64] & (1 << (i % 64)) != 0;
+                match offset_rad {
+                    Some(z) if !faulted => Some(wrap_pi(resolver_rad(counts[i]) + z)),
+                    _ => None,
+                }
+            }
+            RefStore::Radians(r) => (!r[i].is_nan()).then_some(r[i]),
+        }
+    }
+
+    fn reference_valid(&self, i: usize) -> bool {
+        match &self.reference {
+            RefStore::Resolver {
+                fault, offset_rad, ..
+            } => offset_rad.is_some() && fault[i / 64] & (1 << (i % 64)) == 0,
+            RefStore::Radians(r) => !r[i].is_nan(),
+        }
+    }
+
+    /// Estimate and reference both valid.
+    pub fn used(&self, i: usize) -> bool {
+        !self.est.get(i).is_nan() && self.reference_valid(i)
+    }
+
+    /// Sample rate from the median interval, Hz ([`sample_rate_hz`]).
+    pub fn sample_rate_hz(&self) -> Option<f64> {
+        let n = self.len();
+        if n < 2 {
+            return None;
+        }
+        let med = select_rank(((n - 1) / 2) as u64, n as u64 - 1, &mut |add| {
+            for i in 1..n {
+                add(self.t_s(i) - self.t_s(i - 1));
+            }
+        })?;
+        (med > 0.0 && med.is_finite()).then(|| 1.0 / med)
+    }
+
+    /// Times strictly increasing (the delay search needs it).
+    pub fn strictly_increasing(&self) -> bool {
+        (1..self.len()).all(|i| self.t_s(i) > self.t_s(i - 1))
+    }
+}
+
+/// Resolver counts as an angle, as [`RawSample::resolver_raw_rad`] computes it.
+fn resolver_rad(counts: u16) -> f64 {
+    RawSample {
+        seq: 0,
+        board_time_us: 0,
+        counts: [0; estimator::N_CHANNELS],
+        resolver: counts,
+        flags: 0,
+    }
+    .resolver_raw_rad()
+}
+
+// ---------------------------------------------------------------------------
+// The series validation needs, recomputed per pass in bounded memory.
+
 /// Where each sample sits on a uniform grid of the sample rate. Falls back to
 /// one grid point per sample when the times are not close to a grid (CSV input
 /// with irregular `t`) or the gaps would be absurdly long.
-struct Grid {
-    index: Vec<usize>,
-    len: usize,
+#[derive(Debug, Clone, Copy)]
+enum GridMap {
+    Sequential { len: usize },
+    Regular { t0: f64, fs: f64, len: usize },
 }
 
-impl Grid {
-    fn new(t: &[f64], fs_hz: Option<f64>) -> Self {
-        let sequential = Self {
-            index: (0..t.len()).collect(),
-            len: t.len(),
-        };
-        let (Some(fs), Some(&t0)) = (fs_hz, t.first()) else {
+impl GridMap {
+    fn new(store: &SampleStore, fs_hz: Option<f64>) -> Self {
+        let n = store.len();
+        let sequential = Self::Sequential { len: n };
+        let Some(fs) = fs_hz else { return sequential };
+        if n == 0 {
             return sequential;
-        };
-        let mut index = Vec::with_capacity(t.len());
-        for &ti in t {
-            let g = (ti - t0) * fs;
+        }
+        let t0 = store.t_s(0);
+        let mut last: Option<usize> = None;
+        for i in 0..n {
+            let g = (store.t_s(i) - t0) * fs;
             let k = g.round();
             // Off the grid by more than a fifth of a sample, or going back: not a grid.
-            if (g - k).abs() > 0.2 || k < 0.0 || index.last().is_some_and(|&p| k as usize <= p) {
+            if (g - k).abs() > 0.2 || k < 0.0 || last.is_some_and(|p| k as usize <= p) {
                 return sequential;
             }
-            index.push(k as usize);
+            last = Some(k as usize);
         }
-        let len = index.last().map_or(0, |&l| l + 1);
-        if len > 4 * t.len().max(1) {
+        let len = last.map_or(0, |l| l + 1);
+        if len > 4 * n.max(1) {
             return sequential;
         }
-        Self { index, len }
+        Self::Regular { t0, fs, len }
     }
 
-    /// Values per sample → values per grid point (`None` where no sample is).
-    fn spread(&self, values: &[Option<f64>]) -> Vec<Option<f64>> {
-        let mut out = vec![None; self.len];
-        for (&g, v) in self.index.iter().zip(values) {
-            out[g] = *v;
+    fn len(&self) -> usize {
+        match *self {
+            Self::Sequential { len } | Self::Regular { len, .. } => len,
         }
-        out
     }
 
-    /// Values per grid point → values per sample.
-    fn gather(&self, grid_values: &[f64]) -> Vec<f64> {
-        self.index.iter().map(|&g| grid_values[g]).collect()
+    fn k(&self, store: &SampleStore, i: usize) -> usize {
+        match *self {
+            Self::Sequential { .. } => i,
+            Self::Regular { t0, fs, .. } => ((store.t_s(i) - t0) * fs).round() as usize,
+        }
     }
 }
 
-/// Unwrap the valid values and bridge the gaps linearly (constant beyond the
-/// ends). Returns the series and how many values were bridged; `None` if no
-/// value is valid.
-fn unwrapped(values: &[Option<f64>]) -> Option<(Vec<f64>, usize)> {
-    let mut v: Vec<f64> = values.iter().map(|x| x.unwrap_or(f64::NAN)).collect();
-    unwrap_in_place(&mut v);
-    let bridged = bridge_gaps(&mut v)?;
-    Some((v, bridged))
+/// The per-sample series of a pass, rebuilt from the store each time.
+struct Streams<'a> {
+    store: &'a SampleStore,
+    map: GridMap,
+    design: Option<Butterworth>,
+    est_any: bool,
+    ref_any: bool,
 }
 
-/// Fill NaN runs by linear interpolation in index between their finite
-/// neighbours (hold at the ends). `None` when nothing is finite.
-fn bridge_gaps(v: &mut [f64]) -> Option<usize> {
-    let first = v.iter().position(|x| x.is_finite())?;
-    let mut bridged = 0;
-    let first_value = v[first];
-    for x in v[..first].iter_mut() {
-        *x = first_value;
-        bridged += 1;
+impl<'a> Streams<'a> {
+    fn new(store: &'a SampleStore, fs_hz: Option<f64>, opts: &ValidationOptions) -> Self {
+        let n = store.len();
+        Self {
+            store,
+            map: GridMap::new(store, fs_hz),
+            design: fs_hz
+                .and_then(|fs| Butterworth::lowpass(opts.lowpass_order, opts.lowpass_hz, fs).ok()),
+            est_any: (0..n).any(|i| !store.est.get(i).is_nan()),
+            ref_any: (0..n).any(|i| store.reference_valid(i)),
+        }
     }
-    let mut last_good = first;
-    for i in first + 1..v.len() {
-        if v[i].is_finite() {
-            if i > last_good + 1 {
-                let (a, b) = (v[last_good], v[i]);
-                let span = (i - last_good) as f64;
-                for (k, x) in v[last_good + 1..i].iter_mut().enumerate() {
-                    *x = a + (b - a) * (k + 1) as f64 / span;
-                    bridged += 1;
+
+    fn has_lowpass(&self) -> bool {
+        self.design.is_some() && self.est_any && self.ref_any
+    }
+
+    fn grid(&self, value: fn(&SampleStore, usize) -> Option<f64>) -> GridSeries<'a> {
+        GridSeries::new(self.store, self.map, value)
+    }
+
+    /// Per sample: `[estimate, reference]` unwrapped, bridged and
+    /// zero-phase low-passed on the grid.
+    fn lowpass(&self) -> Option<impl Iterator<Item = [f64; 2]> + 'a> {
+        let design = self.design?;
+        if !self.has_lowpass() {
+            return None;
+        }
+        let n = self.map.len();
+        let est = ZeroPhase::new(self.grid(SampleStore::estimate_rad), n, design);
+        let reference = ZeroPhase::new(self.grid(SampleStore::reference_rad), n, design);
+        let both = est.zip(reference).map(|(e, r)| [e, r]);
+        Some(Gather::new(both, self.store, self.map))
+    }
+
+    /// Per sample: the reference unwrapped and bridged (not filtered).
+    fn reference_unwrapped(&self) -> Option<impl Iterator<Item = f64> + 'a> {
+        self.ref_any
+            .then(|| Gather::new(self.grid(SampleStore::reference_rad), self.store, self.map))
+    }
+}
+
+/// A per-sample value spread on the grid, unwrapped (as
+/// `estimator::angle::unwrap_in_place`), its gaps bridged linearly (constant
+/// beyond the ends), one grid point at a time.
+struct GridSeries<'a> {
+    store: &'a SampleStore,
+    map: GridMap,
+    value: fn(&SampleStore, usize) -> Option<f64>,
+    i: usize,
+    g: usize,
+    offset: f64,
+    prev: Option<f64>,
+    last_good: Option<f64>,
+    gap: usize,
+    fill: Fill,
+    after: Option<f64>,
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Fill {
+    None,
+    Const {
+        v: f64,
+        left: usize,
+    },
+    Interp {
+        a: f64,
+        b: f64,
+        span: usize,
+        k: usize,
+        count: usize,
+    },
+}
+
+impl<'a> GridSeries<'a> {
+    fn new(
+        store: &'a SampleStore,
+        map: GridMap,
+        value: fn(&SampleStore, usize) -> Option<f64>,
+    ) -> Self {
+        Self {
+            store,
+            map,
+            value,
+            i: 0,
+            g: 0,
+            offset: 0.0,
+            prev: None,
+            last_good: None,
+            gap: 0,
+            fill: Fill::None,
+            after: None,
+        }
+    }
+
+    /// The next grid point's unwrapped value (NaN: none), `None` past the end.
+    fn raw_next(&mut self) -> Option<f64> {
+        if self.g >= self.map.len() {
+            return None;
+        }
+        let n = self.store.len();
+        while self.i < n && self.map.k(self.store, self.i) < self.g {
+            self.i += 1;
+        }
+        let v = if self.i < n && self.map.k(self.store, self.i) == self.g {
+            let v = (self.value)(self.store, self.i);
+            self.i += 1;
+            v
+        } else {
+            None
+        };
+        self.g += 1;
+        Some(match v {
+            Some(raw) if raw.is_finite() => {
+                if let Some(p) = self.prev {
+                    let d = raw + self.offset - p;
+                    self.offset -= TAU * (d / TAU).round();
+                }
+                let a = raw + self.offset;
+                self.prev = Some(a);
+                a
+            }
+            _ => f64::NAN,
+        })
+    }
+}
+
+impl Iterator for GridSeries<'_> {
+    type Item = f64;
+
+    fn next(&mut self) -> Option<f64> {
+        loop {
+            match &mut self.fill {
+                Fill::Const { v, left } if *left > 0 => {
+                    *left -= 1;
+                    return Some(*v);
+                }
+                Fill::Interp {
+                    a,
+                    b,
+                    span,
+                    k,
+                    count,
+                } if *k < *count => {
+                    let x = *a + (*b - *a) * (*k + 1) as f64 / *span as f64;
+                    *k += 1;
+                    return Some(x);
+                }
+                _ => self.fill = Fill::None,
+            }
+            if let Some(v) = self.after.take() {
+                self.last_good = Some(v);
+                return Some(v);
+            }
+            match self.raw_next() {
+                Some(v) if v.is_finite() => {
+                    if self.gap == 0 {
+                        self.last_good = Some(v);
+                        return Some(v);
+                    }
+                    self.fill = match self.last_good {
+                        None => Fill::Const { v, left: self.gap },
+                        Some(a) => Fill::Interp {
+                            a,
+                            b: v,
+                            span: self.gap + 1,
+                            k: 0,
+                            count: self.gap,
+                        },
+                    };
+                    self.gap = 0;
+                    self.after = Some(v);
+                }
+                Some(_) => self.gap += 1,
+                None => {
+                    let (gap, last) = (self.gap, self.last_good);
+                    self.gap = 0;
+                    match last {
+                        Some(v) if gap > 0 => self.fill = Fill::Const { v, left: gap },
+                        _ => return None,
+                    }
                 }
             }
-            last_good = i;
         }
     }
-    let last_value = v[last_good];
-    for x in v[last_good + 1..].iter_mut() {
-        *x = last_value;
-        bridged += 1;
+}
+
+/// Grid values → per-sample values (each sample's grid point).
+struct Gather<'a, I> {
+    src: I,
+    store: &'a SampleStore,
+    map: GridMap,
+    i: usize,
+    g: usize,
+}
+
+impl<'a, I> Gather<'a, I> {
+    fn new(src: I, store: &'a SampleStore, map: GridMap) -> Self {
+        Self {
+            src,
+            store,
+            map,
+            i: 0,
+            g: 0,
+        }
     }
-    Some(bridged)
+}
+
+impl<T, I: Iterator<Item = T>> Iterator for Gather<'_, I> {
+    type Item = T;
+
+    fn next(&mut self) -> Option<T> {
+        if self.i >= self.store.len() {
+            return None;
+        }
+        let k = self.map.k(self.store, self.i);
+        while self.g < k {
+            self.src.next()?;
+            self.g += 1;
+        }
+        self.i += 1;
+        self.g += 1;
+        self.src.next()
+    }
+}
+
+/// [`filtfilt`] on a stream, in blocks: the forward pass runs over the whole
+/// stream as `filtfilt`'s does; each block's backward pass starts
+/// [`settling`] samples past the block's end (from steady state there),
+/// where the backward filter of the whole series has forgotten its start to
+/// below 1e-30. The last block ends where `filtfilt` ends, exactly; a series
+/// shorter than one block is `filtfilt`'s to the bit.
+struct ZeroPhase<I> {
+    src: I,
+    n: usize,
+    pad: usize,
+    design: Butterworth,
+    margin: usize,
+    block: usize,
+    fwd: CausalFilter,
+    started: bool,
+    /// The last `pad + 1` input values (for the odd extension at the end).
+    tail: VecDeque<f64>,
+    first: f64,
+    fed_x: usize,
+    /// Forward outputs of extended positions `fbase..`.
+    fbuf: VecDeque<f64>,
+    fbase: usize,
+    ext_fed: usize,
+    out: VecDeque<f64>,
+    next_out: usize,
+    emitted: usize,
+}
+
+impl<I: Iterator<Item = f64>> ZeroPhase<I> {
+    fn new(src: I, n: usize, design: Butterworth) -> Self {
+        let pad = if n < 2 {
+            0
+        } else {
+            ((6.0 * design.fs_hz() / design.cutoff_hz()).ceil() as usize)
+                .max(3 * (2 * design.sections().len() + 1))
+                .min(n - 1)
+        };
+        let margin = settling(&design);
+        Self {
+            src,
+            n,
+            pad,
+            design,
+            margin,
+            block: (1usize << 17).max(margin.saturating_mul(4)),
+            fwd: CausalFilter::new(design),
+            started: false,
+            tail: VecDeque::new(),
+            first: 0.0,
+            fed_x: 0,
+            fbuf: VecDeque::new(),
+            fbase: 0,
+            ext_fed: 0,
+            out: VecDeque::new(),
+            next_out: 0,
+            emitted: 0,
+        }
+    }
+
+    fn ext_len(&self) -> usize {
+        self.n + 2 * self.pad
+    }
+
+    fn forward(&mut self, v: f64) {
+        let y = self.fwd.step(v);
+        self.fbuf.push_back(y);
+        self.ext_fed += 1;
+    }
+
+    fn pull(&mut self) -> f64 {
+        let x = self
+            .src
+            .next()
+            .or_else(|| self.tail.back().copied())
+            .unwrap_or(f64::NAN);
+        self.fed_x += 1;
+        self.tail.push_back(x);
+        if self.tail.len() > self.pad + 1 {
+            self.tail.pop_front();
+        }
+        x
+    }
+
+    fn start(&mut self) {
+        self.started = true;
+        let pad = self.pad;
+        let head: Vec<f64> = (0..=pad).map(|_| self.pull()).collect();
+        self.first = head[0];
+        self.fwd.reset_to(2.0 * self.first - head[pad]);
+        for p in 0..pad {
+            self.forward(2.0 * self.first - head[pad - p]);
+        }
+        for &x in &head {
+            self.forward(x);
+        }
+        // The backward pass never reaches below the first real sample.
+        for _ in 0..pad {
+            self.fbuf.pop_front();
+        }
+        self.fbase = pad;
+    }
+
+    /// Forward-filters up to extended position `hi` (exclusive).
+    fn feed_to(&mut self, hi: usize) {
+        let hi = hi.min(self.ext_len());
+        while self.ext_fed < hi {
+            if self.fed_x < self.n {
+                let x = self.pull();
+                self.forward(x);
+            } else {
+                // Odd extension at the end: 2·last − x[n−1−i], i = 1…pad.
+                let i = self.ext_fed - (self.pad + self.n) + 1;
+                let last = self.tail.back().copied().unwrap_or(f64::NAN);
+                let mirror = self.tail.get(self.pad - i).copied().unwrap_or(last);
+                self.forward(2.0 * last - mirror);
+            }
+        }
+    }
+
+    fn compute_block(&mut self) {
+        let (pad, a) = (self.pad, self.next_out);
+        let b = (a + self.block).min(self.n);
+        let want = pad + b + self.margin;
+        let (end, b) = if want >= self.ext_len() {
+            (self.ext_len(), self.n)
+        } else {
+            (want, b)
+        };
+        self.feed_to(end);
+        let at = |me: &Self, p: usize| me.fbuf.get(p - me.fbase).copied().unwrap_or(f64::NAN);
+        let mut back = CausalFilter::new(self.design);
+        back.reset_to(at(self, end - 1));
+        let mut ys = Vec::with_capacity(b - a);
+        for p in (pad + a..end).rev() {
+            let y = back.step(at(self, p));
+            if p < pad + b {
+                ys.push(y);
+            }
+        }
+        self.out.extend(ys.into_iter().rev());
+        self.next_out = b;
+        while self.fbase < pad + b && !self.fbuf.is_empty() {
+            self.fbuf.pop_front();
+            self.fbase += 1;
+        }
+    }
+}
+
+impl<I: Iterator<Item = f64>> Iterator for ZeroPhase<I> {
+    type Item = f64;
+
+    fn next(&mut self) -> Option<f64> {
+        if self.emitted >= self.n {
+            return None;
+        }
+        if self.n == 1 {
+            self.emitted = 1;
+            return self.src.next();
+        }
+        if !self.started {
+            self.start();
+        }
+        if self.out.is_empty() {
+            self.compute_block();
+        }
+        self.emitted += 1;
+        self.out.pop_front()
+    }
+}
+
+/// Samples after which a backward pass started from steady state agrees
+/// with the backward pass of the whole series to better than 1e-30 of the
+/// signal: 80 time constants of the slowest pole.
+fn settling(design: &Butterworth) -> usize {
+    let r = design
+        .sections()
+        .iter()
+        .map(|s| pole_radius(s.a[0], s.a[1]))
+        .fold(0.0, f64::max);
+    if !(r < 1.0) {
+        return usize::MAX / 4;
+    }
+    if r <= 0.0 {
+        return 16;
+    }
+    (80.0 / -r.ln()).ceil() as usize + 16
+}
+
+/// Largest |pole| of `1 + a1 z⁻¹ + a2 z⁻²`.
+fn pole_radius(a1: f64, a2: f64) -> f64 {
+    let disc = a1 * a1 - 4.0 * a2;
+    if disc < 0.0 {
+        a2.sqrt()
+    } else {
+        let s = disc.sqrt();
+        ((-a1 + s) / 2.0).abs().max(((-a1 - s) / 2.0).abs())
+    }
+}
+
+/// A sliding window over a per-sample stream: values are read once, in
+/// order, and dropped once no later sample needs them.
+struct Window<T, I> {
+    src: I,
+    buf: VecDeque<T>,
+    base: usize,
+}
+
+impl<T: Copy, I: Iterator<Item = T>> Window<T, I> {
+    fn new(src: I) -> Self {
+        Self {
+            src,
+            buf: VecDeque::new(),
+            base: 0,
+        }
+    }
+
+    /// The value of sample `i` (`None` once dropped or past the end).
+    fn get(&mut self, i: usize) -> Option<T> {
+        if i < self.base {
+            return None;
+        }
+        while self.base + self.buf.len() <= i {
+            self.buf.push_back(self.src.next()?);
+        }
+        self.buf.get(i - self.base).copied()
+    }
+
+    /// Drops every value before sample `lo`.
+    fn trim(&mut self, lo: usize) {
+        while self.base < lo {
+            if self.buf.pop_front().is_none() && self.src.next().is_none() {
+                break;
+            }
+            self.base += 1;
+        }
+    }
+}
+
+/// The index `j` with `t[j] ≤ x < t[j+1]` (clamped to `[0, n−2]`) for
+/// strictly increasing times, found by galloping from `hint` (the previous
+/// answer); `hint` becomes the answer.
+fn locate(store: &SampleStore, x: f64, hint: &mut usize) -> usize {
+    let n = store.len();
+    let t = |i: usize| store.t_s(i);
+    let h = (*hint).min(n - 1);
+    let (mut lo, mut hi);
+    if t(h) <= x {
+        lo = h;
+        let mut step = 1;
+        loop {
+            let probe = lo.saturating_add(step);
+            if probe >= n || t(probe) > x {
+                hi = probe.min(n);
+                break;
+            }
+            lo = probe;
+            step *= 2;
+        }
+    } else {
+        hi = h;
+        let mut step = 1;
+        loop {
+            if hi <= step {
+                lo = 0;
+                break;
+            }
+            let probe = hi - step;
+            if t(probe) <= x {
+                lo = probe;
+                break;
+            }
+            hi = probe;
+            step *= 2;
+        }
+    }
+    while hi - lo > 1 {
+        let mid = lo + (hi - lo) / 2;
+        if t(mid) <= x {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    *hint = lo;
+    lo.min(n - 2)
+}
+
+/// [`interp_hermite`] on the store's times and a window of values (`pick`
+/// selects the series); with `check_valid`, `None` unless the reference is
+/// valid at both bracketing samples.
+fn hermite<T: Copy, I: Iterator<Item = T>>(
+    store: &SampleStore,
+    (t_first, t_last): (f64, f64),
+    win: &mut Window<T, I>,
+    pick: fn(T) -> f64,
+    x: f64,
+    hint: &mut usize,
+    check_valid: bool,
+) -> Option<f64> {
+    let n = store.len();
+    if n < 2 || !(x >= t_first && x <= t_last) {
+        return None;
+    }
+    let j = locate(store, x, hint);
+    if check_valid && !(store.reference_valid(j) && store.reference_valid(j + 1)) {
+        return None;
+    }
+    let t = |i: usize| store.t_s(i);
+    let mut y = |i: usize| win.get(i).map(pick).unwrap_or(f64::NAN);
+    let h = t(j + 1) - t(j);
+    let (a0, b0) = (j.saturating_sub(1), (j + 1).min(n - 1));
+    let (a1, b1) = (j, (j + 2).min(n - 1));
+    let m0 = (y(b0) - y(a0)) / (t(b0) - t(a0)) * h;
+    let m1 = (y(b1) - y(a1)) / (t(b1) - t(a1)) * h;
+    let (yj, yj1) = (y(j), y(j + 1));
+    let s = (x - t(j)) / h;
+    let (s2, s3) = (s * s, s * s * s);
+    Some(
+        (2.0 * s3 - 3.0 * s2 + 1.0) * yj
+            + (s3 - 2.0 * s2 + s) * m0
+            + (-2.0 * s3 + 3.0 * s2) * yj1
+            + (s3 - s2) * m1,
+    )
+}
+
+// ---------------------------------------------------------------------------
+// Statistics in a few passes.
+
+/// The [`Stats`] of several sets of errors that one pass yields together:
+/// `pass` is called a few times (the sums, the variance, then the
+/// 95th-percentile selection by radix), each time handing every error of
+/// every set, in the same order, to its argument as `(set, error)`.
+fn stats_of_sets(
+    sets: usize,
+    pass: &mut dyn FnMut(&mut dyn FnMut(usize, f64)),
+) -> Vec<Option<Stats>> {
+    #[derive(Clone, Copy, Default)]
+    struct Sums {
+        n: u64,
+        sum: f64,
+        sum_sq: f64,
+        max_abs: Option<f64>,
+        dev_sq: f64,
+    }
+    let mut sums = vec![Sums::default(); sets];
+    pass(&mut |s, e| {
+        let a = &mut sums[s];
+        a.n += 1;
+        a.sum += e;
+        a.sum_sq += e * e;
+        let abs = e.abs();
+        a.max_abs = Some(match a.max_abs {
+            Some(m) if m.total_cmp(&abs).is_ge() => m,
+            _ => abs,
+        });
+    });
+    let means: Vec<f64> = sums.iter().map(|a| a.sum / a.n.max(1) as f64).collect();
+    pass(&mut |s, e| sums[s].dev_sq += (e - means[s]) * (e - means[s]));
+    // Nearest rank: the ⌈0.95·n⌉-th smallest |error|.
+    let ranks: Vec<Option<u64>> = sums
+        .iter()
+        .map(|a| {
+            (a.n > 0).then(|| {
+                let nf = a.n as f64;
+                (((0.95 * nf).ceil() as u64).clamp(1, a.n)) - 1
+            })
+        })
+        .collect();
+    let counts: Vec<u64> = sums.iter().map(|a| a.n).collect();
+    let p95 = select_ranks(&ranks, &counts, &mut |add| {
+        pass(&mut |s, e| add(s, e.abs()))
+    });
+    sums.iter()
+        .zip(p95)
+        .map(|(a, p95)| {
+            if a.n == 0 {
+                return None;
+            }
+            let nf = a.n as f64;
+            Some(Stats {
+                n: a.n as usize,
+                mean: a.sum / nf,
+                std: (a.dev_sq / nf).sqrt(),
+                rms: (a.sum_sq / nf).sqrt(),
+                max_abs: a.max_abs.unwrap_or(f64::NAN),
+                p95_abs: p95.unwrap_or(f64::NAN),
+            })
+        })
+        .collect()
+}
+
+/// `f64` → a `u64` in [`f64::total_cmp`] order.
+fn order_key(x: f64) -> u64 {
+    let b = x.to_bits();
+    if b >> 63 == 1 {
+        !b
+    } else {
+        b | (1 << 63)
+    }
+}
+
+fn from_order_key(k: u64) -> f64 {
+    f64::from_bits(if k >> 63 == 1 { k & !(1 << 63) } else { !k })
+}
+
+/// Values of one set collected in memory once the candidates are this few.
+const COLLECT_MAX: u64 = 1 << 17;
+
+/// The `rank`-th smallest (from 0, in [`f64::total_cmp`] order) of the
+/// `count` values that `pass` yields, in a few passes and bounded memory.
+fn select_rank(rank: u64, count: u64, pass: &mut dyn FnMut(&mut dyn FnMut(f64))) -> Option<f64> {
+    select_ranks(&[Some(rank)], &[count], &mut |add| pass(&mut |x| add(0, x)))
+        .into_iter()
+        .next()
+        .flatten()
+}
+
+/// [`select_rank`] for several sets at once (`None` ranks are skipped):
+/// radix selection on 16 bits of the order key per pass, then, once a set's
+/// candidates are at most [`COLLECT_MAX`], they are collected and selected.
+fn select_ranks(
+    ranks: &[Option<u64>],
+    counts: &[u64],
+    pass: &mut dyn FnMut(&mut dyn FnMut(usize, f64)),
+) -> Vec<Option<f64>> {
+    enum Mode {
+        Done(Option<f64>),
+        Histogram(Vec<u32>),
+        Collect(Vec<f64>),
+    }
+    struct Sel {
+        rank: u64,
+        left: u64,
+        prefix: u64,
+        bits: u32,
+        mode: Mode,
+    }
+    let mut sels: Vec<Sel> = ranks
+        .iter()
+        .zip(counts)
+        .map(|(r, &c)| Sel {
+            rank: r.unwrap_or(0),
+            left: c,
+            prefix: 0,
+            bits: 0,
+            mode: match r {
+                Some(r) if *r < c => Mode::Histogram(Vec::new()),
+                _ => Mode::Done(None),
+            },
+        })
+        .collect();
+    loop {
+        let mut active = false;
+        for s in sels.iter_mut() {
+            if matches!(s.mode, Mode::Done(_)) {
+                continue;
+            }
+            active = true;
+            s.mode = if s.left <= COLLECT_MAX {
+                Mode::Collect(Vec::with_capacity(s.left as usize))
+            } else {
+                Mode::Histogram(vec![0; 1 << 16])
+            };
+        }
+        if !active {
+            break;
+        }
+        pass(&mut |i, x| {
+            let s = &mut sels[i];
+            let k = order_key(x);
+            if s.bits > 0 && k >> (64 - s.bits) != s.prefix {
+                return;
+            }
+            match &mut s.mode {
+                Mode::Collect(v) => v.push(x),
+                Mode::Histogram(h) => h[((k >> (48 - s.bits)) & 0xFFFF) as usize] += 1,
+                Mode::Done(_) => {}
+            }
+        });
+        for s in sels.iter_mut() {
+            let mode = std::mem::replace(&mut s.mode, Mode::Done(None));
+            s.mode = match mode {
+                Mode::Collect(mut v) => {
+                    let r = s.rank as usize;
+                    if r < v.len() {
+                        let (_, x, _) = v.select_nth_unstable_by(r, f64::total_cmp);
+                        Mode::Done(Some(*x))
+                    } else {
+                        Mode::Done(None)
+                    }
+                }
+                Mode::Histogram(h) => {
+                    let mut before = 0u64;
+                    let mut found = None;
+                    for (bucket, &c) in h.iter().enumerate() {
+                        if before + u64::from(c) > s.rank {
+                            found = Some((bucket as u64, u64::from(c)));
+                            break;
+                        }
+                        before += u64::from(c);
+                    }
+                    match found {
+                        None => Mode::Done(None),
+                        Some((bucket, c)) => {
+                            s.prefix = (s.prefix << 16) | bucket;
+                            s.bits += 16;
+                            s.rank -= before;
+                            s.left = c;
+                            if s.bits == 64 {
+                                Mode::Done(Some(from_order_key(s.prefix)))
+                            } else {
+                                Mode::Histogram(Vec::new())
+                            }
+                        }
+                    }
+                }
+                done => done,
+            };
+        }
+    }
+    sels.into_iter()
+        .map(|s| match s.mode {
+            Mode::Done(x) => x,
+            _ => None,
+        })
+        .collect()
+}
+
+/// The low-pass cutoff to use: `--lowpass-hz` when given, else
+/// [`DEFAULT_LOWPASS_HZ`]; it must lie below half the sample rate of
+/// `input`. The error names the flag only when it was given; for the default
+/// it says what is wrong with the input.
+pub fn check_lowpass(
+    given: Option<f64>,
+    fs_hz: Option<f64>,
+    input: &str,
+) -> Result<f64, crate::error::UsageError> {
+    use crate::text::num;
+    let hz = given.unwrap_or(DEFAULT_LOWPASS_HZ);
+    match fs_hz {
+        Some(fs) if hz >= fs / 2.0 => Err(crate::error::UsageError::new(match given {
+            Some(_) => format!(
+                "--lowpass-hz {}: must be below half the sample rate of {input} ({} Hz)",
+                num(hz),
+                num(fs / 2.0)
+            ),
+            None => format!(
+                "{input} is sampled at {} Hz, too slowly for the default {} Hz zero-phase \
+                 low-pass (it needs more than {} Hz): give --lowpass-hz below {} Hz",
+                num(fs),
+                num(hz),
+                num(2.0 * hz),
+                num(fs / 2.0)
+            ),
+        })),
+        _ => Ok(hz),
+    }
 }
 
 /// Sample rate from the median interval, Hz; `None` with fewer than 2 samples.
@@ -441,57 +1517,117 @@ pub fn interp_hermite(t: &[f64], y: &[f64], x: f64, valid: Option<&[bool]>) -> O
 }
 
 /// The delay `d` (s) minimising the variance of `est(t) − ref(t − d)` over the
-/// used samples at least `max_delay_s` from either end. `None` when there is
-/// too little motion (reference std below 1 mrad) or too few samples.
-fn estimate_delay(
-    t: &[f64],
-    est: &[f64],
-    reference: &[f64],
-    used: &[bool],
-    fs_hz: f64,
-    max_delay_s: f64,
-) -> Option<f64> {
-    let n = t.len();
-    let (t0, t1) = (t[0] + max_delay_s, t[n - 1] - max_delay_s);
-    let idx: Vec<usize> = (0..n)
-        .filter(|&i| used[i] && t[i] >= t0 && t[i] <= t1)
-        .collect();
-    if idx.len() < 10 {
+/// used samples at least `max_delay_s` from either end, both low-passed.
+/// `None` when there is too little motion (reference std below 1 mrad) or
+/// too few samples. Each cost is one pass over the store: the grid of
+/// one-sample steps in one pass together, then golden-section refinement.
+fn estimate_delay(streams: &Streams<'_>, fs_hz: f64, max_delay_s: f64) -> Option<f64> {
+    let store = streams.store;
+    let n = store.len();
+    if n < 2 {
         return None;
     }
-    let ref_vals: Vec<f64> = idx.iter().map(|&i| reference[i]).collect();
-    let m = ref_vals.iter().sum::<f64>() / ref_vals.len() as f64;
-    let sd =
-        (ref_vals.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / ref_vals.len() as f64).sqrt();
+    let ts = (store.t_first(), store.t_last());
+    let (t0, t1) = (ts.0 + max_delay_s, ts.1 - max_delay_s);
+    let in_range = |i: usize| {
+        let t = store.t_s(i);
+        store.used(i) && t >= t0 && t <= t1
+    };
+    // The reference's spread over those samples.
+    let (mut count, mut sum) = (0usize, 0.0);
+    for (i, [_, r]) in streams.lowpass()?.enumerate() {
+        if in_range(i) {
+            count += 1;
+            sum += r;
+        }
+    }
+    if count < 10 {
+        return None;
+    }
+    let mean = sum / count as f64;
+    let step = 1.0 / fs_hz;
+    let steps = (max_delay_s / step).floor() as i64;
+    let candidates: Vec<f64> = (-steps..=steps).map(|k| k as f64 * step).collect();
+    // Costs of every candidate in one pass (each accumulated in sample
+    // order, as a pass per candidate would), with the spread.
+    let mut acc = vec![(0.0f64, 0.0f64, 0.0f64); candidates.len()];
+    let mut hints = vec![0usize; candidates.len()];
+    let mut dev_sq = 0.0;
+    let mut win = Window::new(streams.lowpass()?);
+    for i in 0..n {
+        if !in_range(i) {
+            continue;
+        }
+        let Some([e, r]) = win.get(i) else { break };
+        dev_sq += (r - mean) * (r - mean);
+        for (c, &d) in candidates.iter().enumerate() {
+            if let Some(ri) = hermite(
+                store,
+                ts,
+                &mut win,
+                |v| v[1],
+                store.t_s(i) - d,
+                &mut hints[c],
+                false,
+            ) {
+                let x = e - ri;
+                acc[c].0 += x;
+                acc[c].1 += x * x;
+                acc[c].2 += 1.0;
+            }
+        }
+        let lo = hints.iter().copied().min().unwrap_or(0);
+        win.trim(i.min(lo.saturating_sub(1)));
+    }
+    let sd = (dev_sq / count as f64).sqrt();
     if sd < 1e-3 {
         return None;
     }
-    let cost = |d: f64| -> f64 {
-        let (mut s, mut s2, mut k) = (0.0, 0.0, 0.0);
-        for &i in &idx {
-            if let Some(r) = interp_hermite(t, reference, t[i] - d, None) {
-                let e = est[i] - r;
-                s += e;
-                s2 += e * e;
-                k += 1.0;
-            }
-        }
+    let variance = |(s, s2, k): (f64, f64, f64)| {
         if k < 1.0 {
-            return f64::INFINITY;
+            f64::INFINITY
+        } else {
+            s2 / k - (s / k) * (s / k)
         }
-        s2 / k - (s / k) * (s / k)
     };
-    let step = 1.0 / fs_hz;
-    let steps = (max_delay_s / step).floor() as i64;
     let (mut best_d, mut best_c) = (0.0, f64::INFINITY);
-    for k in -steps..=steps {
-        let d = k as f64 * step;
-        let c = cost(d);
-        if c < best_c {
-            best_c = c;
+    for (c, &d) in candidates.iter().enumerate() {
+        let cost = variance(acc[c]);
+        if cost < best_c {
+            best_c = cost;
             best_d = d;
         }
     }
+    let cost = |d: f64| -> f64 {
+        let Some(src) = streams.lowpass() else {
+            return f64::INFINITY;
+        };
+        let mut win = Window::new(src);
+        let mut hint = 0usize;
+        let mut a = (0.0, 0.0, 0.0);
+        for i in 0..n {
+            if !in_range(i) {
+                continue;
+            }
+            let Some([e, _]) = win.get(i) else { break };
+            if let Some(ri) = hermite(
+                store,
+                ts,
+                &mut win,
+                |v| v[1],
+                store.t_s(i) - d,
+                &mut hint,
+                false,
+            ) {
+                let x = e - ri;
+                a.0 += x;
+                a.1 += x * x;
+                a.2 += 1.0;
+            }
+            win.trim(i.min(hint.saturating_sub(1)));
+        }
+        variance(a)
+    };
     // Golden-section refinement within one grid step either side.
     let (mut a, mut b) = (
         (best_d - step).max(-max_delay_s),
@@ -632,9 +1768,135 @@ mod tests {
 
     #[test]
     fn bridging() {
-        let mut v = vec![f64::NAN, 1.0, f64::NAN, f64::NAN, 4.0, f64::NAN];
-        assert_eq!(bridge_gaps(&mut v), Some(4));
-        assert_eq!(v, vec![1.0, 1.0, 2.0, 3.0, 4.0, 4.0]);
-        assert_eq!(bridge_gaps(&mut [f64::NAN]), None);
+        // Values 1 and 4 with gaps around and between them: held at the
+        // ends, linear between.
+        let mut store = SampleStore::radians();
+        for (i, v) in [None, Some(1.0), None, None, Some(4.0), None]
+            .into_iter()
+            .enumerate()
+        {
+            store.push(i as f64, v, Some(0.0));
+        }
+        let map = GridMap::new(&store, None);
+        let got: Vec<f64> = GridSeries::new(&store, map, SampleStore::estimate_rad).collect();
+        assert_eq!(got, vec![1.0, 1.0, 2.0, 3.0, 4.0, 4.0]);
+        let mut none = SampleStore::radians();
+        none.push(0.0, None, None);
+        let map = GridMap::new(&none, None);
+        assert_eq!(
+            GridSeries::new(&none, map, SampleStore::estimate_rad).count(),
+            0
+        );
+    }
+
+    /// A deterministic pseudo-random sequence in [−1, 1).
+    fn noise(n: usize, seed: u64) -> Vec<f64> {
+        let mut x = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+        (0..n)
+            .map(|_| {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                (x >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+            })
+            .collect()
+    }
+
+    #[test]
+    fn blocked_zero_phase_is_filtfilt() {
+        // Longer than a block (2^17), so interior blocks start their
+        // backward pass from steady state: still filtfilt's to rounding.
+        for (n, fs, fc, order) in [
+            (300_000, 2000.0, 5.0, 2),
+            (200_000, 500.0, 5.0, 4),
+            (150_000, 100.0, 1.0, 3),
+            (5_000, 500.0, 5.0, 2),
+            (7, 500.0, 5.0, 2),
+            (2, 500.0, 5.0, 2),
+            (1, 500.0, 5.0, 2),
+        ] {
+            let x: Vec<f64> = noise(n, 7)
+                .iter()
+                .enumerate()
+                .map(|(i, r)| (i as f64 * 0.01).sin() + 0.1 * r)
+                .collect();
+            let d = Butterworth::lowpass(order, fc, fs).unwrap();
+            let want = estimator::filtfilt(&d, &x);
+            let got: Vec<f64> = ZeroPhase::new(x.iter().copied(), n, d).collect();
+            assert_eq!(got.len(), n);
+            let worst = want
+                .iter()
+                .zip(&got)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            if n < 1 << 17 {
+                assert_eq!(got, want, "n {n}: one block is filtfilt to the bit");
+            } else {
+                assert!(worst < 1e-13, "n {n} fs {fs} order {order}: {worst:e}");
+            }
+        }
+    }
+
+    #[test]
+    fn radix_selection_is_sorting() {
+        // Several sets at once, one larger than COLLECT_MAX (histogram
+        // passes), with negative values, zeros and repeats.
+        let a = noise(400_000, 3);
+        let b: Vec<f64> = noise(1000, 5).iter().map(|x| (x * 4.0).round()).collect();
+        let c: Vec<f64> = vec![0.0, -0.0, 1e-300, -1e300, 5.0];
+        let sets = [&a, &b, &c];
+        for rank_of in [
+            |n: usize| n / 2,
+            |n: usize| n * 95 / 100,
+            |_| 0,
+            |n: usize| n - 1,
+        ] {
+            let ranks: Vec<Option<u64>> =
+                sets.iter().map(|s| Some(rank_of(s.len()) as u64)).collect();
+            let counts: Vec<u64> = sets.iter().map(|s| s.len() as u64).collect();
+            let got = select_ranks(&ranks, &counts, &mut |add| {
+                for (k, s) in sets.iter().enumerate() {
+                    for &x in s.iter() {
+                        add(k, x);
+                    }
+                }
+            });
+            for (k, s) in sets.iter().enumerate() {
+                let mut sorted = s.to_vec();
+                sorted.sort_by(f64::total_cmp);
+                assert_eq!(
+                    got[k].map(f64::to_bits),
+                    Some(sorted[rank_of(s.len())].to_bits()),
+                    "set {k}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn store_keeps_times_and_references_exactly() {
+        let mut store = SampleStore::resolver(Some(0.3));
+        let raw = |resolver, flags| RawSample {
+            seq: 0,
+            board_time_us: 0,
+            counts: [0; 8],
+            resolver,
+            flags,
+        };
+        store.push_raw(0, &raw(100, 0), Some(0.31));
+        store.push_raw(2000, &raw(65535, acc8r_proto::flags::LOT), Some(-3.1));
+        store.push_raw(u64::from(u32::MAX) + 5, &raw(40000, 0), None);
+        assert_eq!(store.t_s(1), 0.002);
+        assert_eq!(store.t_s(2), (u64::from(u32::MAX) + 5) as f64 * 1e-6);
+        let want = crate::pipeline::reference_rad(&raw(100, 0), 0.3);
+        assert_eq!(store.reference_rad(0), want);
+        assert_eq!(store.reference_rad(1), None);
+        assert!((store.estimate_rad(0).unwrap() - 0.31).abs() < 1e-9);
+        assert!((wrap_pi(store.estimate_rad(1).unwrap() + 3.1)).abs() < 1e-6);
+        assert_eq!(store.estimate_rad(2), None);
+        assert_eq!(
+            (store.used(0), store.used(1), store.used(2)),
+            (true, false, false)
+        );
     }
 }

@@ -1,0 +1,532 @@
+//! The input of `rig estimate` and `rig validate`: a recording or a CSV,
+//! opened once (a pipe works: the kind is told from the first bytes, which
+//! are not lost) and read once, a sample at a time, in bounded memory.
+//!
+//! A recording goes through [`crate::mcap_read`] (CRCs, record limits,
+//! `--recover`), its samples through [`Ingest`] (estimate, resolver zero,
+//! reference) and [`TimingCheck`]; what reading found that makes the data
+//! incomplete (damage, truncation, a recording that ended early or by an
+//! error, a second channel of samples) becomes data-quality problems for
+//! the verdict. A CSV goes through [`CsvReader`].
+
+use std::collections::BTreeMap;
+use std::io::Read;
+use std::path::Path;
+
+use anyhow::{anyhow, bail, Context, Result};
+use estimator::{KneeEstimator, Phase};
+use serde::Serialize;
+use serde_json::{json, Value};
+
+use crate::config::RigConfig;
+use crate::csvio::{CsvReader, EstimateRow};
+use crate::mcap_read::{read_mcap, Event, ReadOptions, ReadReport};
+use crate::pipeline::{Ingest, Ingested, ResolverZero, SequenceCheck, MAX_HELD};
+use crate::recording::{
+    self, parse_message, RunMeta, SampleMsg, META_RUN, META_SUMMARY, TOPIC_SAMPLE,
+};
+use crate::text::num;
+use crate::timing::{TimingCheck, TimingReport};
+use crate::validate::{Exclusions, SampleStore};
+
+/// An input opened: its bytes (the first ones put back) and its kind.
+struct Opened {
+    reader: Box<dyn Read>,
+    mcap: bool,
+    name: String,
+}
+
+/// Opens `path`: a recording when it starts with the MCAP magic or is named
+/// `.mcap`, else a CSV. Works on pipes and FIFOs (nothing is read twice).
+fn open(path: &Path) -> Result<Opened> {
+    let name = path.display().to_string();
+    if path.is_dir() {
+        bail!("{name} is a directory, not a recording or a CSV file");
+    }
+    let mut file = std::fs::File::open(path).with_context(|| format!("cannot open {name}"))?;
+    let mut head = [0u8; 8];
+    let mut got = 0;
+    while got < head.len() {
+        match file.read(&mut head[got..]) {
+            Ok(0) => break,
+            Ok(n) => got += n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(anyhow!("cannot read {name}: {e}")),
+        }
+    }
+    let ext_mcap = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
+    let mcap = (got == head.len() && head == *mcap::MAGIC) || ext_mcap;
+    let reader = std::io::Cursor::new(head[..got].to_vec())
+        .chain(std::io::BufReader::with_capacity(1 << 16, file));
+    Ok(Opened {
+        reader: Box::new(reader),
+        mcap,
+        name,
+    })
+}
+
+/// A run read for validation: the compact store and everything the verdict
+/// and the report need.
+#[derive(Debug)]
+pub struct ValidationInput {
+    /// The samples.
+    pub store: SampleStore,
+    /// Whether there is a reference to validate against (a CSV may lack it).
+    pub has_reference: bool,
+    /// Excluded samples by reason.
+    pub excluded: Exclusions,
+    /// The run's phases.
+    pub phases: Vec<Phase>,
+    /// Resolver zero offset (recordings).
+    pub zero: Option<ResolverZero>,
+    /// Sequence accounting (recordings).
+    pub sequence: Option<SequenceCheck>,
+    /// Timing (recordings).
+    pub timing: Option<TimingReport>,
+    /// How the recording ended (recordings with a summary).
+    pub ending: Option<Ending>,
+    /// Set when the recording is incomplete (damaged, truncated), in words.
+    pub incomplete: Option<String>,
+    /// Data-quality problems found while reading, in words.
+    pub problems: Vec<String>,
+    /// Input, source, seed, rig, software.
+    pub context: BTreeMap<String, Value>,
+}
+
+/// How a recording ended, from its `rig.summary` and `rig.run`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Ending {
+    /// `duration`, `end of stream`, `interrupted`, `stall`, `error`.
+    pub ended_by: Option<String>,
+    /// The duration asked, s.
+    pub asked_duration_s: Option<f64>,
+    /// The board time the samples cover, s (first to last, plus a period).
+    pub held_s: f64,
+}
+
+impl Ending {
+    /// A data-quality finding when the recording failed or holds less than
+    /// was asked: how it ended and how much of the asked duration it holds.
+    pub fn finding(&self, period_s: f64) -> Option<String> {
+        let ended_by = self.ended_by.as_deref()?;
+        let held = match self.asked_duration_s {
+            Some(asked) if asked > 0.0 => format!(
+                "{} s of the {} s asked ({}%)",
+                num(self.held_s),
+                num(asked),
+                num((100.0 * self.held_s / asked).min(100.0))
+            ),
+            _ => format!("{} s", num(self.held_s)),
+        };
+        let short = self
+            .asked_duration_s
+            .is_some_and(|asked| self.held_s + 2.0 * period_s < asked);
+        match ended_by {
+            "duration" => None,
+            "error" => Some(format!(
+                "recording failed: it ended by an error of its source, holding {held}"
+            )),
+            other if short || other == "stall" => Some(format!(
+                "recording short: it ended by {other}, holding {held}"
+            )),
+            _ => None,
+        }
+    }
+}
+
+/// Reads `path` (a recording or a CSV) for validation. `rig_path` overrides
+/// a recording's stored rig file; `recover` uses what is intact in a
+/// damaged recording.
+pub fn for_validation(
+    path: &Path,
+    rig_path: Option<&Path>,
+    recover: bool,
+) -> Result<ValidationInput> {
+    let opened = open(path)?;
+    if opened.mcap {
+        let mut store: Option<SampleStore> = None;
+        let mut excluded = Exclusions::default();
+        let run = read_recording(opened, rig_path, recover, &mut |s| {
+            excluded.count(&s.estimate, s.reference_rad);
+            store
+                .get_or_insert_with(|| SampleStore::resolver(s.zero_offset_rad))
+                .push_raw(s.t_rel_us, &s.raw, s.estimate.valid_psi_rad());
+            Ok(())
+        })?;
+        let mut problems = run.problems();
+        if run.samples == 0 {
+            problems.push(format!(
+                "no samples: the recording holds none on {TOPIC_SAMPLE}"
+            ));
+        }
+        Ok(ValidationInput {
+            store: store.unwrap_or_else(|| SampleStore::resolver(None)),
+            has_reference: true,
+            excluded,
+            phases: run.phases,
+            zero: run.zero,
+            sequence: Some(run.sequence),
+            timing: Some(run.timing),
+            ending: run.ending,
+            incomplete: run.incomplete,
+            problems,
+            context: run.context,
+        })
+    } else {
+        let rig = RigConfig::load_or_nominal(rig_path)?;
+        let est = KneeEstimator::new(rig.geometry, rig.estimator);
+        let mut rdr = CsvReader::new(opened.reader, &opened.name, rig.max_abs_accel_mps2)?;
+        let mut store = SampleStore::radians();
+        let mut excluded = Exclusions::default();
+        while let Some(row) = rdr.next_row()? {
+            let e = est.estimate(&row.sample);
+            excluded.count(&e, row.reference_rad);
+            store.push(row.t_s, e.valid_psi_rad(), row.reference_rad);
+        }
+        Ok(ValidationInput {
+            store,
+            has_reference: rdr.has_reference(),
+            excluded,
+            phases: Vec::new(),
+            zero: None,
+            sequence: None,
+            timing: None,
+            ending: None,
+            incomplete: None,
+            problems: Vec::new(),
+            context: BTreeMap::from([
+                ("input".to_string(), json!(opened.name)),
+                ("rig".to_string(), json!(rig.origin)),
+            ]),
+        })
+    }
+}
+
+/// What [`for_estimate`] hands on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum EstimateEvent {
+    /// Before the first row: whether rows carry a reference.
+    Begin {
+        /// Rows carry a reference.
+        with_reference: bool,
+    },
+    /// One sample.
+    Row(EstimateRow),
+}
+
+/// What [`for_estimate`] found.
+#[derive(Debug, Clone, Default)]
+pub struct EstimateSummary {
+    /// Rows handed on.
+    pub rows: u64,
+    /// Of which valid.
+    pub valid: u64,
+    /// Data-quality problems (an incomplete or short recording), in words.
+    pub problems: Vec<String>,
+}
+
+/// Reads `path` for `rig estimate`, handing each sample's row to `sink` as
+/// it is ready (after [`EstimateEvent::Begin`]).
+pub fn for_estimate(
+    path: &Path,
+    rig_path: Option<&Path>,
+    recover: bool,
+    sink: &mut dyn FnMut(EstimateEvent) -> Result<()>,
+) -> Result<EstimateSummary> {
+    let opened = open(path)?;
+    let mut summary = EstimateSummary::default();
+    let mut row = |sink: &mut dyn FnMut(EstimateEvent) -> Result<()>, r: EstimateRow| {
+        summary.rows += 1;
+        summary.valid += u64::from(r.knee_rad.is_some());
+        sink(EstimateEvent::Row(r))
+    };
+    if opened.mcap {
+        sink(EstimateEvent::Begin {
+            with_reference: true,
+        })?;
+        let run = read_recording(opened, rig_path, recover, &mut |s| {
+            row(
+                sink,
+                EstimateRow {
+                    t_s: s.t_s,
+                    knee_rad: s.estimate.valid_psi_rad(),
+                    reference_rad: s.reference_rad,
+                },
+            )
+        })?;
+        let mut problems = run.problems();
+        if run.samples == 0 {
+            problems.push(format!(
+                "no samples: the recording holds none on {TOPIC_SAMPLE}"
+            ));
+        }
+        summary.problems = problems;
+    } else {
+        let rig = RigConfig::load_or_nominal(rig_path)?;
+        let est = KneeEstimator::new(rig.geometry, rig.estimator);
+        let mut rdr = CsvReader::new(opened.reader, &opened.name, rig.max_abs_accel_mps2)?;
+        sink(EstimateEvent::Begin {
+            with_reference: rdr.has_reference(),
+        })?;
+        while let Some(r) = rdr.next_row()? {
+            row(
+                sink,
+                EstimateRow {
+                    t_s: r.t_s,
+                    knee_rad: est.estimate(&r.sample).valid_psi_rad(),
+                    reference_rad: r.reference_rad,
+                },
+            )?;
+        }
+    }
+    Ok(summary)
+}
+
+/// A recording as read, beside its samples.
+struct RecordingRun {
+    samples: u64,
+    phases: Vec<Phase>,
+    zero: Option<ResolverZero>,
+    sequence: SequenceCheck,
+    timing: TimingReport,
+    ending: Option<Ending>,
+    incomplete: Option<String>,
+    /// Problems other than timing and the ending.
+    reading: Vec<String>,
+    context: BTreeMap<String, Value>,
+}
+
+impl RecordingRun {
+    /// Every data-quality problem: reading, timing, the ending.
+    fn problems(&self) -> Vec<String> {
+        let period_s = self.timing.period_us.unwrap_or(0.0) * 1e-6;
+        self.reading
+            .iter()
+            .cloned()
+            .chain(self.timing.findings())
+            .chain(self.ending.as_ref().and_then(|e| e.finding(period_s)))
+            .collect()
+    }
+}
+
+/// The state of reading a recording's samples.
+struct Samples<'a> {
+    name: &'a str,
+    /// `--rig`, loaded.
+    rig_override: Option<(RigConfig, String)>,
+    meta: Option<RunMeta>,
+    summary: Option<BTreeMap<String, String>>,
+    /// Samples that came before `rig.run` (none in rig's own recordings).
+    early: Vec<SampleMsg>,
+    run: Option<Running>,
+    samples: u64,
+}
+
+/// Set up once the rig is known.
+struct Running {
+    ingest: Ingest,
+    timing: TimingCheck,
+    rig_note: String,
+    phases: Vec<Phase>,
+}
+
+impl Samples<'_> {
+    /// Starts the pipeline from the `rig.run` (or without one, on `--rig`).
+    fn start(&mut self) -> Result<()> {
+        let meta = self.meta.clone().unwrap_or_default();
+        let name = self.name;
+        let (rig, rig_note) = match &self.rig_override {
+            Some((rig, note)) => (rig.clone(), note.clone()),
+            None => {
+                let text = meta.rig_toml.as_deref().ok_or_else(|| {
+                    anyhow!("{name}: the recording has no rig file stored; give --rig FILE")
+                })?;
+                let origin = format!("{name} (stored rig file)");
+                let rig = RigConfig::parse(text, &origin)?;
+                (rig, meta.rig_origin.clone().unwrap_or(origin))
+            }
+        };
+        let config = match (&self.rig_override, meta.estimator_config) {
+            (None, Some(stored)) => stored,
+            _ => rig.estimator,
+        };
+        let rate = meta.source_info.as_ref().and_then(|i| i.sample_rate_hz);
+        self.run = Some(Running {
+            ingest: Ingest::new(rig.geometry, config, &meta.phases),
+            timing: TimingCheck::new(rate),
+            rig_note,
+            phases: meta.phases,
+        });
+        Ok(())
+    }
+
+    fn sample(
+        &mut self,
+        msg: SampleMsg,
+        out: &mut dyn FnMut(Ingested) -> Result<()>,
+    ) -> Result<()> {
+        self.samples += 1;
+        let Some(run) = self.run.as_mut() else {
+            if self.early.len() >= MAX_HELD && self.rig_override.is_none() {
+                bail!(
+                    "{}: {} samples come before the `{META_RUN}` record that says how they were \
+                     made; give --rig FILE",
+                    self.name,
+                    self.early.len()
+                );
+            }
+            self.early.push(msg);
+            if self.early.len() >= MAX_HELD {
+                self.start()?;
+                self.flush_early(out)?;
+            }
+            return Ok(());
+        };
+        run.timing
+            .push(msg.seq, msg.board_time_us, msg.host_time_ns);
+        run.ingest.push(msg.raw(), out)
+    }
+
+    fn flush_early(&mut self, out: &mut dyn FnMut(Ingested) -> Result<()>) -> Result<()> {
+        let early = std::mem::take(&mut self.early);
+        self.samples -= early.len() as u64;
+        for msg in early {
+            self.sample(msg, out)?;
+        }
+        Ok(())
+    }
+}
+
+/// Reads a recording, every sample through the pipeline to `out`.
+fn read_recording(
+    opened: Opened,
+    rig_path: Option<&Path>,
+    recover: bool,
+    out: &mut dyn FnMut(Ingested) -> Result<()>,
+) -> Result<RecordingRun> {
+    let name = opened.name.as_str();
+    let rig_override = match rig_path {
+        Some(p) => Some((
+            RigConfig::load(p)?,
+            format!("{} (overrides the recording's)", p.display()),
+        )),
+        None => None,
+    };
+    let mut st = Samples {
+        name,
+        rig_override,
+        meta: None,
+        summary: None,
+        early: Vec::new(),
+        run: None,
+        samples: 0,
+    };
+    let options = ReadOptions {
+        recover,
+        offers_recover: true,
+    };
+    let report = read_mcap(opened.reader, name, options, |event| match event {
+        Event::Metadata { name: m, entries } => {
+            if m == META_RUN && st.meta.is_none() {
+                st.meta = Some(RunMeta::from_metadata(entries, name)?);
+                if st.run.is_none() {
+                    st.start()?;
+                    st.flush_early(out)?;
+                }
+            } else if m == META_SUMMARY {
+                st.summary = Some(entries.clone());
+            }
+            Ok(())
+        }
+        Event::Message {
+            topic: TOPIC_SAMPLE,
+            data,
+            number,
+            offset,
+            ..
+        } => {
+            let msg: SampleMsg = parse_message(data).map_err(|e| {
+                anyhow!(
+                    "{name}: message {number} on {TOPIC_SAMPLE} (record at byte {offset}) is not \
+                     valid: {e}"
+                )
+            })?;
+            st.sample(msg, out)
+        }
+        Event::Message { .. } => Ok(()),
+    })?;
+    recording::check_is_rig_recording(name, &report)?;
+    if st.run.is_none() {
+        st.start()?;
+        st.flush_early(out)?;
+    }
+    let Some(run) = st.run.take() else {
+        bail!("{name}: the recording could not be set up");
+    };
+    let (zero, sequence) = run.ingest.finish(out)?;
+    let timing = run.timing.finish();
+    let meta = st.meta.unwrap_or_default();
+    let period_s = timing.period_us.unwrap_or(0.0) * 1e-6;
+    let ending = st.summary.as_ref().map(|s| Ending {
+        ended_by: s.get("ended_by").cloned(),
+        asked_duration_s: meta.duration_s,
+        held_s: if st.samples == 0 {
+            0.0
+        } else {
+            timing.board_span_s + period_s
+        },
+    });
+    let mut context = BTreeMap::new();
+    context.insert("input".into(), json!(name));
+    context.insert("rig".into(), json!(run.rig_note));
+    for (key, value) in [
+        ("source", meta.source.clone()),
+        ("seed", meta.seed.map(|s| s.to_string())),
+        ("software", meta.software.clone()),
+    ] {
+        if let Some(v) = value {
+            context.insert(key.into(), json!(v));
+        }
+    }
+    let reading = reading_problems(&report);
+    let incomplete =
+        (!report.problems().is_empty()).then(|| recording::incomplete_text(name, &report));
+    Ok(RecordingRun {
+        samples: st.samples,
+        phases: run.phases,
+        zero,
+        sequence,
+        timing,
+        ending,
+        incomplete,
+        reading,
+        context,
+    })
+}
+
+/// What reading found: damage and truncation (one finding), and more than
+/// one channel of samples.
+fn reading_problems(report: &ReadReport) -> Vec<String> {
+    let mut out = Vec::new();
+    if !report.problems().is_empty() {
+        out.push(format!(
+            "recording incomplete: {}",
+            report.problems().join("; ")
+        ));
+    }
+    if let Some(ids) = report.channels.get(TOPIC_SAMPLE) {
+        if ids.len() > 1 {
+            let ids: Vec<String> = ids.iter().map(u16::to_string).collect();
+            out.push(format!(
+                "{} channels carry {TOPIC_SAMPLE} (ids {}): a rig recording has one; their \
+                 samples were read as one stream",
+                ids.len(),
+                ids.join(", ")
+            ));
+        }
+    }
+    out
+}
