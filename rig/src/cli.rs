@@ -13,6 +13,9 @@ use crate::error::{positive, UsageError};
 use crate::spec::{self, BoardLink, SimSpec, SourceFlags, SourceSpec};
 use crate::verdict::Limits;
 
+/// The longest `--duration`, s: 7 days.
+pub const MAX_DURATION_S: f64 = 7.0 * 86_400.0;
+
 /// The pendulum rig: record, estimate and validate accelerometer knee angles.
 #[derive(Debug, Parser)]
 #[command(name = "rig", version, about, long_about = None)]
@@ -83,6 +86,10 @@ pub struct RecordArgs {
     /// mock:forced: amplitude of the hip sine, degrees (default 20).
     #[arg(long, value_name = "DEG")]
     pub sine_amplitude_deg: Option<f64>,
+    /// End the recording (exit 4) when no sample has been decoded for this
+    /// long, s (default 2): a board that sends garbage, or nothing.
+    #[arg(long, value_name = "S")]
+    pub stall_timeout: Option<f64>,
     /// Output recording.
     #[arg(long, value_name = "FILE.mcap")]
     pub out: PathBuf,
@@ -284,9 +291,26 @@ impl RecordArgs {
         SourceSpec::parse(&self.source, &flags)
     }
 
-    /// `--duration`, checked: a positive number of seconds.
+    /// `--duration`, checked: a positive number of seconds, at most
+    /// [`MAX_DURATION_S`] (7 days).
     pub fn duration_s(&self) -> Result<f64, UsageError> {
-        positive("--duration", self.duration, "number of seconds")
+        let d = positive("--duration", self.duration, "number of seconds")?;
+        if d > MAX_DURATION_S {
+            return Err(UsageError::new(format!(
+                "--duration {}: at most {} s (7 days) can be recorded in one file",
+                crate::text::num(d),
+                crate::text::num(MAX_DURATION_S)
+            )));
+        }
+        Ok(d)
+    }
+
+    /// `--stall-timeout`, checked: a positive number of seconds (default 2).
+    pub fn stall_timeout_s(&self) -> Result<f64, UsageError> {
+        match self.stall_timeout {
+            Some(s) => positive("--stall-timeout", s, "number of seconds"),
+            None => Ok(crate::stall::DEFAULT_STALL_TIMEOUT_S),
+        }
     }
 }
 

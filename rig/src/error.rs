@@ -27,7 +27,8 @@ pub fn positive(flag: &str, value: f64, what: &str) -> Result<f64, UsageError> {
         Ok(value)
     } else {
         Err(UsageError::new(format!(
-            "{flag} {value}: must be a positive {what}"
+            "{flag} {}: must be a positive {what}",
+            crate::text::num(value)
         )))
     }
 }

@@ -40,6 +40,7 @@ pub mod signal;
 pub mod sim_source;
 pub mod sources;
 pub mod spec;
+pub mod stall;
 pub mod text;
 pub mod timing;
 pub mod validate;

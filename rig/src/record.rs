@@ -33,14 +33,13 @@ const CALIBRATION: &str =
 const ZERO_METHOD: &str = "circular mean of estimate - resolver over the valid rest samples";
 /// Longest wait for one source event before looking at the stop flag again.
 const EVENT_TIMEOUT: Duration = Duration::from_millis(500);
-/// Silence from the source longer than this is reported (and again after as long).
-const SILENCE_REPORT: Duration = Duration::from_secs(5);
 
 /// `rig record`: records `args.source` until `--duration`, its end, an error
 /// or `stop`; with `--validate`, validates the file written.
 pub fn record(args: &RecordArgs, stop: &StopFlag) -> Result<Outcome> {
     let spec = args.source_spec()?;
     let duration_s = args.duration_s()?;
+    args.stall_timeout_s()?;
     let limits = args.limits.limits()?;
     let started = open_source(args, &spec)?;
     let mut session = Session::open_recording(args, &spec, duration_s, started)?;
@@ -48,6 +47,17 @@ pub fn record(args: &RecordArgs, stop: &StopFlag) -> Result<Outcome> {
     let summary = session.finish(result.is_err())?;
     result?;
     summary.print();
+    if let Some(why) = &summary.stalled {
+        eprintln!("rig record: {why}");
+        return Ok(Outcome::DataQualityFailed);
+    }
+    if summary.samples == 0 {
+        eprintln!(
+            "rig record: no sample recorded: {}",
+            crate::stall::why_no_samples(&summary.decode_layers)
+        );
+        return Ok(Outcome::DataQualityFailed);
+    }
     if args.validate {
         return crate::commands::validate_file(
             &args.out,
@@ -110,6 +120,8 @@ enum Ending {
     Duration,
     EndOfStream,
     Interrupted,
+    /// No sample for `--stall-timeout` (the message says what arrived).
+    Stall,
 }
 
 impl Ending {
@@ -118,6 +130,7 @@ impl Ending {
             Ending::Duration => "duration",
             Ending::EndOfStream => "end of stream",
             Ending::Interrupted => "interrupted",
+            Ending::Stall => "stall",
         }
     }
 }
@@ -185,7 +198,8 @@ struct Session {
     totals: Totals,
     ended_by: Ending,
     wall_start: Instant,
-    last_progress: Instant,
+    stall: crate::stall::StallWatch,
+    stalled: Option<String>,
 }
 
 impl Session {
@@ -243,7 +257,8 @@ impl Session {
             totals: Totals::default(),
             ended_by: Ending::Duration,
             wall_start: Instant::now(),
-            last_progress: Instant::now(),
+            stall: crate::stall::StallWatch::new(args.stall_timeout_s()?),
+            stalled: None,
         })
     }
 
@@ -255,14 +270,20 @@ impl Session {
                 self.ended_by = Ending::Interrupted;
                 return Ok(());
             }
+            if let Some(why) = self.stall.check(&*self.source, &self.source_name) {
+                self.ended_by = Ending::Stall;
+                self.stalled = Some(why);
+                return Ok(());
+            }
             let event = match self.source.next_event(EVENT_TIMEOUT) {
                 Ok(Some(e)) => e,
-                Ok(None) => {
-                    self.note_silence();
-                    continue;
-                }
+                // Silence is the stall watch's, above.
+                Ok(None) => continue,
                 Err(e) => return Err(anyhow!("source {} failed: {e}", self.source_name)),
             };
+            if matches!(event, SourceEvent::Sample(_)) {
+                self.stall.sample(&*self.source);
+            }
             self.drain_tap()?;
             if let Flow::End(why) = self.handle_event(event)? {
                 self.ended_by = why;
@@ -347,7 +368,6 @@ impl Session {
     }
 
     fn record_sample(&mut self, ev: SampleEvent) -> Result<Flow> {
-        self.last_progress = Instant::now();
         let raw = ev.raw;
         let totals = &mut self.totals;
         let t0 = *totals.first_board_us.get_or_insert(raw.board_time_us);
@@ -388,17 +408,6 @@ impl Session {
             }
         }
         Ok(Flow::Go)
-    }
-
-    fn note_silence(&mut self) {
-        if self.last_progress.elapsed() > SILENCE_REPORT {
-            eprintln!(
-                "rig record: no data from {} for {:.0} s",
-                self.source_name,
-                self.last_progress.elapsed().as_secs_f64()
-            );
-            self.last_progress = Instant::now();
-        }
     }
 
     /// Moves the frames the tap kept into the `--candump-out` log.
@@ -493,10 +502,12 @@ impl Session {
             wall_s: self.wall_start.elapsed().as_secs_f64(),
             zero: self.zero,
             decode: decode
-                .into_iter()
-                .map(|(layer, stats)| (layer.name().to_string(), stats))
+                .iter()
+                .map(|(layer, stats)| (layer.name().to_string(), *stats))
                 .collect(),
+            decode_layers: decode,
             interrupted: self.ended_by == Ending::Interrupted,
+            stalled: self.stalled,
         })
     }
 }
@@ -511,7 +522,9 @@ struct Summary {
     wall_s: f64,
     zero: Option<ResolverZero>,
     decode: Vec<(String, DecodeStats)>,
+    decode_layers: Vec<(drivers::Layer, DecodeStats)>,
     interrupted: bool,
+    stalled: Option<String>,
 }
 
 impl Summary {

@@ -68,6 +68,12 @@ pub fn open(spec: &SourceSpec, rig: &RigConfig) -> Result<Opened> {
             })
         }
         SourceSpec::Candump { path, realtime } => {
+            if path.is_dir() {
+                bail!(
+                    "--source {spec}: {} is a directory, not a candump log",
+                    path.display()
+                );
+            }
             if !path.is_file() {
                 bail!("--source {spec}: no such candump log {}", path.display());
             }

@@ -735,6 +735,8 @@ struct GridSeries<'a> {
     map: GridMap,
     value: fn(&SampleStore, usize) -> Option<f64>,
     i: usize,
+    /// The grid point of sample `i`.
+    ki: usize,
     g: usize,
     offset: f64,
     prev: Option<f64>,
@@ -771,6 +773,7 @@ impl<'a> GridSeries<'a> {
             map,
             value,
             i: 0,
+            ki: usize::MAX,
             g: 0,
             offset: 0.0,
             prev: None,
@@ -782,17 +785,30 @@ impl<'a> GridSeries<'a> {
     }
 
     /// The next grid point's unwrapped value (NaN: none), `None` past the end.
+    /// The grid point of sample `i` (`usize::MAX` past the last sample).
+    fn k_of(&self, i: usize) -> usize {
+        if i < self.store.len() {
+            self.map.k(self.store, i)
+        } else {
+            usize::MAX
+        }
+    }
+
     fn raw_next(&mut self) -> Option<f64> {
         if self.g >= self.map.len() {
             return None;
         }
-        let n = self.store.len();
-        while self.i < n && self.map.k(self.store, self.i) < self.g {
-            self.i += 1;
+        if self.g == 0 {
+            self.ki = self.k_of(0);
         }
-        let v = if self.i < n && self.map.k(self.store, self.i) == self.g {
+        while self.ki < self.g {
+            self.i += 1;
+            self.ki = self.k_of(self.i);
+        }
+        let v = if self.ki == self.g {
             let v = (self.value)(self.store, self.i);
             self.i += 1;
+            self.ki = self.k_of(self.i);
             v
         } else {
             None
