@@ -1467,22 +1467,26 @@ pub fn check_lowpass(
 ) -> Result<f64, crate::error::UsageError> {
     use crate::text::num;
     let hz = given.unwrap_or(DEFAULT_LOWPASS_HZ);
+    // Within rounding of half the rate counts as at it: a 10 Hz CSV's
+    // median step is 0.09999999999999998 s.
     match fs_hz {
-        Some(fs) if hz >= fs / 2.0 => Err(crate::error::UsageError::new(match given {
-            Some(_) => format!(
-                "--lowpass-hz {}: must be below half the sample rate of {input} ({} Hz)",
-                num(hz),
-                num(fs / 2.0)
-            ),
-            None => format!(
-                "{input} is sampled at {} Hz, too slowly for the default {} Hz zero-phase \
+        Some(fs) if hz >= fs / 2.0 * (1.0 - 1e-9) => {
+            Err(crate::error::UsageError::new(match given {
+                Some(_) => format!(
+                    "--lowpass-hz {}: must be below half the sample rate of {input} ({} Hz)",
+                    num(hz),
+                    num(fs / 2.0)
+                ),
+                None => format!(
+                    "{input} is sampled at {} Hz, too slowly for the default {} Hz zero-phase \
                  low-pass (it needs more than {} Hz): give --lowpass-hz below {} Hz",
-                num(fs),
-                num(hz),
-                num(2.0 * hz),
-                num(fs / 2.0)
-            ),
-        })),
+                    num(fs),
+                    num(hz),
+                    num(2.0 * hz),
+                    num(fs / 2.0)
+                ),
+            }))
+        }
         _ => Ok(hz),
     }
 }
