@@ -428,9 +428,19 @@ mod tests {
             let mut ingest = Ingest::new(geometry, config, &phases);
             let mut got = Vec::new();
             for r in &raws {
-                ingest.push(*r, &mut |s| Ok(got.push(s))).unwrap();
+                ingest
+                    .push(*r, &mut |s| {
+                        got.push(s);
+                        Ok(())
+                    })
+                    .unwrap();
             }
-            let (zero, sequence) = ingest.finish(&mut |s| Ok(got.push(s))).unwrap();
+            let (zero, sequence) = ingest
+                .finish(&mut |s| {
+                    got.push(s);
+                    Ok(())
+                })
+                .unwrap();
             assert_eq!(zero, want.zero);
             assert_eq!(sequence, want.sequence);
             assert_eq!(got.len(), raws.len());

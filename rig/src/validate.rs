@@ -1107,7 +1107,7 @@ fn settling(design: &Butterworth) -> usize {
         .iter()
         .map(|s| pole_radius(s.a[0], s.a[1]))
         .fold(0.0, f64::max);
-    if !(r < 1.0) {
+    if r.is_nan() || r >= 1.0 {
         return usize::MAX / 4;
     }
     if r <= 0.0 {
@@ -1256,14 +1256,16 @@ fn hermite<T: Copy, I: Iterator<Item = T>>(
 // ---------------------------------------------------------------------------
 // Statistics in a few passes.
 
+/// One pass over values: hands each to its argument.
+type Pass<'a> = dyn FnMut(&mut dyn FnMut(f64)) + 'a;
+/// One pass over the values of several sets: hands each as `(set, value)`.
+type SetPass<'a> = dyn FnMut(&mut dyn FnMut(usize, f64)) + 'a;
+
 /// The [`Stats`] of several sets of errors that one pass yields together:
 /// `pass` is called a few times (the sums, the variance, then the
 /// 95th-percentile selection by radix), each time handing every error of
 /// every set, in the same order, to its argument as `(set, error)`.
-fn stats_of_sets(
-    sets: usize,
-    pass: &mut dyn FnMut(&mut dyn FnMut(usize, f64)),
-) -> Vec<Option<Stats>> {
+fn stats_of_sets(sets: usize, pass: &mut SetPass<'_>) -> Vec<Option<Stats>> {
     #[derive(Clone, Copy, Default)]
     struct Sums {
         n: u64,
@@ -1338,7 +1340,7 @@ const COLLECT_MAX: u64 = 1 << 17;
 
 /// The `rank`-th smallest (from 0, in [`f64::total_cmp`] order) of the
 /// `count` values that `pass` yields, in a few passes and bounded memory.
-fn select_rank(rank: u64, count: u64, pass: &mut dyn FnMut(&mut dyn FnMut(f64))) -> Option<f64> {
+fn select_rank(rank: u64, count: u64, pass: &mut Pass<'_>) -> Option<f64> {
     select_ranks(&[Some(rank)], &[count], &mut |add| pass(&mut |x| add(0, x)))
         .into_iter()
         .next()
@@ -1348,11 +1350,7 @@ fn select_rank(rank: u64, count: u64, pass: &mut dyn FnMut(&mut dyn FnMut(f64)))
 /// [`select_rank`] for several sets at once (`None` ranks are skipped):
 /// radix selection on 16 bits of the order key per pass, then, once a set's
 /// candidates are at most [`COLLECT_MAX`], they are collected and selected.
-fn select_ranks(
-    ranks: &[Option<u64>],
-    counts: &[u64],
-    pass: &mut dyn FnMut(&mut dyn FnMut(usize, f64)),
-) -> Vec<Option<f64>> {
+fn select_ranks(ranks: &[Option<u64>], counts: &[u64], pass: &mut SetPass<'_>) -> Vec<Option<f64>> {
     enum Mode {
         Done(Option<f64>),
         Histogram(Vec<u32>),

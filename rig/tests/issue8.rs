@@ -92,13 +92,11 @@ fn write_mcap(
     w.finish().unwrap();
 }
 
+/// Metadata records by name.
+type Metadata = BTreeMap<String, BTreeMap<String, String>>;
+
 /// A recording's samples and metadata, to rewrite.
-fn samples_of(
-    path: &Path,
-) -> (
-    Vec<(u64, SampleMsg)>,
-    BTreeMap<String, BTreeMap<String, String>>,
-) {
+fn samples_of(path: &Path) -> (Vec<(u64, SampleMsg)>, Metadata) {
     let rec = recording::read_recording(path, false).unwrap();
     (rec.samples, rec.metadata)
 }
