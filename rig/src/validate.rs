@@ -1566,41 +1566,6 @@ fn estimate_delay(streams: &Streams<'_>, fs_hz: f64, max_delay_s: f64) -> Option
     let step = 1.0 / fs_hz;
     let steps = (max_delay_s / step).floor() as i64;
     let candidates: Vec<f64> = (-steps..=steps).map(|k| k as f64 * step).collect();
-    // Costs of every candidate in one pass (each accumulated in sample
-    // order, as a pass per candidate would), with the spread.
-    let mut acc = vec![(0.0f64, 0.0f64, 0.0f64); candidates.len()];
-    let mut hints = vec![0usize; candidates.len()];
-    let mut dev_sq = 0.0;
-    let mut win = Window::new(streams.lowpass()?);
-    for i in 0..n {
-        if !in_range(i) {
-            continue;
-        }
-        let Some([e, r]) = win.get(i) else { break };
-        dev_sq += (r - mean) * (r - mean);
-        for (c, &d) in candidates.iter().enumerate() {
-            if let Some(ri) = hermite(
-                store,
-                ts,
-                &mut win,
-                |v| v[1],
-                store.t_s(i) - d,
-                &mut hints[c],
-                false,
-            ) {
-                let x = e - ri;
-                acc[c].0 += x;
-                acc[c].1 += x * x;
-                acc[c].2 += 1.0;
-            }
-        }
-        let lo = hints.iter().copied().min().unwrap_or(0);
-        win.trim(i.min(lo.saturating_sub(1)));
-    }
-    let sd = (dev_sq / count as f64).sqrt();
-    if sd < 1e-3 {
-        return None;
-    }
     let variance = |(s, s2, k): (f64, f64, f64)| {
         if k < 1.0 {
             f64::INFINITY
@@ -1608,6 +1573,16 @@ fn estimate_delay(streams: &Streams<'_>, fs_hz: f64, max_delay_s: f64) -> Option
             s2 / k - (s / k) * (s / k)
         }
     };
+    // Costs of every candidate in one pass (each accumulated in sample
+    // order, as a pass per candidate would), with the spread.
+    let mut dev_sq = 0.0;
+    let acc = delay_costs(streams, &in_range, &candidates, &mut |r| {
+        dev_sq += (r - mean) * (r - mean);
+    })?;
+    let sd = (dev_sq / count as f64).sqrt();
+    if sd < 1e-3 {
+        return None;
+    }
     let (mut best_d, mut best_c) = (0.0, f64::INFINITY);
     for (c, &d) in candidates.iter().enumerate() {
         let cost = variance(acc[c]);
@@ -1617,34 +1592,8 @@ fn estimate_delay(streams: &Streams<'_>, fs_hz: f64, max_delay_s: f64) -> Option
         }
     }
     let cost = |d: f64| -> f64 {
-        let Some(src) = streams.lowpass() else {
-            return f64::INFINITY;
-        };
-        let mut win = Window::new(src);
-        let mut hint = 0usize;
-        let mut a = (0.0, 0.0, 0.0);
-        for i in 0..n {
-            if !in_range(i) {
-                continue;
-            }
-            let Some([e, _]) = win.get(i) else { break };
-            if let Some(ri) = hermite(
-                store,
-                ts,
-                &mut win,
-                |v| v[1],
-                store.t_s(i) - d,
-                &mut hint,
-                false,
-            ) {
-                let x = e - ri;
-                a.0 += x;
-                a.1 += x * x;
-                a.2 += 1.0;
-            }
-            win.trim(i.min(hint.saturating_sub(1)));
-        }
-        variance(a)
+        delay_costs(streams, &in_range, &[d], &mut |_| {})
+            .map_or(f64::INFINITY, |acc| variance(acc[0]))
     };
     // Golden-section refinement within one grid step either side.
     let (mut a, mut b) = (
@@ -1671,6 +1620,41 @@ fn estimate_delay(streams: &Streams<'_>, fs_hz: f64, max_delay_s: f64) -> Option
         }
     }
     Some(0.5 * (a + b))
+}
+
+/// One pass: for each delay in `delays`, the sums `(Σx, Σx², n)` of
+/// `x = est(t) − ref(t − d)` (both low-passed) over the samples `in_range`
+/// keeps, in sample order; `each` sees the reference at each such sample.
+fn delay_costs(
+    streams: &Streams<'_>,
+    in_range: &dyn Fn(usize) -> bool,
+    delays: &[f64],
+    each: &mut dyn FnMut(f64),
+) -> Option<Vec<(f64, f64, f64)>> {
+    let store = streams.store;
+    let ts = (store.t_first(), store.t_last());
+    let mut acc = vec![(0.0f64, 0.0f64, 0.0f64); delays.len()];
+    let mut hints = vec![0usize; delays.len()];
+    let mut win = Window::new(streams.lowpass()?);
+    for i in 0..store.len() {
+        if !in_range(i) {
+            continue;
+        }
+        let Some([e, r]) = win.get(i) else { break };
+        each(r);
+        let t = store.t_s(i);
+        for (c, &d) in delays.iter().enumerate() {
+            if let Some(ri) = hermite(store, ts, &mut win, |v| v[1], t - d, &mut hints[c], false) {
+                let x = e - ri;
+                acc[c].0 += x;
+                acc[c].1 += x * x;
+                acc[c].2 += 1.0;
+            }
+        }
+        let lo = hints.iter().copied().min().unwrap_or(0);
+        win.trim(i.min(lo.saturating_sub(1)));
+    }
+    Some(acc)
 }
 
 #[cfg(test)]

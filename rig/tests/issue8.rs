@@ -248,49 +248,27 @@ fn issue8_the_rig_file_is_held_to_physical_bounds_naming_the_key_written() {
         (nominal.replace("s2 = 0.30", "s2 = 0.1001"), "sites.s2"),
     ];
     for (text, key) in cases {
-        let file = dir.path().join("rig.toml");
-        std::fs::write(&file, &text).unwrap();
-        let out = dir.path().join("never.mcap");
-        let o = run(&[
-            "record",
-            "--source",
-            "mock:free-swing",
-            "--duration",
-            "2",
-            "--rig",
-            p(&file),
-            "--out",
-            p(&out),
-        ]);
-        assert_eq!(o.status.code(), Some(1), "{key}: {}", stderr(&o));
-        let e = stderr(&o);
-        assert!(e.contains(key) && e.contains("line"), "{key}: {e}");
+        let rig_file = file(dir.path(), "rig.toml", &text);
+        let o = try_record(dir.path(), "mock:free-swing", "2", &["--rig", p(&rig_file)]);
+        let e = expect(&o, 1, &[key, "line"]);
         // The key written, not one derived from it.
         if key == "geometry.lower_length" {
             assert!(!e.contains("inertia"), "{e}");
         }
         assert!(e.len() < 600, "short message: {e}");
-        assert!(!out.exists(), "{key}: a recording was written");
+        assert!(
+            !dir.path().join("x.mcap").exists(),
+            "{key}: a recording was written"
+        );
     }
     // The nominal rig and a heavy, long one within bounds are accepted.
-    let file = dir.path().join("ok.toml");
-    std::fs::write(
-        &file,
-        format!("{nominal}\n[dynamics]\nupper_mass_kg = 5.0\nupper_inertia_kgm2 = 0.05\n"),
-    )
-    .unwrap();
-    let o = run(&[
-        "record",
-        "--source",
-        "mock:free-swing",
-        "--duration",
-        "1",
-        "--rig",
-        p(&file),
-        "--out",
-        p(&dir.path().join("ok.mcap")),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let heavy = format!("{nominal}\n[dynamics]\nupper_mass_kg = 5.0\nupper_inertia_kgm2 = 0.05\n");
+    let ok = file(dir.path(), "ok.toml", &heavy);
+    expect(
+        &try_record(dir.path(), "mock:free-swing", "1", &["--rig", p(&ok)]),
+        0,
+        &[],
+    );
 }
 
 #[test]
@@ -566,18 +544,16 @@ fn issue8_a_board_that_sends_garbage_or_nothing_ends_the_recording() {
     assert_eq!(o.status.code(), Some(4), "{}", stderr(&o));
     assert!(took < Duration::from_secs(5), "{took:?}");
     assert!(stderr(&o).contains("0 bytes"), "{}", stderr(&o));
-    let o = run(&[
-        "record",
-        "--source",
-        "mock:free-swing",
-        "--duration",
-        "1",
-        "--stall-timeout",
-        "0",
-        "--out",
-        p(&dir.path().join("x.mcap")),
-    ]);
-    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    expect(
+        &try_record(
+            dir.path(),
+            "mock:free-swing",
+            "1",
+            &["--stall-timeout", "0"],
+        ),
+        2,
+        &["--stall-timeout 0"],
+    );
 }
 
 // --- defect 10 ------------------------------------------------------------
@@ -591,48 +567,36 @@ fn issue8_bad_board_time_is_a_timing_finding_not_accuracy() {
         .into_iter()
         .filter(|(k, _)| k == META_RUN || k == META_SUMMARY)
         .collect();
+    let validate = |name: &str, topics: &[&str], msgs: Vec<Msg>, says: &[&str]| {
+        let path = dir.path().join(name);
+        let zstd = Some(mcap::Compression::Zstd);
+        write_mcap(&path, topics, &meta, &msgs, zstd, 1 << 20);
+        expect(&run(&["validate", p(&path)]), 4, says);
+    };
     // One board time backwards.
     let mut one_back = samples.clone();
     one_back[2500].1.board_time_us = one_back[2499].1.board_time_us - 1000;
-    let path = dir.path().join("back.mcap");
-    let msgs: Vec<Msg> = one_back.iter().map(|(t, m)| (0, *t, json(m))).collect();
-    write_mcap(
-        &path,
+    let msgs = one_back.iter().map(|(t, m)| (0, *t, json(m))).collect();
+    validate(
+        "back.mcap",
         &[TOPIC_SAMPLE],
-        &meta,
-        &msgs,
-        Some(mcap::Compression::Zstd),
-        1 << 20,
-    );
-    let o = run(&["validate", p(&path)]);
-    assert_eq!(o.status.code(), Some(4), "{}", stdout(&o));
-    let text = stdout(&o);
-    assert!(
-        text.contains("timing: board time goes backwards once (first at sample 2500"),
-        "{text}"
+        msgs,
+        &["timing: board time goes backwards once (first at sample 2500"],
     );
     // Every sample duplicated on a second channel of the same topic.
-    let path = dir.path().join("twice.mcap");
-    let msgs: Vec<Msg> = samples
+    let msgs = samples
         .iter()
         .flat_map(|(t, m)| [(0, *t, json(m)), (1, *t, json(m))])
         .collect();
-    write_mcap(
-        &path,
+    validate(
+        "twice.mcap",
         &[TOPIC_SAMPLE, TOPIC_SAMPLE],
-        &meta,
-        &msgs,
-        Some(mcap::Compression::Zstd),
-        1 << 20,
+        msgs,
+        &[
+            "timing: board time repeats 4000 times",
+            "2 channels carry /acc8r/sample",
+        ],
     );
-    let o = run(&["validate", p(&path)]);
-    assert_eq!(o.status.code(), Some(4), "{}", stdout(&o));
-    let text = stdout(&o);
-    assert!(
-        text.contains("timing: board time repeats 4000 times"),
-        "{text}"
-    );
-    assert!(text.contains("2 channels carry /acc8r/sample"), "{text}");
 }
 
 // --- defect 11 ------------------------------------------------------------
@@ -715,6 +679,42 @@ fn issue8_validation_keeps_about_ten_bytes_per_sample() {
 
 // --- defect 13 ------------------------------------------------------------
 
+const HEADER: &str = "t,a1,a2,a3,a4,a5,a6,a7,a8,reference\n";
+
+/// Writes `dir/name` with `text` and returns its path.
+fn file(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let path = dir.join(name);
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// `rig record --source SOURCE --duration S --out dir/x.mcap EXTRA…`.
+fn try_record(dir: &Path, source: &str, duration: &str, extra: &[&str]) -> Output {
+    let out = dir.join("x.mcap");
+    let mut args = vec![
+        "record",
+        "--source",
+        source,
+        "--duration",
+        duration,
+        "--out",
+        p(&out),
+    ];
+    args.extend_from_slice(extra);
+    run(&args)
+}
+
+/// Exit `code`, and every one of `says` in what the command printed;
+/// returns that text.
+fn expect(o: &Output, code: i32, says: &[&str]) -> String {
+    let text = format!("{}{}", stdout(o), stderr(o));
+    assert_eq!(o.status.code(), Some(code), "{text}");
+    for s in says {
+        assert!(text.contains(s), "`{s}` missing: {text}");
+    }
+    text
+}
+
 #[test]
 fn issue8_smaller_data_items() {
     let dir = tempfile::tempdir().unwrap();
@@ -725,196 +725,116 @@ fn issue8_smaller_data_items() {
     let bytes = std::fs::read(&good).unwrap();
     let cut = d.join("cut.mcap");
     std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
-    let spec = format!("mcap:{}", cut.display());
-    let o = run(&[
-        "record",
-        "--source",
-        &spec,
-        "--duration",
-        "5",
-        "--out",
-        p(&d.join("re.mcap")),
-    ]);
-    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
-    assert!(
-        stderr(&o).contains("truncated") && !stderr(&o).contains("--recover"),
-        "{}",
-        stderr(&o)
+    let e = expect(
+        &try_record(d, &format!("mcap:{}", cut.display()), "5", &[]),
+        1,
+        &["truncated"],
     );
-    let o = run(&["validate", p(&cut)]);
-    assert!(
-        stderr(&o).contains("rerun with --recover"),
-        "{}",
-        stderr(&o)
-    );
+    assert!(!e.contains("--recover"), "record has no --recover: {e}");
+    expect(&run(&["validate", p(&cut)]), 1, &["rerun with --recover"]);
     let head = d.join("head.mcap");
     std::fs::write(&head, &bytes[..600]).unwrap();
-    let o = run(&["validate", p(&head)]);
-    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
-    assert!(
-        !stderr(&o).contains("--recover"),
-        "nothing to recover: {}",
-        stderr(&o)
+    let e = expect(
+        &run(&["validate", p(&head)]),
+        1,
+        &["no complete raw sample"],
     );
+    assert!(!e.contains("--recover"), "nothing to recover: {e}");
 
     // A 10 Hz CSV and the default low-pass: the message says what is wrong.
-    let slow = d.join("slow.csv");
-    let mut text = String::from("t,a1,a2,a3,a4,a5,a6,a7,a8,reference\n");
-    for k in 0..100 {
-        text += &format!("{},0,0,0,0,0,0,0,9.8,0\n", k as f64 * 0.1);
-    }
-    std::fs::write(&slow, &text).unwrap();
-    let o = run(&["validate", p(&slow)]);
-    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
-    let e = stderr(&o);
-    assert!(
-        e.contains("sampled at 10 Hz") && !e.contains("--lowpass-hz 5"),
-        "{e}"
-    );
+    let rows: String = (0..100)
+        .map(|k| format!("{},0,0,0,0,0,0,0,9.8,0\n", k as f64 * 0.1))
+        .collect();
+    let slow = file(d, "slow.csv", &format!("{HEADER}{rows}"));
+    let e = expect(&run(&["validate", p(&slow)]), 2, &["sampled at 10 Hz"]);
+    assert!(!e.contains("--lowpass-hz 5"), "{e}");
 
     // Duplicate CSV columns are refused, naming the column.
-    let dup = d.join("dup.csv");
-    std::fs::write(
-        &dup,
+    let dup = file(
+        d,
+        "dup.csv",
         "t,a1,a2,a3,a4,a5,a6,a7,a8,a3,reference\n0,0,0,0,0,0,0,0,9.8,5,0\n",
-    )
-    .unwrap();
-    let o = run(&["validate", p(&dup)]);
-    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
-    assert!(
-        stderr(&o).contains("column `a3` appears twice"),
-        "{}",
-        stderr(&o)
+    );
+    expect(
+        &run(&["validate", p(&dup)]),
+        1,
+        &["column `a3` appears twice"],
     );
 
     // A one-row CSV: too few samples (data quality), not accuracy.
-    let one = d.join("one.csv");
-    std::fs::write(
-        &one,
-        "t,a1,a2,a3,a4,a5,a6,a7,a8,reference\n0,0,0,0,0,0,0,0,9.8,0\n",
-    )
-    .unwrap();
-    let o = run(&["validate", p(&one)]);
-    assert_eq!(o.status.code(), Some(4), "{}", stdout(&o));
-    assert!(stdout(&o).contains("too few samples"), "{}", stdout(&o));
+    let one = file(d, "one.csv", &format!("{HEADER}0,0,0,0,0,0,0,0,9.8,0\n"));
+    expect(&run(&["validate", p(&one)]), 4, &["too few samples"]);
 
     // candump:DIR says it is a directory.
-    let spec = format!("candump:{}", d.display());
-    let o = run(&[
-        "record",
-        "--source",
-        &spec,
-        "--duration",
-        "1",
-        "--out",
-        p(&d.join("x.mcap")),
-    ]);
-    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
-    assert!(stderr(&o).contains("is a directory"), "{}", stderr(&o));
+    expect(
+        &try_record(d, &format!("candump:{}", d.display()), "1", &[]),
+        1,
+        &["is a directory"],
+    );
 
     // --duration has an upper bound; numbers in messages are short.
     for (value, says) in [("1e9", "at most 604800 s"), ("1e300", "--duration 1e300:")] {
-        let o = run(&[
-            "record",
-            "--source",
-            "mock:free-swing",
-            "--duration",
-            value,
-            "--out",
-            p(&d.join("x.mcap")),
-        ]);
-        assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
-        assert!(
-            stderr(&o).contains(says) && stderr(&o).len() < 300,
-            "{}",
-            stderr(&o)
-        );
+        let e = expect(&try_record(d, "mock:free-swing", value, &[]), 2, &[says]);
+        assert!(e.len() < 300, "{e}");
     }
-    let o = run(&["validate", p(&good), "--max-rms-rad=-1e300"]);
-    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
-    assert!(stderr(&o).len() < 200, "{}", stderr(&o));
-    let rig_file = d.join("rig.toml");
-    std::fs::write(
-        &rig_file,
-        rig::config::NOMINAL_RIG_TOML.replace("s2 = 0.30", "s2 = 1.0219999999999998"),
-    )
-    .unwrap();
-    let o = run(&["validate", p(&good), "--rig", p(&rig_file)]);
-    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
-    assert!(
-        stderr(&o).contains("1.022 m") && !stderr(&o).contains("1.0219999999999998"),
-        "{}",
-        stderr(&o)
+    let e = expect(
+        &run(&["validate", p(&good), "--max-rms-rad=-1e300"]),
+        2,
+        &["-1e300"],
     );
-    // Scenario names are listed once.
-    let o = run(&[
-        "record",
-        "--source",
-        "mock:jump",
-        "--duration",
-        "1",
-        "--out",
-        p(&d.join("x.mcap")),
-    ]);
-    assert_eq!(o.status.code(), Some(2));
-    assert_eq!(
-        stderr(&o).matches("free-swing").count(),
+    assert!(e.len() < 200, "{e}");
+    let rig_file = file(
+        d,
+        "rig.toml",
+        &rig::config::NOMINAL_RIG_TOML.replace("s2 = 0.30", "s2 = 1.0219999999999998"),
+    );
+    let e = expect(
+        &run(&["validate", p(&good), "--rig", p(&rig_file)]),
         1,
-        "{}",
-        stderr(&o)
+        &["1.022 m"],
     );
+    assert!(!e.contains("1.0219999999999998"), "{e}");
+    // Scenario names are listed once.
+    let e = expect(
+        &try_record(d, "mock:jump", "1", &[]),
+        2,
+        &["unknown scenario"],
+    );
+    assert_eq!(e.matches("free-swing").count(), 1, "{e}");
 
     // Channel values of 1e200 are not physical: refused, with the limit
     // the rig file's [estimator] sets.
-    let wild = d.join("wild.csv");
-    std::fs::write(
-        &wild,
-        "t,a1,a2,a3,a4,a5,a6,a7,a8,reference\n0,0,0,0,0,0,0,0,9.8,0\n0.002,1e200,0,0,0,0,0,0,9.8,0\n",
-    )
-    .unwrap();
-    let o = run(&["validate", p(&wild)]);
-    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
-    let e = stderr(&o);
-    assert!(
-        e.contains("line 3") && e.contains("`a1`") && e.contains("max_abs_accel_mps2"),
-        "{e}"
+    let first = "0,0,0,0,0,0,0,0,9.8,0\n";
+    let wild = file(
+        d,
+        "wild.csv",
+        &format!("{HEADER}{first}0.002,1e200,0,0,0,0,0,0,9.8,0\n"),
     );
-    let loud = d.join("loud.csv");
-    std::fs::write(
-        &loud,
-        "t,a1,a2,a3,a4,a5,a6,a7,a8,reference\n0,0,0,0,0,0,0,0,9.8,0\n0.002,600,0,0,0,0,0,0,9.8,0\n",
-    )
-    .unwrap();
-    let o = run(&[
-        "estimate",
-        "--input",
-        p(&loud),
-        "--output",
-        p(&d.join("l.csv")),
-    ]);
-    assert_eq!(
-        o.status.code(),
-        Some(1),
-        "600 m/s² is beyond the default 50 g: {}",
-        stderr(&o)
+    expect(
+        &run(&["validate", p(&wild)]),
+        1,
+        &["line 3", "`a1`", "max_abs_accel_mps2"],
     );
-    let high = d.join("high.toml");
-    std::fs::write(
-        &high,
-        format!(
+    let loud = file(
+        d,
+        "loud.csv",
+        &format!("{HEADER}{first}0.002,600,0,0,0,0,0,0,9.8,0\n"),
+    );
+    let out = d.join("l.csv");
+    let estimate = |extra: &[&str]| {
+        let mut args = vec!["estimate", "--input", p(&loud), "--output", p(&out)];
+        args.extend_from_slice(extra);
+        run(&args)
+    };
+    // 600 m/s² is beyond the default 50 g; a rig file can allow it.
+    expect(&estimate(&[]), 1, &["600 m/s²"]);
+    let high = file(
+        d,
+        "high.toml",
+        &format!(
             "{}\n[estimator]\nmax_abs_accel_mps2 = 1000\n",
             rig::config::NOMINAL_RIG_TOML
         ),
-    )
-    .unwrap();
-    let o = run(&[
-        "estimate",
-        "--input",
-        p(&loud),
-        "--output",
-        p(&d.join("l.csv")),
-        "--rig",
-        p(&high),
-    ]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    );
+    expect(&estimate(&["--rig", p(&high)]), 0, &[]);
 }
