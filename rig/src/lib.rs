@@ -13,11 +13,17 @@
 //!   configuration; [`sim_source`] (`mock:`) and [`replay`] (`mcap:`), the
 //!   sources this crate implements;
 //! * [`verdict`]: limits, verdicts and outcomes; [`report`]: the JSON and
-//!   human reports; [`validate`]: the error statistics; [`pipeline`]: from
-//!   raw samples to estimates and the reference;
+//!   human reports; [`validate`]: the error statistics, in bounded memory
+//!   ([`validate::SampleStore`]); [`pipeline`]: from raw samples to
+//!   estimates and the reference, one sample at a time; [`timing`]: board-
+//!   and host-time checks; [`input`]: a recording or CSV read once for
+//!   `estimate` and `validate`, with its data-quality problems;
 //! * [`recording`]: MCAP recordings (typed writers per topic, the `rig.run`
-//!   [`recording::RunMeta`]); [`config`]: the rig and board files;
-//!   [`csvio`]: CSV input and output; [`link`]: the link budget;
+//!   [`recording::RunMeta`]); [`mcap_read`]: streaming, CRC-checked MCAP
+//!   reading; [`config`]: the rig and board files (physical bounds);
+//!   [`csvio`]: CSV input and output, a row at a time; [`link`]: the link
+//!   budget; [`stall`]: `record`'s watch on a source that sends no sample;
+//!   [`text`]: numbers and untrusted text, short, for messages;
 //! * [`error`]: the usage error `main` maps to exit code 2;
 //!   [`signal`]: the one Ctrl-C handler (real-time pacing is
 //!   `drivers::clock::Pacer`).

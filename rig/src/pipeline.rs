@@ -5,6 +5,9 @@
 //! (`counts / 4096 · g`), and the resolver zero offset is the circular mean of
 //! `estimate − resolver` over the valid samples of the rest phase at the start
 //! of the run (the scenario's `rest` phase, else the first 2 s).
+//!
+//! [`analyze_raw`] does it on a whole run in memory; [`Ingest`] one sample
+//! at a time (holding only the rest phase), with the same results.
 
 use acc8r_proto::RawSample;
 use estimator::angle::{circular_mean, wrap_pi};

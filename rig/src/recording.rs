@@ -6,8 +6,13 @@
 //! (simulated rigs only), `/acc8r/status`; the [`Recorder`] writes each
 //! through its own typed method. The `rig.run` record is a [`RunMeta`],
 //! written and read in one place. The writer flushes a chunk every second of
-//! data so a killed process loses at most about a second; the reader recovers
-//! every complete chunk of a file that has no footer (`--recover`).
+//! data so a killed process loses at most about a second. Reading goes
+//! through [`crate::mcap_read`] (any byte stream, chunk and data-section CRCs
+//! checked, no record over 32 MiB); with `--recover` every intact chunk of a
+//! truncated or damaged file is used. What the writer writes the reader
+//! takes: a non-finite number is `null` in JSON and reads back as NaN (or
+//! absent), and a `rig.run` that would not read back is refused before it
+//! is written.
 
 use std::collections::BTreeMap;
 use std::fs::File;

@@ -14,6 +14,13 @@
 //!   found by minimising the variance of the low-passed difference over
 //!   `|d| ≤ max_delay_s`, first on a one-sample grid, then by golden-section
 //!   search, with the reference interpolated by cubic Hermite.
+//!
+//! Memory: a run is held in a [`SampleStore`] (about 10 bytes per sample of
+//! a recording) and every series is recomputed from it, a block at a time,
+//! for each pass ([`validate_store`]); the zero-phase filter runs in blocks
+//! whose backward pass starts far enough past their end to agree with
+//! `filtfilt` of the whole series to rounding, and the 95th percentile is
+//! found by radix selection. An hour at 2 kHz validates in under 100 MB.
 
 use std::collections::{BTreeMap, VecDeque};
 use std::f64::consts::TAU;
