@@ -87,7 +87,8 @@ pub struct RecordArgs {
     #[arg(long, value_name = "DEG")]
     pub sine_amplitude_deg: Option<f64>,
     /// End the recording (exit 4) when no sample has been decoded for this
-    /// long, s (default 2): a board that sends garbage, or nothing.
+    /// long, s (default 2): a board that sends garbage, or nothing. File
+    /// sources (candump:, mcap:) end at their end unless this is given.
     #[arg(long, value_name = "S")]
     pub stall_timeout: Option<f64>,
     /// Output recording.

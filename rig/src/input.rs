@@ -460,6 +460,11 @@ fn read_recording(
     })?;
     recording::check_is_rig_recording(name, &report)?;
     if st.run.is_none() {
+        let stored = st.meta.as_ref().is_some_and(|m| m.rig_toml.is_some());
+        if st.early.is_empty() && !stored && st.rig_override.is_none() {
+            // Nothing to estimate: no rig file is needed to say so.
+            st.rig_override = Some((RigConfig::nominal(), "none (no samples)".into()));
+        }
         st.start()?;
         st.flush_early(out)?;
     }

@@ -257,7 +257,11 @@ impl Session {
             totals: Totals::default(),
             ended_by: Ending::Duration,
             wall_start: Instant::now(),
-            stall: crate::stall::StallWatch::new(args.stall_timeout_s()?),
+            // A file ends by itself; its pauses (--realtime) are its own.
+            stall: crate::stall::StallWatch::new(match (args.stall_timeout, spec) {
+                (None, SourceSpec::Candump { .. } | SourceSpec::Mcap { .. }) => f64::INFINITY,
+                _ => args.stall_timeout_s()?,
+            }),
             stalled: None,
         })
     }

@@ -236,6 +236,14 @@ pub fn validate_store(
         let mut ref_uw = streams.reference_unwrapped().map(Window::new);
         let (mut hint_raw, mut hint_lp) = (0usize, 0usize);
         for i in 0..n {
+            // Nothing before this sample, or before the last bracket found,
+            // is needed again (a long run of unused samples is not kept).
+            if let Some(w) = lp.as_mut() {
+                w.trim(i.min(hint_lp.saturating_sub(1)));
+            }
+            if let Some(w) = ref_uw.as_mut() {
+                w.trim(i.min(hint_raw.saturating_sub(1)));
+            }
             if !store.used(i) {
                 continue;
             }
@@ -263,13 +271,11 @@ pub fn validate_store(
                 if let Some(ri) = hermite(store, ts, w, |v| v, x, &mut hint_raw, true) {
                     put(2, wrap_pi(est - ri));
                 }
-                w.trim(i.min(hint_raw.saturating_sub(1)));
             }
             if let (Some(w), Some([e_lp, _])) = (lp.as_mut(), here) {
                 if let Some(ri) = hermite(store, ts, w, |v| v[1], x, &mut hint_lp, true) {
                     put(3, wrap_pi(e_lp - ri));
                 }
-                w.trim(i.min(hint_lp.saturating_sub(1)));
             }
         }
     });
@@ -1644,6 +1650,8 @@ fn delay_costs(
     let mut hints = vec![0usize; delays.len()];
     let mut win = Window::new(streams.lowpass()?);
     for i in 0..store.len() {
+        let lo = hints.iter().copied().min().unwrap_or(0);
+        win.trim(i.min(lo.saturating_sub(1)));
         if !in_range(i) {
             continue;
         }
@@ -1658,8 +1666,6 @@ fn delay_costs(
                 acc[c].2 += 1.0;
             }
         }
-        let lo = hints.iter().copied().min().unwrap_or(0);
-        win.trim(i.min(lo.saturating_sub(1)));
     }
     Some(acc)
 }
