@@ -14,8 +14,10 @@ use estimator::sensitivity::{self, Perturbation, SensitivitySeries, SOURCE_NAMES
 use estimator::{AccelSample, KneeEstimator};
 
 use crate::cli::{BudgetArgs, SensitivityArgs};
-use crate::commands::{load_input, raw_samples, recording_rig, Input};
+use crate::commands::{raw_samples, recording_rig};
 use crate::config::RigConfig;
+use crate::input::{self, Whole};
+use crate::mcap_read::ReadOptions;
 use crate::output::{self, Named};
 use crate::recording::RunMeta;
 use crate::verdict::Outcome;
@@ -32,8 +34,14 @@ struct Motion {
 /// with the rig the estimator uses (`--rig`, else the recording's own).
 fn load_motion(path: &Path, rig_path: Option<&Path>) -> Result<Motion> {
     let name = path.display().to_string();
-    match load_input(path, false)? {
-        Input::Csv(run) => {
+    // These commands have no --recover: a damaged file is refused, and the
+    // refusal does not advise a flag they lack.
+    let options = ReadOptions {
+        recover: false,
+        offers_recover: false,
+    };
+    match input::whole(path, options)? {
+        Whole::Csv(run) => {
             let rig = RigConfig::load_or_nominal(rig_path)?;
             Ok(Motion {
                 name,
@@ -42,7 +50,7 @@ fn load_motion(path: &Path, rig_path: Option<&Path>) -> Result<Motion> {
                 samples: run.samples,
             })
         }
-        Input::Mcap(rec) => {
+        Whole::Mcap(rec) => {
             let meta = RunMeta::from_recording(&rec, &name)?;
             let (rig, rig_note, config) = recording_rig(&meta, &name, rig_path)?;
             let samples = raw_samples(&rec, &name)?

@@ -16,16 +16,21 @@
 //!   configuration; [`sim_source`] (`mock:`) and [`replay`] (`mcap:`), the
 //!   sources this crate implements;
 //! * [`verdict`]: limits, verdicts and outcomes; [`report`]: the JSON and
-//!   human reports; [`validate`]: the error statistics; [`pipeline`]: from
-//!   raw samples to estimates and the reference;
+//!   human reports; [`validate`]: the error statistics, in bounded memory
+//!   ([`validate::SampleStore`]); [`pipeline`]: from raw samples to
+//!   estimates and the reference, one sample at a time; [`timing`]: board-
+//!   and host-time checks; [`input`]: a recording or CSV read once for
+//!   `estimate` and `validate`, with its data-quality problems;
 //! * [`recording`]: MCAP recordings (typed writers per topic, the `rig.run`
-//!   [`recording::RunMeta`]); [`config`]: the rig and board files;
-//!   [`csvio`]: CSV input and output; [`link`]: the link budget;
+//!   [`recording::RunMeta`]); [`mcap_read`]: streaming, CRC-checked MCAP
+//!   reading; [`config`]: the rig and board files (physical bounds);
+//!   [`csvio`]: CSV input and output, a row at a time; [`link`]: the link
+//!   budget; [`stall`]: `record`'s watch on a source that sends no sample;
+//!   [`text`]: numbers and untrusted text, short, for messages;
 //! * [`output`]: standard output and error that never panic (a closed
 //!   stdout ends quietly, [`diag!`] drops what stderr cannot take), output
 //!   files written under a temporary or `.partial` name and renamed into
-//!   place, an output that is an input refused; [`input`]: an input opened
-//!   once, a pipe or FIFO too;
+//!   place, an output that is an input refused;
 //! * [`error`]: the usage error `main` maps to exit code 2;
 //!   [`signal`]: the one Ctrl-C handler (real-time pacing is
 //!   `drivers::clock::Pacer`).
@@ -39,6 +44,7 @@ pub mod error;
 pub mod error_table;
 pub mod input;
 pub mod link;
+pub mod mcap_read;
 pub mod mock_board;
 pub mod output;
 pub mod pipeline;
@@ -51,5 +57,8 @@ pub mod signal;
 pub mod sim_source;
 pub mod sources;
 pub mod spec;
+pub mod stall;
+pub mod text;
+pub mod timing;
 pub mod validate;
 pub mod verdict;

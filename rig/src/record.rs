@@ -45,14 +45,13 @@ const CALIBRATION: &str =
 const ZERO_METHOD: &str = "circular mean of estimate - resolver over the valid rest samples";
 /// Longest wait for one source event before looking at the stop flag again.
 const EVENT_TIMEOUT: Duration = Duration::from_millis(500);
-/// Silence from the source longer than this is reported (and again after as long).
-const SILENCE_REPORT: Duration = Duration::from_secs(5);
 
 /// `rig record`: records `args.source` until `--duration`, its end, an error
 /// or `stop`; with `--validate`, validates the file written.
 pub fn record(args: &RecordArgs, stop: &StopFlag) -> Result<Outcome> {
     let spec = args.source_spec()?;
     let duration_s = args.duration_s()?;
+    args.stall_timeout_s()?;
     let limits = args.limits.limits()?;
     check_files(args, &spec)?;
     // Before the source starts (a board is sent START).
@@ -62,12 +61,23 @@ pub fn record(args: &RecordArgs, stop: &StopFlag) -> Result<Outcome> {
     let run = session.run(stop).and_then(|()| session.flush_zero());
     let summary = session.finish(run)?;
     summary.print();
+    if let Some(why) = &summary.stalled {
+        diag!("rig record: {why}");
+        return Ok(Outcome::DataQualityFailed);
+    }
+    if summary.samples == 0 {
+        diag!(
+            "rig record: no sample recorded: {}",
+            crate::stall::why_no_samples(&summary.decode_layers)
+        );
+        return Ok(Outcome::DataQualityFailed);
+    }
     if args.validate {
         return crate::commands::validate_file(
             &args.out,
             None,
             args.json.as_deref(),
-            crate::validate::DEFAULT_LOWPASS_HZ,
+            None,
             false,
             &limits,
         );
@@ -168,6 +178,8 @@ enum Ending {
     Duration,
     EndOfStream,
     Interrupted,
+    /// No sample for `--stall-timeout` (the message says what arrived).
+    Stall,
 }
 
 impl Ending {
@@ -176,6 +188,7 @@ impl Ending {
             Ending::Duration => "duration",
             Ending::EndOfStream => "end of stream",
             Ending::Interrupted => "interrupted",
+            Ending::Stall => "stall",
         }
     }
 }
@@ -247,7 +260,8 @@ struct Session {
     totals: Totals,
     ended_by: Ending,
     wall_start: Instant,
-    last_progress: Instant,
+    stall: crate::stall::StallWatch,
+    stalled: Option<String>,
 }
 
 impl Session {
@@ -319,7 +333,12 @@ impl Session {
             totals: Totals::default(),
             ended_by: Ending::Duration,
             wall_start: Instant::now(),
-            last_progress: Instant::now(),
+            // A file ends by itself; its pauses (--realtime) are its own.
+            stall: crate::stall::StallWatch::new(match (args.stall_timeout, spec) {
+                (None, SourceSpec::Candump { .. } | SourceSpec::Mcap { .. }) => f64::INFINITY,
+                _ => args.stall_timeout_s()?,
+            }),
+            stalled: None,
         })
     }
 
@@ -331,14 +350,20 @@ impl Session {
                 self.ended_by = Ending::Interrupted;
                 return Ok(());
             }
+            if let Some(why) = self.stall.check(&*self.source, &self.source_name) {
+                self.ended_by = Ending::Stall;
+                self.stalled = Some(why);
+                return Ok(());
+            }
             let event = match self.source.next_event(EVENT_TIMEOUT) {
                 Ok(Some(e)) => e,
-                Ok(None) => {
-                    self.note_silence();
-                    continue;
-                }
+                // Silence is the stall watch's, above.
+                Ok(None) => continue,
                 Err(e) => return Err(anyhow!("source {} failed: {e}", self.source_name)),
             };
+            if matches!(event, SourceEvent::Sample(_)) {
+                self.stall.sample(&*self.source);
+            }
             self.drain_tap()?;
             if let Flow::End(why) = self.handle_event(event)? {
                 self.ended_by = why;
@@ -426,7 +451,6 @@ impl Session {
     }
 
     fn record_sample(&mut self, ev: SampleEvent) -> Result<Flow> {
-        self.last_progress = Instant::now();
         let raw = ev.raw;
         let totals = &mut self.totals;
         let t0 = *totals.first_board_us.get_or_insert(raw.board_time_us);
@@ -467,17 +491,6 @@ impl Session {
             }
         }
         Ok(Flow::Go)
-    }
-
-    fn note_silence(&mut self) {
-        if self.last_progress.elapsed() > SILENCE_REPORT {
-            diag!(
-                "rig record: no data from {} for {:.0} s",
-                self.source_name,
-                self.last_progress.elapsed().as_secs_f64()
-            );
-            self.last_progress = Instant::now();
-        }
     }
 
     /// Moves the frames the tap kept into the `--candump-out` log.
@@ -553,10 +566,12 @@ impl Session {
             wall_s: self.wall_start.elapsed().as_secs_f64(),
             zero: self.zero,
             decode: decode
-                .into_iter()
-                .map(|(layer, stats)| (layer.name().to_string(), stats))
+                .iter()
+                .map(|(layer, stats)| (layer.name().to_string(), *stats))
                 .collect(),
+            decode_layers: decode,
             interrupted: self.ended_by == Ending::Interrupted,
+            stalled: self.stalled.take(),
         };
         if let Err(write) = ended.and_then(|()| self.rec.finish()) {
             let kept = kept(&self.writing, self.partial);
@@ -658,7 +673,9 @@ struct Summary {
     wall_s: f64,
     zero: Option<ResolverZero>,
     decode: Vec<(String, DecodeStats)>,
+    decode_layers: Vec<(drivers::Layer, DecodeStats)>,
     interrupted: bool,
+    stalled: Option<String>,
 }
 
 impl Summary {
