@@ -425,6 +425,18 @@ impl OutFile {
     }
 }
 
+impl OutFile {
+    /// Throws the file away instead of committing it: a temporary or
+    /// `.partial` is removed, so the target is left as it was (written
+    /// straight: what was written stays).
+    pub fn discard(mut self) {
+        if self.naming != Naming::Straight {
+            let _ = fs::remove_file(&self.writing);
+        }
+        self.committed = true;
+    }
+}
+
 impl Drop for OutFile {
     fn drop(&mut self) {
         let temporary = match self.naming {

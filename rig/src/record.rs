@@ -67,8 +67,9 @@ pub fn record(args: &RecordArgs, stop: &StopFlag) -> Result<Outcome> {
     }
     if summary.samples == 0 {
         diag!(
-            "rig record: no sample recorded: {}",
-            crate::stall::why_no_samples(&summary.decode_layers)
+            "rig record: no sample recorded: {}; {}",
+            crate::stall::why_no_samples(&summary.decode_layers),
+            summary.not_written()
         );
         return Ok(Outcome::DataQualityFailed);
     }
@@ -572,8 +573,19 @@ impl Session {
             decode_layers: decode,
             interrupted: self.ended_by == Ending::Interrupted,
             stalled: self.stalled.take(),
+            discarded: t.samples == 0,
         };
-        if let Err(write) = ended.and_then(|()| self.rec.finish()) {
+        // A recording without a sample is not one: it does not replace
+        // an existing file of the name.
+        let discard = t.samples == 0;
+        let closed = ended.and_then(|()| {
+            if discard {
+                self.rec.discard()
+            } else {
+                self.rec.finish()
+            }
+        });
+        if let Err(write) = closed {
             let kept = kept(&self.writing, self.partial);
             return Err(match other_failure {
                 Some(first) => anyhow!("{first}; then {write:#}; {kept}"),
@@ -582,6 +594,12 @@ impl Session {
         }
         if let Some(failure) = other_failure {
             summary.print();
+            if discard {
+                bail!(
+                    "{failure}; no sample was recorded: {}",
+                    summary.not_written()
+                );
+            }
             bail!(
                 "{failure}; the recording {} is finished and readable ({} samples)",
                 summary.out.display(),
@@ -676,18 +694,38 @@ struct Summary {
     decode_layers: Vec<(drivers::Layer, DecodeStats)>,
     interrupted: bool,
     stalled: Option<String>,
+    /// No sample: the recording was thrown away, `out` left as it was.
+    discarded: bool,
 }
 
 impl Summary {
+    /// What became of `--out` when nothing was recorded.
+    fn not_written(&self) -> String {
+        if self.out.exists() {
+            format!("{} is left as it was", self.out.display())
+        } else {
+            format!("{} was not written", self.out.display())
+        }
+    }
+
+    /// `written to OUT`, or what became of it.
+    fn written(&self) -> String {
+        if self.discarded {
+            format!("nothing written ({})", self.not_written())
+        } else {
+            format!("written to {}", self.out.display())
+        }
+    }
+
     fn print(&self) {
         diag!(
-            "rig record: {} samples ({} valid, {} lost) from {} in {:.2} s wall, written to {}{}",
+            "rig record: {} samples ({} valid, {} lost) from {} in {:.2} s wall, {}{}",
             self.samples,
             self.valid,
             self.lost,
             self.source,
             self.wall_s,
-            self.out.display(),
+            self.written(),
             match self.zero {
                 Some(z) => format!(
                     "; resolver zero {:.5} rad from {} rest samples",

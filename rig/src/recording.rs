@@ -569,6 +569,14 @@ impl Recorder<OutFile> {
     pub fn finish(self) -> Result<()> {
         self.finish_into_inner()?.commit()
     }
+
+    /// Finishes the file and throws it away (a recording that holds no
+    /// sample): the `.partial` or temporary is removed and an existing file
+    /// of the name is left as it was.
+    pub fn discard(self) -> Result<()> {
+        self.finish_into_inner()?.discard();
+        Ok(())
+    }
 }
 
 impl<W: Write + Seek> Recorder<W> {

@@ -139,6 +139,36 @@ struct Shared {
     end_seq: Option<u64>,
 }
 
+/// A simulation whose state is no longer finite has failed: the source
+/// fails (the recording ends by an error, exit 1, finished and readable up
+/// to the last finite sample) rather than recording nulls and saturated
+/// counts. The rig file's physical bounds make this rare; it is the last
+/// guard.
+fn finite_state(truth: &PendulumState, t_s: f64) -> Result<(), SourceError> {
+    let values = [
+        truth.theta1_rad,
+        truth.theta2_rad,
+        truth.omega1_radps,
+        truth.omega2_radps,
+        truth.alpha1_radps2,
+        truth.alpha2_radps2,
+    ];
+    if values.iter().all(|v| v.is_finite()) {
+        return Ok(());
+    }
+    Err(SourceError::new(
+        ErrorKind::Config,
+        format!(
+            "the simulation's state became non-finite at t = {} s (θ1 {}, θ2 {} rad): the rig \
+             file's [dynamics] cannot be integrated; the recording stops at the last finite \
+             sample",
+            crate::text::num(t_s),
+            crate::text::num(truth.theta1_rad),
+            crate::text::num(truth.theta2_rad)
+        ),
+    ))
+}
+
 /// Truths kept at most for samples the decoder has not yielded: those lost
 /// to faults are never asked for, and must not pile up (4096 samples: 8 s
 /// at 500 Hz, far beyond what a decoder holds back).
@@ -164,6 +194,7 @@ impl Shared {
                     "the simulated board vanished (--disconnect-after)",
                 ));
             };
+            finite_state(&tick.tick.truth, tick.tick.true_time_s)?;
             let t_ns = (tick.tick.true_time_s * 1e9).round().max(0.0) as u64;
             if tick.tick.sent {
                 self.truth
@@ -490,6 +521,7 @@ impl Source for MockSource {
             }
         }
         let (raw, truth) = self.sim.next_sample();
+        finite_state(&truth, raw.board_time_us as f64 * 1e-6)?;
         Ok(Some(SourceEvent::Sample(SampleEvent {
             raw,
             host_time_ns: None,
@@ -513,6 +545,25 @@ impl Source for MockSource {
 mod tests {
     use super::*;
     use sim::Scenario;
+
+    #[test]
+    fn a_non_finite_simulation_state_fails_the_source() {
+        let fine = PendulumState {
+            theta1_rad: 0.1,
+            theta2_rad: 0.2,
+            omega1_radps: 0.0,
+            omega2_radps: 0.0,
+            alpha1_radps2: 0.0,
+            alpha2_radps2: 0.0,
+        };
+        assert!(finite_state(&fine, 1.0).is_ok());
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            let mut s = fine;
+            s.alpha2_radps2 = bad;
+            let e = finite_state(&s, 1.5).unwrap_err();
+            assert!(e.message.contains("non-finite at t = 1.5 s"), "{e}");
+        }
+    }
 
     #[test]
     fn source_streams_status_and_samples_and_ends() {

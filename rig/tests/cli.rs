@@ -221,6 +221,11 @@ fn usage_errors_found_after_parsing_are_exit_2_naming_the_flag() {
         ("slcan:/dev/ttyUSB0", "1", &["--rate", "500"], "--rate"),
         ("serial:/dev/ttyUSB0", "1", &["--realtime"], "--realtime"),
         ("can:vcan0", "1", &["--realtime"], "--realtime"),
+        // File sources: the simulation's and the serial line's flags.
+        ("candump:x.log", "1", &["--seed", "3"], "--seed"),
+        ("candump:x.log", "1", &["--baud", "9600"], "--baud"),
+        ("mcap:r.mcap", "1", &["--board", "b.toml"], "--board"),
+        ("mcap:r.mcap", "1", &["--rate", "500"], "--rate"),
         (
             "serial:/dev/ttyUSB0",
             "1",

@@ -838,3 +838,37 @@ fn issue8_smaller_data_items() {
     );
     expect(&estimate(&["--rig", p(&high)]), 0, &[]);
 }
+
+#[test]
+fn issue8_a_recording_without_a_sample_leaves_an_existing_out_as_it_was() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let empty = file(d, "empty.log", "");
+    // An earlier recording at the --out name.
+    let old = record(d, "cd.mcap", "mock:forced", "1", &[]);
+    let before = std::fs::read(&old).unwrap();
+    let o = record_candump(d, &empty);
+    assert_eq!(o.status.code(), Some(4), "{}", stderr(&o));
+    assert!(stderr(&o).contains("is left as it was"), "{}", stderr(&o));
+    assert_eq!(
+        std::fs::read(&old).unwrap(),
+        before,
+        "the old recording is untouched"
+    );
+    let names: Vec<String> = std::fs::read_dir(d)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(
+        !names
+            .iter()
+            .any(|n| n.contains("partial") || n.ends_with(".tmp")),
+        "nothing left behind: {names:?}"
+    );
+    // Without an earlier file, none is made.
+    std::fs::remove_file(&old).unwrap();
+    let o = record_candump(d, &empty);
+    assert_eq!(o.status.code(), Some(4), "{}", stderr(&o));
+    assert!(stderr(&o).contains("was not written"), "{}", stderr(&o));
+    assert!(!old.exists());
+}

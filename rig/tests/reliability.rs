@@ -941,7 +941,10 @@ fn issue8_tier_kill_9_at_seeded_moments_leaves_readable_recordings() {
                 "{what}: {}",
                 stderr(&o)
             );
-            assert!(stderr(&o).contains("no samples"), "{what}: {}", stderr(&o));
+            // Said as an error (exit 1) or as a data-quality finding of the
+            // report (exit 4).
+            let said = format!("{}{}", String::from_utf8_lossy(&o.stdout), stderr(&o));
+            assert!(said.contains("no samples"), "{what}: {said}");
         }
         let whole = run_dir.join("whole.mcap");
         let o = run(&["recover", s(&partial), "--out", s(&whole)]);
