@@ -451,7 +451,7 @@ fn check_dynamics(
     }
     let base = d.base.as_ref();
     let base_key = |f: fn(&BaseToml) -> &Option<Spanned<f64>>| base.and_then(|b| f(b).as_ref());
-    let bounded: [(&str, Option<&Spanned<f64>>, (f64, f64), &str, &str); 11] = [
+    let bounded = [
         (
             "dynamics.hip_damping_nms",
             d.hip_damping_nms.as_ref(),
