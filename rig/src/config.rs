@@ -378,6 +378,49 @@ fn in_range(at: String, value: f64, range: (f64, f64), unit: &str, what: &str) -
     }
 }
 
+/// A `[dynamics]` key held to a range: key, range, unit, what it is.
+type Bounded = (&'static str, (f64, f64), &'static str, &'static str);
+
+/// The `[dynamics]` keys that are held to a plain range.
+#[rustfmt::skip]
+const BOUNDED: [Bounded; 11] = [
+    ("dynamics.hip_damping_nms", DAMPING_RANGE_NMS, "N·m·s/rad", "a joint's damping"),
+    ("dynamics.knee_damping_nms", DAMPING_RANGE_NMS, "N·m·s/rad", "a joint's damping"),
+    ("dynamics.hip_coulomb_nm", COULOMB_RANGE_NM, "N·m", "a joint's dry friction"),
+    ("dynamics.knee_coulomb_nm", COULOMB_RANGE_NM, "N·m", "a joint's dry friction"),
+    ("dynamics.coulomb_velocity_radps", COULOMB_VELOCITY_RANGE_RADPS, "rad/s", "ω_ε"),
+    ("dynamics.base.x_amplitude_m", BASE_AMPLITUDE_RANGE_M, "m", "the pivot's motion"),
+    ("dynamics.base.y_amplitude_m", BASE_AMPLITUDE_RANGE_M, "m", "the pivot's motion"),
+    ("dynamics.base.x_frequency_hz", BASE_FREQUENCY_RANGE_HZ, "Hz", "the pivot's motion"),
+    ("dynamics.base.y_frequency_hz", BASE_FREQUENCY_RANGE_HZ, "Hz", "the pivot's motion"),
+    ("dynamics.base.x_phase_rad", BASE_PHASE_RANGE_RAD, "rad", "a phase"),
+    ("dynamics.base.y_phase_rad", BASE_PHASE_RANGE_RAD, "rad", "a phase"),
+];
+
+/// The value written for a key of [`BOUNDED`], if any.
+fn bounded_value<'a>(d: &'a DynamicsToml, key: &str) -> Option<&'a Spanned<f64>> {
+    let base = d.base.as_ref();
+    let v = match key {
+        "dynamics.hip_damping_nms" => &d.hip_damping_nms,
+        "dynamics.knee_damping_nms" => &d.knee_damping_nms,
+        "dynamics.hip_coulomb_nm" => &d.hip_coulomb_nm,
+        "dynamics.knee_coulomb_nm" => &d.knee_coulomb_nm,
+        "dynamics.coulomb_velocity_radps" => &d.coulomb_velocity_radps,
+        _ => {
+            let b = base?;
+            match key {
+                "dynamics.base.x_amplitude_m" => &b.x_amplitude_m,
+                "dynamics.base.y_amplitude_m" => &b.y_amplitude_m,
+                "dynamics.base.x_frequency_hz" => &b.x_frequency_hz,
+                "dynamics.base.y_frequency_hz" => &b.y_frequency_hz,
+                "dynamics.base.x_phase_rad" => &b.x_phase_rad,
+                _ => &b.y_phase_rad,
+            }
+        }
+    };
+    v.as_ref()
+}
+
 /// The physical bounds of `[dynamics]`, each error naming the key written
 /// (a default the file did not give is never named).
 fn check_dynamics(
@@ -449,89 +492,8 @@ fn check_dynamics(
             }
         }
     }
-    let base = d.base.as_ref();
-    let base_key = |f: fn(&BaseToml) -> &Option<Spanned<f64>>| base.and_then(|b| f(b).as_ref());
-    let bounded = [
-        (
-            "dynamics.hip_damping_nms",
-            d.hip_damping_nms.as_ref(),
-            DAMPING_RANGE_NMS,
-            "N·m·s/rad",
-            "a joint's damping",
-        ),
-        (
-            "dynamics.knee_damping_nms",
-            d.knee_damping_nms.as_ref(),
-            DAMPING_RANGE_NMS,
-            "N·m·s/rad",
-            "a joint's damping",
-        ),
-        (
-            "dynamics.hip_coulomb_nm",
-            d.hip_coulomb_nm.as_ref(),
-            COULOMB_RANGE_NM,
-            "N·m",
-            "a joint's dry friction",
-        ),
-        (
-            "dynamics.knee_coulomb_nm",
-            d.knee_coulomb_nm.as_ref(),
-            COULOMB_RANGE_NM,
-            "N·m",
-            "a joint's dry friction",
-        ),
-        (
-            "dynamics.coulomb_velocity_radps",
-            d.coulomb_velocity_radps.as_ref(),
-            COULOMB_VELOCITY_RANGE_RADPS,
-            "rad/s",
-            "the dry friction's regularisation velocity",
-        ),
-        (
-            "dynamics.base.x_amplitude_m",
-            base_key(|b| &b.x_amplitude_m),
-            BASE_AMPLITUDE_RANGE_M,
-            "m",
-            "the pivot's motion",
-        ),
-        (
-            "dynamics.base.y_amplitude_m",
-            base_key(|b| &b.y_amplitude_m),
-            BASE_AMPLITUDE_RANGE_M,
-            "m",
-            "the pivot's motion",
-        ),
-        (
-            "dynamics.base.x_frequency_hz",
-            base_key(|b| &b.x_frequency_hz),
-            BASE_FREQUENCY_RANGE_HZ,
-            "Hz",
-            "the pivot's motion",
-        ),
-        (
-            "dynamics.base.y_frequency_hz",
-            base_key(|b| &b.y_frequency_hz),
-            BASE_FREQUENCY_RANGE_HZ,
-            "Hz",
-            "the pivot's motion",
-        ),
-        (
-            "dynamics.base.x_phase_rad",
-            base_key(|b| &b.x_phase_rad),
-            BASE_PHASE_RANGE_RAD,
-            "rad",
-            "a phase",
-        ),
-        (
-            "dynamics.base.y_phase_rad",
-            base_key(|b| &b.y_phase_rad),
-            BASE_PHASE_RANGE_RAD,
-            "rad",
-            "a phase",
-        ),
-    ];
-    for (key, v, range, unit, what) in bounded {
-        if let Some(v) = v {
+    for (key, range, unit, what) in BOUNDED {
+        if let Some(v) = bounded_value(d, key) {
             in_range(at(v, key), *v.get_ref(), range, unit, what)?;
         }
     }

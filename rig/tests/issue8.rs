@@ -246,6 +246,23 @@ fn issue8_the_rig_file_is_held_to_physical_bounds_naming_the_key_written() {
             "dynamics.knee_damping_nms",
         ),
         (nominal.replace("s2 = 0.30", "s2 = 0.1001"), "sites.s2"),
+        // The dry friction and the pivot's motion, too.
+        (
+            format!("{nominal}\n[dynamics]\nhip_coulomb_nm = 1e9\n"),
+            "dynamics.hip_coulomb_nm",
+        ),
+        (
+            format!("{nominal}\n[dynamics]\ncoulomb_velocity_radps = 0\n"),
+            "dynamics.coulomb_velocity_radps",
+        ),
+        (
+            format!("{nominal}\n[dynamics.base]\nx_amplitude_m = 1e100\n"),
+            "dynamics.base.x_amplitude_m",
+        ),
+        (
+            format!("{nominal}\n[dynamics.base]\ny_frequency_hz = 1e300\n"),
+            "dynamics.base.y_frequency_hz",
+        ),
     ];
     for (text, key) in cases {
         let rig_file = file(dir.path(), "rig.toml", &text);
@@ -262,7 +279,10 @@ fn issue8_the_rig_file_is_held_to_physical_bounds_naming_the_key_written() {
         );
     }
     // The nominal rig and a heavy, long one within bounds are accepted.
-    let heavy = format!("{nominal}\n[dynamics]\nupper_mass_kg = 5.0\nupper_inertia_kgm2 = 0.05\n");
+    let heavy = format!(
+        "{nominal}\n[dynamics]\nupper_mass_kg = 5.0\nupper_inertia_kgm2 = 0.05\n\
+         hip_coulomb_nm = 0.02\n[dynamics.base]\nx_amplitude_m = 0.01\nx_frequency_hz = 2\n"
+    );
     let ok = file(dir.path(), "ok.toml", &heavy);
     expect(
         &try_record(dir.path(), "mock:free-swing", "1", &["--rig", p(&ok)]),
