@@ -282,6 +282,18 @@ impl PendulumState {
     pub fn psi_rad(&self) -> f64 {
         crate::angle::wrap_pi(self.theta2_rad - self.theta1_rad)
     }
+
+    /// Every field, in declaration order: θ1, θ2, ω1, ω2, α1, α2.
+    pub fn values(&self) -> [f64; 6] {
+        [
+            self.theta1_rad,
+            self.theta2_rad,
+            self.omega1_radps,
+            self.omega2_radps,
+            self.alpha1_radps2,
+            self.alpha2_radps2,
+        ]
+    }
 }
 
 /// A named interval of a run (simulated scenarios know theirs).

@@ -145,15 +145,7 @@ struct Shared {
 /// counts. The rig file's physical bounds make this rare; it is the last
 /// guard.
 fn finite_state(truth: &PendulumState, t_s: f64) -> Result<(), SourceError> {
-    let values = [
-        truth.theta1_rad,
-        truth.theta2_rad,
-        truth.omega1_radps,
-        truth.omega2_radps,
-        truth.alpha1_radps2,
-        truth.alpha2_radps2,
-    ];
-    if values.iter().all(|v| v.is_finite()) {
+    if truth.values().iter().all(|v| v.is_finite()) {
         return Ok(());
     }
     Err(SourceError::new(

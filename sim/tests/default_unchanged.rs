@@ -42,14 +42,7 @@ fn fingerprint(config: &MockConfig, n: usize) -> u64 {
         }
         h.bytes(&raw.resolver.to_le_bytes());
         h.bytes(&raw.flags.to_le_bytes());
-        for v in [
-            truth.theta1_rad,
-            truth.theta2_rad,
-            truth.omega1_radps,
-            truth.omega2_radps,
-            truth.alpha1_radps2,
-            truth.alpha2_radps2,
-        ] {
+        for v in truth.values() {
             h.bytes(&v.to_bits().to_le_bytes());
         }
     }
