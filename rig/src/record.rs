@@ -45,14 +45,13 @@ const CALIBRATION: &str =
 const ZERO_METHOD: &str = "circular mean of estimate - resolver over the valid rest samples";
 /// Longest wait for one source event before looking at the stop flag again.
 const EVENT_TIMEOUT: Duration = Duration::from_millis(500);
-/// Silence from the source longer than this is reported (and again after as long).
-const SILENCE_REPORT: Duration = Duration::from_secs(5);
 
 /// `rig record`: records `args.source` until `--duration`, its end, an error
 /// or `stop`; with `--validate`, validates the file written.
 pub fn record(args: &RecordArgs, stop: &StopFlag) -> Result<Outcome> {
     let spec = args.source_spec()?;
     let duration_s = args.duration_s()?;
+    args.stall_timeout_s()?;
     let limits = args.limits.limits()?;
     check_files(args, &spec)?;
     // Before the source starts (a board is sent START).
@@ -62,12 +61,24 @@ pub fn record(args: &RecordArgs, stop: &StopFlag) -> Result<Outcome> {
     let run = session.run(stop).and_then(|()| session.flush_zero());
     let summary = session.finish(run)?;
     summary.print();
+    if let Some(why) = &summary.stalled {
+        diag!("rig record: {why}");
+        return Ok(Outcome::DataQualityFailed);
+    }
+    if summary.samples == 0 {
+        diag!(
+            "rig record: no sample recorded: {}; {}",
+            crate::stall::why_no_samples(&summary.decode_layers),
+            summary.not_written()
+        );
+        return Ok(Outcome::DataQualityFailed);
+    }
     if args.validate {
         return crate::commands::validate_file(
             &args.out,
             None,
             args.json.as_deref(),
-            crate::validate::DEFAULT_LOWPASS_HZ,
+            None,
             false,
             &limits,
         );
@@ -168,6 +179,8 @@ enum Ending {
     Duration,
     EndOfStream,
     Interrupted,
+    /// No sample for `--stall-timeout` (the message says what arrived).
+    Stall,
 }
 
 impl Ending {
@@ -176,6 +189,7 @@ impl Ending {
             Ending::Duration => "duration",
             Ending::EndOfStream => "end of stream",
             Ending::Interrupted => "interrupted",
+            Ending::Stall => "stall",
         }
     }
 }
@@ -247,7 +261,8 @@ struct Session {
     totals: Totals,
     ended_by: Ending,
     wall_start: Instant,
-    last_progress: Instant,
+    stall: crate::stall::StallWatch,
+    stalled: Option<String>,
 }
 
 impl Session {
@@ -319,7 +334,12 @@ impl Session {
             totals: Totals::default(),
             ended_by: Ending::Duration,
             wall_start: Instant::now(),
-            last_progress: Instant::now(),
+            // A file ends by itself; its pauses (--realtime) are its own.
+            stall: crate::stall::StallWatch::new(match (args.stall_timeout, spec) {
+                (None, SourceSpec::Candump { .. } | SourceSpec::Mcap { .. }) => f64::INFINITY,
+                _ => args.stall_timeout_s()?,
+            }),
+            stalled: None,
         })
     }
 
@@ -331,14 +351,20 @@ impl Session {
                 self.ended_by = Ending::Interrupted;
                 return Ok(());
             }
+            if let Some(why) = self.stall.check(&*self.source, &self.source_name) {
+                self.ended_by = Ending::Stall;
+                self.stalled = Some(why);
+                return Ok(());
+            }
             let event = match self.source.next_event(EVENT_TIMEOUT) {
                 Ok(Some(e)) => e,
-                Ok(None) => {
-                    self.note_silence();
-                    continue;
-                }
+                // Silence is the stall watch's, above.
+                Ok(None) => continue,
                 Err(e) => return Err(anyhow!("source {} failed: {e}", self.source_name)),
             };
+            if matches!(event, SourceEvent::Sample(_)) {
+                self.stall.sample(&*self.source);
+            }
             self.drain_tap()?;
             if let Flow::End(why) = self.handle_event(event)? {
                 self.ended_by = why;
@@ -426,7 +452,6 @@ impl Session {
     }
 
     fn record_sample(&mut self, ev: SampleEvent) -> Result<Flow> {
-        self.last_progress = Instant::now();
         let raw = ev.raw;
         let totals = &mut self.totals;
         let t0 = *totals.first_board_us.get_or_insert(raw.board_time_us);
@@ -467,17 +492,6 @@ impl Session {
             }
         }
         Ok(Flow::Go)
-    }
-
-    fn note_silence(&mut self) {
-        if self.last_progress.elapsed() > SILENCE_REPORT {
-            diag!(
-                "rig record: no data from {} for {:.0} s",
-                self.source_name,
-                self.last_progress.elapsed().as_secs_f64()
-            );
-            self.last_progress = Instant::now();
-        }
     }
 
     /// Moves the frames the tap kept into the `--candump-out` log.
@@ -553,12 +567,25 @@ impl Session {
             wall_s: self.wall_start.elapsed().as_secs_f64(),
             zero: self.zero,
             decode: decode
-                .into_iter()
-                .map(|(layer, stats)| (layer.name().to_string(), stats))
+                .iter()
+                .map(|(layer, stats)| (layer.name().to_string(), *stats))
                 .collect(),
+            decode_layers: decode,
             interrupted: self.ended_by == Ending::Interrupted,
+            stalled: self.stalled.take(),
+            discarded: t.samples == 0,
         };
-        if let Err(write) = ended.and_then(|()| self.rec.finish()) {
+        // A recording without a sample is not one: it does not replace
+        // an existing file of the name.
+        let discard = t.samples == 0;
+        let closed = ended.and_then(|()| {
+            if discard {
+                self.rec.discard()
+            } else {
+                self.rec.finish()
+            }
+        });
+        if let Err(write) = closed {
             let kept = kept(&self.writing, self.partial);
             return Err(match other_failure {
                 Some(first) => anyhow!("{first}; then {write:#}; {kept}"),
@@ -567,6 +594,12 @@ impl Session {
         }
         if let Some(failure) = other_failure {
             summary.print();
+            if discard {
+                bail!(
+                    "{failure}; no sample was recorded: {}",
+                    summary.not_written()
+                );
+            }
             bail!(
                 "{failure}; the recording {} is finished and readable ({} samples)",
                 summary.out.display(),
@@ -658,19 +691,41 @@ struct Summary {
     wall_s: f64,
     zero: Option<ResolverZero>,
     decode: Vec<(String, DecodeStats)>,
+    decode_layers: Vec<(drivers::Layer, DecodeStats)>,
     interrupted: bool,
+    stalled: Option<String>,
+    /// No sample: the recording was thrown away, `out` left as it was.
+    discarded: bool,
 }
 
 impl Summary {
+    /// What became of `--out` when nothing was recorded.
+    fn not_written(&self) -> String {
+        if self.out.exists() {
+            format!("{} is left as it was", self.out.display())
+        } else {
+            format!("{} was not written", self.out.display())
+        }
+    }
+
+    /// `written to OUT`, or what became of it.
+    fn written(&self) -> String {
+        if self.discarded {
+            format!("nothing written ({})", self.not_written())
+        } else {
+            format!("written to {}", self.out.display())
+        }
+    }
+
     fn print(&self) {
         diag!(
-            "rig record: {} samples ({} valid, {} lost) from {} in {:.2} s wall, written to {}{}",
+            "rig record: {} samples ({} valid, {} lost) from {} in {:.2} s wall, {}{}",
             self.samples,
             self.valid,
             self.lost,
             self.source,
             self.wall_s,
-            self.out.display(),
+            self.written(),
             match self.zero {
                 Some(z) => format!(
                     "; resolver zero {:.5} rad from {} rest samples",
