@@ -69,6 +69,58 @@ pub enum Command {
     /// The paper's error table (one row per model violation) reproduced on
     /// the simulated rig, the paper's figure beside ours.
     ErrorTable(ErrorTableArgs),
+    /// Run a test plan (TOML) on the rig: phases, measurements against their
+    /// limits, one recording, a run record and a verdict (docs/sequencer.md).
+    Run(RunArgs),
+}
+
+/// `rig run`.
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// The test plan (TOML), e.g. `fixtures/plans/acceptance.toml`.
+    pub plan: PathBuf,
+    /// Source: `mock` (the simulated rig, moved by the plan), `serial:PATH`,
+    /// `slcan:PATH` or `can:IFACE`.
+    #[arg(long)]
+    pub source: String,
+    /// Rig file (TOML); the nominal rig without it.
+    #[arg(long, value_name = "FILE")]
+    pub rig: Option<PathBuf>,
+    /// `--source mock`: board file (TOML), the true errors of the simulated board.
+    #[arg(long, value_name = "FILE")]
+    pub board: Option<PathBuf>,
+    /// `--source mock`: seed of the simulation (default 1).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Calibration file: its SHA-256 is recorded in the run record (not
+    /// applied yet: calibration is issue 10).
+    #[arg(long, value_name = "FILE")]
+    pub cal: Option<PathBuf>,
+    /// `--source mock`: pace the simulated rig by the wall clock, so a person can watch.
+    #[arg(long)]
+    pub realtime: bool,
+    /// `serial:` and `slcan:`: the serial line's baud rate (default 921600).
+    #[arg(long, value_name = "BAUD")]
+    pub baud: Option<u32>,
+    /// `slcan:`: the CAN bus bit rate, bit/s (default 1000000).
+    #[arg(long, value_name = "BPS")]
+    pub bitrate: Option<u32>,
+    /// Output directory: run.json, events.jsonl, recording.mcap (created; must not hold a run).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Device under test, for the run record.
+    #[arg(long, value_name = "ID")]
+    pub dut: Option<String>,
+    /// Test station, for the run record.
+    #[arg(long, value_name = "ID")]
+    pub station: Option<String>,
+    /// Operator, for the run record.
+    #[arg(long, value_name = "NAME")]
+    pub operator: Option<String>,
+    /// Print the events as JSON lines on standard output (no progress
+    /// display; the summary goes to standard error).
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// `rig recover`.

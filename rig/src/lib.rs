@@ -11,6 +11,8 @@
 //!   [`mock_board`]: `rig mock-board`, the simulated board on a pty or CAN;
 //!   [`analysis`]: `rig sensitivity` and `rig budget` (the paper's error analysis);
 //!   [`error_table`]: `rig error-table` (the paper's error table, simulated);
+//!   [`run`]: `rig run`, the test sequencer (plans, measurements, outcomes,
+//!   the run record);
 //! * [`spec`]: `--source` and `--link` parsed once into typed specs;
 //!   [`sources`]: opening a source from its spec, and the simulated rig's
 //!   configuration; [`sim_source`] (`mock:`) and [`replay`] (`mcap:`), the
@@ -47,6 +49,7 @@ pub mod recording;
 pub mod recover;
 pub mod replay;
 pub mod report;
+pub mod run;
 pub mod signal;
 pub mod sim_source;
 pub mod sources;

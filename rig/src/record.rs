@@ -811,7 +811,7 @@ impl FrameLog {
     }
 }
 
-fn knee_msg(est: &KneeEstimate) -> KneeMsg {
+pub(crate) fn knee_msg(est: &KneeEstimate) -> KneeMsg {
     KneeMsg {
         psi: est.valid_psi_rad(),
         valid: est.is_valid(),
@@ -821,7 +821,7 @@ fn knee_msg(est: &KneeEstimate) -> KneeMsg {
 }
 
 /// The reference of `raw` with the zero offset; null without one.
-fn reference_msg(raw: &RawSample, zero: Option<ResolverZero>) -> ReferenceMsg {
+pub(crate) fn reference_msg(raw: &RawSample, zero: Option<ResolverZero>) -> ReferenceMsg {
     let psi = zero.and_then(|z| pipeline::reference_rad(raw, z.offset_rad));
     ReferenceMsg {
         psi,

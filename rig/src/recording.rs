@@ -442,6 +442,10 @@ struct Channel {
     sequence: u32,
 }
 
+/// A topic added to a recording beyond the standard ones ([`Recorder::add_topic`]).
+#[derive(Debug)]
+pub struct ExtraTopic(Channel);
+
 /// The recording's channels, one per topic.
 #[derive(Debug, Clone, Copy)]
 struct Channels {
@@ -651,9 +655,49 @@ impl<W: Write + Seek> Recorder<W> {
         self.check()?;
         let channel = channel(&mut self.channels);
         channel.sequence = channel.sequence.wrapping_add(1);
+        let (id, sequence) = (channel.id, channel.sequence);
+        self.send(id, sequence, log_time_ns, msg)
+    }
+
+    /// A topic beyond the standard ones (a JSON schema titled `title`),
+    /// written with [`write_on`](Self::write_on); e.g. `rig run`'s `/run/events`.
+    pub fn add_topic(&mut self, topic: &str, title: &str, schema: &str) -> Result<ExtraTopic> {
+        self.check()?;
+        let added = self
+            .writer
+            .add_schema(title, "jsonschema", schema.as_bytes())
+            .and_then(|schema_id| {
+                self.writer
+                    .add_channel(schema_id, topic, "json", &BTreeMap::new())
+            });
+        match added {
+            Ok(id) => Ok(ExtraTopic(Channel { id, sequence: 0 })),
+            Err(e) => Err(self.fail(e)),
+        }
+    }
+
+    /// A message on a topic of [`add_topic`](Self::add_topic).
+    pub fn write_on<T: Serialize>(
+        &mut self,
+        topic: &mut ExtraTopic,
+        log_time_ns: u64,
+        msg: &T,
+    ) -> Result<()> {
+        self.check()?;
+        topic.0.sequence = topic.0.sequence.wrapping_add(1);
+        self.send(topic.0.id, topic.0.sequence, log_time_ns, msg)
+    }
+
+    fn send<T: Serialize>(
+        &mut self,
+        channel_id: u16,
+        sequence: u32,
+        log_time_ns: u64,
+        msg: &T,
+    ) -> Result<()> {
         let header = mcap::records::MessageHeader {
-            channel_id: channel.id,
-            sequence: channel.sequence,
+            channel_id,
+            sequence,
             log_time: log_time_ns,
             publish_time: log_time_ns,
         };
