@@ -209,6 +209,9 @@ impl Station for SimStation {
             let mut info = source.info();
             info.spec = "mock".into();
             info.phases.clear();
+            // Scenario and seed change with every segment; the board and rig stay.
+            info.details
+                .retain(|(k, _)| !(k.starts_with("scenario") || k == "seed" || k == "servo"));
             self.info = Some(info);
         }
         self.samples_in_segment = (segment.duration_s() * self.fs_hz).round() as u64;
