@@ -433,14 +433,12 @@ fn json_prints_the_events_on_stdout_and_an_existing_run_is_not_overwritten() {
     );
 }
 
+/// `rig run` of the acceptance plan paced by the wall clock (37 s), once
+/// its journal says the second phase has started.
 #[cfg(unix)]
-#[test]
-fn ctrl_c_aborts_with_teardown_a_finished_recording_and_a_run_record() {
+fn realtime_run_in_phase_2(out: &Path) -> std::process::Child {
     use std::time::{Duration, Instant};
-    let dir = tempfile::tempdir().expect("tmp");
-    let out = dir.path().join("run");
-    // Paced by the wall clock: the acceptance plan takes 37 s.
-    let mut child = rig()
+    let child = rig()
         .args([
             "run",
             acceptance().to_str().expect("utf-8"),
@@ -455,13 +453,12 @@ fn ctrl_c_aborts_with_teardown_a_finished_recording_and_a_run_record() {
         .spawn()
         .expect("rig runs");
     let t0 = Instant::now();
-    // Wait until the second phase has started.
     loop {
         let started = std::fs::read_to_string(out.join("events.jsonl"))
             .map(|t| t.matches("\"phase_started\"").count())
             .unwrap_or(0);
         if started >= 2 {
-            break;
+            return child;
         }
         assert!(
             t0.elapsed() < Duration::from_secs(30),
@@ -469,6 +466,46 @@ fn ctrl_c_aborts_with_teardown_a_finished_recording_and_a_run_record() {
         );
         std::thread::sleep(Duration::from_millis(20));
     }
+}
+
+#[cfg(unix)]
+#[test]
+fn after_kill_9_the_journal_says_how_far_it_got_and_the_recording_is_recoverable() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let out = dir.path().join("run");
+    let mut child = realtime_run_in_phase_2(&out);
+    child.kill().expect("SIGKILL");
+    let _ = child.wait();
+    // Every line of the journal is whole; it ends inside phase 2.
+    let ev = events(&out);
+    let phases: Vec<&str> = ev
+        .iter()
+        .filter(|e| e["event"] == "phase_started")
+        .map(|e| e["phase"].as_str().expect("phase"))
+        .collect();
+    assert!(phases.len() >= 2 && phases[1] == "static", "{phases:?}");
+    assert!(ev.iter().all(|e| e["event"] != "run_ended"));
+    assert!(!out.join("run.json").exists());
+    let partial = out.join("recording.mcap.partial");
+    assert!(partial.exists());
+    let whole = dir.path().join("whole.mcap");
+    let o = run(&[
+        "recover",
+        partial.to_str().expect("utf-8"),
+        "--out",
+        whole.to_str().expect("utf-8"),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+}
+
+#[cfg(unix)]
+#[test]
+fn ctrl_c_aborts_with_teardown_a_finished_recording_and_a_run_record() {
+    use std::time::{Duration, Instant};
+    let dir = tempfile::tempdir().expect("tmp");
+    let out = dir.path().join("run");
+    let child = realtime_run_in_phase_2(&out);
+    let t0 = Instant::now();
     let kill = std::process::Command::new("kill")
         .args(["-INT", &child.id().to_string()])
         .status()

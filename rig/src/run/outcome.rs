@@ -160,7 +160,10 @@ mod tests {
         let unset = m("A-3", Class::Accuracy, Unset, false);
         let marg = m("A-4", Class::Accuracy, Pass, true);
         let c = Ending::Completed;
-        assert_eq!(judge(&[pass.clone()], &c).outcome, RunOutcome::Pass);
+        assert_eq!(
+            judge(std::slice::from_ref(&pass), &c).outcome,
+            RunOutcome::Pass
+        );
         assert_eq!(judge(&[], &c).outcome, RunOutcome::DataQuality);
         let j = judge(&[pass.clone(), fail.clone()], &c);
         assert_eq!(j.outcome, RunOutcome::Fail);
@@ -177,7 +180,10 @@ mod tests {
         assert_eq!((j.outcome, j.marginal), (RunOutcome::Pass, true));
         let j = judge(&[fail, marg], &c);
         assert!(!j.marginal);
-        let j = judge(&[pass.clone()], &Ending::Aborted("Ctrl-C".into()));
+        let j = judge(
+            std::slice::from_ref(&pass),
+            &Ending::Aborted("Ctrl-C".into()),
+        );
         assert_eq!(j.outcome, RunOutcome::Aborted);
         assert_eq!(
             judge(&[pass], &Ending::Error("lost".into())).outcome,
