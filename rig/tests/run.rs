@@ -553,3 +553,19 @@ fn ctrl_c_aborts_with_teardown_a_finished_recording_and_a_run_record() {
         .expect("mcap")
         .all(|m| m.is_ok()));
 }
+
+#[test]
+fn the_full_example_of_docs_sequencer_md_runs() {
+    let doc =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/sequencer.md"))
+            .expect("docs/sequencer.md");
+    let start = doc
+        .find("```toml\n[plan]\nname = \"example\"")
+        .expect("the example")
+        + 8;
+    let len = doc[start..].find("```").expect("its end");
+    let dir = tempfile::tempdir().expect("tmp");
+    let (o, out) = run_text(dir.path(), &doc[start..start + len], &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert_eq!(json(&out.join("run.json"))["outcome"], "PASS");
+}
