@@ -367,13 +367,7 @@ impl Session {
                 feedback,
                 host_time_ns,
             } => {
-                let msg = DriveFeedbackMsg {
-                    hip_angle_rad: feedback.hip_angle_rad(),
-                    hip_velocity_radps: feedback.hip_velocity_radps(),
-                    state: feedback.state,
-                    counter: feedback.counter,
-                    host_time_ns,
-                };
+                let msg = DriveFeedbackMsg::new(&feedback, host_time_ns);
                 let t = self.log_time(host_time_ns);
                 self.rec.write_drive_feedback(t, &msg)?;
                 Ok(Flow::Go)

@@ -335,6 +335,19 @@ pub struct DriveFeedbackMsg {
     pub host_time_ns: Option<u64>,
 }
 
+impl DriveFeedbackMsg {
+    /// The message of a MOTOR_FB received at `host_time_ns`.
+    pub fn new(feedback: &drivers::MotorFeedback, host_time_ns: Option<u64>) -> Self {
+        Self {
+            hip_angle_rad: feedback.hip_angle_rad(),
+            hip_velocity_radps: feedback.hip_velocity_radps(),
+            state: feedback.state,
+            counter: feedback.counter,
+            host_time_ns,
+        }
+    }
+}
+
 /// A link event on `/acc8r/link` that is neither a sample, a STATUS, a
 /// problem nor drive feedback: `kind` is `board_time` (a CAN TIME frame:
 /// `seq`, `board_time_us`), `command` or `motor_command` (seen on the link:

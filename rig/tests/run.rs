@@ -436,9 +436,10 @@ fn json_prints_the_events_on_stdout_and_an_existing_run_is_not_overwritten() {
 /// `rig run` of the acceptance plan paced by the wall clock (37 s), once
 /// its journal says the second phase has started.
 #[cfg(unix)]
+#[allow(clippy::zombie_processes)] // the caller waits for it
 fn realtime_run_in_phase_2(out: &Path) -> std::process::Child {
     use std::time::{Duration, Instant};
-    let child = rig()
+    let mut child = rig()
         .args([
             "run",
             acceptance().to_str().expect("utf-8"),
@@ -460,10 +461,11 @@ fn realtime_run_in_phase_2(out: &Path) -> std::process::Child {
         if started >= 2 {
             return child;
         }
-        assert!(
-            t0.elapsed() < Duration::from_secs(30),
-            "the run never reached phase 2"
-        );
+        if t0.elapsed() > Duration::from_secs(30) {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("the run never reached phase 2");
+        }
         std::thread::sleep(Duration::from_millis(20));
     }
 }

@@ -734,13 +734,7 @@ impl Runner {
                 host_time_ns,
             } => {
                 use acc8r_proto::icd::state_bits::{FAULT, WATCHDOG_TRIPPED};
-                let msg = DriveFeedbackMsg {
-                    hip_angle_rad: feedback.hip_angle_rad(),
-                    hip_velocity_radps: feedback.hip_velocity_radps(),
-                    state: feedback.state,
-                    counter: feedback.counter,
-                    host_time_ns,
-                };
+                let msg = DriveFeedbackMsg::new(&feedback, host_time_ns);
                 self.rec()?
                     .write_drive_feedback(log(host_time_ns, last), &msg)?;
                 if feedback.state & FAULT != 0 {
@@ -752,32 +746,36 @@ impl Runner {
             SourceEvent::MotorCommand {
                 command,
                 host_time_ns,
-            } => {
-                let msg = LinkMsg::text("motor_command", format!("{command:?}"), host_time_ns);
-                self.rec()?.write_link(log(host_time_ns, last), &msg)?;
-            }
+            } => self.link(LinkMsg::text(
+                "motor_command",
+                format!("{command:?}"),
+                host_time_ns,
+            ))?,
             SourceEvent::Command {
                 command,
                 host_time_ns,
-            } => {
-                let msg = LinkMsg::text("command", format!("{command:?}"), host_time_ns);
-                self.rec()?.write_link(log(host_time_ns, last), &msg)?;
-            }
+            } => self.link(LinkMsg::text(
+                "command",
+                format!("{command:?}"),
+                host_time_ns,
+            ))?,
             SourceEvent::BoardTime {
                 seq,
                 board_time_us,
                 host_time_ns,
-            } => {
-                let msg = LinkMsg::board_time(seq, board_time_us, host_time_ns);
-                self.rec()?.write_link(log(host_time_ns, last), &msg)?;
-            }
+            } => self.link(LinkMsg::board_time(seq, board_time_us, host_time_ns))?,
             SourceEvent::AdapterReply { line, host_time_ns } => {
-                let msg = LinkMsg::text("adapter_reply", line, host_time_ns);
-                self.rec()?.write_link(log(host_time_ns, last), &msg)?;
+                self.link(LinkMsg::text("adapter_reply", line, host_time_ns))?
             }
             SourceEvent::Sample(_) | SourceEvent::EndOfStream => {}
         }
         Ok(fault)
+    }
+
+    /// A link event on `/acc8r/link`, at its host time or the latest sample's.
+    fn link(&mut self, msg: LinkMsg) -> Result<()> {
+        let t = msg.host_time_ns.unwrap_or(self.last_log_ns);
+        self.rec()?.write_link(t, &msg)
     }
 
     /// A phase's measurements, at its end (the resolver zero first, from
@@ -807,29 +805,12 @@ impl Runner {
             let value = value_si.map(|v| v * m.units.per_si());
             let (outcome, marginal) = m.limit.judge(value);
             let r = MeasurementRecord {
-                id: m.id.clone(),
-                phase: phase.name.clone(),
-                what: m.what.quantity.name().into(),
-                filter: m.what.filter.map(|f| match f {
-                    measure::Filter::Raw => "raw".into(),
-                    measure::Filter::Lowpass => "lowpass".into(),
-                }),
-                aligned: m.what.aligned,
-                class: m.what.quantity.class(),
-                units: m.units.name().into(),
-                comparison: format!("{:?}", m.limit.comparison),
-                low: m.limit.low,
-                high: m.limit.high,
-                marginal_low: m.limit.marginal_low,
-                marginal_high: m.limit.marginal_high,
-                limit_text: m.limit.describe(),
                 value,
                 outcome,
                 marginal,
                 note,
                 samples: figures.samples + figures.excluded,
-                plan_line: m.line,
-                description: m.description.clone(),
+                ..MeasurementRecord::unset(&phase.name, m)
             };
             self.emit(
                 "measurement",
@@ -937,24 +918,10 @@ impl Runner {
                         .get(&m.id)
                         .cloned()
                         .unwrap_or_else(|| MeasurementRecord {
-                            id: m.id.clone(),
-                            phase: phase.name.clone(),
-                            what: m.what.quantity.name().into(),
-                            class: m.what.quantity.class(),
-                            units: m.units.name().into(),
-                            comparison: format!("{:?}", m.limit.comparison),
-                            low: m.limit.low,
-                            high: m.limit.high,
-                            marginal_low: m.limit.marginal_low,
-                            marginal_high: m.limit.marginal_high,
-                            limit_text: m.limit.describe(),
-                            outcome: Verdict::Unset,
                             note: Some(
                                 "not reached: the run stopped before this phase ended".into(),
                             ),
-                            plan_line: m.line,
-                            description: m.description.clone(),
-                            ..MeasurementRecord::default()
+                            ..MeasurementRecord::unset(&phase.name, m)
                         }),
                 );
             }

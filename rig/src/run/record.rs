@@ -65,6 +65,33 @@ pub struct MeasurementRecord {
     pub description: Option<String>,
 }
 
+impl MeasurementRecord {
+    /// `spec` of phase `phase` with its limit, not (yet) taken: UNSET.
+    pub fn unset(phase: &str, spec: &super::plan::MeasurementSpec) -> Self {
+        Self {
+            id: spec.id.clone(),
+            phase: phase.to_string(),
+            what: spec.what.quantity.name().into(),
+            filter: spec.what.filter.map(|f| match f {
+                super::measure::Filter::Raw => "raw".into(),
+                super::measure::Filter::Lowpass => "lowpass".into(),
+            }),
+            aligned: spec.what.aligned,
+            class: spec.what.quantity.class(),
+            units: spec.units.name().into(),
+            comparison: format!("{:?}", spec.limit.comparison),
+            low: spec.limit.low,
+            high: spec.limit.high,
+            marginal_low: spec.limit.marginal_low,
+            marginal_high: spec.limit.marginal_high,
+            limit_text: spec.limit.describe(),
+            plan_line: spec.line,
+            description: spec.description.clone(),
+            ..Self::default()
+        }
+    }
+}
+
 /// A file the run used or made.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct FileRecord {
