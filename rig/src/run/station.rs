@@ -378,3 +378,133 @@ impl Station for DriveStation {
         }
     }
 }
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+    use crate::run::mover::TrajectoryMover;
+    use crate::run::plan::MotionLimits;
+    use acc8r_proto::icd::MotorMode;
+    use acc8r_proto::RawSample;
+    use drivers::{
+        BoardTimeProvenance, Command, Control, MotorCommand, SampleEvent, SourceError, SourceInfo,
+    };
+    use std::sync::{Arc, Mutex};
+
+    /// A live source: a sample every 2 ms of board time from 1 s on; the
+    /// motor commands it is sent, logged.
+    struct Fake {
+        seq: u64,
+        sent: Arc<Mutex<Vec<MotorCommand>>>,
+        with_control: bool,
+    }
+
+    impl Control for Fake {
+        fn send(&mut self, _: &Command) -> Result<(), SourceError> {
+            Ok(())
+        }
+        fn send_motor(&mut self, c: &MotorCommand) -> Result<(), SourceError> {
+            self.sent.lock().unwrap().push(*c);
+            Ok(())
+        }
+    }
+
+    impl Source for Fake {
+        fn start(&mut self) -> Result<(), SourceError> {
+            Ok(())
+        }
+        fn next_event(&mut self, _: Duration) -> Result<Option<SourceEvent>, SourceError> {
+            self.seq += 1;
+            Ok(Some(SourceEvent::Sample(SampleEvent {
+                raw: RawSample {
+                    seq: self.seq,
+                    board_time_us: 1_000_000 + self.seq * 2000,
+                    counts: [0; 8],
+                    resolver: 0,
+                    flags: 0,
+                },
+                host_time_ns: None,
+                board_time: BoardTimeProvenance::Native,
+                truth: None,
+            })))
+        }
+        fn stop(&mut self) -> Result<(), SourceError> {
+            Ok(())
+        }
+        fn info(&self) -> SourceInfo {
+            SourceInfo::default()
+        }
+        fn control(&mut self) -> Option<&mut dyn Control> {
+            self.with_control.then_some(self as &mut dyn Control)
+        }
+    }
+
+    fn samples_of(station: &mut DriveStation, seg: &Segment) -> usize {
+        station.begin(seg).unwrap();
+        let mut n = 0;
+        loop {
+            match station.next(Duration::ZERO).unwrap() {
+                Some(Step::SegmentDone) => return n,
+                Some(Step::Event(SourceEvent::Sample(_))) => n += 1,
+                other => panic!("{other:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn drive_station_times_segments_by_board_time_and_commands_every_sample() {
+        let sent = Arc::new(Mutex::new(Vec::new()));
+        let fake = Fake {
+            seq: 0,
+            sent: sent.clone(),
+            with_control: true,
+        };
+        let mover = TrajectoryMover::new(MotionLimits::DEFAULT);
+        let mut st = DriveStation::new(Box::new(fake), "fake:".into(), Some(Box::new(mover)));
+        let pose = Segment::Pose {
+            theta1_rad: 0.2,
+            move_s: 0.5,
+            settle_s: 0.0,
+            hold_s: 0.5,
+        };
+        let rest = Segment::Rest { duration_s: 0.4 };
+        assert!(st.check(&pose).is_ok());
+        // 1 s at 500 Hz, then 0.4 s: board time from the first sample.
+        assert_eq!(samples_of(&mut st, &pose), 500);
+        assert_eq!(samples_of(&mut st, &rest), 200);
+        st.teardown().unwrap();
+        let sent = sent.lock().unwrap();
+        assert_eq!(
+            sent.len(),
+            701,
+            "one command per sample, and the teardown's"
+        );
+        // Held at the pose at the end of the first segment, disabled in the rest.
+        assert_eq!(
+            (sent[499].mode, sent[499].setpoint),
+            (MotorMode::Position, 200_000)
+        );
+        assert!(sent[500..].iter().all(|c| c.mode == MotorMode::Disabled));
+    }
+
+    #[test]
+    fn a_moving_segment_without_a_drive_is_refused() {
+        let fake = Fake {
+            seq: 0,
+            sent: Arc::default(),
+            with_control: false,
+        };
+        let mover = TrajectoryMover::new(MotionLimits::DEFAULT);
+        let mut st = DriveStation::new(Box::new(fake), "fake:".into(), Some(Box::new(mover)));
+        assert!(st.check(&Segment::Rest { duration_s: 1.0 }).is_ok());
+        let swing = Segment::Swing {
+            theta1_rad: 0.3,
+            psi_rad: 0.0,
+            move_s: 1.0,
+            hold_s: 0.0,
+            swing_s: 1.0,
+        };
+        assert!(st.check(&swing).unwrap_err().contains("no hip drive"));
+    }
+}
