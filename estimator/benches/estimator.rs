@@ -8,6 +8,8 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
+use estimator::batch::{Angles, SampleColumns};
+use estimator::knee::extrapolate_to_knee;
 use estimator::{
     estimate_batch, filtfilt, forward, AccelSample, Butterworth, EstimatorConfig, Geometry,
     KneeEstimator, PendulumState, StreamingEstimator,
@@ -67,8 +69,41 @@ fn benches(c: &mut Criterion) {
     });
     group.finish();
 
+    // The peer of the 2× target: eq. 5 and eq. 8 as a plain loop with the
+    // platform's atan2 and no validity decision at all.
+    let g = Geometry::nominal();
+    let r: Vec<f64> = estimator::Site::ALL
+        .iter()
+        .map(|&s| g.site_r_m(s))
+        .collect();
+    let mut group = c.benchmark_group("plain");
+    group.throughput(Throughput::Elements(N as u64));
+    group.bench_function("eq5_eq8_libm_atan2_10k", |b| {
+        b.iter(|| {
+            let mut acc = 0.0;
+            for x in black_box(&data) {
+                let a = &x.accel_mps2;
+                let lt = extrapolate_to_knee(a[0], r[0], a[1], r[1]);
+                let lr = extrapolate_to_knee(a[2], r[0], a[3], r[1]);
+                let ut = extrapolate_to_knee(a[4], r[2], a[5], r[3]);
+                let ur = extrapolate_to_knee(a[6], r[2], a[7], r[3]);
+                acc += (lr * ut - lt * ur).atan2(ur * lr + ut * lt);
+            }
+            acc
+        })
+    });
+    group.finish();
+
     let mut group = c.benchmark_group("batch");
     group.throughput(Throughput::Elements(N as u64));
+    let columns = SampleColumns::from_samples(&data);
+    let mut angles = Angles::zeroed(N);
+    group.bench_function("estimate_columns_10k", |b| {
+        b.iter(|| {
+            est.estimate_columns(black_box(&columns.columns()), &mut angles.columns_mut())
+                .expect("equal lengths")
+        })
+    });
     group.bench_function("estimate_batch_10k", |b| {
         b.iter(|| estimate_batch(&est, black_box(&data)))
     });

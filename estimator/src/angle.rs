@@ -1,6 +1,102 @@
-//! Angle helpers: wrapping to (−π, π] and unwrapping a sequence.
+//! Angle helpers: wrapping to (−π, π], unwrapping a sequence, and the
+//! estimator's own branch-free [`atan2`].
 
-use std::f64::consts::{PI, TAU};
+use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI, TAU};
+
+/// `π/2 − FRAC_PI_2` (the part of π/2 an f64 cannot hold), rad.
+const PIO2_LO: f64 = 6.123_233_995_736_766e-17;
+
+/// The quadrant-correct arctangent of `y/x`, rad in [−π, π], written without
+/// branches or calls so that a loop over it vectorises (the batch path,
+/// [`crate::batch`]) and the per-sample path computes the very same bits.
+///
+/// Reduction to `t = min(|x|,|y|)/max(|x|,|y|) ∈ [0, 1]`, and above
+/// tan(π/8) to `π/4 + atan((t−1)/(t+1))`, with one division for both; then
+/// fdlibm's polynomial for `atan` on |u| < 7/16 (Sun Microsystems, the one
+/// under most C libraries' `atan`), and the π/2 and π offsets carry the low
+/// part of their constants. Accuracy, tested against the platform's
+/// `f64::atan2` (`tests/atan2.rs`): within 2 ulp of the result everywhere
+/// (≤ 4.5e-16 rad), far inside the estimator's error bounds (properties.rs
+/// allows 32 unit roundoffs for the whole angle arithmetic).
+///
+/// Special values follow IEEE atan2 for zeros (`atan2(±0, +0) = ±0`,
+/// `atan2(±0, −0) = ±π`) and NaN (NaN in, NaN out); where both arguments are
+/// infinite the result is NaN rather than a multiple of π/4 (the estimator
+/// never passes such a pair into a valid sample).
+#[inline(always)]
+pub fn atan2(y: f64, x: f64) -> f64 {
+    const AT: [f64; 11] = [
+        3.333_333_333_333_293e-1,
+        -1.999_999_999_987_648_3e-1,
+        1.428_571_427_250_346_6e-1,
+        -1.111_111_040_546_235_6e-1,
+        9.090_887_133_436_507e-2,
+        -7.691_876_205_044_83e-2,
+        6.661_073_137_387_531e-2,
+        -5.833_570_133_790_573_5e-2,
+        4.976_877_994_615_932_4e-2,
+        -3.653_157_274_421_691_6e-2,
+        1.628_582_011_536_578_2e-2,
+    ];
+    /// tan(π/8)
+    const TAN_PI_8: f64 = 0.414_213_562_373_095_03;
+    let (ax, ay) = (x.abs(), y.abs());
+    let swap = ay > ax;
+    let n = if swap { ax } else { ay };
+    let d = if swap { ay } else { ax };
+    // t = n/d ≤ 1; above tan(π/8) the argument (t−1)/(t+1) ∈ (−0.42, 0].
+    let big = n > TAN_PI_8 * d;
+    let num = if big { n - d } else { n };
+    let den = if big { n + d } else { d };
+    let u = if den == 0.0 { 0.0 } else { num / den };
+    let z = u * u;
+    let w = z * z;
+    // Estrin's scheme in w = u⁴ (a short dependency chain: the batch loop
+    // is bound by latency more than by the number of operations).
+    let w2 = w * w;
+    let w4 = w2 * w2;
+    let s1 = z * ((AT[0] + w * AT[2]) + w2 * (AT[4] + w * AT[6]) + w4 * (AT[8] + w * AT[10]));
+    let s2 = w * ((AT[1] + w * AT[3]) + w2 * (AT[5] + w * AT[7]) + w4 * AT[9]);
+    let atan_u = u - u * (s1 + s2);
+    let atan_t = if big {
+        FRAC_PI_4 + (atan_u + 0.5 * PIO2_LO)
+    } else {
+        atan_u
+    };
+    // One offset in {0, π/2, π} with its low part, added last:
+    // π/2 − a (swapped), π − a (x < 0), π/2 + a (both).
+    let neg = x.is_sign_negative();
+    let off_hi = if swap {
+        FRAC_PI_2
+    } else if neg {
+        PI
+    } else {
+        0.0
+    };
+    let off_lo = if swap {
+        PIO2_LO
+    } else if neg {
+        2.0 * PIO2_LO
+    } else {
+        0.0
+    };
+    let signed = if swap != neg { -atan_t } else { atan_t };
+    (off_hi + (signed + off_lo)).copysign(y)
+}
+
+/// `a + b` for `a, b` in [−π, π] wrapped to (−π, π] without a division: one
+/// exact add or subtract of 2π (Sterbenz), unlike [`wrap_pi`] for any angle.
+#[inline(always)]
+pub fn wrap_sum_pi(a: f64, b: f64) -> f64 {
+    let s = a + b;
+    if s > PI {
+        s - TAU
+    } else if s <= -PI {
+        s + TAU
+    } else {
+        s
+    }
+}
 
 /// Wrap an angle to (−π, π]. Non-finite input comes back unchanged (NaN stays NaN).
 pub fn wrap_pi(angle_rad: f64) -> f64 {

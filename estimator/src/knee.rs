@@ -3,7 +3,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::angle::wrap_pi;
+use std::f64::consts::PI;
+
+use crate::angle::{atan2, wrap_pi, wrap_sum_pi};
 use crate::types::{AccelSample, Bar, Geometry, Site, N_CHANNELS};
 
 /// Thresholds of the per-sample validity decision.
@@ -76,6 +78,23 @@ impl Invalid {
         "low_specific_force",
         "length_mismatch",
     ];
+
+    /// The batch path's one-byte code of this reason (see [`reason`]):
+    /// 1 + its index in [`Invalid::KINDS`].
+    pub fn code(&self) -> u8 {
+        match self {
+            Invalid::MissingChannel { .. } => reason::MISSING_CHANNEL,
+            Invalid::NonFinite { .. } => reason::NON_FINITE,
+            Invalid::Overrange { .. } => reason::OVERRANGE,
+            Invalid::LowSpecificForce { .. } => reason::LOW_SPECIFIC_FORCE,
+            Invalid::LengthMismatch { .. } => reason::LENGTH_MISMATCH,
+        }
+    }
+
+    /// The key of a batch reason code (`None` for 0, valid, and unknown codes).
+    pub fn kind_of_code(code: u8) -> Option<&'static str> {
+        Self::KINDS.get(usize::from(code).checked_sub(1)?).copied()
+    }
 
     /// A stable key for counting and reports.
     pub fn kind(&self) -> &'static str {
@@ -157,11 +176,69 @@ pub fn extrapolate_to_knee(a_near: f64, r_near_m: f64, a_far: f64, r_far_m: f64)
 pub fn knee_angle_rad(upper: [f64; 2], lower: [f64; 2]) -> f64 {
     let (t1, r1) = rescaled(upper);
     let (t2, r2) = rescaled(lower);
+    knee_angle_unscaled(t1, r1, t2, r2)
+}
+
+/// [`knee_angle_rad`] for vectors in the normal range (no rescaling).
+#[inline(always)]
+fn knee_angle_unscaled(t1: f64, r1: f64, t2: f64, r2: f64) -> f64 {
+    let (cross, dot) = cross_dot([t1, r1], [t2, r2]);
+    not_minus_pi(atan2(cross, dot))
+}
+
+/// The cross and dot products whose atan2 is ψ (eq. 8).
+#[inline(always)]
+pub(crate) fn cross_dot(upper: [f64; 2], lower: [f64; 2]) -> (f64, f64) {
+    let ([t1, r1], [t2, r2]) = (upper, lower);
     // In the basis (z, y) the vector's angle is φ − θi + π/2, so ψ = θ2 − θ1 is
     // the angle turning the lower-frame vector (r2, t2) onto the upper-frame one.
-    let cross = r2 * t1 - t2 * r1;
-    let dot = r1 * r2 + t1 * t2;
-    wrap_pi(cross.atan2(dot))
+    (r2 * t1 - t2 * r1, r1 * r2 + t1 * t2)
+}
+
+/// True when a vector is in the normal range of the fast path:
+/// `|t| + |r|` within [1e-150, 1e150] (false for NaN, infinite and zero
+/// vectors). Every channel enters a knee vector with a non-zero weight, so a
+/// channel that is not finite makes this false too.
+#[inline(always)]
+pub(crate) fn in_range(v: [f64; 2]) -> bool {
+    let s = v[0].abs() + v[1].abs();
+    (SMALL..=LARGE).contains(&s)
+}
+
+/// ψ, θ1 and θ2 as reported for a fast-path sample with reason `code`: NaN
+/// when a channel is missing (no channel is non-finite on the fast path).
+#[inline(always)]
+pub(crate) fn angles_for(code: u8, psi: f64, theta1: f64) -> (f64, f64, f64) {
+    let theta2 = wrap_sum_pi(theta1, psi);
+    if code == reason::MISSING_CHANNEL {
+        (f64::NAN, f64::NAN, f64::NAN)
+    } else {
+        (psi, theta1, theta2)
+    }
+}
+
+/// [`atan2`]'s −π (a −0.0 numerator) as π, the documented (−π, π].
+#[inline(always)]
+pub(crate) fn not_minus_pi(a: f64) -> f64 {
+    if a == -PI {
+        PI
+    } else {
+        a
+    }
+}
+
+/// Below this (and above its inverse) a vector's components are rescaled
+/// before products are taken; between them every product and sum of squares
+/// stays a normal f64.
+const SMALL: f64 = 1e-150;
+const LARGE: f64 = 1e150;
+
+/// True when a vector needs [`rescaled`]: its largest component is finite
+/// and outside [1e-150, 1e150], but not zero.
+#[inline(always)]
+fn out_of_range(v: [f64; 2]) -> bool {
+    let m = v[0].abs().max(v[1].abs());
+    (m > LARGE && m < f64::INFINITY) || (m > 0.0 && m < SMALL)
 }
 
 /// A vector whose largest component lies outside [1e-150, 1e150] divided by that
@@ -170,8 +247,8 @@ pub fn knee_angle_rad(upper: [f64; 2], lower: [f64; 2]) -> f64 {
 /// input) nor underflow to `atan2(0, 0)`. Vectors in the normal range are
 /// returned bit for bit.
 fn rescaled(v: [f64; 2]) -> (f64, f64) {
-    let m = v[0].abs().max(v[1].abs());
-    if (m > 1e150 && m.is_finite()) || (m > 0.0 && m < 1e-150) {
+    if out_of_range(v) {
+        let m = v[0].abs().max(v[1].abs());
         (v[0] / m, v[1] / m)
     } else {
         (v[0], v[1])
@@ -182,7 +259,51 @@ fn rescaled(v: [f64; 2]) -> (f64, f64) {
 /// upper frame: there it is gravity alone, `g·Y`, so `t = g sin θ1`, `r = −g cos θ1`.
 pub fn hip_angle_rad(hip: [f64; 2]) -> f64 {
     // atan2 returns −π for a tangential −0.0; wrap to the documented (−π, π].
-    wrap_pi(hip[0].atan2(-hip[1]))
+    not_minus_pi(atan2(hip[0], -hip[1]))
+}
+
+/// The length of a vector in the normal range (see [`out_of_range`]):
+/// `√(x² + y²)`, within one rounding of `hypot` there.
+#[inline(always)]
+pub(crate) fn norm(v: [f64; 2]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1]).sqrt()
+}
+
+/// Reason codes of the batch path, one byte per sample: 0 is valid, `k` is
+/// [`Invalid::KINDS`]`[k − 1]` (see [`Invalid::code`]).
+pub mod reason {
+    /// A valid sample.
+    pub const VALID: u8 = 0;
+    /// [`Invalid::MissingChannel`](super::Invalid::MissingChannel).
+    pub const MISSING_CHANNEL: u8 = 1;
+    /// [`Invalid::NonFinite`](super::Invalid::NonFinite).
+    pub const NON_FINITE: u8 = 2;
+    /// [`Invalid::Overrange`](super::Invalid::Overrange).
+    pub const OVERRANGE: u8 = 3;
+    /// [`Invalid::LowSpecificForce`](super::Invalid::LowSpecificForce).
+    pub const LOW_SPECIFIC_FORCE: u8 = 4;
+    /// [`Invalid::LengthMismatch`](super::Invalid::LengthMismatch).
+    pub const LENGTH_MISMATCH: u8 = 5;
+}
+
+/// What the branch-free kernel computes for one sample: everything of a
+/// [`KneeEstimate`] but the reason's details, which [`KneeEstimator::estimate`]
+/// adds from these fields.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Lane {
+    pub psi_rad: f64,
+    pub theta1_rad: f64,
+    pub theta2_rad: f64,
+    pub upper: [f64; 2],
+    pub lower: [f64; 2],
+    pub upper_len: f64,
+    pub lower_len: f64,
+    pub hip_len: f64,
+    pub code: u8,
+    /// A knee or hip vector outside the normal range (or not finite, or
+    /// zero): the lane's numbers are not to be used;
+    /// [`KneeEstimator::estimate_extreme`] computes the sample.
+    pub extreme: bool,
 }
 
 /// The per-sample estimator for one geometry. Holds only precomputed weights:
@@ -221,7 +342,86 @@ impl KneeEstimator {
 
     /// Estimate ψ, θ1, θ2 for one sample and decide whether it is valid.
     pub fn estimate(&self, sample: &AccelSample) -> KneeEstimate {
-        let a = &sample.accel_mps2;
+        let lane = self.lane(&sample.accel_mps2, sample.overrange, sample.missing);
+        if lane.extreme {
+            return self.estimate_extreme(sample);
+        }
+        let invalid = match lane.code {
+            reason::VALID => None,
+            reason::MISSING_CHANNEL => Some(Invalid::MissingChannel {
+                channel: first_channel(sample.missing),
+            }),
+            reason::NON_FINITE => Some(Invalid::NonFinite {
+                channel: sample
+                    .accel_mps2
+                    .iter()
+                    .position(|v| !v.is_finite())
+                    .map_or(0, |i| (i + 1) as u8),
+            }),
+            reason::OVERRANGE => Some(Invalid::Overrange {
+                channel: first_channel(sample.overrange),
+            }),
+            reason::LOW_SPECIFIC_FORCE => {
+                Some(if lane.upper_len < self.config.min_specific_force_mps2 {
+                    Invalid::LowSpecificForce {
+                        bar: Bar::Upper,
+                        magnitude_mps2: lane.upper_len,
+                    }
+                } else {
+                    Invalid::LowSpecificForce {
+                        bar: Bar::Lower,
+                        magnitude_mps2: lane.lower_len,
+                    }
+                })
+            }
+            _ => Some(Invalid::LengthMismatch {
+                upper_mps2: lane.upper_len,
+                lower_mps2: lane.lower_len,
+            }),
+        };
+        KneeEstimate {
+            psi_rad: lane.psi_rad,
+            theta1_rad: lane.theta1_rad,
+            theta2_rad: lane.theta2_rad,
+            knee_upper_mps2: lane.upper,
+            knee_lower_mps2: lane.lower,
+            hip_specific_force_mps2: lane.hip_len,
+            invalid,
+        }
+    }
+
+    /// The branch-free kernel shared by [`KneeEstimator::estimate`] and the
+    /// batch path ([`crate::batch`]): the same operations in the same order,
+    /// hence the same bits, whether the compiler vectorises the loop or not.
+    #[inline(always)]
+    pub(crate) fn lane(&self, a: &[f64; N_CHANNELS], overrange: u8, missing: u8) -> Lane {
+        let [upper, lower, hip] = self.vectors(a);
+        let extreme = !(in_range(upper) & in_range(lower) & in_range(hip));
+        let (cross, dot) = cross_dot(upper, lower);
+        let psi = not_minus_pi(atan2(cross, dot));
+        let theta1 = not_minus_pi(atan2(hip[0], -hip[1]));
+        let upper_len = norm(upper);
+        let lower_len = norm(lower);
+        let code = self.decide(upper_len, lower_len, overrange, missing);
+        let (psi_rad, theta1_rad, theta2_rad) = angles_for(code, psi, theta1);
+        Lane {
+            psi_rad,
+            theta1_rad,
+            theta2_rad,
+            upper,
+            lower,
+            upper_len,
+            lower_len,
+            hip_len: norm(hip),
+            code,
+            extreme,
+        }
+    }
+
+    /// Eq. 5: the upper and lower knee vectors and the upper bar's hip
+    /// vector, each `(tangential, radial)` in its bar frame.
+    #[inline(always)]
+    pub(crate) fn vectors(&self, a: &[f64; N_CHANNELS]) -> [[f64; 2]; 3] {
         // Each bar's (tangential, radial) pair from its near and far site,
         // channels from the one layout table (ICD section 2).
         const S1: (usize, usize) = Site::S1.channels();
@@ -229,32 +429,69 @@ impl KneeEstimator {
         const S3: (usize, usize) = Site::S3.channels();
         const S4: (usize, usize) = Site::S4.channels();
         let apply = |w: (f64, f64), near: usize, far: usize| w.0 * a[near] + w.1 * a[far];
-        let lower = [
-            apply(self.lower_knee, S1.0, S2.0),
-            apply(self.lower_knee, S1.1, S2.1),
-        ];
-        let upper = [
-            apply(self.upper_knee, S3.0, S4.0),
-            apply(self.upper_knee, S3.1, S4.1),
-        ];
-        let hip = [
-            apply(self.upper_hip, S3.0, S4.0),
-            apply(self.upper_hip, S3.1, S4.1),
-        ];
+        [
+            [
+                apply(self.upper_knee, S3.0, S4.0),
+                apply(self.upper_knee, S3.1, S4.1),
+            ],
+            [
+                apply(self.lower_knee, S1.0, S2.0),
+                apply(self.lower_knee, S1.1, S2.1),
+            ],
+            [
+                apply(self.upper_hip, S3.0, S4.0),
+                apply(self.upper_hip, S3.1, S4.1),
+            ],
+        ]
+    }
+
+    /// The reason code of a sample in the normal range (all channels finite,
+    /// every vector component within [1e-150, 1e150], so lengths and angles
+    /// are finite): the per-sample decision's order, lowest priority first,
+    /// each test overriding the ones below it.
+    #[inline(always)]
+    pub(crate) fn decide(&self, upper_len: f64, lower_len: f64, overrange: u8, missing: u8) -> u8 {
+        let cfg = &self.config;
+        let tol =
+            cfg.length_tolerance_mps2 + cfg.length_tolerance_rel * 0.5 * (upper_len + lower_len);
+        // Written so that a NaN tolerance refuses rather than passes.
+        #[allow(clippy::neg_cmp_op_on_partial_ord)]
+        let mut code = if !((upper_len - lower_len).abs() <= tol) {
+            reason::LENGTH_MISMATCH
+        } else {
+            reason::VALID
+        };
+        let min = cfg.min_specific_force_mps2;
+        if upper_len < min || lower_len < min {
+            code = reason::LOW_SPECIFIC_FORCE;
+        }
+        if overrange != 0 {
+            code = reason::OVERRANGE;
+        }
+        if missing != 0 {
+            code = reason::MISSING_CHANNEL;
+        }
+        code
+    }
+
+    /// A sample off the fast path ([`in_range`] false for a vector: channels
+    /// not finite or near `f64::MAX`, exact free fall): the full per-sample
+    /// decision, vectors rescaled before any product, lengths by `hypot`.
+    pub(crate) fn estimate_extreme(&self, sample: &AccelSample) -> KneeEstimate {
+        let [upper, lower, hip_v] = self.vectors(&sample.accel_mps2);
+        let hip = rescaled(hip_v);
         let psi_rad = knee_angle_rad(upper, lower);
-        let theta1_rad = hip_angle_rad(hip);
+        let theta1_rad = hip_angle_rad([hip.0, hip.1]);
         let mut est = KneeEstimate {
             psi_rad,
             theta1_rad,
             theta2_rad: wrap_pi(theta1_rad + psi_rad),
             knee_upper_mps2: upper,
             knee_lower_mps2: lower,
-            hip_specific_force_mps2: hip[0].hypot(hip[1]),
+            hip_specific_force_mps2: hip_v[0].hypot(hip_v[1]),
             invalid: None,
         };
         est.invalid = self.check(sample, upper, lower);
-        // Finite channels whose extrapolation overflowed (|a| near f64::MAX):
-        // a valid sample must never carry a non-finite angle.
         if est.invalid.is_none()
             && !(est.psi_rad.is_finite()
                 && est.theta1_rad.is_finite()
@@ -325,6 +562,11 @@ impl KneeEstimator {
         }
         None
     }
+}
+
+/// The 1-based number of the lowest set bit of a non-zero channel mask.
+fn first_channel(mask: u8) -> u8 {
+    (mask.trailing_zeros() + 1) as u8
 }
 
 /// Batch API: one estimate per sample.

@@ -19,6 +19,9 @@
 //! specification into the predicted knee error by eqs. 11–13
 //! (docs/error-analysis.md).
 //!
+//! [`batch`] is the same estimate over columns of samples (structure of
+//! arrays), vectorised and equal bit for bit to the per-sample path.
+//!
 //! The forward model ([`forward::ideal_channels`]) sits beside its inverse so
 //! that `estimate(forward(state)) = ψ(state)` is tested here.
 //!
@@ -39,6 +42,7 @@
 //! ```
 
 pub mod angle;
+pub mod batch;
 pub mod budget;
 pub mod filter;
 pub mod forward;

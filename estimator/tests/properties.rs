@@ -39,6 +39,7 @@
 use std::f64::consts::PI;
 
 use estimator::angle::wrap_pi;
+use estimator::batch::{self, SampleColumns};
 use estimator::knee::{extrapolate_to_knee, extrapolation_weights, knee_angle_rad};
 use estimator::{
     estimate_batch, forward, AccelSample, Bar, Butterworth, CausalFilter, EstimatorConfig,
@@ -550,6 +551,41 @@ proptest! {
         }
     }
 
+    /// The batch path over columns equals the per-sample path bit for bit:
+    /// ψ, θ1, θ2 (NaN included) and the reason code, on good, nasty and
+    /// out-of-range samples (these take the rescaling branch), across blocks.
+    #[test]
+    fn batch_columns_equal_streaming(
+        g in prop_oneof![Just(Geometry::nominal()), geometry(), any_geometry()],
+        items in prop::collection::vec(
+            prop_oneof![
+                4 => state().prop_map(Ok),
+                1 => (prop::array::uniform8(nasty_f64()), mask(), mask()).prop_map(Err),
+            ],
+            0..300,
+        ),
+    ) {
+        let samples: Vec<AccelSample> = items
+            .iter()
+            .map(|it| match it {
+                Ok(s) => AccelSample::new(forward::ideal_channels(&g, s)),
+                Err((a, o, m)) => AccelSample { accel_mps2: *a, overrange: *o, missing: *m },
+            })
+            .collect();
+        let est = KneeEstimator::new(g, EstimatorConfig::default());
+        let columns = SampleColumns::from_samples(&samples);
+        let angles = batch::estimate_columns(&est, &columns.columns()).expect("equal lengths");
+        let mut streaming = StreamingEstimator::new(est);
+        for (i, s) in samples.iter().enumerate() {
+            let e = streaming.update(s).estimate;
+            prop_assert_eq!(angles.psi_rad[i].to_bits(), e.psi_rad.to_bits(), "ψ of sample {}: {:?}", i, s);
+            prop_assert_eq!(angles.theta1_rad[i].to_bits(), e.theta1_rad.to_bits(), "θ1 of sample {}", i);
+            prop_assert_eq!(angles.theta2_rad[i].to_bits(), e.theta2_rad.to_bits(), "θ2 of sample {}", i);
+            prop_assert_eq!(angles.reason[i], e.invalid.map_or(0, |r| r.code()), "reason of sample {}", i);
+            prop_assert_eq!(Invalid::kind_of_code(angles.reason[i]), e.invalid.map(|r| r.kind()));
+        }
+    }
+
     // -----------------------------------------------------------------------
     // Geometry::new
     // -----------------------------------------------------------------------
@@ -727,4 +763,22 @@ fn hanging_at_rest() {
     assert!(est.is_valid());
     assert_eq!(est.psi_rad, 0.0);
     assert_eq!(est.theta1_rad, 0.0);
+}
+
+#[test]
+fn batch_columns_of_unequal_length_are_refused() {
+    let est = KneeEstimator::new(Geometry::nominal(), EstimatorConfig::default());
+    let mut columns = SampleColumns::from_samples(&[AccelSample::default(); 5]);
+    columns.accel_mps2[3].pop();
+    let err = batch::estimate_columns(&est, &columns.columns()).expect_err("a4 is short");
+    assert_eq!(
+        (err.column.as_str(), err.len, err.expected),
+        ("accel_mps2[3]", 4, 5)
+    );
+    let columns = SampleColumns::from_samples(&[AccelSample::default(); 5]);
+    let mut out = batch::Angles::zeroed(4);
+    let err = est
+        .estimate_columns(&columns.columns(), &mut out.columns_mut())
+        .expect_err("outputs too short");
+    assert_eq!(err.column, "psi_rad");
 }
