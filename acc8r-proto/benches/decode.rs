@@ -5,7 +5,11 @@
 //! * `can/assemble`: ACC_A/B/C frames (three per sample, in a rotating order)
 //!   with a TIME frame once every 500 samples, through the sample assembler;
 //! * `slcan+can`: the same frames as SLCAN text, through the line decoder and
-//!   the assembler.
+//!   the assembler;
+//! * `candump`: the same frames as a `candump -L` log (64 KiB chunks, as the
+//!   replay reads the file), lines only (`lines_borrowed`: the replay's
+//!   allocation-free `push_lines_with`; `lines_owned`: `push_with`, one
+//!   `String` per record) and through the assembler (`+can`).
 //!
 //! The target is at least 5 million samples/s for the UART and CAN paths in a
 //! release build (`cargo bench -p acc8r-proto --bench decode`). The benches use the
@@ -14,6 +18,7 @@
 use std::hint::black_box;
 
 use acc8r_proto::can::{CanDecoder, CanEncoder, CanEvent, CanLayout};
+use acc8r_proto::candump::{self, CandumpEvent, CandumpItem, CandumpReader, CandumpRecord};
 use acc8r_proto::frame::CanFrame;
 use acc8r_proto::slcan::{self, SlcanDecoder, SlcanEvent};
 use acc8r_proto::uart::{self, UartDecoder, UartEvent};
@@ -132,5 +137,75 @@ fn bench(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench);
+fn bench_candump(c: &mut Criterion) {
+    let layout = CanLayout::acc8r().expect("the ICD layout");
+    let frames = can_frames(&layout);
+    let mut log = String::new();
+    for (i, f) in frames.iter().enumerate() {
+        let rec = CandumpRecord {
+            timestamp_ns: 1_700_000_000_000_000_000 + 120_000 * i as u64,
+            interface: "can0".to_string(),
+            frame: *f,
+            direction: None,
+        };
+        candump::write_record(&rec, &mut log);
+    }
+    let log = log.into_bytes();
+    let n_frames = frames.len();
+    let mut group = c.benchmark_group("candump");
+    group.throughput(Throughput::Elements(N));
+    group.bench_function("lines_borrowed", |b| {
+        b.iter(|| {
+            let mut r = CandumpReader::new();
+            let mut n = 0usize;
+            for chunk in log.chunks(64 * 1024) {
+                r.push_lines_with(black_box(chunk), &mut |e| {
+                    if let CandumpItem::Record(rec) = e {
+                        n += usize::from(rec.frame.len);
+                    }
+                });
+            }
+            n
+        })
+    });
+    group.bench_function("lines_owned", |b| {
+        b.iter(|| {
+            let mut r = CandumpReader::new();
+            let mut n = 0usize;
+            for chunk in log.chunks(64 * 1024) {
+                r.push_with(black_box(chunk), &mut |e| {
+                    if let CandumpEvent::Record(rec) = e {
+                        n += usize::from(rec.frame.len);
+                    }
+                });
+            }
+            n
+        })
+    });
+    group.bench_function("lines_borrowed+can", |b| {
+        b.iter(|| {
+            let mut r = CandumpReader::new();
+            let mut d = CanDecoder::with_defaults(layout.clone());
+            let mut acc = 0i64;
+            let mut lines = 0usize;
+            for chunk in log.chunks(64 * 1024) {
+                r.push_lines_with(black_box(chunk), &mut |e| {
+                    if let CandumpItem::Record(rec) = e {
+                        lines += 1;
+                        d.push_with(&rec.frame, Some(rec.timestamp_ns), &mut |e| {
+                            if let CanEvent::Sample(s) = e {
+                                acc += i64::from(s.raw.counts[0]);
+                            }
+                        });
+                    }
+                });
+            }
+            assert_eq!((lines, d.stats().samples), (n_frames, N));
+            acc
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, bench, bench_candump);
 criterion_main!(benches);

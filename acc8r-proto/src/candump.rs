@@ -65,6 +65,32 @@ pub struct CandumpRecord {
     pub direction: Option<Direction>,
 }
 
+/// One log line, borrowed from the text it was read from: what the reader's
+/// allocation-free form ([`CandumpReader::push_lines_with`]) hands out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CandumpLine<'a> {
+    /// Timestamp, ns since the Unix epoch (or whatever clock the log used).
+    pub timestamp_ns: u64,
+    /// Interface name, e.g. `can0`.
+    pub interface: &'a str,
+    /// The frame.
+    pub frame: CanFrame,
+    /// The optional direction field.
+    pub direction: Option<Direction>,
+}
+
+impl CandumpLine<'_> {
+    /// The owned record.
+    pub fn to_record(&self) -> CandumpRecord {
+        CandumpRecord {
+            timestamp_ns: self.timestamp_ns,
+            interface: self.interface.to_string(),
+            frame: self.frame,
+            direction: self.direction,
+        }
+    }
+}
+
 /// Whether a line is wrong or just not something this reader handles.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum CandumpErrorKind {
@@ -88,6 +114,16 @@ pub struct CandumpError {
     pub message: String,
 }
 
+/// The value of one ASCII hex digit.
+fn nibble(b: u8) -> Option<u8> {
+    match b {
+        b'0'..=b'9' => Some(b - b'0'),
+        b'a'..=b'f' => Some(b - b'a' + 10),
+        b'A'..=b'F' => Some(b - b'A' + 10),
+        _ => None,
+    }
+}
+
 fn hex_value(s: &str) -> Option<u32> {
     (!s.is_empty() && s.len() <= 8 && s.bytes().all(|b| b.is_ascii_hexdigit()))
         .then(|| u32::from_str_radix(s, 16).ok())
@@ -97,10 +133,19 @@ fn hex_value(s: &str) -> Option<u32> {
 /// Parses one line; `Ok(None)` for a blank line. `line` is the 1-based line
 /// number used in errors.
 pub fn parse_line(text: &str, line: usize) -> Result<Option<CandumpRecord>, CandumpError> {
+    parse_line_borrowed(text, line).map(|r| r.map(|l| l.to_record()))
+}
+
+/// Most whitespace-separated fields a line can have (the fifth is an error).
+const MAX_FIELDS: usize = 5;
+
+/// [`parse_line`] without allocating for a line that parses: the record
+/// borrows its interface name from `text` (errors allocate their message).
+pub fn parse_line_borrowed(
+    text: &str,
+    line: usize,
+) -> Result<Option<CandumpLine<'_>>, CandumpError> {
     let text = text.trim_end();
-    if text.trim_start().is_empty() {
-        return Ok(None);
-    }
     // 1-based column of the character holding byte `byte` (never slices the
     // text, so an offset inside a multi-byte character cannot panic).
     let col = |byte: usize| {
@@ -116,22 +161,15 @@ pub fn parse_line(text: &str, line: usize) -> Result<Option<CandumpRecord>, Cand
         message,
     };
 
-    // Fields separated by whitespace, with their byte offsets.
-    let mut fields = Vec::with_capacity(4);
-    let mut start = None;
-    for (i, c) in text
-        .char_indices()
-        .chain(std::iter::once((text.len(), ' ')))
-    {
-        match (c.is_whitespace(), start) {
-            (true, Some(s)) => {
-                fields.push((s, &text[s..i]));
-                start = None;
-            }
-            (false, None) => start = Some(i),
-            _ => {}
-        }
-    }
+    // Fields separated by whitespace, with their byte offsets: the first
+    // MAX_FIELDS of them (a fifth is already an error).
+    let mut fields = [(0usize, ""); MAX_FIELDS];
+    let count = if text.is_ascii() {
+        split_ascii(text, &mut fields)
+    } else {
+        split_unicode(text, &mut fields)
+    };
+    let fields = &fields[..count];
     let Some(&(ts_at, ts)) = fields.first() else {
         return Ok(None);
     };
@@ -176,12 +214,63 @@ pub fn parse_line(text: &str, line: usize) -> Result<Option<CandumpRecord>, Cand
             format!("unexpected `{extra}` at the end of the line"),
         ));
     }
-    Ok(Some(CandumpRecord {
+    Ok(Some(CandumpLine {
         timestamp_ns,
-        interface: interface.to_string(),
+        interface,
         frame,
         direction,
     }))
+}
+
+/// Whitespace as `char::is_whitespace` sees it, for ASCII bytes.
+fn is_ascii_space(b: u8) -> bool {
+    matches!(b, b' ' | b'\t' | b'\n' | 0x0B | 0x0C | b'\r')
+}
+
+/// The fields of an ASCII line, byte by byte; returns how many were stored.
+fn split_ascii<'a>(text: &'a str, fields: &mut [(usize, &'a str); MAX_FIELDS]) -> usize {
+    let bytes = text.as_bytes();
+    let (mut n, mut i) = (0, 0);
+    while n < MAX_FIELDS {
+        while i < bytes.len() && is_ascii_space(bytes[i]) {
+            i += 1;
+        }
+        if i == bytes.len() {
+            break;
+        }
+        let start = i;
+        while i < bytes.len() && !is_ascii_space(bytes[i]) {
+            i += 1;
+        }
+        // ASCII: every byte offset is a character boundary.
+        fields[n] = (start, text.get(start..i).unwrap_or_default());
+        n += 1;
+    }
+    n
+}
+
+/// The fields of any line, by Unicode whitespace; returns how many were stored.
+fn split_unicode<'a>(text: &'a str, fields: &mut [(usize, &'a str); MAX_FIELDS]) -> usize {
+    let mut n = 0;
+    let mut start = None;
+    for (i, c) in text
+        .char_indices()
+        .chain(std::iter::once((text.len(), ' ')))
+    {
+        match (c.is_whitespace(), start) {
+            (true, Some(s)) => {
+                fields[n] = (s, &text[s..i]);
+                n += 1;
+                start = None;
+                if n == MAX_FIELDS {
+                    break;
+                }
+            }
+            (false, None) => start = Some(i),
+            _ => {}
+        }
+    }
+    n
 }
 
 fn parse_timestamp(ts: &str) -> Option<u64> {
@@ -283,6 +372,12 @@ fn parse_frame(s: &str) -> Result<CanFrame, FrameError> {
     let mut data = [0u8; 8];
     for (i, d) in data.iter_mut().take(hex.len() / 2).enumerate() {
         let at = 2 * i;
+        if let [hi, lo] = hex.as_bytes()[at..at + 2] {
+            if let (Some(hi), Some(lo)) = (nibble(hi), nibble(lo)) {
+                *d = hi << 4 | lo;
+                continue;
+            }
+        }
         // `get`: a pair that splits a multi-byte character is no hex byte
         // (slicing there would panic).
         *d = hex.get(at..at + 2).and_then(hex_value).ok_or_else(|| {
@@ -394,11 +489,25 @@ impl CandumpReader {
 
     /// Feeds the next bytes.
     ///
-    /// The hot-path form of [`push`](Self::push): events go straight to
-    /// `out` as they are found, nothing is queued or allocated. Events still
-    /// queued by `push` go to `out` first, so the forms may be mixed.
+    /// The callback form of [`push`](Self::push): events go straight to
+    /// `out` as they are found, nothing is queued. Events still queued by
+    /// `push` go to `out` first, so the forms may be mixed. Each record's
+    /// interface name is copied into a `String`; the replay path uses
+    /// [`push_lines_with`](Self::push_lines_with), which allocates nothing.
     pub fn push_with(&mut self, bytes: &[u8], out: &mut impl FnMut(CandumpEvent)) {
         self.drain_pending(out);
+        self.push_lines_with(bytes, &mut |item| out(item.to_event()));
+    }
+
+    /// Feeds the next bytes, handing out records that borrow from `bytes`
+    /// (or from the reader's buffer, for a line split across pushes): the
+    /// hot path, allocation-free for every line that parses. A line that
+    /// lies whole inside `bytes` is parsed where it is, without a copy.
+    /// Events still queued by `push` go to `out` first.
+    pub fn push_lines_with(&mut self, bytes: &[u8], out: &mut impl FnMut(CandumpItem<'_>)) {
+        while let Some(e) = self.pending.pop_front() {
+            out(CandumpItem::of_event(&e));
+        }
         let mut rest = bytes;
         while !rest.is_empty() {
             let (seg, newline) = match rest.iter().position(|&b| b == b'\n') {
@@ -407,6 +516,7 @@ impl CandumpReader {
             };
             self.stats.consumed += (seg.len() + usize::from(newline)) as u64;
             rest = &rest[seg.len() + usize::from(newline)..];
+            let mut parsed = false;
             if !self.discarding {
                 if self.buf.len() + seg.len() > MAX_LINE_LEN {
                     self.buf.clear();
@@ -419,17 +529,20 @@ impl CandumpReader {
                     let problem =
                         self.stats
                             .record(ProblemKind::Oversize, 1, self.line as u64, detail);
-                    out(CandumpEvent::Problem {
+                    out(CandumpItem::Problem {
                         problem,
                         error: None,
                     });
+                } else if newline && self.buf.is_empty() {
+                    take_line(&mut self.stats, self.line, seg, false, out);
+                    parsed = true;
                 } else {
                     self.buf.extend_from_slice(seg);
                 }
             }
             if newline {
-                if !self.discarding {
-                    self.take_line(false, out);
+                if !self.discarding && !parsed {
+                    take_line(&mut self.stats, self.line, &self.buf, false, out);
                 }
                 self.discarding = false;
                 self.buf.clear();
@@ -445,43 +558,102 @@ impl CandumpReader {
     /// `push` go to `out` first.
     pub fn finish_with(&mut self, out: &mut impl FnMut(CandumpEvent)) {
         self.drain_pending(out);
+        self.finish_lines_with(&mut |item| out(item.to_event()));
+    }
+
+    /// [`finish_with`](Self::finish_with) in the borrowing form of
+    /// [`push_lines_with`](Self::push_lines_with).
+    pub fn finish_lines_with(&mut self, out: &mut impl FnMut(CandumpItem<'_>)) {
+        while let Some(e) = self.pending.pop_front() {
+            out(CandumpItem::of_event(&e));
+        }
         if !self.discarding && !self.buf.is_empty() {
-            self.take_line(true, out);
+            take_line(&mut self.stats, self.line, &self.buf, true, out);
         }
         self.buf.clear();
         self.discarding = false;
     }
+}
 
-    fn take_line(&mut self, last: bool, out: &mut impl FnMut(CandumpEvent)) {
-        let line = self.line;
-        let parsed = match std::str::from_utf8(&self.buf) {
-            Ok(text) => parse_line(text, line),
-            Err(e) => Err(CandumpError {
-                line,
-                column: e.valid_up_to() + 1,
-                kind: CandumpErrorKind::Syntax,
-                message: "the line is not UTF-8 text".to_string(),
+/// What [`CandumpReader::push_lines_with`] hands out: a [`CandumpEvent`]
+/// whose record borrows its interface name.
+#[derive(Debug, Clone, PartialEq)]
+pub enum CandumpItem<'a> {
+    /// A frame.
+    Record(CandumpLine<'a>),
+    /// A problem, as [`CandumpEvent::Problem`].
+    Problem {
+        /// The counted problem (its offset is the line number).
+        problem: Problem,
+        /// The parse error, for the log.
+        error: Option<CandumpError>,
+    },
+}
+
+impl CandumpItem<'_> {
+    /// The owned event.
+    pub fn to_event(&self) -> CandumpEvent {
+        match self {
+            CandumpItem::Record(line) => CandumpEvent::Record(line.to_record()),
+            CandumpItem::Problem { problem, error } => CandumpEvent::Problem {
+                problem: *problem,
+                error: error.clone(),
+            },
+        }
+    }
+
+    fn of_event(event: &CandumpEvent) -> CandumpItem<'_> {
+        match event {
+            CandumpEvent::Record(r) => CandumpItem::Record(CandumpLine {
+                timestamp_ns: r.timestamp_ns,
+                interface: &r.interface,
+                frame: r.frame,
+                direction: r.direction,
             }),
-        };
-        match parsed {
-            Ok(None) => {}
-            Ok(Some(record)) => {
-                self.stats.frames += 1;
-                out(CandumpEvent::Record(record));
-            }
-            Err(error) => {
-                self.stats.frames += 1;
-                let kind = match (error.kind, last) {
-                    (CandumpErrorKind::Unsupported, _) => ProblemKind::Unsupported,
-                    (CandumpErrorKind::Syntax, true) => ProblemKind::Truncated,
-                    (CandumpErrorKind::Syntax, false) => ProblemKind::BadLine,
-                };
-                let problem = self.stats.record(kind, 1, line as u64, Detail::None);
-                out(CandumpEvent::Problem {
-                    problem,
-                    error: Some(error),
-                });
-            }
+            CandumpEvent::Problem { problem, error } => CandumpItem::Problem {
+                problem: *problem,
+                error: error.clone(),
+            },
+        }
+    }
+}
+
+/// Parses one complete line (newline removed) and hands out its record or
+/// counts its problem.
+fn take_line(
+    stats: &mut DecodeStats,
+    line: usize,
+    bytes: &[u8],
+    last: bool,
+    out: &mut impl FnMut(CandumpItem<'_>),
+) {
+    let parsed = match std::str::from_utf8(bytes) {
+        Ok(text) => parse_line_borrowed(text, line),
+        Err(e) => Err(CandumpError {
+            line,
+            column: e.valid_up_to() + 1,
+            kind: CandumpErrorKind::Syntax,
+            message: "the line is not UTF-8 text".to_string(),
+        }),
+    };
+    match parsed {
+        Ok(None) => {}
+        Ok(Some(record)) => {
+            stats.frames += 1;
+            out(CandumpItem::Record(record));
+        }
+        Err(error) => {
+            stats.frames += 1;
+            let kind = match (error.kind, last) {
+                (CandumpErrorKind::Unsupported, _) => ProblemKind::Unsupported,
+                (CandumpErrorKind::Syntax, true) => ProblemKind::Truncated,
+                (CandumpErrorKind::Syntax, false) => ProblemKind::BadLine,
+            };
+            let problem = stats.record(kind, 1, line as u64, Detail::None);
+            out(CandumpItem::Problem {
+                problem,
+                error: Some(error),
+            });
         }
     }
 }
@@ -596,6 +768,29 @@ mod tests {
         assert_eq!(error_of("(1.5) can0 123#00_9").column, 18);
         assert_eq!(error_of("(1.) can0 123#00").column, 1);
         assert_eq!(error_of("(1.1234567890) can0 123#00").column, 1);
+    }
+
+    #[test]
+    fn ascii_field_split_matches_the_unicode_one() {
+        // Lines of ASCII bytes weighted to whitespace (all six ASCII bytes
+        // `char::is_whitespace` accepts) and field characters: the byte
+        // splitter must cut exactly where the char splitter does.
+        let alphabet = b" \t\x0B\x0C\r\n()#.R T0123456789abcdefABCDEFxz_";
+        let mut state = 0x2545_F491_4F6C_DD1Du64;
+        for _ in 0..20_000 {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            let len = (state % 40) as usize;
+            let mut line = String::new();
+            for k in 0..len {
+                let r = state.rotate_left(k as u32 * 5);
+                line.push(char::from(alphabet[(r % alphabet.len() as u64) as usize]));
+            }
+            let (mut a, mut b) = ([(0, ""); MAX_FIELDS], [(0, ""); MAX_FIELDS]);
+            let (na, nb) = (split_ascii(&line, &mut a), split_unicode(&line, &mut b));
+            assert_eq!((na, &a[..na]), (nb, &b[..nb]), "{line:?}");
+        }
     }
 
     #[test]

@@ -24,7 +24,7 @@ use crate::source::{CanTap, ErrorKind, Layer, Source, SourceError, SourceEvent, 
 use crate::transport::can_front::CanFront;
 use crate::transport::port::Front;
 use acc8r_proto::can::{CanConfig, CanLayout};
-use acc8r_proto::candump::{CandumpEvent, CandumpReader};
+use acc8r_proto::candump::{CandumpItem, CandumpReader};
 use acc8r_proto::DecodeStats;
 
 const CHUNK: usize = 64 * 1024;
@@ -63,7 +63,9 @@ impl CandumpReplay {
 
     /// Reads the next chunk of the log into the decoders.
     fn fill(&mut self, file: &mut File) -> Result<(), SourceError> {
-        self.buf.resize(CHUNK, 0);
+        if self.buf.len() != CHUNK {
+            self.buf.resize(CHUNK, 0);
+        }
         let n = file.read(&mut self.buf).map_err(|e| {
             SourceError::new(
                 ErrorKind::Io,
@@ -77,21 +79,22 @@ impl CandumpReplay {
             buf,
             ..
         } = self;
-        let mut on_event = |ev: CandumpEvent| match ev {
-            CandumpEvent::Record(rec) => {
+        // The borrowing form: nothing is allocated per line.
+        let mut on_event = |ev: CandumpItem<'_>| match ev {
+            CandumpItem::Record(rec) => {
                 *last_ns = Some(rec.timestamp_ns);
                 front.push(&rec.frame, Some(rec.timestamp_ns), None);
             }
-            CandumpEvent::Problem { problem, .. } => {
+            CandumpItem::Problem { problem, .. } => {
                 front.problem(Layer::Candump, problem, *last_ns);
             }
         };
         if n == 0 {
-            reader.finish_with(&mut on_event);
+            reader.finish_lines_with(&mut on_event);
             front.finish(*last_ns);
             self.eof = true;
         } else {
-            reader.push_with(&buf[..n], &mut on_event);
+            reader.push_lines_with(&buf[..n], &mut on_event);
         }
         Ok(())
     }
