@@ -117,26 +117,27 @@ impl KneeEstimator {
         out: &mut AngleColumns<'_>,
     ) -> Result<usize, ColumnLengthError> {
         let n = input.len();
-        let check = |column: String, len: usize| {
+        // The column's name is built only for the error.
+        let check = |column: &dyn Fn() -> String, len: usize| {
             if len == n {
                 Ok(())
             } else {
                 Err(ColumnLengthError {
-                    column,
+                    column: column(),
                     len,
                     expected: n,
                 })
             }
         };
         for (c, col) in input.accel_mps2.iter().enumerate() {
-            check(format!("accel_mps2[{c}]"), col.len())?;
+            check(&|| format!("accel_mps2[{c}]"), col.len())?;
         }
-        check("overrange".into(), input.overrange.len())?;
-        check("missing".into(), input.missing.len())?;
-        check("psi_rad".into(), out.psi_rad.len())?;
-        check("theta1_rad".into(), out.theta1_rad.len())?;
-        check("theta2_rad".into(), out.theta2_rad.len())?;
-        check("reason".into(), out.reason.len())?;
+        check(&|| "overrange".into(), input.overrange.len())?;
+        check(&|| "missing".into(), input.missing.len())?;
+        check(&|| "psi_rad".into(), out.psi_rad.len())?;
+        check(&|| "theta1_rad".into(), out.theta1_rad.len())?;
+        check(&|| "theta2_rad".into(), out.theta2_rad.len())?;
+        check(&|| "reason".into(), out.reason.len())?;
         let mut start = 0;
         while start < n {
             let end = (start + BLOCK).min(n);

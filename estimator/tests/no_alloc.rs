@@ -1,7 +1,8 @@
-//! `KneeEstimator::estimate` and `StreamingEstimator::update` allocate nothing
-//! per sample (issue 7): a counting global allocator sees no allocation while
+//! `KneeEstimator::estimate`, `StreamingEstimator::update` and
+//! `KneeEstimator::estimate_columns` allocate nothing per sample (issues 7, 14): a counting global allocator sees no allocation while
 //! thousands of samples go through them.
 
+use estimator::batch::{Angles, SampleColumns};
 use estimator::{
     forward, AccelSample, Butterworth, EstimatorConfig, Geometry, KneeEstimator, PendulumState,
     StreamingEstimator,
@@ -58,6 +59,16 @@ fn estimate_and_update_allocate_nothing_per_sample() {
         }
     });
     assert_eq!(n, 0, "{n} allocations over {} samples", samples.len());
+    // The column batch path, columns and outputs made beforehand.
+    let columns = SampleColumns::from_samples(&samples);
+    let mut angles = Angles::zeroed(samples.len());
+    let n = allocations_in(|| {
+        let done = knee
+            .estimate_columns(&columns.columns(), &mut angles.columns_mut())
+            .expect("equal lengths");
+        assert_eq!(done, samples.len());
+    });
+    assert_eq!(n, 0, "{n} allocations in estimate_columns");
     // The count can fail: a Vec built inside the watch is seen.
     let seen = allocations_in(|| {
         let v: Vec<u8> = std::hint::black_box(Vec::with_capacity(16));
