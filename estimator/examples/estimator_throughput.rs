@@ -11,37 +11,15 @@
 //! (`KneeEstimator::estimate_columns`); the second argument is the number of
 //! passes over 10 000 samples. Prints the wall time and samples/s too.
 
-use std::f64::consts::PI;
 use std::hint::black_box;
 use std::time::Instant;
 
 use estimator::batch::{Angles, SampleColumns};
-use estimator::knee::extrapolate_to_knee;
-use estimator::{
-    forward, AccelSample, EstimatorConfig, Geometry, KneeEstimator, PendulumState, Site,
-    StreamingEstimator,
-};
+use estimator::{EstimatorConfig, Geometry, KneeEstimator, StreamingEstimator};
 
-const N: usize = 10_000;
-
-fn samples() -> Vec<AccelSample> {
-    let g = Geometry::nominal();
-    (0..N)
-        .map(|i| {
-            let t = i as f64 / 500.0;
-            let (w1, w2) = (2.0 * PI * 0.5, 2.0 * PI * 0.2);
-            let s = PendulumState {
-                theta1_rad: 1.2 * (w1 * t).sin(),
-                theta2_rad: 1.2 * (w1 * t).sin() + 0.5 + 3.0 * (w2 * t).sin(),
-                omega1_radps: 1.2 * w1 * (w1 * t).cos(),
-                omega2_radps: 1.2 * w1 * (w1 * t).cos() + 3.0 * w2 * (w2 * t).cos(),
-                alpha1_radps2: -1.2 * w1 * w1 * (w1 * t).sin(),
-                alpha2_radps2: -1.2 * w1 * w1 * (w1 * t).sin() - 3.0 * w2 * w2 * (w2 * t).sin(),
-            };
-            AccelSample::new(forward::ideal_channels(&g, &s))
-        })
-        .collect()
-}
+#[path = "../benches/support/mod.rs"]
+mod support;
+use support::{plain_loop, samples, N};
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -52,21 +30,11 @@ fn main() {
     let est = KneeEstimator::new(g, EstimatorConfig::default());
     let columns = SampleColumns::from_samples(&data);
     let mut angles = Angles::zeroed(N);
-    let r: Vec<f64> = Site::ALL.iter().map(|&s| g.site_r_m(s)).collect();
     let start = Instant::now();
     let mut acc = 0.0;
     for _ in 0..passes {
         match mode {
-            "plain" => {
-                for x in black_box(&data) {
-                    let a = &x.accel_mps2;
-                    let lt = extrapolate_to_knee(a[0], r[0], a[1], r[1]);
-                    let lr = extrapolate_to_knee(a[2], r[0], a[3], r[1]);
-                    let ut = extrapolate_to_knee(a[4], r[2], a[5], r[3]);
-                    let ur = extrapolate_to_knee(a[6], r[2], a[7], r[3]);
-                    acc += (lr * ut - lt * ur).atan2(ur * lr + ut * lt);
-                }
-            }
+            "plain" => acc += plain_loop(&g, black_box(&data)),
             "streaming" => {
                 let mut s = StreamingEstimator::new(est);
                 for x in black_box(&data) {

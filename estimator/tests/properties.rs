@@ -281,6 +281,24 @@ fn independent_channels(g: &Geometry, s: &PendulumState) -> [f64; N_CHANNELS] {
     [s1[0], s2[0], s1[1], s2[1], s3[0], s4[0], s3[1], s4[1]]
 }
 
+/// A rigid-motion state, or arbitrary channels with their masks.
+type Item = Result<PendulumState, ([f64; N_CHANNELS], u8, u8)>;
+
+/// The samples of a mix of [`Item`]s: forward-model channels for the states.
+fn mixed_samples(g: &Geometry, items: &[Item]) -> Vec<AccelSample> {
+    items
+        .iter()
+        .map(|it| match it {
+            Ok(s) => AccelSample::new(forward::ideal_channels(g, s)),
+            Err((a, o, m)) => AccelSample {
+                accel_mps2: *a,
+                overrange: *o,
+                missing: *m,
+            },
+        })
+        .collect()
+}
+
 fn in_half_open_pi(x: f64) -> bool {
     x > -PI && x <= PI
 }
@@ -513,13 +531,7 @@ proptest! {
             1..200,
         ),
     ) {
-        let samples: Vec<AccelSample> = items
-            .iter()
-            .map(|it| match it {
-                Ok(s) => AccelSample::new(forward::ideal_channels(&g, s)),
-                Err((a, o, m)) => AccelSample { accel_mps2: *a, overrange: *o, missing: *m },
-            })
-            .collect();
+        let samples = mixed_samples(&g, &items);
         let est = KneeEstimator::new(g, EstimatorConfig::default());
         let batch = estimate_batch(&est, &samples);
         prop_assert_eq!(batch.len(), samples.len());
@@ -565,13 +577,7 @@ proptest! {
             0..300,
         ),
     ) {
-        let samples: Vec<AccelSample> = items
-            .iter()
-            .map(|it| match it {
-                Ok(s) => AccelSample::new(forward::ideal_channels(&g, s)),
-                Err((a, o, m)) => AccelSample { accel_mps2: *a, overrange: *o, missing: *m },
-            })
-            .collect();
+        let samples = mixed_samples(&g, &items);
         let est = KneeEstimator::new(g, EstimatorConfig::default());
         let columns = SampleColumns::from_samples(&samples);
         let angles = batch::estimate_columns(&est, &columns.columns()).expect("equal lengths");
