@@ -1,5 +1,13 @@
 //! The knee-angle estimator: eq. 5 extrapolation, eq. 8 as atan2, the hip angle,
 //! and the per-sample validity decision.
+//!
+//! One branch-free kernel computes a sample (the crate's own
+//! [`atan2`](crate::angle::atan2), `√(x² + y²)` for the lengths, the reason
+//! by selects in the decision's order); [`KneeEstimator::estimate`] runs it
+//! per sample and [`crate::batch`] over columns, with the same bits. A sample
+//! whose knee or hip vector is not in the normal range (`|t| + |r|` outside
+//! [1e-150, 1e150], not finite, or zero) takes an exact branch instead:
+//! vectors rescaled before any product, lengths by `hypot`.
 
 use serde::{Deserialize, Serialize};
 
