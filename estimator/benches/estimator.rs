@@ -3,38 +3,19 @@
 //! 10 000 samples. Run with `cargo bench -p rig-estimator`; `-- --quick` for a
 //! fast pass. Figures are elements (samples) per second.
 
-use std::f64::consts::PI;
 use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
+use estimator::batch::{Angles, SampleColumns};
 use estimator::{
-    estimate_batch, filtfilt, forward, AccelSample, Butterworth, EstimatorConfig, Geometry,
-    KneeEstimator, PendulumState, StreamingEstimator,
+    estimate_batch, filtfilt, Butterworth, EstimatorConfig, Geometry, KneeEstimator,
+    StreamingEstimator,
 };
 
-const N: usize = 10_000;
-const FS_HZ: f64 = 500.0;
-
-/// 20 s of a swinging rig at 500 Hz, ψ crossing ±π.
-fn samples() -> Vec<AccelSample> {
-    let g = Geometry::nominal();
-    (0..N)
-        .map(|i| {
-            let t = i as f64 / FS_HZ;
-            let (w1, w2) = (2.0 * PI * 0.5, 2.0 * PI * 0.2);
-            let s = PendulumState {
-                theta1_rad: 1.2 * (w1 * t).sin(),
-                theta2_rad: 1.2 * (w1 * t).sin() + 0.5 + 3.0 * (w2 * t).sin(),
-                omega1_radps: 1.2 * w1 * (w1 * t).cos(),
-                omega2_radps: 1.2 * w1 * (w1 * t).cos() + 3.0 * w2 * (w2 * t).cos(),
-                alpha1_radps2: -1.2 * w1 * w1 * (w1 * t).sin(),
-                alpha2_radps2: -1.2 * w1 * w1 * (w1 * t).sin() - 3.0 * w2 * w2 * (w2 * t).sin(),
-            };
-            AccelSample::new(forward::ideal_channels(&g, &s))
-        })
-        .collect()
-}
+#[path = "support/mod.rs"]
+mod support;
+use support::{plain_loop, samples, FS_HZ, N};
 
 fn benches(c: &mut Criterion) {
     let data = samples();
@@ -67,8 +48,24 @@ fn benches(c: &mut Criterion) {
     });
     group.finish();
 
+    let g = Geometry::nominal();
+    let mut group = c.benchmark_group("plain");
+    group.throughput(Throughput::Elements(N as u64));
+    group.bench_function("eq5_eq8_libm_atan2_10k", |b| {
+        b.iter(|| plain_loop(&g, black_box(&data)))
+    });
+    group.finish();
+
     let mut group = c.benchmark_group("batch");
     group.throughput(Throughput::Elements(N as u64));
+    let columns = SampleColumns::from_samples(&data);
+    let mut angles = Angles::zeroed(N);
+    group.bench_function("estimate_columns_10k", |b| {
+        b.iter(|| {
+            est.estimate_columns(black_box(&columns.columns()), &mut angles.columns_mut())
+                .expect("equal lengths")
+        })
+    });
     group.bench_function("estimate_batch_10k", |b| {
         b.iter(|| estimate_batch(&est, black_box(&data)))
     });
