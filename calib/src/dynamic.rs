@@ -60,7 +60,7 @@ pub struct SwingConfig {
     /// Smallest rms of θ̈1 over the swing, rad/s² (default 2): below it
     /// the swing is too gentle to see the geometry.
     pub min_alpha_rms_radps2: f64,
-    /// Largest rms residual accepted, m/s² (default 0.05; the differentiated angles carry the channel noise, amplified).
+    /// Largest rms residual accepted, m/s² (default 0.15; the residual is mostly the noise of the twice-differentiated angles, about 0.08 m/s² on the simulated board).
     pub max_rms_residual_mps2: f64,
 }
 
@@ -71,7 +71,7 @@ impl Default for SwingConfig {
             max_delay_s: 0.02,
             edge_s: 1.0,
             min_alpha_rms_radps2: 2.0,
-            max_rms_residual_mps2: 0.05,
+            max_rms_residual_mps2: 0.15,
         }
     }
 }

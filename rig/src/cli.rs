@@ -69,6 +69,38 @@ pub enum Command {
     /// The paper's error table (one row per model violation) reproduced on
     /// the simulated rig, the paper's figure beside ours.
     ErrorTable(ErrorTableArgs),
+    /// Calibrate the board from a recording of rest poses (and a free
+    /// swing): per-channel bias, gain and misalignment, the resolver zero,
+    /// the site distances and offsets; writes the calibration file.
+    Calibrate(CalibrateArgs),
+}
+
+/// `rig calibrate`.
+#[derive(Debug, Args)]
+pub struct CalibrateArgs {
+    /// Recording of rest poses (e.g. `mock:static-poses`): at least 4, better
+    /// 6 or more, both bars at clearly different angles, 2 s still each.
+    pub input: PathBuf,
+    /// Recording of a free swing: refines the site distances and offsets and
+    /// the upper bar's common misalignment.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub swing: Option<PathBuf>,
+    /// Rig file (TOML); the one stored in the recording without it.
+    #[arg(long, value_name = "FILE")]
+    pub rig: Option<PathBuf>,
+    /// The calibration file to write.
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+    /// Keep a calibration whose residuals exceed the limits.
+    #[arg(long)]
+    pub force: bool,
+    /// Also write the calibration report as JSON.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+    /// A separate validation recording: its knee accuracy before and after
+    /// calibration is reported.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub check: Option<PathBuf>,
 }
 
 /// `rig recover`.
@@ -114,6 +146,11 @@ pub struct RecordArgs {
     /// Simulated sources: board file (TOML), the true errors of the simulated board.
     #[arg(long, value_name = "FILE")]
     pub board: Option<PathBuf>,
+    /// Calibration file (TOML, from `rig calibrate`): channels and sites
+    /// corrected, its resolver zero used. Stored in the recording
+    /// (`rig.calibration`).
+    #[arg(long, value_name = "FILE")]
+    pub cal: Option<PathBuf>,
     /// Simulated sources: sample rate of the board, Hz (100 to 2000; default 500).
     #[arg(long, value_name = "HZ")]
     pub rate: Option<f64>,
@@ -197,6 +234,12 @@ pub struct EstimateArgs {
     /// Output CSV: `t,knee,valid[,reference,error]`.
     #[arg(long, value_name = "FILE.csv")]
     pub output: PathBuf,
+    /// Calibration file (TOML, from `rig calibrate`): channels and sites
+    /// corrected, its resolver zero used. For a recording, overrides the
+    /// one stored in it.
+    #[arg(long, value_name = "FILE")]
+    pub cal: Option<PathBuf>,
+
     /// Use the complete part of a truncated recording.
     #[arg(long)]
     pub recover: bool,
@@ -213,6 +256,11 @@ pub struct ValidateArgs {
     /// Write the validation as JSON (radians).
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
+    /// Calibration file (TOML, from `rig calibrate`): channels and sites
+    /// corrected, its resolver zero used. For a recording, overrides the
+    /// one stored in it.
+    #[arg(long, value_name = "FILE")]
+    pub cal: Option<PathBuf>,
     /// Zero-phase low-pass cutoff, Hz.
     #[arg(long, value_name = "HZ", default_value_t = crate::validate::DEFAULT_LOWPASS_HZ)]
     pub lowpass_hz: f64,

@@ -10,6 +10,7 @@ use anyhow::{anyhow, bail, Result};
 use estimator::Phase;
 use estimator::{KneeEstimate, KneeEstimator};
 
+use crate::calfile;
 use crate::cli::{EstimateArgs, ValidateArgs};
 use crate::config::RigConfig;
 use crate::csvio::{self, EstimateRow};
@@ -92,9 +93,15 @@ pub(crate) fn recording_rig(
 
 /// Refuses an output that is one of the inputs (exit 2), before anything
 /// is opened for writing.
-fn refuse_same_files(input: &Path, rig: Option<&Path>, outputs: &[Named<'_>]) -> Result<()> {
+fn refuse_same_files(
+    input: &Path,
+    rig: Option<&Path>,
+    cal: Option<&Path>,
+    outputs: &[Named<'_>],
+) -> Result<()> {
     let mut inputs: Vec<Named<'_>> = vec![("the input".into(), input)];
     inputs.extend(rig.map(|r| ("--rig".to_string(), r)));
+    inputs.extend(cal.map(|r| ("--cal".to_string(), r)));
     Ok(output::refuse_same_files(&inputs, outputs)?)
 }
 
@@ -110,18 +117,47 @@ struct Prepared {
     context: BTreeMap<String, serde_json::Value>,
 }
 
-fn prepare(path: &Path, rig_path: Option<&Path>, recover: bool) -> Result<Prepared> {
+/// The calibration a run is analysed with: `--cal`, else the one a
+/// recording stored, else none ("nominal" in reports).
+fn cal_note(cal: Option<&calfile::Applied>) -> serde_json::Value {
+    serde_json::json!(cal.map_or("nominal (none)", |c| c.note.as_str()))
+}
+
+fn prepare(
+    path: &Path,
+    rig_path: Option<&Path>,
+    cal_path: Option<&Path>,
+    recover: bool,
+) -> Result<Prepared> {
     match load_input(path, recover)? {
         Input::Csv(run) => {
             let rig = RigConfig::load_or_nominal(rig_path)?;
-            let est = KneeEstimator::new(rig.geometry, rig.estimator);
-            let estimates = run.samples.iter().map(|s| est.estimate(s)).collect();
+            // A CSV names no board: only the rig is checked.
+            let cal = cal_path
+                .map(|p| -> Result<calfile::Applied> {
+                    let l = calfile::Loaded::load(p)?;
+                    l.applied(&l.cal.identity.board.clone(), &rig.geometry)
+                })
+                .transpose()?;
+            let geometry = cal
+                .as_ref()
+                .map_or(rig.geometry, |c| c.corrector.geometry());
+            let est = KneeEstimator::new(geometry, rig.estimator);
+            let estimates = run
+                .samples
+                .iter()
+                .map(|s| match &cal {
+                    Some(c) => est.estimate(&c.corrector.correct(s)),
+                    None => est.estimate(s),
+                })
+                .collect();
             let mut context = BTreeMap::new();
             context.insert(
                 "input".into(),
                 serde_json::json!(path.display().to_string()),
             );
             context.insert("rig".into(), serde_json::json!(rig.origin));
+            context.insert("calibration".into(), cal_note(cal.as_ref()));
             Ok(Prepared {
                 t_s: run.t_s,
                 estimates,
@@ -137,12 +173,14 @@ fn prepare(path: &Path, rig_path: Option<&Path>, recover: bool) -> Result<Prepar
             let name = path.display().to_string();
             let run_meta = RunMeta::from_recording(&rec, &name)?;
             let (rig, rig_note, config) = recording_rig(&run_meta, &name, rig_path)?;
+            let cal = calfile::for_recording(cal_path, &rec, &run_meta, &name, &rig.geometry)?;
             let phases = run_meta.phases;
             let raw = raw_samples(&rec, &name)?;
-            let run = pipeline::analyze_raw(&raw, rig.geometry, config, &phases);
+            let run = pipeline::analyze_raw_with(&raw, rig.geometry, config, &phases, cal.as_ref());
             let mut context = BTreeMap::new();
             context.insert("input".into(), serde_json::json!(name));
             context.insert("rig".into(), serde_json::json!(rig_note));
+            context.insert("calibration".into(), cal_note(cal.as_ref()));
             for (key, value) in [
                 ("source", run_meta.source),
                 ("seed", run_meta.seed.map(|s| s.to_string())),
@@ -171,9 +209,15 @@ pub fn estimate(args: &EstimateArgs) -> Result<Outcome> {
     refuse_same_files(
         &args.input,
         args.rig.as_deref(),
+        args.cal.as_deref(),
         &[("--output".into(), args.output.as_path())],
     )?;
-    let p = prepare(&args.input, args.rig.as_deref(), args.recover)?;
+    let p = prepare(
+        &args.input,
+        args.rig.as_deref(),
+        args.cal.as_deref(),
+        args.recover,
+    )?;
     let rows: Vec<EstimateRow> = (0..p.t_s.len())
         .map(|i| EstimateRow {
             t_s: p.t_s[i],
@@ -203,12 +247,14 @@ pub fn validate_cmd(args: &ValidateArgs) -> Result<Outcome> {
         refuse_same_files(
             &args.input,
             args.rig.as_deref(),
+            args.cal.as_deref(),
             &[("--json".into(), json.as_path())],
         )?;
     }
     validate_file(
         &args.input,
         args.rig.as_deref(),
+        args.cal.as_deref(),
         args.json.as_deref(),
         args.lowpass_hz,
         args.recover,
@@ -223,13 +269,14 @@ pub fn validate_cmd(args: &ValidateArgs) -> Result<Outcome> {
 pub fn validate_file(
     input: &Path,
     rig: Option<&Path>,
+    cal: Option<&Path>,
     json: Option<&Path>,
     lowpass_hz: f64,
     recover: bool,
     limits: &Limits,
 ) -> Result<Outcome> {
     positive("--lowpass-hz", lowpass_hz, "frequency")?;
-    let p = prepare(input, rig, recover)?;
+    let p = prepare(input, rig, cal, recover)?;
     let reference = p.reference.as_ref().ok_or_else(|| {
         anyhow!(
             "{}: no `reference` column: validation needs an independent reference angle",

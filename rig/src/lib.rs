@@ -11,6 +11,9 @@
 //!   [`mock_board`]: `rig mock-board`, the simulated board on a pty or CAN;
 //!   [`analysis`]: `rig sensitivity` and `rig budget` (the paper's error analysis);
 //!   [`error_table`]: `rig error-table` (the paper's error table, simulated);
+//!   [`calibrate`]: `rig calibrate` (the board's calibration file and
+//!   report); [`calfile`]: calibration files loaded, stored in and found
+//!   in recordings, checked against the board and rig;
 //! * [`spec`]: `--source` and `--link` parsed once into typed specs;
 //!   [`sources`]: opening a source from its spec, and the simulated rig's
 //!   configuration; [`sim_source`] (`mock:`) and [`replay`] (`mcap:`), the
@@ -31,6 +34,8 @@
 //!   `drivers::clock::Pacer`).
 
 pub mod analysis;
+pub mod calfile;
+pub mod calibrate;
 pub mod cli;
 pub mod commands;
 pub mod config;

@@ -1,10 +1,12 @@
 //! From raw samples to what validation needs: nominal calibration, the
 //! estimator, the resolver zero offset from the rest phase, the reference.
 //!
-//! Until calibration lands: counts → m/s² by the nominal ICD scale
+//! Without a calibration: counts → m/s² by the nominal ICD scale
 //! (`counts / 4096 · g`), and the resolver zero offset is the circular mean of
 //! `estimate − resolver` over the valid samples of the rest phase at the start
-//! of the run (the scenario's `rest` phase, else the first 2 s).
+//! of the run (the scenario's `rest` phase, else the first 2 s). With one
+//! ([`crate::calfile::Applied`]): the nominal values corrected per channel and
+//! site, the calibrated geometry, and the calibration's resolver zero.
 
 use acc8r_proto::RawSample;
 use estimator::angle::{circular_mean, wrap_pi};
@@ -12,6 +14,8 @@ use estimator::{EstimatorConfig, Geometry, KneeEstimate, KneeEstimator};
 use serde::Serialize;
 
 use estimator::Phase;
+
+use crate::calfile::Applied;
 
 /// Rest interval assumed when the source does not say, s.
 pub const DEFAULT_REST_S: (f64, f64) = (0.0, 2.0);
@@ -28,8 +32,25 @@ pub struct ResolverZero {
     /// Rest interval end, s.
     pub rest_end_s: f64,
     /// Std of `estimate − resolver` over the rest samples, rad: large values
-    /// mean the rig was not at rest.
+    /// mean the rig was not at rest. From a calibration: its σ.
     pub spread_rad: f64,
+    /// The offset is a calibration's (no rest samples were used).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub from_calibration: bool,
+}
+
+impl ResolverZero {
+    /// The zero offset of a calibration.
+    pub fn of_calibration(cal: &Applied) -> Self {
+        Self {
+            offset_rad: cal.zero_offset_rad,
+            samples: 0,
+            rest_start_s: 0.0,
+            rest_end_s: 0.0,
+            spread_rad: cal.zero_sigma_rad,
+            from_calibration: true,
+        }
+    }
 }
 
 /// The rest interval of a run: its `rest` phase, else [`DEFAULT_REST_S`].
@@ -113,7 +134,14 @@ pub fn resolver_zero(
         rest_start_s: rest.0,
         rest_end_s: rest.1,
         spread_rad: spread,
+        from_calibration: false,
     })
+}
+
+/// A raw sample in m/s²: nominal, corrected by the calibration if any.
+pub fn accel(raw: &RawSample, cal: Option<&Applied>) -> estimator::AccelSample {
+    let nominal = raw.to_accel_nominal();
+    cal.map_or(nominal, |c| c.corrector.correct(&nominal))
 }
 
 /// Reference knee angle of a raw sample: `None` on a resolver fault.
@@ -173,6 +201,19 @@ pub fn analyze_raw(
     config: EstimatorConfig,
     phases: &[Phase],
 ) -> RawRun {
+    analyze_raw_with(raw, geometry, config, phases, None)
+}
+
+/// [`analyze_raw`], with a calibration when one is given: corrected samples,
+/// its geometry, its resolver zero.
+pub fn analyze_raw_with(
+    raw: &[RawSample],
+    geometry: Geometry,
+    config: EstimatorConfig,
+    phases: &[Phase],
+    cal: Option<&Applied>,
+) -> RawRun {
+    let geometry = cal.map_or(geometry, |c| c.corrector.geometry());
     let estimator = KneeEstimator::new(geometry, config);
     let t0 = raw.first().map(|r| r.board_time_us).unwrap_or(0);
     let t_s: Vec<f64> = raw
@@ -181,14 +222,17 @@ pub fn analyze_raw(
         .collect();
     let estimates: Vec<KneeEstimate> = raw
         .iter()
-        .map(|r| estimator.estimate(&r.to_accel_nominal()))
+        .map(|r| estimator.estimate(&accel(r, cal)))
         .collect();
-    let zero = resolver_zero(
-        &t_s,
-        &estimates,
-        raw,
-        rest_interval_of_run(phases, &t_s, &estimates),
-    );
+    let zero = match cal {
+        Some(c) => Some(ResolverZero::of_calibration(c)),
+        None => resolver_zero(
+            &t_s,
+            &estimates,
+            raw,
+            rest_interval_of_run(phases, &t_s, &estimates),
+        ),
+    };
     let reference_rad = raw
         .iter()
         .map(|r| zero.and_then(|z| reference_rad(r, z.offset_rad)))

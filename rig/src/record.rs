@@ -23,6 +23,7 @@ use anyhow::{anyhow, bail, Context, Result};
 use drivers::{SampleEvent, Source, SourceEvent, SourceInfo};
 use estimator::{KneeEstimate, KneeEstimator, Phase, StreamingEstimator};
 
+use crate::calfile;
 use crate::cli::RecordArgs;
 use crate::config::RigConfig;
 use crate::diag;
@@ -55,16 +56,19 @@ pub fn record(args: &RecordArgs, stop: &StopFlag) -> Result<Outcome> {
     let duration_s = args.duration_s()?;
     let limits = args.limits.limits()?;
     check_files(args, &spec)?;
+    let cal = args.cal.as_deref().map(calfile::Loaded::load).transpose()?;
     // Before the source starts (a board is sent START).
     OutFile::check_partial_free(&args.out)?;
     let started = open_source(args, &spec)?;
-    let mut session = Session::open_recording(args, &spec, duration_s, started)?;
+    let mut session = Session::open_recording(args, &spec, duration_s, started, cal)?;
     let run = session.run(stop).and_then(|()| session.flush_zero());
     let summary = session.finish(run)?;
     summary.print();
     if args.validate {
+        // The calibration recorded with it is used.
         return crate::commands::validate_file(
             &args.out,
+            None,
             None,
             args.json.as_deref(),
             crate::validate::DEFAULT_LOWPASS_HZ,
@@ -91,6 +95,7 @@ fn check_files(args: &RecordArgs, spec: &SourceSpec) -> Result<(), UsageError> {
     }
     inputs.extend(args.rig.as_deref().map(|p| ("--rig".to_string(), p)));
     inputs.extend(args.board.as_deref().map(|p| ("--board".to_string(), p)));
+    inputs.extend(args.cal.as_deref().map(|p| ("--cal".to_string(), p)));
     let partial = with_suffix(&args.out, PARTIAL_SUFFIX);
     let mut outputs: Vec<Named<'_>> = vec![
         ("--out".into(), args.out.as_path()),
@@ -239,6 +244,8 @@ struct Session {
     partial: bool,
     budget: Budget,
     streaming: StreamingEstimator,
+    /// The calibration applied to `/knee` and `/reference` (`--cal`).
+    cal: Option<calfile::Applied>,
     /// Samples are buffered until the rest phase is over (its end, or the
     /// longest rest that detection would accept), then the zero is found.
     rest_end_s: f64,
@@ -258,6 +265,7 @@ impl Session {
         spec: &SourceSpec,
         duration_s: f64,
         started: Started,
+        cal: Option<calfile::Loaded>,
     ) -> Result<Self> {
         let Started {
             source,
@@ -266,6 +274,11 @@ impl Session {
             board_toml,
             tap,
         } = started;
+        let board = calfile::board_identity(Some(&info), Some(&args.source), board_toml.as_deref());
+        let applied = cal
+            .as_ref()
+            .map(|c| c.applied(&board, &rig.geometry))
+            .transpose()?;
         // The rate is known now (simulated, replays) or from the first STATUS.
         let mut budget = Budget {
             link: spec.link(),
@@ -296,11 +309,27 @@ impl Session {
             duration_s: Some(duration_s),
             phases: info.phases.clone(),
             estimator_config: Some(rig.estimator),
-            calibration: Some(CALIBRATION.into()),
+            calibration: Some(applied.as_ref().map_or_else(
+                || CALIBRATION.to_owned(),
+                |a| {
+                    format!(
+                        "calibration {}: corrected channels and sites, its resolver zero",
+                        a.note
+                    )
+                },
+            )),
         };
         if let Err(e) = rec.run_meta(&meta) {
             bail!("{e:#}; {}", kept(&writing, partial));
         }
+        if let Some(c) = &cal {
+            if let Err(e) = rec.metadata(calfile::META_CALIBRATION, c.metadata()) {
+                bail!("{e:#}; {}", kept(&writing, partial));
+            }
+        }
+        let geometry = applied
+            .as_ref()
+            .map_or(rig.geometry, |a| a.corrector.geometry());
         Ok(Self {
             source_name: args.source.clone(),
             out: args.out.clone(),
@@ -313,9 +342,10 @@ impl Session {
             writing,
             partial,
             budget,
-            streaming: StreamingEstimator::new(KneeEstimator::new(rig.geometry, rig.estimator)),
+            streaming: StreamingEstimator::new(KneeEstimator::new(geometry, rig.estimator)),
             pending: Vec::new(),
-            zero: None,
+            zero: applied.as_ref().map(ResolverZero::of_calibration),
+            cal: applied,
             totals: Totals::default(),
             ended_by: Ending::Duration,
             wall_start: Instant::now(),
@@ -443,7 +473,10 @@ impl Session {
             .unwrap_or(raw.board_time_us.saturating_mul(1000));
         totals.last_log_ns = log_ns;
         self.rec.write_sample(log_ns, &SampleMsg::from_event(&ev))?;
-        let estimate = self.streaming.update(&raw.to_accel_nominal()).estimate;
+        let estimate = self
+            .streaming
+            .update(&pipeline::accel(&raw, self.cal.as_ref()))
+            .estimate;
         self.totals.samples += 1;
         self.totals.valid += u64::from(estimate.is_valid());
         self.rec.write_knee(log_ns, &knee_msg(&estimate))?;
@@ -721,7 +754,11 @@ fn zero_metadata(zero: Option<&ResolverZero>) -> BTreeMap<String, String> {
             m.insert("offset_rad".into(), String::new());
         }
     }
-    m.insert("method".into(), ZERO_METHOD.into());
+    let method = match zero {
+        Some(z) if z.from_calibration => "the calibration's (rig.calibration)",
+        _ => ZERO_METHOD,
+    };
+    m.insert("method".into(), method.into());
     m
 }
 

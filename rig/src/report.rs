@@ -82,6 +82,7 @@ pub fn human(r: &Report<'_>) -> String {
         get("seed"),
         get("rig")
     );
+    let _ = writeln!(out, "  calibration {}", get("calibration"));
     let reasons: Vec<String> = v
         .excluded_by_reason
         .iter()
@@ -109,7 +110,15 @@ pub fn human(r: &Report<'_>) -> String {
     if let Some(t) = r.truncated {
         let _ = writeln!(out, "  WARNING: {t}");
     }
-    if let Some(z) = r.zero {
+    if let Some(z) = r.zero.filter(|z| z.from_calibration) {
+        let _ = writeln!(
+            out,
+            "  resolver zero offset {:.6} rad ({:.4}°) from the calibration (σ {:.2e} rad)",
+            z.offset_rad,
+            z.offset_rad.to_degrees(),
+            z.spread_rad
+        );
+    } else if let Some(z) = r.zero {
         let _ = writeln!(
             out,
             "  resolver zero offset {:.6} rad ({:.4}°) from {} rest samples in [{}, {}) s, spread {:.2e} rad",

@@ -280,6 +280,7 @@ fn with_params(scenario: Scenario, flags: &SourceFlags) -> Scenario {
                 .map_or(p.amplitude_rad, f64::to_radians),
             ..p
         }),
+        Scenario::StaticPoses(p) => Scenario::StaticPoses(p),
     }
 }
 

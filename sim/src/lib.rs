@@ -99,7 +99,8 @@ pub use dynamics::{
     BaseExcitation, Dynamics, DynamicsError, DynamicsSpec, PivotMotion, PowerBalance,
 };
 pub use scenario::{
-    ForcedParams, FreeSwingParams, HipDrive, HipServo, Scenario, ScenarioError, SCENARIO_NAMES,
+    ForcedParams, FreeSwingParams, HipDrive, HipServo, Scenario, ScenarioError, StaticPosesParams,
+    CALIBRATION_POSES, SCENARIO_NAMES,
 };
 pub use truth::{channels_with_pivot, SensorTruth};
 

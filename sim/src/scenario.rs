@@ -16,6 +16,12 @@
 //!   - `torque`: a pure torque source, `τ(t) = torque_amplitude_nm · env(t) ·
 //!     sin(2π f (t − rest_s))` with the same envelope, zero during `rest`.
 //!     Nothing holds θ1: the rig answers the torque with its own dynamics.
+//! * `static-poses` ([`StaticPosesParams`]): a calibration run. The hip drive
+//!   and a knee fixture hold the rig in a sequence of poses `(θ1, ψ)`
+//!   ([`CALIBRATION_POSES`]), `hold_s` each, with minimum-jerk moves of
+//!   `move_s` between them (exact θ, θ̇, θ̈ throughout: the whole run is
+//!   prescribed). Both bars take at least six clearly different absolute
+//!   angles. Phases `rest` (the first pose), then `move` and `hold` in turn.
 //!
 //! Times are seconds of simulated board time from the first sample; angles are
 //! radians, ICD conventions.
@@ -31,7 +37,7 @@ use super::dynamics::Dynamics;
 use estimator::Phase;
 
 /// The valid scenario names, as given after `mock:`.
-pub const SCENARIO_NAMES: [&str; 2] = ["free-swing", "forced"];
+pub const SCENARIO_NAMES: [&str; 3] = ["free-swing", "forced", "static-poses"];
 
 /// Why a scenario was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -298,6 +304,92 @@ impl HipServo {
     }
 }
 
+/// The poses of `static-poses`, `(θ1, ψ)` in degrees: the upper bar at
+/// 0, ±30, ±60, ±90 and 120°, the lower bar (θ1 + ψ) at 0, ±90, 60, ±150°
+/// and 60° — both bars' `[1, sin θ, cos θ]` well conditioned from the
+/// first six on.
+pub const CALIBRATION_POSES: [(f64, f64); 8] = [
+    (0.0, 0.0),
+    (60.0, 0.0),
+    (-60.0, 60.0),
+    (90.0, 60.0),
+    (-90.0, -60.0),
+    (30.0, -120.0),
+    (-30.0, 120.0),
+    (120.0, -60.0),
+];
+
+/// Parameters of the `static-poses` scenario.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StaticPosesParams {
+    /// Time held in each pose, s (default 2).
+    pub hold_s: f64,
+    /// Duration of each minimum-jerk move between poses, s (default 1).
+    pub move_s: f64,
+    /// How many of [`CALIBRATION_POSES`] to visit, 1 to 8 (default 8).
+    pub poses: usize,
+}
+
+impl Default for StaticPosesParams {
+    fn default() -> Self {
+        Self {
+            hold_s: 2.0,
+            move_s: 1.0,
+            poses: CALIBRATION_POSES.len(),
+        }
+    }
+}
+
+impl StaticPosesParams {
+    fn validate(&self) -> Result<(), ScenarioError> {
+        check("static-poses.hold_s", self.hold_s, Rule::Positive)?;
+        check("static-poses.move_s", self.move_s, Rule::Positive)?;
+        if !(1..=CALIBRATION_POSES.len()).contains(&self.poses) {
+            return Err(ScenarioError::Invalid {
+                key: "static-poses.poses",
+                value: self.poses as f64,
+                reason: "must be a whole number from 1 to 8",
+            });
+        }
+        Ok(())
+    }
+
+    /// Pose `i` as `(θ1, θ2)`, rad.
+    fn pose(&self, i: usize) -> (f64, f64) {
+        let (a, p) = CALIBRATION_POSES[i.min(self.poses - 1)];
+        (a.to_radians(), (a + p).to_radians())
+    }
+
+    /// Start of pose `i`'s hold, s.
+    fn hold_start_s(&self, i: usize) -> f64 {
+        i as f64 * (self.hold_s + self.move_s)
+    }
+
+    /// The prescribed state at `t_s`.
+    fn prescribed(&self, t_s: f64) -> PendulumState {
+        let period = self.hold_s + self.move_s;
+        let k = (t_s.max(0.0) / period).floor() as usize;
+        let into = t_s.max(0.0) - k as f64 * period;
+        let (from, to) = (self.pose(k), self.pose(k + 1));
+        let (s, ds, dds) = if k + 1 >= self.poses || into <= self.hold_s {
+            (0.0, 0.0, 0.0)
+        } else {
+            min_jerk((into - self.hold_s) / self.move_s)
+        };
+        let (v, a) = (ds / self.move_s, dds / (self.move_s * self.move_s));
+        let (d1, d2) = (to.0 - from.0, to.1 - from.1);
+        PendulumState {
+            theta1_rad: from.0 + d1 * s,
+            theta2_rad: from.1 + d2 * s,
+            omega1_radps: d1 * v,
+            omega2_radps: d2 * v,
+            alpha1_radps2: d1 * a,
+            alpha2_radps2: d2 * a,
+        }
+    }
+}
+
 /// A scenario with its parameters.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 #[serde(tag = "scenario", rename_all = "kebab-case")]
@@ -306,6 +398,8 @@ pub enum Scenario {
     FreeSwing(FreeSwingParams),
     /// The hip is driven along a sine (a position servo or a torque source).
     Forced(ForcedParams),
+    /// Held in a sequence of calibration poses.
+    StaticPoses(StaticPosesParams),
 }
 
 /// How the pendulum moves over an interval.
@@ -323,6 +417,7 @@ impl Scenario {
         match name {
             "free-swing" => Ok(Self::FreeSwing(FreeSwingParams::default())),
             "forced" => Ok(Self::Forced(ForcedParams::default())),
+            "static-poses" => Ok(Self::StaticPoses(StaticPosesParams::default())),
             _ => Err(ScenarioError::Unknown {
                 name: name.to_owned(),
             }),
@@ -334,6 +429,7 @@ impl Scenario {
         match self {
             Self::FreeSwing(_) => SCENARIO_NAMES[0],
             Self::Forced(_) => SCENARIO_NAMES[1],
+            Self::StaticPoses(_) => SCENARIO_NAMES[2],
         }
     }
 
@@ -342,6 +438,7 @@ impl Scenario {
         match self {
             Self::FreeSwing(p) => p.validate(),
             Self::Forced(p) => p.validate(),
+            Self::StaticPoses(p) => p.validate(),
         }
     }
 
@@ -364,6 +461,15 @@ impl Scenario {
             Self::Forced(p) => {
                 out.push(phase("rest", 0.0, Some(p.rest_s)));
                 out.push(phase("forced", p.rest_s, None));
+            }
+            Self::StaticPoses(p) => {
+                out.push(phase("rest", 0.0, Some(p.hold_s)));
+                for i in 1..p.poses {
+                    let t = p.hold_start_s(i);
+                    out.push(phase("move", t - p.move_s, Some(t)));
+                    let end = (i + 1 < p.poses).then(|| t + p.hold_s);
+                    out.push(phase("hold", t, end));
+                }
             }
         }
         out.retain(|ph| ph.end_s.is_none_or(|e| e > ph.start_s));
@@ -401,6 +507,11 @@ impl Scenario {
                 }
                 v
             }
+            Self::StaticPoses(p) => vec![
+                kv("hold_s", p.hold_s),
+                kv("move_s", p.move_s),
+                kv("poses", p.poses as f64),
+            ],
         }
     }
 
@@ -408,7 +519,7 @@ impl Scenario {
     pub(crate) fn breakpoints_s(&self) -> Vec<f64> {
         match self {
             Self::FreeSwing(p) => vec![p.release_s()],
-            Self::Forced(_) => Vec::new(),
+            Self::Forced(_) | Self::StaticPoses(_) => Vec::new(),
         }
     }
 
@@ -416,6 +527,7 @@ impl Scenario {
     pub(crate) fn regime(&self, t_s: f64) -> Regime {
         match self {
             Self::FreeSwing(p) if t_s < p.release_s() => Regime::Prescribed,
+            Self::StaticPoses(_) => Regime::Prescribed,
             _ => Regime::Dynamic,
         }
     }
@@ -426,6 +538,7 @@ impl Scenario {
         match self {
             Self::FreeSwing(p) => p.prescribed(t_s),
             Self::Forced(_) => PendulumState::default(),
+            Self::StaticPoses(p) => p.prescribed(t_s),
         }
     }
 
@@ -571,6 +684,45 @@ mod tests {
             (old.hip_drive, old.torque_amplitude_nm),
             (HipDrive::Servo, DEFAULT_TORQUE_AMPLITUDE_NM)
         );
+    }
+
+    #[test]
+    fn static_poses_hold_each_pose_and_move_consistently() {
+        let p = StaticPosesParams::default();
+        let s = Scenario::StaticPoses(p);
+        assert_eq!(Scenario::parse("static-poses").unwrap(), s);
+        // Each hold is the listed pose, still.
+        for (i, (a, q)) in CALIBRATION_POSES.iter().enumerate() {
+            let st = p.prescribed(p.hold_start_s(i) + 0.5 * p.hold_s);
+            assert!((st.theta1_rad - a.to_radians()).abs() < 1e-12, "pose {i}");
+            assert!((st.psi_rad() - q.to_radians()).abs() < 1e-12, "pose {i}");
+            assert_eq!((st.omega1_radps, st.alpha2_radps2), (0.0, 0.0));
+        }
+        // Rates are the derivatives of the angles across the moves.
+        let h = 1e-6;
+        for i in 0..2000 {
+            let t = i as f64 * 0.0117;
+            let (a, b, m) = (p.prescribed(t - h), p.prescribed(t + h), p.prescribed(t));
+            assert!(
+                ((b.theta2_rad - a.theta2_rad) / (2.0 * h) - m.omega2_radps).abs() < 1e-5,
+                "t {t}"
+            );
+            assert!(
+                ((b.omega1_radps - a.omega1_radps) / (2.0 * h) - m.alpha1_radps2).abs() < 1e-3,
+                "t {t}"
+            );
+        }
+        let ph = s.phases();
+        assert_eq!(ph.len(), 1 + 2 * (CALIBRATION_POSES.len() - 1));
+        assert_eq!((ph[0].name.as_str(), ph[0].end_s), ("rest", Some(2.0)));
+        assert_eq!((ph[1].name.as_str(), ph[1].start_s), ("move", 2.0));
+        assert_eq!(ph.last().unwrap().end_s, None);
+        let bad = Scenario::StaticPoses(StaticPosesParams { poses: 9, ..p });
+        assert!(bad
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("static-poses.poses"));
     }
 
     #[test]
