@@ -116,7 +116,7 @@ pub struct RecoverArgs {
 /// `rig record`.
 #[derive(Debug, Args)]
 pub struct RecordArgs {
-    /// Source: `mock:free-swing` or `mock:forced` (the simulated rig),
+    /// Source: `mock:free-swing`, `mock:forced` or `mock:static-poses` (the simulated rig),
     /// `serial:PATH` (the board's UART), `slcan:PATH` (a SLCAN adapter),
     /// `can:IFACE` (SocketCAN), `candump:FILE` (replay a `candump -L` log), or
     /// `mcap:FILE` (replay a recording's raw samples).
@@ -166,6 +166,10 @@ pub struct RecordArgs {
     /// mock:forced: amplitude of the hip sine, degrees (default 20).
     #[arg(long, value_name = "DEG")]
     pub sine_amplitude_deg: Option<f64>,
+    /// mock:static-poses: no knee fixture, the lower bar hangs plumb in
+    /// every pose (a set of poses that cannot calibrate it).
+    #[arg(long)]
+    pub knee_free: bool,
     /// Output recording.
     #[arg(long, value_name = "FILE.mcap")]
     pub out: PathBuf,
@@ -406,6 +410,7 @@ impl RecordArgs {
             psi_deg: self.psi_deg,
             sine_hz: self.sine_hz,
             sine_amplitude_deg: self.sine_amplitude_deg,
+            knee_free: self.knee_free,
             mock_link: self.mock_link.clone(),
             faults: self.fault_args.checked_faults()?,
         };

@@ -20,7 +20,7 @@ use crate::sim_source::MockLink;
 
 /// The source specs this build understands, for messages.
 pub const SOURCES: &str =
-    "mock:free-swing, mock:forced, serial:PATH, slcan:PATH, can:IFACE, candump:FILE, mcap:FILE";
+    "mock:free-swing, mock:forced, mock:static-poses, serial:PATH, slcan:PATH, can:IFACE, candump:FILE, mcap:FILE";
 
 /// Seed of the simulation when `--seed` is not given.
 pub const DEFAULT_SEED: u64 = 1;
@@ -117,6 +117,8 @@ pub struct SourceFlags {
     pub sine_hz: Option<f64>,
     /// `--sine-amplitude-deg`.
     pub sine_amplitude_deg: Option<f64>,
+    /// `--knee-free`.
+    pub knee_free: bool,
     /// `--mock-link`.
     pub mock_link: Option<String>,
     /// The fault flags (none given: no faults).
@@ -280,7 +282,10 @@ fn with_params(scenario: Scenario, flags: &SourceFlags) -> Scenario {
                 .map_or(p.amplitude_rad, f64::to_radians),
             ..p
         }),
-        Scenario::StaticPoses(p) => Scenario::StaticPoses(p),
+        Scenario::StaticPoses(p) => Scenario::StaticPoses(sim::StaticPosesParams {
+            knee_free: flags.knee_free || p.knee_free,
+            ..p
+        }),
     }
 }
 
@@ -299,7 +304,7 @@ fn check_flags(
     let is = |set: &[Backend]| set.contains(&backend);
     let scenario_is = |name: &str| scenario.is_some_and(|s| s.name() == name);
     let faults = !flags.faults.is_none();
-    let rules: [FlagRule; 8] = [
+    let rules: [FlagRule; 9] = [
         (
             &[("--realtime", flags.realtime)],
             is(&[Candump, Mcap]),
@@ -350,6 +355,11 @@ fn check_flags(
             ],
             scenario_is("forced"),
             "mock:forced",
+        ),
+        (
+            &[("--knee-free", flags.knee_free)],
+            scenario_is("static-poses"),
+            "mock:static-poses",
         ),
     ];
     for (given, applies, to) in rules {

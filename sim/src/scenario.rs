@@ -329,6 +329,9 @@ pub struct StaticPosesParams {
     pub move_s: f64,
     /// How many of [`CALIBRATION_POSES`] to visit, 1 to 8 (default 8).
     pub poses: usize,
+    /// No knee fixture: the lower bar hangs plumb (θ2 = 0) in every pose,
+    /// so the poses cannot calibrate it (default false).
+    pub knee_free: bool,
 }
 
 impl Default for StaticPosesParams {
@@ -337,6 +340,7 @@ impl Default for StaticPosesParams {
             hold_s: 2.0,
             move_s: 1.0,
             poses: CALIBRATION_POSES.len(),
+            knee_free: false,
         }
     }
 }
@@ -358,7 +362,8 @@ impl StaticPosesParams {
     /// Pose `i` as `(θ1, θ2)`, rad.
     fn pose(&self, i: usize) -> (f64, f64) {
         let (a, p) = CALIBRATION_POSES[i.min(self.poses - 1)];
-        (a.to_radians(), (a + p).to_radians())
+        let theta2 = if self.knee_free { 0.0 } else { a + p };
+        (a.to_radians(), theta2.to_radians())
     }
 
     /// Start of pose `i`'s hold, s.
@@ -511,6 +516,7 @@ impl Scenario {
                 kv("hold_s", p.hold_s),
                 kv("move_s", p.move_s),
                 kv("poses", p.poses as f64),
+                kv("knee_free", f64::from(u8::from(p.knee_free))),
             ],
         }
     }
