@@ -393,13 +393,13 @@ fn the_corrector_turns_a_true_boards_readings_into_ideal_ones() {
             alpha2_radps2: (b.1 - 2.0 * m0.1 + a.1) / (h * h),
         };
         let ideal = estimator::forward::ideal_channels(&c.geometry(), &state);
-        for ch in 0..8 {
+        for (ch, want) in ideal.iter().enumerate() {
             assert!(
-                (corrected.accel_mps2[ch] - ideal[ch]).abs() < 1e-5,
+                (corrected.accel_mps2[ch] - want).abs() < 1e-5,
                 "t {ts} a{}: {} vs {}",
                 ch + 1,
                 corrected.accel_mps2[ch],
-                ideal[ch]
+                want
             );
         }
     }

@@ -49,7 +49,7 @@ pub fn parse() -> Result<Cli, NotACommand> {
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Record a run from a source into an MCAP file.
-    Record(RecordArgs),
+    Record(Box<RecordArgs>),
     /// Estimate the knee angle of every sample of a CSV or MCAP input.
     Estimate(EstimateArgs),
     /// Validate the estimate against the reference (resolver) of a CSV or MCAP input.

@@ -8,6 +8,8 @@
 //! lower sites' offsets in that frame) is compared in the form that is
 //! determined (docs/calibration.md).
 
+#![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
+
 mod common;
 
 use std::path::Path;

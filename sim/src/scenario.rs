@@ -472,7 +472,7 @@ impl Scenario {
                 for i in 1..p.poses {
                     let t = p.hold_start_s(i);
                     out.push(phase("move", t - p.move_s, Some(t)));
-                    let end = (i + 1 < p.poses).then(|| t + p.hold_s);
+                    let end = (i + 1 < p.poses).then_some(t + p.hold_s);
                     out.push(phase("hold", t, end));
                 }
             }
