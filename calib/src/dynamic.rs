@@ -369,26 +369,7 @@ pub fn fit_swing(
     for round in 0..3 {
         // Golden-section search of the delay on the residual.
         let f = |d: f64| run(&upper, d).map_or(f64::INFINITY, |l| l.rss);
-        let (mut a, mut b) = (0.0, cfg.max_delay_s);
-        let gr = (5f64.sqrt() - 1.0) / 2.0;
-        let (mut c, mut d) = (b - gr * (b - a), a + gr * (b - a));
-        let (mut fc, mut fd) = (f(c), f(d));
-        while b - a > 2e-6 {
-            if fc < fd {
-                b = d;
-                d = c;
-                fd = fc;
-                c = b - gr * (b - a);
-                fc = f(c);
-            } else {
-                a = c;
-                c = d;
-                fc = fd;
-                d = a + gr * (b - a);
-                fd = f(d);
-            }
-        }
-        delay = 0.5 * (a + b);
+        delay = estimator::search::golden_section_min(f, 0.0, cfg.max_delay_s, 2e-6);
         // θ1 depends on the upper geometry, the fit of the upper geometry on
         // θ1: Newton on the fixed point u = fit(θ1(u)), Jacobian by differences.
         for _ in 0..8 {

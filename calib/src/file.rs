@@ -212,6 +212,28 @@ pub struct Provenance {
     pub gauge: String,
 }
 
+impl Provenance {
+    /// Provenance of a new calibration; the fit figures are filled in by
+    /// [`crate::assemble`].
+    pub fn new(date: String, software: String, recordings: Vec<Used>) -> Self {
+        Self {
+            date,
+            software,
+            recordings,
+            poses: 0,
+            hip_from_feedback: false,
+            static_rms_residual_mps2: 0.0,
+            static_max_residual_mps2: 0.0,
+            pose_rms_residual_mps2: Vec::new(),
+            resolver_zero_sigma_rad: 0.0,
+            swing_rms_residual_mps2: None,
+            swing_delay_s: None,
+            forced: false,
+            gauge: String::new(),
+        }
+    }
+}
+
 /// A calibration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -41,6 +41,7 @@ use estimator::{channel_layout, Axis, Bar, G_MPS2, N_CHANNELS};
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
+use crate::file::ChannelCal;
 use crate::rest::Pose;
 use crate::CalibError;
 
@@ -67,28 +68,11 @@ impl Default for FitConfig {
     }
 }
 
-/// One channel's fitted parameters and standard deviations.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct ChannelFit {
-    /// Bias, m/s².
-    pub bias_mps2: f64,
-    /// Gain.
-    pub gain: f64,
-    /// Misalignment, rad (in the gauge of the module docs).
-    pub misalignment_rad: f64,
-    /// σ of the bias, m/s².
-    pub bias_sigma_mps2: f64,
-    /// σ of the gain.
-    pub gain_sigma: f64,
-    /// σ of the misalignment, rad.
-    pub misalignment_sigma_rad: f64,
-}
-
 /// The static fit's result.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StaticFit {
     /// Channels `a1..a8`.
-    pub channels: [ChannelFit; N_CHANNELS],
+    pub channels: [ChannelCal; N_CHANNELS],
     /// Resolver zero offset, rad.
     pub resolver_zero_rad: f64,
     /// Its σ, rad.
@@ -513,21 +497,14 @@ pub fn fit_static(poses: &[Pose], cfg: &FitConfig) -> Result<StaticFit, CalibErr
             }
         }
     }
-    let mut channels = [ChannelFit {
-        bias_mps2: 0.0,
-        gain: 1.0,
-        misalignment_rad: 0.0,
-        bias_sigma_mps2: 0.0,
-        gain_sigma: 0.0,
-        misalignment_sigma_rad: 0.0,
-    }; N_CHANNELS];
+    let mut channels = [ChannelCal::nominal(); N_CHANNELS];
     for (ch, c) in channels.iter_mut().enumerate() {
         let gv: f64 = lay.gamma[ch]
             .iter()
             .flat_map(|&(a, ka)| lay.gamma[ch].iter().map(move |&(b, kb)| (a, ka, b, kb)))
             .map(|(a, ka, b, kb)| ka * kb * cov[(a, b)])
             .sum();
-        *c = ChannelFit {
+        *c = ChannelCal {
             bias_mps2: x[ch],
             gain: x[8 + ch],
             misalignment_rad: lay.gamma_of(&x, ch),

@@ -32,7 +32,7 @@ pub use file::{
     rig_identity, Calibration, ChannelCal, Channels, Corrector, Identity, Provenance, SiteCal,
     Sites, Used, FORMAT,
 };
-pub use fit::{check_residuals, fit_static, ChannelFit, FitConfig, StaticFit};
+pub use fit::{check_residuals, fit_static, FitConfig, StaticFit};
 pub use rest::{find_poses, Pose, Poses, Rejected, RestConfig};
 
 use estimator::{Bar, Geometry, Site, N_CHANNELS};
@@ -146,33 +146,10 @@ pub fn nominal_calibration(nominal: &Geometry, board: &str) -> Calibration {
             offset_sigma_m: 0.0,
         })),
         provenance: Provenance {
-            date: String::new(),
-            software: String::new(),
-            recordings: Vec::new(),
-            poses: 0,
-            hip_from_feedback: false,
-            static_rms_residual_mps2: 0.0,
-            static_max_residual_mps2: 0.0,
-            pose_rms_residual_mps2: Vec::new(),
-            resolver_zero_sigma_rad: 0.0,
-            swing_rms_residual_mps2: None,
-            swing_delay_s: None,
-            forced: false,
             gauge: gauge_text(false, false),
+            ..Provenance::new(String::new(), String::new(), Vec::new())
         },
     }
-}
-
-/// The channel calibrations of a static fit, as the file stores them.
-pub fn channel_cals(fit: &StaticFit) -> [ChannelCal; N_CHANNELS] {
-    fit.channels.map(|c| ChannelCal {
-        bias_mps2: c.bias_mps2,
-        gain: c.gain,
-        misalignment_rad: c.misalignment_rad,
-        bias_sigma_mps2: c.bias_sigma_mps2,
-        gain_sigma: c.gain_sigma,
-        misalignment_sigma_rad: c.misalignment_sigma_rad,
-    })
 }
 
 /// Assembles the calibration from the static fit and, if any, the swing
@@ -186,7 +163,7 @@ pub fn assemble(
     swing: Option<&SwingFit>,
     mut provenance: Provenance,
 ) -> Calibration {
-    let mut channels = channel_cals(fit);
+    let mut channels = fit.channels;
     let mut zero = fit.resolver_zero_rad;
     let mut sites = nominal_calibration(nominal, board).sites.to_array();
     if let Some(s) = swing {

@@ -43,6 +43,7 @@ pub mod budget;
 pub mod filter;
 pub mod forward;
 pub mod knee;
+pub mod search;
 pub mod sensitivity;
 pub mod stream;
 pub mod types;

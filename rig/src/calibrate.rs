@@ -10,8 +10,8 @@ use std::path::Path;
 
 use anyhow::{anyhow, bail, Context, Result};
 use calib::{
-    assemble, channel_cals, check_residuals, find_poses, fit_static, fit_swing, Calibration,
-    FitConfig, Poses, Provenance, RestConfig, StaticFit, SwingConfig, SwingFit, Used,
+    assemble, check_residuals, find_poses, fit_static, fit_swing, Calibration, FitConfig, Poses,
+    Provenance, RestConfig, StaticFit, SwingConfig, SwingFit, Used,
 };
 use estimator::angle::wrap_pi;
 use estimator::{Geometry, G_MPS2, N_CHANNELS};
@@ -333,21 +333,11 @@ pub fn calibrate_cmd(args: &CalibrateArgs) -> Result<Outcome> {
     if let Err(e) = check_residuals(&fit, &poses.poses, &fit_cfg) {
         refusals.push(e.to_string());
     }
-    let mut provenance = Provenance {
-        date: utc_now(),
-        software: format!("rig {}", env!("CARGO_PKG_VERSION")),
-        recordings: vec![stat.used("static")],
-        poses: 0,
-        hip_from_feedback: false,
-        static_rms_residual_mps2: 0.0,
-        static_max_residual_mps2: 0.0,
-        pose_rms_residual_mps2: Vec::new(),
-        resolver_zero_sigma_rad: 0.0,
-        swing_rms_residual_mps2: None,
-        swing_delay_s: None,
-        forced: false,
-        gauge: String::new(),
-    };
+    let mut provenance = Provenance::new(
+        utc_now(),
+        format!("rig {}", env!("CARGO_PKG_VERSION")),
+        vec![stat.used("static")],
+    );
     let swing = match &args.swing {
         None => None,
         Some(path) => {
@@ -365,7 +355,7 @@ pub fn calibrate_cmd(args: &CalibrateArgs) -> Result<Outcome> {
             };
             let s = fit_swing(
                 &run.samples(),
-                &channel_cals(&fit),
+                &fit.channels,
                 fit.resolver_zero_rad,
                 &nominal,
                 &cfg,

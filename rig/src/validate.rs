@@ -493,30 +493,12 @@ fn estimate_delay(
         }
     }
     // Golden-section refinement within one grid step either side.
-    let (mut a, mut b) = (
+    Some(estimator::search::golden_section_min(
+        cost,
         (best_d - step).max(-max_delay_s),
         (best_d + step).min(max_delay_s),
-    );
-    let phi = (5f64.sqrt() - 1.0) / 2.0;
-    let mut x1 = b - phi * (b - a);
-    let mut x2 = a + phi * (b - a);
-    let (mut f1, mut f2) = (cost(x1), cost(x2));
-    while b - a > 1e-8 {
-        if f1 < f2 {
-            b = x2;
-            x2 = x1;
-            f2 = f1;
-            x1 = b - phi * (b - a);
-            f1 = cost(x1);
-        } else {
-            a = x1;
-            x1 = x2;
-            f1 = f2;
-            x2 = a + phi * (b - a);
-            f2 = cost(x2);
-        }
-    }
-    Some(0.5 * (a + b))
+        1e-8,
+    ))
 }
 
 #[cfg(test)]
