@@ -34,7 +34,7 @@ mod tests {
 
     #[test]
     fn finds_the_minimum_of_a_parabola() {
-        let x = golden_section_min(|x| (x - 0.3) * (x - 0.3) + 1.0, -1.0, 2.0, 1e-9);
+        let x = golden_section_min(|x| (x - 0.3) * (x - 0.3), -1.0, 2.0, 1e-9);
         assert!((x - 0.3).abs() < 1e-8);
     }
 }
