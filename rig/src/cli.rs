@@ -52,7 +52,7 @@ pub fn parse() -> Result<Cli, NotACommand> {
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Record a run from a source into an MCAP file.
-    Record(RecordArgs),
+    Record(Box<RecordArgs>),
     /// Estimate the knee angle of every sample of a CSV or MCAP input.
     Estimate(EstimateArgs),
     /// Validate the estimate against the reference (resolver) of a CSV or MCAP input.
@@ -75,6 +75,10 @@ pub enum Command {
     /// Run a test plan (TOML) on the rig: phases, measurements against their
     /// limits, one recording, a run record and a verdict (docs/sequencer.md).
     Run(RunArgs),
+    /// Calibrate the board from a recording of rest poses (and a free
+    /// swing): per-channel bias, gain and misalignment, the resolver zero,
+    /// the site distances and offsets; writes the calibration file.
+    Calibrate(CalibrateArgs),
 }
 
 /// `rig run`.
@@ -126,6 +130,34 @@ pub struct RunArgs {
     pub json: bool,
 }
 
+/// `rig calibrate`.
+#[derive(Debug, Args)]
+pub struct CalibrateArgs {
+    /// Recording of rest poses (e.g. `mock:static-poses`): at least 4, better
+    /// 6 or more, both bars at clearly different angles, 2 s still each.
+    pub input: PathBuf,
+    /// Recording of a free swing: refines the site distances and offsets and
+    /// the upper bar's common misalignment.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub swing: Option<PathBuf>,
+    /// Rig file (TOML); the one stored in the recording without it.
+    #[arg(long, value_name = "FILE")]
+    pub rig: Option<PathBuf>,
+    /// The calibration file to write.
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+    /// Keep a calibration whose residuals exceed the limits.
+    #[arg(long)]
+    pub force: bool,
+    /// Also write the calibration report as JSON.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+    /// A separate validation recording: its knee accuracy before and after
+    /// calibration is reported.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub check: Option<PathBuf>,
+}
+
 /// `rig recover`.
 #[derive(Debug, Args)]
 pub struct RecoverArgs {
@@ -139,7 +171,7 @@ pub struct RecoverArgs {
 /// `rig record`.
 #[derive(Debug, Args)]
 pub struct RecordArgs {
-    /// Source: `mock:free-swing` or `mock:forced` (the simulated rig),
+    /// Source: `mock:free-swing`, `mock:forced` or `mock:static-poses` (the simulated rig),
     /// `serial:PATH` (the board's UART), `slcan:PATH` (a SLCAN adapter),
     /// `can:IFACE` (SocketCAN), `candump:FILE` (replay a `candump -L` log), or
     /// `mcap:FILE` (replay a recording's raw samples).
@@ -169,6 +201,11 @@ pub struct RecordArgs {
     /// Simulated sources: board file (TOML), the true errors of the simulated board.
     #[arg(long, value_name = "FILE")]
     pub board: Option<PathBuf>,
+    /// Calibration file (TOML, from `rig calibrate`): channels and sites
+    /// corrected, its resolver zero used. Stored in the recording
+    /// (`rig.calibration`).
+    #[arg(long, value_name = "FILE")]
+    pub cal: Option<PathBuf>,
     /// Simulated sources: sample rate of the board, Hz (100 to 2000; default 500).
     #[arg(long, value_name = "HZ")]
     pub rate: Option<f64>,
@@ -189,6 +226,10 @@ pub struct RecordArgs {
     /// sources (candump:, mcap:) end at their end unless this is given.
     #[arg(long, value_name = "S")]
     pub stall_timeout: Option<f64>,
+    /// mock:static-poses: no knee fixture, the lower bar hangs plumb in
+    /// every pose (a set of poses that cannot calibrate it).
+    #[arg(long)]
+    pub knee_free: bool,
     /// Output recording.
     #[arg(long, value_name = "FILE.mcap")]
     pub out: PathBuf,
@@ -257,6 +298,12 @@ pub struct EstimateArgs {
     /// Output CSV: `t,knee,valid[,reference,error]`.
     #[arg(long, value_name = "FILE.csv")]
     pub output: PathBuf,
+    /// Calibration file (TOML, from `rig calibrate`): channels and sites
+    /// corrected, its resolver zero used. For a recording, overrides the
+    /// one stored in it.
+    #[arg(long, value_name = "FILE")]
+    pub cal: Option<PathBuf>,
+
     /// Use the complete part of a truncated recording.
     #[arg(long)]
     pub recover: bool,
@@ -273,6 +320,11 @@ pub struct ValidateArgs {
     /// Write the validation as JSON (radians).
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
+    /// Calibration file (TOML, from `rig calibrate`): channels and sites
+    /// corrected, its resolver zero used. For a recording, overrides the
+    /// one stored in it.
+    #[arg(long, value_name = "FILE")]
+    pub cal: Option<PathBuf>,
     /// Zero-phase low-pass cutoff, Hz (default 5, the paper's).
     #[arg(long, value_name = "HZ")]
     pub lowpass_hz: Option<f64>,
@@ -418,6 +470,7 @@ impl RecordArgs {
             psi_deg: self.psi_deg,
             sine_hz: self.sine_hz,
             sine_amplitude_deg: self.sine_amplitude_deg,
+            knee_free: self.knee_free,
             mock_link: self.mock_link.clone(),
             faults: self.fault_args.checked_faults()?,
         };

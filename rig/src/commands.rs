@@ -46,9 +46,15 @@ pub(crate) fn recording_rig(
 
 /// Refuses an output that is one of the inputs (exit 2), before anything
 /// is opened for writing.
-fn refuse_same_files(input: &Path, rig: Option<&Path>, outputs: &[Named<'_>]) -> Result<()> {
+fn refuse_same_files(
+    input: &Path,
+    rig: Option<&Path>,
+    cal: Option<&Path>,
+    outputs: &[Named<'_>],
+) -> Result<()> {
     let mut inputs: Vec<Named<'_>> = vec![("the input".into(), input)];
     inputs.extend(rig.map(|r| ("--rig".to_string(), r)));
+    inputs.extend(cal.map(|r| ("--cal".to_string(), r)));
     Ok(output::refuse_same_files(&inputs, outputs)?)
 }
 
@@ -58,22 +64,29 @@ pub fn estimate(args: &EstimateArgs) -> Result<Outcome> {
     refuse_same_files(
         &args.input,
         args.rig.as_deref(),
+        args.cal.as_deref(),
         &[("--output".into(), args.output.as_path())],
     )?;
     let mut out: Option<EstimateWriter<OutFile>> = None;
-    let summary = input::for_estimate(&args.input, args.rig.as_deref(), args.recover, &mut |ev| {
-        match ev {
-            EstimateEvent::Begin { with_reference } => {
-                out = Some(EstimateWriter::create(&args.output, with_reference)?);
-            }
-            EstimateEvent::Row(row) => {
-                if let Some(w) = out.as_mut() {
-                    w.write(&row)?;
+    let summary = input::for_estimate(
+        &args.input,
+        args.rig.as_deref(),
+        args.cal.as_deref(),
+        args.recover,
+        &mut |ev| {
+            match ev {
+                EstimateEvent::Begin { with_reference } => {
+                    out = Some(EstimateWriter::create(&args.output, with_reference)?);
+                }
+                EstimateEvent::Row(row) => {
+                    if let Some(w) = out.as_mut() {
+                        w.write(&row)?;
+                    }
                 }
             }
-        }
-        Ok(())
-    })?;
+            Ok(())
+        },
+    )?;
     if let Some(w) = out {
         w.commit()?;
     }
@@ -99,12 +112,14 @@ pub fn validate_cmd(args: &ValidateArgs) -> Result<Outcome> {
         refuse_same_files(
             &args.input,
             args.rig.as_deref(),
+            args.cal.as_deref(),
             &[("--json".into(), json.as_path())],
         )?;
     }
     validate_file(
         &args.input,
         args.rig.as_deref(),
+        args.cal.as_deref(),
         args.json.as_deref(),
         args.lowpass_hz,
         args.recover,
@@ -120,6 +135,7 @@ pub fn validate_cmd(args: &ValidateArgs) -> Result<Outcome> {
 pub fn validate_file(
     input: &Path,
     rig: Option<&Path>,
+    cal: Option<&Path>,
     json: Option<&Path>,
     lowpass_hz: Option<f64>,
     recover: bool,
@@ -128,7 +144,7 @@ pub fn validate_file(
     if let Some(hz) = lowpass_hz {
         crate::error::positive("--lowpass-hz", hz, "frequency")?;
     }
-    let p = input::for_validation(input, rig, recover)?;
+    let p = input::for_validation(input, rig, cal, recover)?;
     if !p.has_reference {
         return Err(anyhow!(
             "{}: no `reference` column: validation needs an independent reference angle",

@@ -14,10 +14,11 @@ use std::io::Read;
 use std::path::Path;
 
 use anyhow::{anyhow, bail, Result};
-use estimator::{EstimatorConfig, KneeEstimator, Phase};
+use estimator::{AccelSample, EstimatorConfig, Geometry, KneeEstimator, Phase};
 use serde::Serialize;
 use serde_json::{json, Value};
 
+use crate::calfile::{self, Applied, Loaded, META_CALIBRATION};
 use crate::config::RigConfig;
 use crate::csvio::{self, CsvReader, CsvRun, EstimateRow};
 use crate::mcap_read::{read_mcap, Event, ReadOptions, ReadReport};
@@ -169,13 +170,14 @@ impl Ending {
 pub fn for_validation(
     path: &Path,
     rig_path: Option<&Path>,
+    cal_path: Option<&Path>,
     recover: bool,
 ) -> Result<ValidationInput> {
     let opened = open(path)?;
     if opened.mcap {
         let mut store: Option<SampleStore> = None;
         let mut excluded = Exclusions::default();
-        let run = read_recording(opened, rig_path, recover, &mut |s| {
+        let run = read_recording(opened, rig_path, cal_path, recover, &mut |s| {
             excluded.count(&s.estimate, s.reference_rad);
             store
                 .get_or_insert_with(|| SampleStore::resolver(s.zero_offset_rad))
@@ -203,12 +205,13 @@ pub fn for_validation(
         })
     } else {
         let rig = RigConfig::load_or_nominal(rig_path)?;
-        let est = KneeEstimator::new(rig.geometry, rig.estimator);
+        let cal = csv_calibration(cal_path, &rig)?;
+        let est = KneeEstimator::new(cal.geometry(rig.geometry), rig.estimator);
         let mut rdr = CsvReader::new(opened.reader, &opened.name, rig.max_abs_accel_mps2)?;
         let mut store = SampleStore::radians();
         let mut excluded = Exclusions::default();
         while let Some(row) = rdr.next_row()? {
-            let e = est.estimate(&row.sample);
+            let e = est.estimate(&cal.correct(row.sample));
             excluded.count(&e, row.reference_rad);
             store.push(row.t_s, e.valid_psi_rad(), row.reference_rad);
         }
@@ -226,6 +229,7 @@ pub fn for_validation(
             context: BTreeMap::from([
                 ("input".to_string(), json!(opened.name)),
                 ("rig".to_string(), json!(rig.origin)),
+                ("calibration".to_string(), cal_note(cal.0.as_ref())),
             ]),
         })
     }
@@ -259,6 +263,7 @@ pub struct EstimateSummary {
 pub fn for_estimate(
     path: &Path,
     rig_path: Option<&Path>,
+    cal_path: Option<&Path>,
     recover: bool,
     sink: &mut dyn FnMut(EstimateEvent) -> Result<()>,
 ) -> Result<EstimateSummary> {
@@ -273,7 +278,7 @@ pub fn for_estimate(
         sink(EstimateEvent::Begin {
             with_reference: true,
         })?;
-        let run = read_recording(opened, rig_path, recover, &mut |s| {
+        let run = read_recording(opened, rig_path, cal_path, recover, &mut |s| {
             row(
                 sink,
                 EstimateRow {
@@ -292,7 +297,8 @@ pub fn for_estimate(
         summary.problems = problems;
     } else {
         let rig = RigConfig::load_or_nominal(rig_path)?;
-        let est = KneeEstimator::new(rig.geometry, rig.estimator);
+        let cal = csv_calibration(cal_path, &rig)?;
+        let est = KneeEstimator::new(cal.geometry(rig.geometry), rig.estimator);
         let mut rdr = CsvReader::new(opened.reader, &opened.name, rig.max_abs_accel_mps2)?;
         sink(EstimateEvent::Begin {
             with_reference: rdr.has_reference(),
@@ -302,7 +308,7 @@ pub fn for_estimate(
                 sink,
                 EstimateRow {
                     t_s: r.t_s,
-                    knee_rad: est.estimate(&r.sample).valid_psi_rad(),
+                    knee_rad: est.estimate(&cal.correct(r.sample)).valid_psi_rad(),
                     reference_rad: r.reference_rad,
                 },
             )?;
@@ -343,6 +349,10 @@ struct Samples<'a> {
     name: &'a str,
     /// `--rig`, loaded.
     rig_override: Option<(RigConfig, String)>,
+    /// `--cal`, loaded.
+    cal_override: Option<Loaded>,
+    /// The recording's `rig.calibration` record.
+    stored_cal: Option<BTreeMap<String, String>>,
     meta: Option<RunMeta>,
     summary: Option<BTreeMap<String, String>>,
     /// Samples that came before `rig.run` (none in rig's own recordings).
@@ -356,6 +366,7 @@ struct Running {
     ingest: Ingest,
     timing: TimingCheck,
     rig_note: String,
+    cal_note: Value,
     phases: Vec<Phase>,
 }
 
@@ -365,8 +376,17 @@ impl Samples<'_> {
         let meta = self.meta.clone().unwrap_or_default();
         let (rig, rig_note, config) = rig_of(&meta, self.name, self.rig_override.as_ref())?;
         let rate = meta.source_info.as_ref().and_then(|i| i.sample_rate_hz);
+        let loaded = match (self.cal_override.take(), &self.stored_cal) {
+            (Some(l), _) => Some(l),
+            (None, Some(entries)) => Some(Loaded::from_entries(entries, self.name)?),
+            (None, None) => None,
+        };
+        let cal = loaded
+            .map(|l| l.applied(&calfile::recording_board(&meta), &rig.geometry))
+            .transpose()?;
         self.run = Some(Running {
-            ingest: Ingest::new(rig.geometry, config, &meta.phases),
+            cal_note: cal_note(cal.as_ref()),
+            ingest: Ingest::with_calibration(rig.geometry, config, &meta.phases, cal),
             timing: TimingCheck::new(rate),
             rig_note,
             phases: meta.phases,
@@ -380,6 +400,11 @@ impl Samples<'_> {
         out: &mut dyn FnMut(Ingested) -> Result<()>,
     ) -> Result<()> {
         self.samples += 1;
+        if self.run.is_none() && self.meta.is_some() {
+            // Started at the first sample, so that the records written
+            // after `rig.run` (its calibration) are known.
+            self.start()?;
+        }
         let Some(run) = self.run.as_mut() else {
             if self.early.len() >= MAX_HELD && self.rig_override.is_none() {
                 bail!(
@@ -442,6 +467,7 @@ pub(crate) fn rig_of(
 fn read_recording(
     opened: Opened,
     rig_path: Option<&Path>,
+    cal_path: Option<&Path>,
     recover: bool,
     out: &mut dyn FnMut(Ingested) -> Result<()>,
 ) -> Result<RecordingRun> {
@@ -456,6 +482,8 @@ fn read_recording(
     let mut st = Samples {
         name,
         rig_override,
+        cal_override: cal_path.map(Loaded::load).transpose()?,
+        stored_cal: None,
         meta: None,
         summary: None,
         early: Vec::new(),
@@ -470,10 +498,12 @@ fn read_recording(
         Event::Metadata { name: m, entries } => {
             if m == META_RUN && st.meta.is_none() {
                 st.meta = Some(RunMeta::from_metadata(entries, name)?);
-                if st.run.is_none() {
+                if st.run.is_none() && !st.early.is_empty() {
                     st.start()?;
                     st.flush_early(out)?;
                 }
+            } else if m == META_CALIBRATION && st.stored_cal.is_none() {
+                st.stored_cal = Some(entries.clone());
             } else if m == META_SUMMARY {
                 st.summary = Some(entries.clone());
             }
@@ -525,6 +555,7 @@ fn read_recording(
     let mut context = BTreeMap::new();
     context.insert("input".into(), json!(name));
     context.insert("rig".into(), json!(run.rig_note));
+    context.insert("calibration".into(), run.cal_note);
     for (key, value) in [
         ("source", meta.source.clone()),
         ("seed", meta.seed.map(|s| s.to_string())),
@@ -548,6 +579,39 @@ fn read_recording(
         reading,
         context,
     })
+}
+
+/// How a run's samples are analysed: `--cal` applied (a CSV names no
+/// board: only the rig is checked), or nominal.
+struct CsvCal(Option<Applied>);
+
+impl CsvCal {
+    fn geometry(&self, nominal: Geometry) -> Geometry {
+        self.0.as_ref().map_or(nominal, |c| c.corrector.geometry())
+    }
+
+    fn correct(&self, sample: AccelSample) -> AccelSample {
+        self.0
+            .as_ref()
+            .map_or(sample, |c| c.corrector.correct(&sample))
+    }
+}
+
+fn csv_calibration(cal_path: Option<&Path>, rig: &RigConfig) -> Result<CsvCal> {
+    let cal = cal_path
+        .map(|p| -> Result<Applied> {
+            let l = Loaded::load(p)?;
+            let board = l.cal.identity.board.clone();
+            l.applied(&board, &rig.geometry)
+        })
+        .transpose()?;
+    Ok(CsvCal(cal))
+}
+
+/// The calibration a run is analysed with, for reports: `--cal`, else the
+/// one a recording stored, else "nominal (none)".
+fn cal_note(cal: Option<&Applied>) -> Value {
+    json!(cal.map_or("nominal (none)", |c| c.note.as_str()))
 }
 
 /// What reading found: damage and truncation (one finding), and more than
@@ -621,7 +685,7 @@ mod tests {
         let b = dir.path().join("b.mcap");
         std::fs::write(&b, "t,a1\n").unwrap();
         assert!(open(&b).unwrap().mcap);
-        let e = format!("{:#}", for_validation(&b, None, false).unwrap_err());
+        let e = format!("{:#}", for_validation(&b, None, None, false).unwrap_err());
         assert!(e.contains("not an MCAP file"), "{e}");
     }
 

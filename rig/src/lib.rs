@@ -13,6 +13,9 @@
 //!   [`error_table`]: `rig error-table` (the paper's error table, simulated);
 //!   [`run`]: `rig run`, the test sequencer (plans, measurements, outcomes,
 //!   the run record);
+//!   [`calibrate`]: `rig calibrate` (the board's calibration file and
+//!   report); [`calfile`]: calibration files loaded, stored in and found
+//!   in recordings, checked against the board and rig;
 //! * [`spec`]: `--source` and `--link` parsed once into typed specs;
 //!   [`sources`]: opening a source from its spec, and the simulated rig's
 //!   configuration; [`sim_source`] (`mock:`) and [`replay`] (`mcap:`), the
@@ -38,6 +41,8 @@
 //!   `drivers::clock::Pacer`).
 
 pub mod analysis;
+pub mod calfile;
+pub mod calibrate;
 pub mod cli;
 pub mod commands;
 pub mod config;
