@@ -492,6 +492,9 @@ pub(crate) fn write_options(seekable: bool, library: String) -> mcap::WriteOptio
         // One thread: with worker threads every small write takes a lock,
         // which cost about 15 % of a candump replay's time (perf).
         .compression_threads(0)
+        // Level 1, 1 MiB chunks: chosen by measurement (`examples/zstd_choice.rs`,
+        // docs/benchmarks.md): a third less time than level 3, the same size.
+        .compression_level(1)
         .chunk_size(Some(1 << 20))
         .disable_seeking(!seekable)
         .profile("")
