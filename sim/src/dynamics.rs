@@ -576,12 +576,15 @@ impl Dynamics {
         pivot_accel_mps2: [f64; 2],
     ) -> (f64, f64) {
         let (w1, w2) = (state.omega1_radps, state.omega2_radps);
-        let (s_delta, c_delta) = (state.theta1_rad - state.theta2_rad).sin_cos();
+        // One sin_cos per angle; Δ = θ1 − θ2 from the difference formulas.
+        let (s1, c1) = state.theta1_rad.sin_cos();
+        let (s2, c2) = state.theta2_rad.sin_cos();
+        let (s_delta, c_delta) = (s1 * c2 - c1 * s2, c1 * c2 + s1 * s2);
         let knee = self.knee_damping_nms * (w2 - w1);
         let mut rhs1 = hip_torque_nm - self.hip_damping_nms * w1 + knee
             - self.b * s_delta * w2 * w2
-            - self.k1 * state.theta1_rad.sin();
-        let mut rhs2 = -knee + self.b * s_delta * w1 * w1 - self.k2 * state.theta2_rad.sin();
+            - self.k1 * s1;
+        let mut rhs2 = -knee + self.b * s_delta * w1 * w1 - self.k2 * s2;
         if self.hip_coulomb_nm != 0.0 || self.knee_coulomb_nm != 0.0 {
             let (f1, f2) = self.coulomb_torques_nm(state);
             rhs1 += f2 - f1;
@@ -589,8 +592,6 @@ impl Dynamics {
         }
         if pivot_accel_mps2 != [0.0, 0.0] {
             let [ax, ay] = pivot_accel_mps2;
-            let (s1, c1) = state.theta1_rad.sin_cos();
-            let (s2, c2) = state.theta2_rad.sin_cos();
             rhs1 -= self.h1 * (ax * c1 + ay * s1);
             rhs2 -= self.h2 * (ax * c2 + ay * s2);
         }

@@ -107,8 +107,13 @@ use scenario::Regime;
 
 /// Default sample rate, Hz.
 pub const DEFAULT_FS_HZ: f64 = 500.0;
-/// Fewest fine integration steps per sample: `h ≤ 1/(10 fs)`.
-pub const MIN_SUBSTEPS: u32 = 10;
+/// Fewest fine integration steps per sample. One: the step is set by
+/// accuracy alone, `rate · h ≤ MAX_RATE_STEP` for the fastest rate in the
+/// system (3 steps a sample for the default board at 500 Hz, where the 40 Hz
+/// anti-alias filter is the fastest rate). It was 10 until issue 14, a margin
+/// with no accuracy reason (the error against a reference integration is
+/// tested and stated in docs/simulation.md).
+pub const MIN_SUBSTEPS: u32 = 1;
 /// Most fine steps per sample the simulator accepts (a stiffer configuration is refused).
 pub const MAX_SUBSTEPS: u32 = 2000;
 /// The fine step keeps `rate · h` at most this for the fastest rate in the
@@ -317,6 +322,12 @@ pub struct Simulation {
 impl Simulation {
     /// Validate `config` and set up the run at t = 0.
     pub fn new(config: &MockConfig) -> Result<Self, MockError> {
+        Self::with_min_substeps(config, MIN_SUBSTEPS)
+    }
+
+    /// [`Simulation::new`] with at least `min_substeps` fine steps a sample
+    /// (the tests' fine-step reference runs).
+    fn with_min_substeps(config: &MockConfig, min_substeps: u32) -> Result<Self, MockError> {
         let fs_hz = config.fs_hz;
         if icd_rate_hz(fs_hz).is_none() {
             return Err(MockError::SampleRate { fs_hz });
@@ -371,7 +382,7 @@ impl Simulation {
             .max(truth.fastest_rate_per_s());
         let needed = (rate_per_s / (MAX_RATE_STEP * fs_hz))
             .ceil()
-            .max(f64::from(MIN_SUBSTEPS));
+            .max(f64::from(min_substeps));
         if needed.is_nan() || needed > f64::from(MAX_SUBSTEPS) {
             return Err(MockError::TooStiff {
                 substeps: needed,
@@ -821,8 +832,14 @@ mod tests {
         assert_ne!(sample.next_u64(), corrupt.next_u64());
     }
 
+    /// The step is set by accuracy alone: `rate · h ≤ MAX_RATE_STEP` for the
+    /// fastest rate, and no finer. (Until issue 14 it was also at most a tenth
+    /// of the sample period, a margin with no accuracy reason; the error this
+    /// step makes is bounded against a fine reference in
+    /// `fewer_steps_stay_within_the_rk4_error_bound_of_a_fine_reference`.)
     #[test]
-    fn step_is_at_most_a_tenth_of_the_sample_period() {
+    fn step_is_as_fine_as_the_fastest_rate_needs() {
+        let wc = TAU * board::DEFAULT_ANTI_ALIAS_CUTOFF_HZ;
         for fs in [100.0, 500.0, 2000.0] {
             for scenario in ["free-swing", "forced"] {
                 let config = MockConfig {
@@ -830,14 +847,79 @@ mod tests {
                     ..MockConfig::new(Scenario::parse(scenario).unwrap())
                 };
                 let sim = Simulation::new(&config).unwrap();
-                assert!(sim.fine_step_s() <= 1.0 / (10.0 * fs) * (1.0 + 1e-12));
-                assert!(sim.fine_step_s() * TAU * 40.0 <= MAX_RATE_STEP);
-                assert!((sim.fine_step_s() * f64::from(sim.substeps()) * fs - 1.0).abs() < 1e-12);
+                let n = f64::from(sim.substeps());
+                assert!(sim.fine_step_s() * wc <= MAX_RATE_STEP);
+                assert!((sim.fine_step_s() * n * fs - 1.0).abs() < 1e-12);
+                if scenario == "free-swing" {
+                    // The filter is the fastest rate (the pendulum's modes are
+                    // below 12 rad/s): one step fewer would be too coarse.
+                    assert!(
+                        n == 1.0 || wc / (fs * (n - 1.0)) > MAX_RATE_STEP,
+                        "fs {fs}: {n}"
+                    );
+                }
             }
         }
+        // 2π·40 Hz / (0.2 · 500 Hz) = 2.51 → 3.
         assert_eq!(
             Simulation::new(&MockConfig::default()).unwrap().substeps(),
-            10
+            (wc / (MAX_RATE_STEP * DEFAULT_FS_HZ)).ceil() as u32
+        );
+    }
+
+    /// Noise off, the default rig and free swing at 500 Hz: the filter outputs
+    /// and the pendulum state at every sample of the default step (3 a sample,
+    /// `z = ωc·h = 0.168`) against a reference with 8× finer steps. RK4's
+    /// local error on the filter, a linear system driven by the slowly varying
+    /// specific force, is at most `z⁵/120` of the state's scale per step and
+    /// the filter forgets it with time constant `√2/ωc` (`√2/z` steps), so the
+    /// output error is below `√2·z⁴/120 · |x|` ≈ 9.3e-6·|x|: with |x| ≤ 2g
+    /// about 1.8e-4 m/s², 0.08 ADC count. The pendulum (fastest mode
+    /// ω = 11.4 rad/s, `ωh` = 0.0076) gains a phase error of at most
+    /// `ωT·(ωh)⁴/120` over `T`, 3e-11 rad over 10 s; the bound checked is
+    /// 1e-9 rad. Halving the step must cut the filter error by about 2⁴.
+    #[test]
+    fn fewer_steps_stay_within_the_rk4_error_bound_of_a_fine_reference() {
+        let mut board = BoardModel::default();
+        for c in &mut board.channels {
+            c.noise_density_mps2_rthz = 0.0;
+        }
+        let config = MockConfig {
+            board,
+            ..MockConfig::default()
+        };
+        let errors = |min_substeps: u32| {
+            let mut sim = Simulation::with_min_substeps(&config, min_substeps).unwrap();
+            let fine = sim.substeps() * 8;
+            let mut reference = Simulation::with_min_substeps(&config, fine).unwrap();
+            assert_eq!(reference.substeps(), fine);
+            let (mut filter, mut angle) = (0.0f64, 0.0f64);
+            for _ in 0..5000 {
+                sim.next_sample();
+                reference.next_sample();
+                for i in 0..N_CHANNELS {
+                    filter = filter.max((sim.y[4 + 2 * i] - reference.y[4 + 2 * i]).abs());
+                }
+                for i in 0..2 {
+                    angle = angle.max((sim.y[i] - reference.y[i]).abs());
+                }
+            }
+            (sim.substeps(), filter, angle)
+        };
+        let (n, filter, angle) = errors(MIN_SUBSTEPS);
+        assert_eq!(n, 3);
+        let z = TAU * board::DEFAULT_ANTI_ALIAS_CUTOFF_HZ / (DEFAULT_FS_HZ * f64::from(n));
+        let bound = SQRT_2 * z.powi(4) / 120.0 * 2.0 * G_MPS2;
+        assert!(
+            filter < bound,
+            "filter error {filter:e} m/s², bound {bound:e}"
+        );
+        assert!(angle < 1e-9, "angle error {angle:e} rad");
+        let (_, half, _) = errors(2 * n);
+        let ratio = filter / half;
+        assert!(
+            (10.0..24.0).contains(&ratio),
+            "error ratio {ratio} ({filter:e} / {half:e})"
         );
     }
 

@@ -89,10 +89,19 @@ fn configs() -> Vec<(&'static str, MockConfig)> {
 }
 
 /// Pre-change fingerprints, in the order of [`configs`].
+///
+/// Re-taken in issue 14 (branch perf2), a deliberate change of the default
+/// samples: the fine step is now as coarse as accuracy allows (3 RK4 steps a
+/// sample at 500 Hz instead of at least 10, so fewer analog-noise draws too)
+/// and the dynamics take one `sin_cos` per angle (`Δ` from the difference
+/// formulas). The fingerprints of e6a1cad had passed unchanged up to the
+/// commit before; the new ones were printed by this test on that change.
+/// Correctness of the new step: `sim::tests::
+/// fewer_steps_stay_within_the_rk4_error_bound_of_a_fine_reference`.
 const BEFORE: [u64; 3] = [
-    0xc57f_8963_590f_c7f2,
-    0xf8a8_668a_10b7_7997,
-    0xa92b_cf3a_93ae_54a1,
+    0xdb66_dd74_f664_f55c,
+    0xbd77_1e74_8c3f_1d37,
+    0x5d7f_6d16_ff68_a599,
 ];
 
 #[test]
