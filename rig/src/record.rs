@@ -393,13 +393,7 @@ impl Session {
                 feedback,
                 host_time_ns,
             } => {
-                let msg = DriveFeedbackMsg {
-                    hip_angle_rad: feedback.hip_angle_rad(),
-                    hip_velocity_radps: feedback.hip_velocity_radps(),
-                    state: feedback.state,
-                    counter: feedback.counter,
-                    host_time_ns,
-                };
+                let msg = DriveFeedbackMsg::new(&feedback, host_time_ns);
                 let t = self.log_time(host_time_ns);
                 self.rec.write_drive_feedback(t, &msg)?;
                 Ok(Flow::Go)
@@ -866,7 +860,7 @@ impl FrameLog {
     }
 }
 
-fn knee_msg(est: &KneeEstimate) -> KneeMsg {
+pub(crate) fn knee_msg(est: &KneeEstimate) -> KneeMsg {
     KneeMsg {
         psi: est.valid_psi_rad(),
         valid: est.is_valid(),
@@ -876,7 +870,7 @@ fn knee_msg(est: &KneeEstimate) -> KneeMsg {
 }
 
 /// The reference of `raw` with the zero offset; null without one.
-fn reference_msg(raw: &RawSample, zero: Option<ResolverZero>) -> ReferenceMsg {
+pub(crate) fn reference_msg(raw: &RawSample, zero: Option<ResolverZero>) -> ReferenceMsg {
     let psi = zero.and_then(|z| pipeline::reference_rad(raw, z.offset_rad));
     ReferenceMsg {
         psi,

@@ -372,6 +372,19 @@ pub struct DriveFeedbackMsg {
     pub host_time_ns: Option<u64>,
 }
 
+impl DriveFeedbackMsg {
+    /// The message of a MOTOR_FB received at `host_time_ns`.
+    pub fn new(feedback: &drivers::MotorFeedback, host_time_ns: Option<u64>) -> Self {
+        Self {
+            hip_angle_rad: feedback.hip_angle_rad(),
+            hip_velocity_radps: feedback.hip_velocity_radps(),
+            state: feedback.state,
+            counter: feedback.counter,
+            host_time_ns,
+        }
+    }
+}
+
 /// A link event on `/acc8r/link` that is neither a sample, a STATUS, a
 /// problem nor drive feedback: `kind` is `board_time` (a CAN TIME frame:
 /// `seq`, `board_time_us`), `command` or `motor_command` (seen on the link:
@@ -478,6 +491,10 @@ struct Channel {
     id: u16,
     sequence: u32,
 }
+
+/// A topic added to a recording beyond the standard ones ([`Recorder::add_topic`]).
+#[derive(Debug)]
+pub struct ExtraTopic(Channel);
 
 /// The recording's channels, one per topic.
 #[derive(Debug, Clone, Copy)]
@@ -696,9 +713,49 @@ impl<W: Write + Seek> Recorder<W> {
         self.check()?;
         let channel = channel(&mut self.channels);
         channel.sequence = channel.sequence.wrapping_add(1);
+        let (id, sequence) = (channel.id, channel.sequence);
+        self.send(id, sequence, log_time_ns, msg)
+    }
+
+    /// A topic beyond the standard ones (a JSON schema titled `title`),
+    /// written with [`write_on`](Self::write_on); e.g. `rig run`'s `/run/events`.
+    pub fn add_topic(&mut self, topic: &str, title: &str, schema: &str) -> Result<ExtraTopic> {
+        self.check()?;
+        let added = self
+            .writer
+            .add_schema(title, "jsonschema", schema.as_bytes())
+            .and_then(|schema_id| {
+                self.writer
+                    .add_channel(schema_id, topic, "json", &BTreeMap::new())
+            });
+        match added {
+            Ok(id) => Ok(ExtraTopic(Channel { id, sequence: 0 })),
+            Err(e) => Err(self.fail(e)),
+        }
+    }
+
+    /// A message on a topic of [`add_topic`](Self::add_topic).
+    pub fn write_on<T: Serialize>(
+        &mut self,
+        topic: &mut ExtraTopic,
+        log_time_ns: u64,
+        msg: &T,
+    ) -> Result<()> {
+        self.check()?;
+        topic.0.sequence = topic.0.sequence.wrapping_add(1);
+        self.send(topic.0.id, topic.0.sequence, log_time_ns, msg)
+    }
+
+    fn send<T: Serialize>(
+        &mut self,
+        channel_id: u16,
+        sequence: u32,
+        log_time_ns: u64,
+        msg: &T,
+    ) -> Result<()> {
         let header = mcap::records::MessageHeader {
-            channel_id: channel.id,
-            sequence: channel.sequence,
+            channel_id,
+            sequence,
             log_time: log_time_ns,
             publish_time: log_time_ns,
         };
