@@ -49,6 +49,9 @@ pub mod welch;
 use realfft::RealFftPlanner;
 use serde::{Deserialize, Serialize};
 
+/// The FFT planner channels share ([`ChannelAnalyser::with_planner`]).
+pub type FftPlanner = RealFftPlanner<f64>;
+
 pub use allan::{AllanCascade, AllanPoint, NoiseType};
 pub use fit::{allan_floor, fit_noise_terms, AllanFloor, NoiseFit, FLICKER_FLOOR_FACTOR};
 pub use stats::{LineFit, Moments, Runs};

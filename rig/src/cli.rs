@@ -69,6 +69,31 @@ pub enum Command {
     /// The paper's error table (one row per model violation) reproduced on
     /// the simulated rig, the paper's figure beside ours.
     ErrorTable(ErrorTableArgs),
+    /// Characterise a board from a recording at rest: per channel noise
+    /// density, Allan deviation, bias instability and random walk, stuck or
+    /// saturated channels, the resolver, sample timing and clock drift,
+    /// against a datasheet.
+    Characterise(CharacteriseArgs),
+}
+
+/// `rig characterise`.
+#[derive(Debug, Args)]
+pub struct CharacteriseArgs {
+    /// A recording of the rig at rest (e.g. `rig record --source mock:rest`).
+    pub input: PathBuf,
+    /// Datasheet (TOML) the channels and the clock are judged against;
+    /// without it only stuck, saturated and noisy-beside-siblings fail.
+    #[arg(long, value_name = "DATASHEET.toml")]
+    pub spec: Option<PathBuf>,
+    /// Write the figures as JSON.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+    /// Write spectra and Allan plots (SVG), the JSON and the summary into this folder.
+    #[arg(long, value_name = "DIR")]
+    pub report: Option<PathBuf>,
+    /// Use the complete part of a truncated recording (exit code 4 marks it).
+    #[arg(long)]
+    pub recover: bool,
 }
 
 /// `rig recover`.
@@ -84,7 +109,7 @@ pub struct RecoverArgs {
 /// `rig record`.
 #[derive(Debug, Args)]
 pub struct RecordArgs {
-    /// Source: `mock:free-swing` or `mock:forced` (the simulated rig),
+    /// Source: `mock:free-swing`, `mock:forced` or `mock:rest` (the simulated rig),
     /// `serial:PATH` (the board's UART), `slcan:PATH` (a SLCAN adapter),
     /// `can:IFACE` (SocketCAN), `candump:FILE` (replay a `candump -L` log), or
     /// `mcap:FILE` (replay a recording's raw samples).
@@ -248,7 +273,7 @@ pub struct MockBoardArgs {
     /// SocketCAN interface IFACE, e.g. `can:vcan0`; Linux).
     #[arg(long, value_name = "uart|slcan|can:IFACE", default_value = "uart", value_parser = BoardLink::parse)]
     pub link: BoardLink,
-    /// What the rig does: free-swing or forced.
+    /// What the rig does: free-swing, forced or rest.
     #[arg(long, value_name = "NAME", default_value = "free-swing")]
     pub scenario: String,
     /// Seed of the simulation's noise and of the faults.

@@ -11,6 +11,8 @@
 //!   [`mock_board`]: `rig mock-board`, the simulated board on a pty or CAN;
 //!   [`analysis`]: `rig sensitivity` and `rig budget` (the paper's error analysis);
 //!   [`error_table`]: `rig error-table` (the paper's error table, simulated);
+//!   [`characterise`]: `rig characterise`, a board at rest against its
+//!   datasheet (noise density, Allan deviation, bias stability, timing);
 //! * [`spec`]: `--source` and `--link` parsed once into typed specs;
 //!   [`sources`]: opening a source from its spec, and the simulated rig's
 //!   configuration; [`sim_source`] (`mock:`) and [`replay`] (`mcap:`), the
@@ -26,11 +28,13 @@
 //!   files written under a temporary or `.partial` name and renamed into
 //!   place, an output that is an input refused; [`input`]: an input opened
 //!   once, a pipe or FIFO too;
+//! * [`svg`]: small SVG line plots for report folders;
 //! * [`error`]: the usage error `main` maps to exit code 2;
 //!   [`signal`]: the one Ctrl-C handler (real-time pacing is
 //!   `drivers::clock::Pacer`).
 
 pub mod analysis;
+pub mod characterise;
 pub mod cli;
 pub mod commands;
 pub mod config;
@@ -51,5 +55,6 @@ pub mod signal;
 pub mod sim_source;
 pub mod sources;
 pub mod spec;
+pub mod svg;
 pub mod validate;
 pub mod verdict;

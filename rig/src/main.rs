@@ -12,7 +12,7 @@ use std::process::ExitCode;
 use rig::cli::{self, Command, NotACommand};
 use rig::verdict::Outcome;
 use rig::{
-    analysis, commands, diag, error, error_table, mock_board, output, record, recover, signal,
+    analysis, characterise, commands, diag, error, error_table, mock_board, output, record, recover, signal,
 };
 
 fn main() -> ExitCode {
@@ -29,6 +29,7 @@ fn main() -> ExitCode {
         Command::Budget(a) => analysis::budget_cmd(a),
         Command::Recover(a) => recover::run(a),
         Command::ErrorTable(a) => error_table::error_table_cmd(a),
+        Command::Characterise(a) => characterise::characterise_cmd(a),
     };
     match result {
         Ok(Outcome::Ok) => ExitCode::SUCCESS,

@@ -829,6 +829,134 @@ pub fn read_recording_bytes(buf: &[u8], name: &str, recover: bool) -> Result<Rec
     Ok(rec)
 }
 
+/// One record of a recording read as a stream ([`stream_recording`]).
+#[derive(Debug)]
+pub enum Streamed<'a> {
+    /// A metadata record (`rig.run` comes first in files rig writes).
+    Metadata(&'a str, &'a BTreeMap<String, String>),
+    /// A raw sample with its log time, ns.
+    Sample(u64, SampleMsg),
+    /// A decode problem.
+    Problem(u64, ProblemMsg),
+    /// A board STATUS.
+    Status(u64, BoardStatus),
+}
+
+/// What [`stream_recording`] found about the file itself.
+#[derive(Debug, Clone, Default)]
+pub struct StreamEnd {
+    /// Messages read (all topics).
+    pub messages: u64,
+    /// Set when the file ended early (with `recover`); says where.
+    pub truncated: Option<String>,
+    /// The file had a `rig.run` record.
+    pub has_run_meta: bool,
+}
+
+/// Reads a recording from `reader` as a stream, in bounded memory (one
+/// MCAP chunk at a time, about 1 MiB for the files rig writes), handing
+/// each metadata record, raw sample, problem and STATUS to `each` in file
+/// order (other topics are skipped unparsed). A file that ends early is an
+/// error naming it and the samples seen unless `recover` (then
+/// [`StreamEnd::truncated`] says so); a message that is not valid JSON is an
+/// error naming it, its topic and its index.
+pub fn stream_recording(
+    mut reader: impl std::io::Read,
+    name: &str,
+    recover: bool,
+    mut each: impl FnMut(Streamed<'_>) -> Result<()>,
+) -> Result<StreamEnd> {
+    use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader};
+    let mut lr = LinearReader::new();
+    let mut topics: HashMap<u16, String> = HashMap::new();
+    let mut end = StreamEnd::default();
+    let mut samples = 0u64;
+    let mut bytes = 0u64;
+    let mut problem: Option<String> = None;
+    while let Some(event) = lr.next_event() {
+        let event = match event {
+            Ok(e) => e,
+            Err(e) => {
+                problem = Some(format!("{e} after {} messages", end.messages));
+                break;
+            }
+        };
+        match event {
+            LinearReadEvent::ReadRequest(need) => {
+                let n = reader
+                    .read(lr.insert(need.max(1 << 16)))
+                    .with_context(|| format!("cannot read recording {name}"))?;
+                bytes += n as u64;
+                lr.notify_read(n);
+            }
+            LinearReadEvent::Record { opcode, data } => {
+                let record = match mcap::parse_record(opcode, data) {
+                    Ok(r) => r,
+                    Err(e) => {
+                        problem = Some(format!("{e} after {} messages", end.messages));
+                        break;
+                    }
+                };
+                match record {
+                    mcap::records::Record::Channel(c) => {
+                        topics.insert(c.id, c.topic.to_string());
+                    }
+                    mcap::records::Record::Metadata(m) => {
+                        end.has_run_meta |= m.name == META_RUN;
+                        each(Streamed::Metadata(&m.name, &m.metadata))?;
+                    }
+                    mcap::records::Record::Message { header, data } => {
+                        end.messages += 1;
+                        let index = end.messages;
+                        let Some(topic) = topics.get(&header.channel_id) else {
+                            bail!(
+                                "{name}: message {index} is on channel {} that was never declared",
+                                header.channel_id
+                            );
+                        };
+                        let t = header.log_time;
+                        let bad = |e: serde_json::Error| {
+                            anyhow!("{name}: message {index} on {topic} is not valid: {e}")
+                        };
+                        match topic.as_str() {
+                            TOPIC_SAMPLE => {
+                                samples += 1;
+                                each(Streamed::Sample(
+                                    t,
+                                    serde_json::from_slice(&data).map_err(bad)?,
+                                ))?
+                            }
+                            TOPIC_PROBLEMS => each(Streamed::Problem(
+                                t,
+                                serde_json::from_slice(&data).map_err(bad)?,
+                            ))?,
+                            TOPIC_STATUS => each(Streamed::Status(
+                                t,
+                                serde_json::from_slice(&data).map_err(bad)?,
+                            ))?,
+                            _ => {}
+                        }
+                    }
+                    _ => {}
+                }
+            }
+        }
+    }
+    if let Some(p) = problem {
+        let what = format!(
+            "{name} is truncated or damaged ({p}; {bytes} bytes read): {samples} complete raw samples were read"
+        );
+        if !recover {
+            bail!("{what}; rerun with --recover to use them (exit code 4 marks the data as incomplete)");
+        }
+        end.truncated = Some(what);
+    }
+    if !end.has_run_meta && end.truncated.is_none() {
+        bail!("{name} is an MCAP file but not a rig recording: it has no `{META_RUN}` metadata record");
+    }
+    Ok(end)
+}
+
 #[cfg(test)]
 #[allow(clippy::unwrap_used)]
 mod tests {

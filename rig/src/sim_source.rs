@@ -10,7 +10,8 @@
 //!   SLCAN C/S8/O handshake) go back to the simulated board. Host time is the
 //!   simulation's true time, so a drifting board clock shows as on hardware.
 //! * [`MockSource`] (`--mock-link none`): the simulation's samples handed over
-//!   directly, for speed comparisons; no decoder runs.
+//!   directly, for speed comparisons; no decoder runs. Host time is the
+//!   simulation's true time here too.
 
 use std::collections::VecDeque;
 use std::sync::{Arc, Mutex, PoisonError};
@@ -416,7 +417,8 @@ impl Source for SimulatedBoard {
 /// The simulated rig as a [`Source`]: yields a sample per call (and a STATUS
 /// heartbeat each `status_interval_s`), never waits, ends only if a duration
 /// was set. Truth rides along in [`SampleEvent::truth`]; board time is the
-/// simulated board's own ([`BoardTimeProvenance::Native`]). [`Source::stop`]
+/// simulated board's own ([`BoardTimeProvenance::Native`]); host time is the
+/// simulation's true time of the sample, ns from its start. [`Source::stop`]
 /// pauses and [`Source::start`] resumes where it left off: the simulated clock
 /// only advances as samples are taken. It takes no commands (no
 /// [`Source::control`]).
@@ -489,10 +491,13 @@ impl Source for MockSource {
                 }));
             }
         }
+        // Host time is the simulation's true time of the sample, as on the
+        // simulated links: a drifting board clock shows against it.
+        let host_time_ns = (self.sim.true_time_s() * 1e9).round() as u64;
         let (raw, truth) = self.sim.next_sample();
         Ok(Some(SourceEvent::Sample(SampleEvent {
             raw,
-            host_time_ns: None,
+            host_time_ns: Some(host_time_ns),
             board_time: BoardTimeProvenance::Native,
             truth: Some(truth),
         })))
@@ -531,7 +536,9 @@ mod tests {
             match src.next_event(Duration::ZERO).unwrap() {
                 Some(SourceEvent::Sample(e)) => {
                     assert_eq!(e.raw.seq, samples);
-                    assert!(e.truth.is_some() && e.host_time_ns.is_none());
+                    assert!(e.truth.is_some());
+                    // Host time is true time: k/fs without drift.
+                    assert_eq!(e.host_time_ns, Some(samples * 2_000_000));
                     samples += 1;
                 }
                 Some(SourceEvent::Status { status: s, .. }) => {

@@ -35,6 +35,8 @@
 //! 7. Quantisation at the nominal 4096 LSB/g:
 //!    `counts = round(value / g · 4096)`, saturating at −32768 and +32767; a
 //!    channel at a rail gets its overrange flag (bits 0–7 of the UART flags).
+//!    A stuck channel (`stuck_at`) reports its fixed counts instead, with
+//!    the overrange flag when they are a rail's.
 //!
 //! The resolver reads the true knee angle at `k/fs` with no filter and no
 //! noise: at shaft angle `φ = ψ − zero_offset` it reads
@@ -61,6 +63,7 @@
 //! misalignment = 0.0        # rad, in-plane turn of the sensitive axis (counter-clockwise)
 //! white_std = 0.0           # m/s², extra white noise per sample, after sampling
 //! bias_random_walk = 0.0    # m/s² per √s: the bias wanders with std σ·√t
+//! stuck_at = -4096          # counts: a stuck channel always reports these (absent: working)
 //!
 //! [sites.s3]                # any of s1..s4
 //! distance_error = 0.0      # m, true distance from the knee minus the rig file's
@@ -148,6 +151,10 @@ pub struct ChannelModel {
     /// standard deviation `σ·√t` after `t` seconds.
     #[serde(default)]
     pub bias_random_walk_mps2_rts: f64,
+    /// A stuck channel: it always reports these counts, whatever it feels
+    /// (`None`: a working channel). At a rail it also has its overrange flag.
+    #[serde(default)]
+    pub stuck_at_counts: Option<i16>,
 }
 
 impl Default for ChannelModel {
@@ -159,6 +166,7 @@ impl Default for ChannelModel {
             misalignment_rad: 0.0,
             white_std_mps2: 0.0,
             bias_random_walk_mps2_rts: 0.0,
+            stuck_at_counts: None,
         }
     }
 }
@@ -477,6 +485,11 @@ const NOISE_RULE: Rule = Rule::NonNegative;
 const ZERO_OFFSET_RULE: Rule = Rule::Finite;
 const BITS_RULE: IntRule = IntRule(1, 16, "must be a whole number of bits from 1 to 16");
 const ORDER_RULE: IntRule = IntRule(0, 1000, "must be a whole number from 0 to 1000");
+const STUCK_RULE: IntRule = IntRule(
+    i16::MIN as i64,
+    i16::MAX as i64,
+    "must be a whole number of counts from −32768 to 32767",
+);
 const COUNT_RULE: IntRule = IntRule(0, u32::MAX as i64, "must be a whole number, zero or more");
 
 #[derive(Debug, Default, Deserialize)]
@@ -522,6 +535,7 @@ struct ChannelFile {
     misalignment: Option<Spanned<f64>>,
     white_std: Option<Spanned<f64>>,
     bias_random_walk: Option<Spanned<f64>>,
+    stuck_at: Option<Spanned<i64>>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -860,6 +874,26 @@ impl BoardModel {
         if let Some(n) = int("impacts.count", &file.impacts.count, COUNT_RULE)? {
             model.impacts.count = n;
         }
+        let c = &file.channels;
+        for (i, ch) in [&c.a1, &c.a2, &c.a3, &c.a4, &c.a5, &c.a6, &c.a7, &c.a8]
+            .into_iter()
+            .enumerate()
+        {
+            let Some(stuck) = ch.as_ref().and_then(|ch| ch.stuck_at.as_ref()) else {
+                continue;
+            };
+            let IntRule(lo, hi, reason) = STUCK_RULE;
+            let value = *stuck.get_ref();
+            if !(lo..=hi).contains(&value) {
+                return Err(invalid(
+                    format!("channels.a{}.stuck_at", i + 1),
+                    value as f64,
+                    stuck.span().start,
+                    reason,
+                ));
+            }
+            model.channels[i].stuck_at_counts = Some(value as i16);
+        }
         if let Some(s) = &file.impacts.first_s {
             let value = *s.get_ref();
             Rule::NonNegative.check(value).map_err(|reason| {
@@ -967,6 +1001,9 @@ impl BoardModel {
             }
             if c.bias_random_walk_mps2_rts != 0.0 {
                 v += &format!(" · bias walk {} m/s²/√s", c.bias_random_walk_mps2_rts);
+            }
+            if let Some(stuck) = c.stuck_at_counts {
+                v += &format!(" · stuck at {stuck} counts");
             }
             out.push((format!("board.channels.a{}", i + 1), v));
         }
@@ -1142,6 +1179,21 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn stuck_at_is_read_and_checked() {
+        let b = BoardModel::from_toml_str("[channels.a4]\nstuck_at = -4096\n").unwrap();
+        assert_eq!(b.channels[3].stuck_at_counts, Some(-4096));
+        assert_eq!(b.channels[2].stuck_at_counts, None);
+        let err = BoardModel::from_toml_str("[channels.a2]\n\nstuck_at = 40000\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("channels.a2.stuck_at") && err.contains("line 3"),
+            "{err}"
+        );
+        assert!(BoardModel::from_toml_str("[channels.a2]\nstuck_at = 1.5\n").is_err());
     }
 
     #[test]

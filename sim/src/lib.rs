@@ -1,6 +1,6 @@
 //! The simulated rig: a compound double pendulum and a simulated ACC8-R board,
 //! with the board's wire side. The `rig` crate puts it behind its `Source`
-//! trait (`mock:free-swing`, `mock:forced`) and serves its wire on a
+//! trait (`mock:free-swing`, `mock:forced`, `mock:rest`) and serves its wire on a
 //! pseudo-terminal or CAN interface (`rig mock-board`).
 //!
 //! # Layers
@@ -600,7 +600,10 @@ impl Simulation {
         let mut counts = [0i16; N_CHANNELS];
         let mut flags = 0u16;
         for (i, (c, v)) in counts.iter_mut().zip(value).enumerate() {
-            let (q, over) = board::quantise_accel(v);
+            let (q, over) = match self.board.channels[i].stuck_at_counts {
+                Some(stuck) => (stuck, stuck == board::COUNTS_MIN || stuck == board::COUNTS_MAX),
+                None => board::quantise_accel(v),
+            };
             *c = q;
             if over {
                 flags |= 1 << i;

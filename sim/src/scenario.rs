@@ -16,6 +16,9 @@
 //!   - `torque`: a pure torque source, `τ(t) = torque_amplitude_nm · env(t) ·
 //!     sin(2π f (t − rest_s))` with the same envelope, zero during `rest`.
 //!     Nothing holds θ1: the rig answers the torque with its own dynamics.
+//! * `rest`: the rig hanging still for the whole run (any duration), one
+//!   phase `rest`: what `rig characterise` measures a board on. The
+//!   channels then read only gravity, the board's errors and its noise.
 //!
 //! Times are seconds of simulated board time from the first sample; angles are
 //! radians, ICD conventions.
@@ -31,7 +34,7 @@ use super::dynamics::Dynamics;
 use estimator::Phase;
 
 /// The valid scenario names, as given after `mock:`.
-pub const SCENARIO_NAMES: [&str; 2] = ["free-swing", "forced"];
+pub const SCENARIO_NAMES: [&str; 3] = ["free-swing", "forced", "rest"];
 
 /// Why a scenario was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -306,6 +309,8 @@ pub enum Scenario {
     FreeSwing(FreeSwingParams),
     /// The hip is driven along a sine (a position servo or a torque source).
     Forced(ForcedParams),
+    /// Hanging still for the whole run.
+    Rest,
 }
 
 /// How the pendulum moves over an interval.
@@ -323,6 +328,7 @@ impl Scenario {
         match name {
             "free-swing" => Ok(Self::FreeSwing(FreeSwingParams::default())),
             "forced" => Ok(Self::Forced(ForcedParams::default())),
+            "rest" => Ok(Self::Rest),
             _ => Err(ScenarioError::Unknown {
                 name: name.to_owned(),
             }),
@@ -334,6 +340,7 @@ impl Scenario {
         match self {
             Self::FreeSwing(_) => SCENARIO_NAMES[0],
             Self::Forced(_) => SCENARIO_NAMES[1],
+            Self::Rest => SCENARIO_NAMES[2],
         }
     }
 
@@ -342,6 +349,7 @@ impl Scenario {
         match self {
             Self::FreeSwing(p) => p.validate(),
             Self::Forced(p) => p.validate(),
+            Self::Rest => Ok(()),
         }
     }
 
@@ -365,6 +373,7 @@ impl Scenario {
                 out.push(phase("rest", 0.0, Some(p.rest_s)));
                 out.push(phase("forced", p.rest_s, None));
             }
+            Self::Rest => out.push(phase("rest", 0.0, None)),
         }
         out.retain(|ph| ph.end_s.is_none_or(|e| e > ph.start_s));
         out
@@ -401,6 +410,7 @@ impl Scenario {
                 }
                 v
             }
+            Self::Rest => Vec::new(),
         }
     }
 
@@ -408,7 +418,7 @@ impl Scenario {
     pub(crate) fn breakpoints_s(&self) -> Vec<f64> {
         match self {
             Self::FreeSwing(p) => vec![p.release_s()],
-            Self::Forced(_) => Vec::new(),
+            Self::Forced(_) | Self::Rest => Vec::new(),
         }
     }
 
@@ -416,6 +426,8 @@ impl Scenario {
     pub(crate) fn regime(&self, t_s: f64) -> Regime {
         match self {
             Self::FreeSwing(p) if t_s < p.release_s() => Regime::Prescribed,
+            // Held still: exactly at rest, whatever the integrator would do.
+            Self::Rest => Regime::Prescribed,
             _ => Regime::Dynamic,
         }
     }
@@ -425,7 +437,7 @@ impl Scenario {
     pub(crate) fn prescribed(&self, t_s: f64) -> PendulumState {
         match self {
             Self::FreeSwing(p) => p.prescribed(t_s),
-            Self::Forced(_) => PendulumState::default(),
+            Self::Forced(_) | Self::Rest => PendulumState::default(),
         }
     }
 
@@ -499,6 +511,9 @@ mod tests {
             .map(|p| (p.name.as_str(), p.start_s, p.end_s))
             .collect();
         assert_eq!(got, [("rest", 0.0, Some(2.0)), ("forced", 2.0, None)]);
+        let p = Scenario::parse("rest").unwrap().phases();
+        assert_eq!(p.len(), 1);
+        assert_eq!((p[0].name.as_str(), p[0].start_s, p[0].end_s), ("rest", 0.0, None));
     }
 
     #[test]

@@ -1,0 +1,486 @@
+//! Small SVG line plots, for report folders: line series on linear or
+//! logarithmic axes, ticks (decades with 2…9 minor ticks on a log axis,
+//! 1-2-5 steps on a linear one), axis labels with units, a legend, optional
+//! vertical error bars, and min/max decimation per pixel column, so a
+//! series of millions of points draws as a few thousand without losing
+//! its extremes.
+//!
+//! ```
+//! use rig::svg::{Axis, Plot, Series};
+//!
+//! let plot = Plot::new("Allan deviation", Axis::log("τ (s)"), Axis::log("σ(τ) (µg)"))
+//!     .series(Series::line("a1", vec![(0.01, 30.0), (0.1, 10.0), (1.0, 3.0)]));
+//! let svg = plot.to_svg();
+//! assert!(svg.starts_with("<svg") && svg.contains("a1"));
+//! ```
+//!
+//! Nothing here writes a file: the caller passes the text to
+//! [`crate::output::write_whole`].
+
+use std::fmt::Write as _;
+
+/// How an axis maps values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Scale {
+    /// Linear.
+    Linear,
+    /// Base-10 logarithmic; values ≤ 0 are left out.
+    Log,
+}
+
+/// One axis: its label (with the unit), scale and, if fixed, range.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Axis {
+    /// Label, e.g. `frequency (Hz)`.
+    pub label: String,
+    /// Linear or logarithmic.
+    pub scale: Scale,
+    /// Fixed range; `None`: from the data.
+    pub range: Option<(f64, f64)>,
+}
+
+impl Axis {
+    /// A linear axis.
+    pub fn linear(label: &str) -> Self {
+        Self {
+            label: label.to_owned(),
+            scale: Scale::Linear,
+            range: None,
+        }
+    }
+
+    /// A logarithmic axis.
+    pub fn log(label: &str) -> Self {
+        Self {
+            scale: Scale::Log,
+            ..Self::linear(label)
+        }
+    }
+
+    /// The same axis over `lo..hi`.
+    pub fn range(mut self, lo: f64, hi: f64) -> Self {
+        self.range = Some((lo, hi));
+        self
+    }
+
+    fn map(&self, v: f64) -> Option<f64> {
+        match self.scale {
+            Scale::Linear => v.is_finite().then_some(v),
+            Scale::Log => (v > 0.0 && v.is_finite()).then(|| v.log10()),
+        }
+    }
+}
+
+/// One line series.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Series {
+    /// Legend name.
+    pub name: String,
+    /// Points `(x, y)`, in order of x.
+    pub points: Vec<(f64, f64)>,
+    /// Vertical error bars `(lo, hi)`, one per point, if any.
+    pub errors: Option<Vec<(f64, f64)>>,
+    /// Stroke colour; `None`: from the palette.
+    pub color: Option<String>,
+    /// Dashed (a model or limit beside measured data).
+    pub dashed: bool,
+}
+
+impl Series {
+    /// A solid line.
+    pub fn line(name: &str, points: Vec<(f64, f64)>) -> Self {
+        Self {
+            name: name.to_owned(),
+            points,
+            errors: None,
+            color: None,
+            dashed: false,
+        }
+    }
+
+    /// With error bars, one `(lo, hi)` per point.
+    pub fn with_errors(mut self, errors: Vec<(f64, f64)>) -> Self {
+        self.errors = Some(errors);
+        self
+    }
+
+    /// Dashed.
+    pub fn dashed(mut self) -> Self {
+        self.dashed = true;
+        self
+    }
+
+    /// In `color` (any SVG colour).
+    pub fn color(mut self, color: &str) -> Self {
+        self.color = Some(color.to_owned());
+        self
+    }
+}
+
+/// A plot: a title, two axes, series.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plot {
+    /// Title.
+    pub title: String,
+    /// Horizontal axis.
+    pub x: Axis,
+    /// Vertical axis.
+    pub y: Axis,
+    /// The series, drawn in order.
+    pub series: Vec<Series>,
+    /// Size, px.
+    pub width: u32,
+    /// Size, px.
+    pub height: u32,
+}
+
+/// Colours for series without one (Tableau 10).
+pub const PALETTE: [&str; 10] = [
+    "#4e79a7", "#f28e2b", "#e15759", "#76b7b2", "#59a14f", "#edc948", "#b07aa1", "#ff9da7",
+    "#9c755f", "#bab0ac",
+];
+
+const MARGIN_LEFT: f64 = 78.0;
+const MARGIN_RIGHT: f64 = 150.0;
+const MARGIN_TOP: f64 = 36.0;
+const MARGIN_BOTTOM: f64 = 52.0;
+
+impl Plot {
+    /// An empty plot of 800 × 500 px.
+    pub fn new(title: &str, x: Axis, y: Axis) -> Self {
+        Self {
+            title: title.to_owned(),
+            x,
+            y,
+            series: Vec::new(),
+            width: 800,
+            height: 500,
+        }
+    }
+
+    /// With one more series.
+    pub fn series(mut self, s: Series) -> Self {
+        self.series.push(s);
+        self
+    }
+
+    /// The data range of one axis, mapped (log10 on a log axis), padded.
+    fn extent(&self, axis: &Axis, pick: impl Fn(&Series) -> Vec<f64>) -> (f64, f64) {
+        if let Some((lo, hi)) = axis.range {
+            if let (Some(a), Some(b)) = (axis.map(lo), axis.map(hi)) {
+                if b > a {
+                    return (a, b);
+                }
+            }
+        }
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for s in &self.series {
+            for v in pick(s).into_iter().filter_map(|v| axis.map(v)) {
+                lo = lo.min(v);
+                hi = hi.max(v);
+            }
+        }
+        if !lo.is_finite() {
+            return (0.0, 1.0);
+        }
+        match axis.scale {
+            Scale::Log => (lo.floor(), if hi.ceil() > lo.floor() { hi.ceil() } else { lo.floor() + 1.0 }),
+            Scale::Linear => {
+                let pad = if hi > lo { 0.05 * (hi - lo) } else { lo.abs().max(1.0) * 0.5 };
+                (lo - pad, hi + pad)
+            }
+        }
+    }
+
+    /// The plot as an SVG document.
+    pub fn to_svg(&self) -> String {
+        let (w, h) = (f64::from(self.width), f64::from(self.height));
+        let (x0, x1) = (MARGIN_LEFT, w - MARGIN_RIGHT);
+        let (y0, y1) = (h - MARGIN_BOTTOM, MARGIN_TOP);
+        let xr = self.extent(&self.x, |s| s.points.iter().map(|p| p.0).collect());
+        let yr = self.extent(&self.y, |s| {
+            let mut v: Vec<f64> = s.points.iter().map(|p| p.1).collect();
+            if let Some(e) = &s.errors {
+                v.extend(e.iter().flat_map(|&(a, b)| [a, b]));
+            }
+            v
+        });
+        let px = |v: f64| x0 + (v - xr.0) / (xr.1 - xr.0) * (x1 - x0);
+        let py = |v: f64| y0 + (v - yr.0) / (yr.1 - yr.0) * (y1 - y0);
+        let mut out = String::new();
+        let _ = write!(
+            out,
+            r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-family="sans-serif" font-size="12">"#
+        );
+        let _ = write!(out, r#"<rect width="{w}" height="{h}" fill="white"/>"#);
+        let _ = write!(
+            out,
+            r#"<text x="{}" y="22" text-anchor="middle" font-size="15">{}</text>"#,
+            (x0 + x1) / 2.0,
+            escape(&self.title)
+        );
+        // Grid and ticks.
+        for (v, major) in ticks(self.x.scale, xr) {
+            let x = px(v);
+            let (stroke, len) = if major { ("#ddd", 6.0) } else { ("#f0f0f0", 3.0) };
+            let _ = write!(
+                out,
+                r#"<line x1="{x:.1}" y1="{y1}" x2="{x:.1}" y2="{y0}" stroke="{stroke}"/><line x1="{x:.1}" y1="{y0}" x2="{x:.1}" y2="{:.1}" stroke="black"/>"#,
+                y0 + len
+            );
+            if major {
+                let _ = write!(
+                    out,
+                    r#"<text x="{x:.1}" y="{:.1}" text-anchor="middle">{}</text>"#,
+                    y0 + 20.0,
+                    label(self.x.scale, v)
+                );
+            }
+        }
+        for (v, major) in ticks(self.y.scale, yr) {
+            let y = py(v);
+            let (stroke, len) = if major { ("#ddd", 6.0) } else { ("#f0f0f0", 3.0) };
+            let _ = write!(
+                out,
+                r#"<line x1="{x0}" y1="{y:.1}" x2="{x1}" y2="{y:.1}" stroke="{stroke}"/><line x1="{:.1}" y1="{y:.1}" x2="{x0}" y2="{y:.1}" stroke="black"/>"#,
+                x0 - len
+            );
+            if major {
+                let _ = write!(
+                    out,
+                    r#"<text x="{:.1}" y="{:.1}" text-anchor="end">{}</text>"#,
+                    x0 - 9.0,
+                    y + 4.0,
+                    label(self.y.scale, v)
+                );
+            }
+        }
+        let _ = write!(
+            out,
+            r#"<rect x="{x0}" y="{y1}" width="{}" height="{}" fill="none" stroke="black"/>"#,
+            x1 - x0,
+            y0 - y1
+        );
+        let _ = write!(
+            out,
+            r#"<text x="{}" y="{}" text-anchor="middle">{}</text>"#,
+            (x0 + x1) / 2.0,
+            h - 12.0,
+            escape(&self.x.label)
+        );
+        let _ = write!(
+            out,
+            r#"<text transform="translate(18 {}) rotate(-90)" text-anchor="middle">{}</text>"#,
+            (y0 + y1) / 2.0,
+            escape(&self.y.label)
+        );
+        // Series, clipped to the frame.
+        let _ = write!(
+            out,
+            r#"<clipPath id="frame"><rect x="{x0}" y="{y1}" width="{}" height="{}"/></clipPath><g clip-path="url(#frame)">"#,
+            x1 - x0,
+            y0 - y1
+        );
+        for (i, s) in self.series.iter().enumerate() {
+            let color = s.color.as_deref().unwrap_or(PALETTE[i % PALETTE.len()]);
+            let pts: Vec<(f64, f64)> = s
+                .points
+                .iter()
+                .filter_map(|&(x, y)| Some((px(self.x.map(x)?), py(self.y.map(y)?))))
+                .collect();
+            let pts = decimate(&pts);
+            if !pts.is_empty() {
+                let mut d = String::new();
+                for (k, (x, y)) in pts.iter().enumerate() {
+                    let _ = write!(d, "{}{x:.1},{y:.1}", if k == 0 { "M" } else { " L" });
+                }
+                let dash = if s.dashed { r#" stroke-dasharray="6 4""# } else { "" };
+                let _ = write!(
+                    out,
+                    r#"<path d="{d}" fill="none" stroke="{color}" stroke-width="1.5"{dash}/>"#
+                );
+            }
+            if let Some(errors) = &s.errors {
+                for (&(x, _), &(lo, hi)) in s.points.iter().zip(errors) {
+                    let (Some(x), Some(lo), Some(hi)) = (self.x.map(x), self.y.map(lo), self.y.map(hi))
+                    else {
+                        continue;
+                    };
+                    let x = px(x);
+                    let _ = write!(
+                        out,
+                        r#"<line x1="{x:.1}" y1="{:.1}" x2="{x:.1}" y2="{:.1}" stroke="{color}"/>"#,
+                        py(lo),
+                        py(hi)
+                    );
+                }
+            }
+        }
+        out.push_str("</g>");
+        // Legend.
+        for (i, s) in self.series.iter().enumerate() {
+            let color = s.color.as_deref().unwrap_or(PALETTE[i % PALETTE.len()]);
+            let y = y1 + 14.0 + 18.0 * i as f64;
+            let dash = if s.dashed { r#" stroke-dasharray="6 4""# } else { "" };
+            let _ = write!(
+                out,
+                r#"<line x1="{:.1}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="{color}" stroke-width="2"{dash}/><text x="{:.1}" y="{:.1}">{}</text>"#,
+                x1 + 10.0,
+                x1 + 34.0,
+                x1 + 40.0,
+                y + 4.0,
+                escape(&s.name)
+            );
+        }
+        out.push_str("</svg>\n");
+        out
+    }
+}
+
+/// Points in pixels reduced to at most four per pixel column (the first,
+/// the lowest, the highest and the last of the column, in order), so the
+/// drawn envelope is the data's.
+pub fn decimate(points: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    if points.len() <= 4 {
+        return points.to_vec();
+    }
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < points.len() {
+        let col = points[i].0.floor();
+        let mut j = i;
+        let (mut lo, mut hi) = (i, i);
+        while j < points.len() && points[j].0.floor() == col {
+            if points[j].1 < points[lo].1 {
+                lo = j;
+            }
+            if points[j].1 > points[hi].1 {
+                hi = j;
+            }
+            j += 1;
+        }
+        let mut keep = vec![i, lo, hi, j - 1];
+        keep.sort_unstable();
+        keep.dedup();
+        out.extend(keep.into_iter().map(|k| points[k]));
+        i = j;
+    }
+    out
+}
+
+/// Tick positions (in mapped units) with whether each is major.
+fn ticks(scale: Scale, (lo, hi): (f64, f64)) -> Vec<(f64, bool)> {
+    let mut out = Vec::new();
+    match scale {
+        Scale::Log => {
+            let (a, b) = (lo.floor() as i32, hi.ceil() as i32);
+            let every = ((b - a) / 8 + 1).max(1);
+            for d in a..=b {
+                if d as f64 >= lo - 1e-9 && d as f64 <= hi + 1e-9 && (d - a) % every == 0 {
+                    out.push((f64::from(d), true));
+                }
+                if every == 1 {
+                    for k in 2..10 {
+                        let v = f64::from(d) + f64::from(k).log10();
+                        if v > lo && v < hi {
+                            out.push((v, false));
+                        }
+                    }
+                }
+            }
+        }
+        Scale::Linear => {
+            let span = hi - lo;
+            if !(span > 0.0 && span.is_finite()) {
+                return out;
+            }
+            let raw = span / 6.0;
+            let mag = 10f64.powf(raw.log10().floor());
+            let step = [1.0, 2.0, 5.0, 10.0]
+                .into_iter()
+                .map(|m| m * mag)
+                .find(|s| *s >= raw)
+                .unwrap_or(10.0 * mag);
+            let mut v = (lo / step).ceil() * step;
+            while v <= hi + 1e-9 * step {
+                out.push((if v.abs() < 1e-12 * step { 0.0 } else { v }, true));
+                v += step;
+            }
+        }
+    }
+    out
+}
+
+/// A tick label: `10^k` written out on a log axis, a short number on a linear one.
+fn label(scale: Scale, v: f64) -> String {
+    match scale {
+        Scale::Log => {
+            let k = v.round() as i32;
+            if (-3..=4).contains(&k) {
+                format!("{}", 10f64.powi(k))
+            } else {
+                format!("1e{k}")
+            }
+        }
+        Scale::Linear => {
+            let s = format!("{v:.6}");
+            let s = s.trim_end_matches('0').trim_end_matches('.');
+            if s == "-0" {
+                "0".into()
+            } else {
+                s.into()
+            }
+        }
+    }
+}
+
+/// `text` with XML's special characters escaped.
+pub fn escape(text: &str) -> String {
+    text.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn decimation_keeps_extremes_and_order() {
+        let pts: Vec<(f64, f64)> = (0..10_000)
+            .map(|i| (i as f64 / 100.0, ((i * 37) % 101) as f64))
+            .collect();
+        let d = decimate(&pts);
+        assert!(d.len() <= 400, "{}", d.len());
+        assert!(d.windows(2).all(|w| w[0].0 <= w[1].0));
+        let max = d.iter().map(|p| p.1).fold(f64::MIN, f64::max);
+        let min = d.iter().map(|p| p.1).fold(f64::MAX, f64::min);
+        assert_eq!((min, max), (0.0, 100.0));
+    }
+
+    #[test]
+    fn log_ticks_are_decades_with_minor_ticks() {
+        let t = ticks(Scale::Log, (-2.0, 1.0));
+        let majors: Vec<f64> = t.iter().filter(|t| t.1).map(|t| t.0).collect();
+        assert_eq!(majors, [-2.0, -1.0, 0.0, 1.0]);
+        assert_eq!(t.iter().filter(|t| !t.1).count(), 3 * 8);
+        assert_eq!(label(Scale::Log, -2.0), "0.01");
+        assert_eq!(label(Scale::Log, -6.0), "1e-6");
+        let lin: Vec<f64> = ticks(Scale::Linear, (0.0, 10.0)).iter().map(|t| t.0).collect();
+        assert_eq!(lin, [0.0, 2.0, 4.0, 6.0, 8.0, 10.0]);
+    }
+
+    #[test]
+    fn plot_has_axes_labels_legend_and_escapes() {
+        let p = Plot::new("PSD <a&b>", Axis::log("f (Hz)"), Axis::log("µg/√Hz"))
+            .series(Series::line("a1", vec![(1.0, 10.0), (10.0, 20.0), (0.0, 5.0)]))
+            .series(Series::line("limit", vec![(1.0, 30.0), (10.0, 30.0)]).dashed());
+        let svg = p.to_svg();
+        assert!(svg.contains("PSD &lt;a&amp;b&gt;"));
+        assert!(svg.contains("f (Hz)") && svg.contains("µg/√Hz"));
+        assert!(svg.contains(">a1<") && svg.contains(">limit<"));
+        assert!(svg.contains("stroke-dasharray"));
+        assert!(svg.trim_end().ends_with("</svg>"));
+    }
+}
