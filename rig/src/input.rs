@@ -171,11 +171,22 @@ pub fn for_validation(
     rig_path: Option<&Path>,
     recover: bool,
 ) -> Result<ValidationInput> {
+    for_validation_observed(path, rig_path, recover, &mut |_| Ok(()))
+}
+
+/// [`for_validation`], handing every record of a recording to `side` as it
+/// is read (the report's metadata, events and problems, in the same pass).
+pub fn for_validation_observed(
+    path: &Path,
+    rig_path: Option<&Path>,
+    recover: bool,
+    side: &mut dyn FnMut(&Event<'_>) -> Result<()>,
+) -> Result<ValidationInput> {
     let opened = open(path)?;
     if opened.mcap {
         let mut store: Option<SampleStore> = None;
         let mut excluded = Exclusions::default();
-        let run = read_recording(opened, rig_path, recover, &mut |s| {
+        let run = read_recording(opened, rig_path, recover, side, &mut |s| {
             excluded.count(&s.estimate, s.reference_rad);
             store
                 .get_or_insert_with(|| SampleStore::resolver(s.zero_offset_rad))
@@ -273,7 +284,7 @@ pub fn for_estimate(
         sink(EstimateEvent::Begin {
             with_reference: true,
         })?;
-        let run = read_recording(opened, rig_path, recover, &mut |s| {
+        let run = read_recording(opened, rig_path, recover, &mut |_| Ok(()), &mut |s| {
             row(
                 sink,
                 EstimateRow {
@@ -443,6 +454,7 @@ fn read_recording(
     opened: Opened,
     rig_path: Option<&Path>,
     recover: bool,
+    side: &mut dyn FnMut(&Event<'_>) -> Result<()>,
     out: &mut dyn FnMut(Ingested) -> Result<()>,
 ) -> Result<RecordingRun> {
     let name = opened.name.as_str();
@@ -466,7 +478,9 @@ fn read_recording(
         recover,
         offers_recover: true,
     };
-    let report = read_mcap(opened.reader, name, options, |event| match event {
+    let report = read_mcap(opened.reader, name, options, |event| {
+        side(&event)?;
+        match event {
         Event::Metadata { name: m, entries } => {
             if m == META_RUN && st.meta.is_none() {
                 st.meta = Some(RunMeta::from_metadata(entries, name)?);
@@ -495,6 +509,7 @@ fn read_recording(
             st.sample(msg, out)
         }
         Event::Message { .. } => Ok(()),
+        }
     })?;
     recording::check_is_rig_recording(name, &report)?;
     if st.run.is_none() {

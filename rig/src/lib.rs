@@ -13,6 +13,8 @@
 //!   [`error_table`]: `rig error-table` (the paper's error table, simulated);
 //!   [`run`]: `rig run`, the test sequencer (plans, measurements, outcomes,
 //!   the run record);
+//!   [`characterise`]: `rig characterise`, a board at rest against its
+//!   datasheet (noise density, Allan deviation, bias stability, timing);
 //! * [`spec`]: `--source` and `--link` parsed once into typed specs;
 //!   [`sources`]: opening a source from its spec, and the simulated rig's
 //!   configuration; [`sim_source`] (`mock:`) and [`replay`] (`mcap:`), the
@@ -33,11 +35,13 @@
 //!   stdout ends quietly, [`diag!`] drops what stderr cannot take), output
 //!   files written under a temporary or `.partial` name and renamed into
 //!   place, an output that is an input refused;
+//! * [`svg`]: small SVG line plots for report folders;
 //! * [`error`]: the usage error `main` maps to exit code 2;
 //!   [`signal`]: the one Ctrl-C handler (real-time pacing is
 //!   `drivers::clock::Pacer`).
 
 pub mod analysis;
+pub mod characterise;
 pub mod cli;
 pub mod commands;
 pub mod config;
@@ -61,6 +65,7 @@ pub mod sim_source;
 pub mod sources;
 pub mod spec;
 pub mod stall;
+pub mod svg;
 pub mod text;
 pub mod timing;
 pub mod validate;

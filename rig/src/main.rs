@@ -12,7 +12,8 @@ use std::process::ExitCode;
 use rig::cli::{self, Command, NotACommand};
 use rig::verdict::Outcome;
 use rig::{
-    analysis, commands, diag, error, error_table, mock_board, output, record, recover, run, signal,
+    analysis, characterise, commands, diag, error, error_table, mock_board, output, record, recover,
+    run, signal,
 };
 
 fn main() -> ExitCode {
@@ -30,6 +31,8 @@ fn main() -> ExitCode {
         Command::Recover(a) => recover::run(a),
         Command::ErrorTable(a) => error_table::error_table_cmd(a),
         Command::Run(a) => run::run(a, &signal::stop_flag()),
+        Command::Characterise(a) => characterise::characterise_cmd(a),
+        Command::Report(a) => commands::report_cmd(a),
     };
     match result {
         Ok(Outcome::Ok) => ExitCode::SUCCESS,

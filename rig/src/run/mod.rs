@@ -213,6 +213,11 @@ pub fn run(args: &RunArgs, stop: &StopFlag) -> Result<Outcome> {
     );
     report(&plan, &record, args.json, dir)?;
     written?;
+    // The acceptance report (issue 12), made from the finished recording
+    // alone, so `rig report DIR/recording.mcap` regenerates it bit for bit.
+    if recording.is_ok() {
+        crate::report::write(&files.recording, dir, &crate::report::gather::Options::default())?;
+    }
     ended?;
     if let Err(e) = recording {
         bail!("{e:#}");
