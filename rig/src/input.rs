@@ -481,34 +481,34 @@ fn read_recording(
     let report = read_mcap(opened.reader, name, options, |event| {
         side(&event)?;
         match event {
-        Event::Metadata { name: m, entries } => {
-            if m == META_RUN && st.meta.is_none() {
-                st.meta = Some(RunMeta::from_metadata(entries, name)?);
-                if st.run.is_none() {
-                    st.start()?;
-                    st.flush_early(out)?;
+            Event::Metadata { name: m, entries } => {
+                if m == META_RUN && st.meta.is_none() {
+                    st.meta = Some(RunMeta::from_metadata(entries, name)?);
+                    if st.run.is_none() {
+                        st.start()?;
+                        st.flush_early(out)?;
+                    }
+                } else if m == META_SUMMARY {
+                    st.summary = Some(entries.clone());
                 }
-            } else if m == META_SUMMARY {
-                st.summary = Some(entries.clone());
+                Ok(())
             }
-            Ok(())
-        }
-        Event::Message {
-            topic: TOPIC_SAMPLE,
-            data,
-            number,
-            offset,
-            ..
-        } => {
-            let msg: SampleMsg = parse_message(data).map_err(|e| {
-                anyhow!(
+            Event::Message {
+                topic: TOPIC_SAMPLE,
+                data,
+                number,
+                offset,
+                ..
+            } => {
+                let msg: SampleMsg = parse_message(data).map_err(|e| {
+                    anyhow!(
                     "{name}: message {number} on {TOPIC_SAMPLE} (record at byte {offset}) is not \
                      valid: {e}"
                 )
-            })?;
-            st.sample(msg, out)
-        }
-        Event::Message { .. } => Ok(()),
+                })?;
+                st.sample(msg, out)
+            }
+            Event::Message { .. } => Ok(()),
         }
     })?;
     recording::check_is_rig_recording(name, &report)?;

@@ -16,9 +16,7 @@ use serde_json::Value;
 
 use crate::input;
 use crate::mcap_read::Event;
-use crate::recording::{
-    parse_message, META_DECODE, META_RUN, TOPIC_PROBLEMS, TOPIC_STATUS,
-};
+use crate::recording::{parse_message, META_DECODE, META_RUN, TOPIC_PROBLEMS, TOPIC_STATUS};
 use crate::run::record::{sha256_file, sha256_hex};
 use crate::svg::{Axis, Envelope, Plot, Series};
 use crate::validate::{
@@ -321,17 +319,24 @@ fn s(v: &Value) -> Option<String> {
 /// `name` as an HTML anchor.
 pub fn slug(name: &str) -> String {
     name.chars()
-        .map(|c| if c.is_ascii_alphanumeric() { c.to_ascii_lowercase() } else { '-' })
+        .map(|c| {
+            if c.is_ascii_alphanumeric() {
+                c.to_ascii_lowercase()
+            } else {
+                '-'
+            }
+        })
         .collect()
 }
 
 /// Reads `recording` and makes the report.
 pub fn gather(recording: &Path, opts: &Options) -> Result<Doc> {
     let mut side = Side::default();
-    let vin = input::for_validation_observed(recording, opts.rig.as_deref(), opts.recover, &mut |e| {
-        side.see(e);
-        Ok(())
-    })?;
+    let vin =
+        input::for_validation_observed(recording, opts.rig.as_deref(), opts.recover, &mut |e| {
+            side.see(e);
+            Ok(())
+        })?;
     let name = recording.display().to_string();
     let plan_toml: Option<toml::Value> = side
         .meta
@@ -350,7 +355,12 @@ pub fn gather(recording: &Path, opts: &Options) -> Result<Doc> {
         lowpass_hz,
         ..ValidationOptions::default()
     };
-    let v = validate_store(&vin.store, vin.excluded.by_reason.clone(), &vin.phases, &vopts);
+    let v = validate_store(
+        &vin.store,
+        vin.excluded.by_reason.clone(),
+        &vin.phases,
+        &vopts,
+    );
 
     // Phases, with their kind and frequency from the plan.
     let plan_phases: Vec<&toml::Value> = plan_toml
@@ -365,9 +375,7 @@ pub fn gather(recording: &Path, opts: &Options) -> Result<Doc> {
             let pp = plan_phases
                 .iter()
                 .find(|x| x.get("name").and_then(|n| n.as_str()) == Some(p.name.as_str()));
-            let kind = pp
-                .and_then(|x| x.get("kind")?.as_str())
-                .map(str::to_string);
+            let kind = pp.and_then(|x| x.get("kind")?.as_str()).map(str::to_string);
             let frequency_hz = pp.and_then(|x| {
                 let sines = x.get("sines")?.as_array()?;
                 let f = sines.first()?.get("frequency_hz")?;
@@ -453,7 +461,13 @@ pub fn gather(recording: &Path, opts: &Options) -> Result<Doc> {
             .unwrap_or_default(),
         recording_sha256: sha256_file(recording)?,
         software: sw
-            .and_then(|s| Some(format!("{} {}", s["name"].as_str()?, s["version"].as_str()?)))
+            .and_then(|s| {
+                Some(format!(
+                    "{} {}",
+                    s["name"].as_str()?,
+                    s["version"].as_str()?
+                ))
+            })
             .or_else(|| meta_str("software")),
         software_commit: sw.and_then(|s| s["commit"].as_str()).map(str::to_string),
         report_software: format!(
@@ -465,10 +479,12 @@ pub fn gather(recording: &Path, opts: &Options) -> Result<Doc> {
                 crate::run::record::GIT_COMMIT
             }
         ),
-        plan: plan_meta.and_then(|m| m.get("name")).map(|n| match &plan_ver {
-            Some(ver) => format!("{n} version {ver}"),
-            None => n.clone(),
-        }),
+        plan: plan_meta
+            .and_then(|m| m.get("name"))
+            .map(|n| match &plan_ver {
+                Some(ver) => format!("{n} version {ver}"),
+                None => n.clone(),
+            }),
         plan_sha256: plan_meta.and_then(|m| m.get("sha256")).cloned(),
         rig_sha256: meta_str("rig_toml").map(|t| sha256_hex(t.as_bytes())),
         board_sha256: meta_str("board_toml").map(|t| sha256_hex(t.as_bytes())),
@@ -526,10 +542,7 @@ fn evidence(what: &str, phase: &str) -> String {
     }
 }
 
-fn run_requirements(
-    m: &BTreeMap<String, String>,
-    side: &Side,
-) -> (Vec<Requirement>, VerdictDoc) {
+fn run_requirements(m: &BTreeMap<String, String>, side: &Side) -> (Vec<Requirement>, VerdictDoc) {
     let mut rows: Vec<(u64, Requirement)> = Vec::new();
     for (id, text) in m {
         let Ok(v) = serde_json::from_str::<Value>(text) else {
@@ -556,7 +569,9 @@ fn run_requirements(
                 limit: v["limit_text"].as_str().unwrap_or("").to_string(),
                 value: v["value"].as_f64(),
                 units: v["units"].as_str().unwrap_or("").to_string(),
-                outcome: s(&v["outcome"]).unwrap_or_else(|| "UNSET".into()).to_uppercase(),
+                outcome: s(&v["outcome"])
+                    .unwrap_or_else(|| "UNSET".into())
+                    .to_uppercase(),
                 marginal: v["marginal"] == Value::Bool(true),
                 evidence: evidence(&what, &phase),
             },
@@ -579,7 +594,8 @@ fn run_requirements(
                 r.phase,
                 r.description,
                 r.description.split(' ').next().unwrap_or(""),
-                r.value.map_or("not measured".into(), crate::report::render::num),
+                r.value
+                    .map_or("not measured".into(), crate::report::render::num),
                 r.units,
                 r.limit,
                 r.units,
@@ -587,7 +603,11 @@ fn run_requirements(
             ));
         }
     }
-    for e in side.events.iter().filter(|e| e["event"] == "stop" || e["event"] == "fault") {
+    for e in side
+        .events
+        .iter()
+        .filter(|e| e["event"] == "stop" || e["event"] == "fault")
+    {
         let reason = e
             .as_object()
             .map(|o| {
@@ -607,11 +627,14 @@ fn run_requirements(
     if marginal {
         why.push("marginal: a measurement lies in its marginal band".into());
     }
-    (reqs, VerdictDoc {
-        outcome,
-        marginal,
-        why,
-    })
+    (
+        reqs,
+        VerdictDoc {
+            outcome,
+            marginal,
+            why,
+        },
+    )
 }
 
 fn validate_requirements(vd: &Verdict) -> (Vec<Requirement>, VerdictDoc) {
@@ -664,11 +687,14 @@ fn validate_requirements(vd: &Verdict) -> (Vec<Requirement>, VerdictDoc) {
     if why.is_empty() {
         why.push("the knee error and the data quality are inside rig validate's limits".into());
     }
-    (reqs, VerdictDoc {
-        outcome: outcome.into(),
-        marginal: false,
-        why,
-    })
+    (
+        reqs,
+        VerdictDoc {
+            outcome: outcome.into(),
+            marginal: false,
+            why,
+        },
+    )
 }
 
 /// The calibration, read generically: every numeric key with a
@@ -694,7 +720,11 @@ fn calibration(meta: Option<&BTreeMap<String, String>>, note: Option<String>) ->
             None => vec![format!("{last}_sigma")],
         };
         cands.iter().find_map(|c| {
-            let full = if head.is_empty() { c.clone() } else { format!("{head}.{c}") };
+            let full = if head.is_empty() {
+                c.clone()
+            } else {
+                format!("{head}.{c}")
+            };
             map.get(full.as_str()).map(|s| s.to_string())
         })
     };
@@ -732,7 +762,11 @@ fn flatten(prefix: &str, v: &toml::Value, out: &mut Vec<(String, String)>) {
     match v {
         toml::Value::Table(t) => {
             for (k, x) in t {
-                let key = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+                let key = if prefix.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{prefix}.{k}")
+                };
                 flatten(&key, x, out);
             }
         }
@@ -835,7 +869,11 @@ impl Acc {
         .series(Series::line("accelerometers, raw", self.est.points()).color("#9ecae1"))
         .series(Series::line("resolver", self.reference.points()).color("#636363"))
         .series(Series::line("accelerometers, low-pass", self.est_lp.points()).color("#08519c"))
-        .series(Series::line("resolver, low-pass", self.ref_lp.points()).color("#e6550d").dashed());
+        .series(
+            Series::line("resolver, low-pass", self.ref_lp.points())
+                .color("#e6550d")
+                .dashed(),
+        );
         let err = Plot::new(
             &format!("{title}: knee error over time"),
             Axis::linear("time (s)"),
@@ -929,7 +967,10 @@ fn plots(
                 p.start_s,
                 p.end_s.unwrap_or(t1).min(t1.max(p.start_s)),
                 cols,
-                half(r.and_then(|r| r.raw.as_ref()), r.and_then(|r| r.lowpass.as_ref())),
+                half(
+                    r.and_then(|r| r.raw.as_ref()),
+                    r.and_then(|r| r.lowpass.as_ref()),
+                ),
             )
         })
         .collect();
@@ -982,12 +1023,19 @@ fn forced_plot(points: &[ForcedPoint]) -> Option<PlotDoc> {
     .id("forced")
     .size(800, 360)
     .series(Series::line("rms, raw", pick(|p| p.raw.as_ref(), |s| s.rms)).color("#6baed6"))
-    .series(Series::line("max |e|, raw", pick(|p| p.raw.as_ref(), |s| s.max_abs)).color("#6baed6").dashed())
+    .series(
+        Series::line("max |e|, raw", pick(|p| p.raw.as_ref(), |s| s.max_abs))
+            .color("#6baed6")
+            .dashed(),
+    )
     .series(Series::line("rms, low-pass", pick(|p| p.lowpass.as_ref(), |s| s.rms)).color("#08519c"))
     .series(
-        Series::line("max |e|, low-pass", pick(|p| p.lowpass.as_ref(), |s| s.max_abs))
-            .color("#08519c")
-            .dashed(),
+        Series::line(
+            "max |e|, low-pass",
+            pick(|p| p.lowpass.as_ref(), |s| s.max_abs),
+        )
+        .color("#08519c")
+        .dashed(),
     );
     Some(PlotDoc {
         id: "forced".into(),

@@ -74,7 +74,11 @@ fn stats_rows(out: &mut String, rows: &[(&str, Option<&Stats>)]) {
                 );
             }
             None => {
-                let _ = write!(out, "<tr><td>{}</td><td colspan=7>no samples</td></tr>", escape(label));
+                let _ = write!(
+                    out,
+                    "<tr><td>{}</td><td colspan=7>no samples</td></tr>",
+                    escape(label)
+                );
             }
         }
     }
@@ -113,7 +117,11 @@ pub fn html(doc: &Doc) -> String {
         o,
         "<p class=\"verdict {0}\" id=\"verdict\">Verdict: <b>{0}</b>{1}</p><ul>",
         escape(&r.verdict.outcome),
-        if r.verdict.marginal { " (marginal)" } else { "" }
+        if r.verdict.marginal {
+            " (marginal)"
+        } else {
+            ""
+        }
     );
     for w in &r.verdict.why {
         let _ = write!(o, "<li>{}</li>", escape(w));
@@ -162,7 +170,12 @@ pub fn html(doc: &Doc) -> String {
         ("SHA-256 canonical record", doc.record_sha256.clone()),
     ];
     for (k, v) in rows {
-        let _ = write!(o, "<tr><th>{}</th><td><code>{}</code></td></tr>", escape(k), escape(&v));
+        let _ = write!(
+            o,
+            "<tr><th>{}</th><td><code>{}</code></td></tr>",
+            escape(k),
+            escape(&v)
+        );
     }
     o.push_str("</table>");
     // Whole run.
@@ -220,12 +233,19 @@ pub fn html(doc: &Doc) -> String {
         ("samples read".into(), q.total.to_string()),
         ("used".into(), q.used.to_string()),
         ("excluded".into(), q.excluded.to_string()),
-        ("lost (sequence gaps)".into(), q.lost.map_or("—".into(), |n| n.to_string())),
+        (
+            "lost (sequence gaps)".into(),
+            q.lost.map_or("—".into(), |n| n.to_string()),
+        ),
         (
             "repeated or backwards".into(),
-            q.repeated_or_backwards.map_or("—".into(), |n| n.to_string()),
+            q.repeated_or_backwards
+                .map_or("—".into(), |n| n.to_string()),
         ),
-        ("sample period µs".into(), q.period_us.map_or("—".into(), num)),
+        (
+            "sample period µs".into(),
+            q.period_us.map_or("—".into(), num),
+        ),
     ];
     for (k, n) in &q.excluded_by_reason {
         dq.push((format!("excluded: {k}"), n.to_string()));
@@ -243,7 +263,12 @@ pub fn html(doc: &Doc) -> String {
         dq.push((format!("decoder total: {k}"), n.clone()));
     }
     for (k, n) in dq {
-        let _ = write!(o, "<tr><th>{}</th><td class=n>{}</td></tr>", escape(&k), escape(&n));
+        let _ = write!(
+            o,
+            "<tr><th>{}</th><td class=n>{}</td></tr>",
+            escape(&k),
+            escape(&n)
+        );
     }
     o.push_str("</table>");
     if !q.findings.is_empty() {
@@ -280,7 +305,12 @@ pub fn html(doc: &Doc) -> String {
         }
         o.push_str("</table><h3>Residuals</h3><table>");
         for p in &c.residuals {
-            let _ = write!(o, "<tr><td><code>{}</code></td><td class=n>{}</td></tr>", escape(&p.key), escape(&p.value));
+            let _ = write!(
+                o,
+                "<tr><td><code>{}</code></td><td class=n>{}</td></tr>",
+                escape(&p.key),
+                escape(&p.value)
+            );
         }
         o.push_str("</table>");
     }
@@ -303,13 +333,20 @@ pub fn html(doc: &Doc) -> String {
             "<section class=\"phase\" id=\"{}\"><h2>Phase {}</h2><p>{}[{}, {}) s{}</p>",
             escape(&p.anchor),
             escape(&p.name),
-            p.kind.as_ref().map_or(String::new(), |k| format!("{}, ", escape(k))),
+            p.kind
+                .as_ref()
+                .map_or(String::new(), |k| format!("{}, ", escape(k))),
             num(p.start_s),
             end,
-            p.frequency_hz.map_or(String::new(), |f| format!(", forced at {} Hz", num(f)))
+            p.frequency_hz
+                .map_or(String::new(), |f| format!(", forced at {} Hz", num(f)))
         );
         if let Some(pr) = v.phases.get(&p.name) {
-            let _ = write!(o, "<p>{} samples used, {} excluded.</p>", pr.samples, pr.excluded);
+            let _ = write!(
+                o,
+                "<p>{} samples used, {} excluded.</p>",
+                pr.samples, pr.excluded
+            );
             stats_rows(
                 &mut o,
                 &[
@@ -340,12 +377,20 @@ pub fn markdown(doc: &Doc) -> String {
     let t = &r.trace;
     let md = |s: &str| s.replace('|', "\\|").replace('\n', " ");
     let mut o = String::new();
-    let _ = writeln!(o, "# Acceptance report: {}\n", md(&opt(&t.plan).replace('—', &t.recording)));
+    let _ = writeln!(
+        o,
+        "# Acceptance report: {}\n",
+        md(&opt(&t.plan).replace('—', &t.recording))
+    );
     let _ = writeln!(
         o,
         "**Verdict: {}{}**\n",
         r.verdict.outcome,
-        if r.verdict.marginal { " (marginal)" } else { "" }
+        if r.verdict.marginal {
+            " (marginal)"
+        } else {
+            ""
+        }
     );
     for w in &r.verdict.why {
         let _ = writeln!(o, "- {}", md(w));
@@ -418,7 +463,10 @@ pub fn markdown(doc: &Doc) -> String {
         "\nDelay: {}\n",
         v.aligned
             .delay_s
-            .map_or("not determinable".into(), |d| format!("{} ms", fixed(d * 1e3, 3)))
+            .map_or("not determinable".into(), |d| format!(
+                "{} ms",
+                fixed(d * 1e3, 3)
+            ))
     );
     let q = &r.quality;
     let _ = writeln!(

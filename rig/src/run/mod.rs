@@ -117,8 +117,12 @@ pub fn run(args: &RunArgs, stop: &StopFlag) -> Result<Outcome> {
     };
     let board = args.board.as_deref().map(FileRecord::of).transpose()?;
     let mut journal = Journal::create(&files.events, args.json)?;
+    // The recording is attached first, so `run_started` (station, DUT,
+    // operator, software) is in it too: reports are made from it alone.
+    let mut rec = Recorder::create_partial(&files.recording)?;
+    journal.attach(&mut rec)?;
     journal.emit(
-        None,
+        Some(&mut rec),
         "run_started",
         None,
         0,
@@ -128,8 +132,6 @@ pub fn run(args: &RunArgs, stop: &StopFlag) -> Result<Outcome> {
             "operator": args.operator, "software": SoftwareRecord::this(),
         }),
     )?;
-    let mut rec = Recorder::create_partial(&files.recording)?;
-    journal.attach(&mut rec)?;
     let mut runner = Runner::new(&plan, &rig, journal, rec, args.json);
     runner.write_meta(args, &plan, &plan_text, &rig, seed)?;
 
@@ -216,7 +218,11 @@ pub fn run(args: &RunArgs, stop: &StopFlag) -> Result<Outcome> {
     // The acceptance report (issue 12), made from the finished recording
     // alone, so `rig report DIR/recording.mcap` regenerates it bit for bit.
     if recording.is_ok() {
-        crate::report::write(&files.recording, dir, &crate::report::gather::Options::default())?;
+        crate::report::write(
+            &files.recording,
+            dir,
+            &crate::report::gather::Options::default(),
+        )?;
     }
     ended?;
     if let Err(e) = recording {
