@@ -4,6 +4,8 @@
 //! --json`'s, the HTML is self-contained (no http(s) src/href, no script)
 //! with well-formed SVG, and its size does not grow with the recording.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 mod common;
 
 use std::path::Path;
@@ -70,7 +72,7 @@ fn check_xml(s: &str) -> Result<(), String> {
                         return Err(format!("bad tag <{tag}>"));
                     }
                     let attrs = &body[name.len()..];
-                    if attrs.matches('"').count() % 2 != 0 || attrs.contains('<') {
+                    if !attrs.matches('"').count().is_multiple_of(2) || attrs.contains('<') {
                         return Err(format!("bad attributes in <{tag}>"));
                     }
                     if !self_closing {

@@ -362,9 +362,9 @@ pub fn html(doc: &Doc) -> String {
         }
         o.push_str("</section>");
     }
-    let _ = write!(
+    let _ = writeln!(
         o,
-        "<hr><p>Regenerate with <code>rig report {} --out DIR</code>: the files are byte-identical. Canonical record SHA-256 <code>{}</code> (in report.json).</p></body></html>\n",
+        "<hr><p>Regenerate with <code>rig report {} --out DIR</code>: the files are byte-identical. Canonical record SHA-256 <code>{}</code> (in report.json).</p></body></html>",
         escape(&t.recording),
         doc.record_sha256
     );
