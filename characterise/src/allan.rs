@@ -236,7 +236,7 @@ impl AllanCascade {
 
     /// One sample.
     pub fn push(&mut self, y: f64) {
-        let off = *self.offset.get_or_insert_with(|| y);
+        let off = *self.offset.get_or_insert(y);
         if self.i == 0 {
             self.feed(0.0);
         }

@@ -86,8 +86,9 @@ fn solve(points: &[(f64, f64, f64)], mask: u8) -> Option<[f64; 3]> {
         for r in 0..k {
             if r != i {
                 let f = a[r][i] / a[i][i];
-                for c in i..4 {
-                    a[r][c] -= f * a[i][c];
+                let pivot = a[i];
+                for (dst, src) in a[r].iter_mut().zip(pivot).skip(i) {
+                    *dst -= f * src;
                 }
             }
         }

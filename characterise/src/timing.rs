@@ -98,9 +98,8 @@ impl Timing {
                 if seq == s + 1 {
                     let db = diff(board_time_us, b);
                     self.board.push(db);
-                    self.board_dev_max = self
-                        .board_dev_max
-                        .max((db - self.nominal_period_us).abs());
+                    self.board_dev_max =
+                        self.board_dev_max.max((db - self.nominal_period_us).abs());
                     if let (Some(h), Some(hn)) = (h, host_time_ns) {
                         self.host.push(diff(hn, h) * 1e-3);
                     }
@@ -129,7 +128,11 @@ impl Timing {
             out_of_order: self.out_of_order,
             nominal_period_us: self.nominal_period_us,
             board_period_mean_us: self.board.mean(),
-            board_jitter_us: if self.board.n >= 2 { self.board.std() } else { 0.0 },
+            board_jitter_us: if self.board.n >= 2 {
+                self.board.std()
+            } else {
+                0.0
+            },
             board_max_deviation_us: self.board_dev_max,
             host_samples: self.fit.n,
             host_period_mean_us: host.map(|h| h.mean()),
@@ -157,7 +160,10 @@ mod tests {
             t.push(k, 2000 * k, Some(1_700_000_000_000_000_000 + host_ns));
         }
         let f = t.figures();
-        assert_eq!((f.samples, f.missing_samples, f.out_of_order), (19_999, 1, 0));
+        assert_eq!(
+            (f.samples, f.missing_samples, f.out_of_order),
+            (19_999, 1, 0)
+        );
         assert_eq!(f.board_jitter_us, 0.0);
         assert!((f.drift_ppm.unwrap_or(0.0) - 50.0).abs() < 0.01, "{f:?}");
         assert!(f.host_jitter_us.unwrap_or(1.0) < 0.01);

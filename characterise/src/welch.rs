@@ -163,7 +163,9 @@ impl Welch {
             self.pos = 0;
         }
         self.pushed += 1;
-        if self.pushed >= self.n as u64 && (self.pushed - self.n as u64) % self.hop as u64 == 0 {
+        if self.pushed >= self.n as u64
+            && (self.pushed - self.n as u64).is_multiple_of(self.hop as u64)
+        {
             self.segment();
         }
     }

@@ -43,7 +43,11 @@ fn oadev_matches_allantools() {
         assert_eq!(p.m, m);
         assert_eq!(p.terms, r["n"].as_u64().unwrap(), "m {m}");
         assert!((p.tau_s / r["tau_s"].as_f64().unwrap() - 1.0).abs() < 1e-12);
-        assert!((p.adev / want - 1.0).abs() < 1e-9, "m {m}: {} vs {want}", p.adev);
+        assert!(
+            (p.adev / want - 1.0).abs() < 1e-9,
+            "m {m}: {} vs {want}",
+            p.adev
+        );
         // The streaming cascade (terms m/256 apart past m = 256) is the
         // same estimator up to its own spread.
         let spread = 1.0 / (2.0 * c.edf).sqrt();

@@ -406,7 +406,9 @@ pub fn characterise_stream(
             Streamed::Metadata(..) => {}
             Streamed::Sample(_, m) => r.sample(m)?,
             Streamed::Problem(_, p) => {
-                *r.problems.entry(format!("{}/{}", p.layer, p.kind)).or_default() += p.count;
+                *r.problems
+                    .entry(format!("{}/{}", p.layer, p.kind))
+                    .or_default() += p.count;
             }
             Streamed::Status(_, s) => {
                 r.status.0 += 1;
@@ -428,7 +430,8 @@ pub fn characterise_stream(
     let Some((analysers, timing, config)) = r.analysers else {
         bail!("{name}: no samples");
     };
-    let expected_mps2 = estimator::forward::ideal_channels(&Geometry::nominal(), &PendulumState::default());
+    let expected_mps2 =
+        estimator::forward::ideal_channels(&Geometry::nominal(), &PendulumState::default());
     let analyser_bytes = analysers.iter().map(ChannelAnalyser::memory_bytes).sum();
     Ok(Characterisation {
         name: name.to_owned(),
@@ -467,7 +470,10 @@ impl Characterisation {
         let densities: Vec<Option<f64>> = (0..N_CHANNELS)
             .map(|i| self.density_ug(i).filter(|_| !self.channels[i].stuck))
             .collect();
-        let factor = sheet.analysis.sibling_factor.unwrap_or(DEFAULT_SIBLING_FACTOR);
+        let factor = sheet
+            .analysis
+            .sibling_factor
+            .unwrap_or(DEFAULT_SIBLING_FACTOR);
         let noisy = noisier_than_siblings(&densities, factor);
         let lim = &sheet.channels;
         (0..N_CHANNELS)
@@ -493,11 +499,18 @@ impl Characterisation {
                 let mut over = |what: &str, value: Option<f64>, limit: Option<f64>, unit: &str| {
                     if let (Some(v), Some(l)) = (value, limit) {
                         if v > l {
-                            reasons.push(format!("{what} {v:.2} {unit} above the datasheet's {l} {unit}"));
+                            reasons.push(format!(
+                                "{what} {v:.2} {unit} above the datasheet's {l} {unit}"
+                            ));
                         }
                     }
                 };
-                over("noise density", self.density_ug(i), lim.noise_density_ug_rthz, "µg/√Hz");
+                over(
+                    "noise density",
+                    self.density_ug(i),
+                    lim.noise_density_ug_rthz,
+                    "µg/√Hz",
+                );
                 over(
                     "bias instability",
                     f.floor.map(|b| b.bias_instability / MPS2_PER_UG),
@@ -578,8 +591,14 @@ impl Characterisation {
         root.insert("fs_from".into(), json!(self.fs_origin));
         root.insert("samples".into(), json!(self.timing.samples));
         root.insert("duration_s".into(), json!(self.timing.span_s));
-        root.insert("noise_band_hz".into(), json!([self.config.band_hz.0, self.config.band_hz.1]));
-        root.insert("welch_segment_samples".into(), json!(self.config.segment_len));
+        root.insert(
+            "noise_band_hz".into(),
+            json!([self.config.band_hz.0, self.config.band_hz.1]),
+        );
+        root.insert(
+            "welch_segment_samples".into(),
+            json!(self.config.segment_len),
+        );
         root.insert("fit_tau_min_s".into(), json!(self.config.fit_tau_min_s));
         for (i, (f, v)) in self.channels.iter().zip(&verdicts).enumerate() {
             let band = f.band;
@@ -699,10 +718,16 @@ impl Characterisation {
                     "{:.2} ({}{})",
                     b.bias_instability / MPS2_PER_UG,
                     b.tau_s,
-                    if b.at_longest_tau { ", not reached" } else { "" }
+                    if b.at_longest_tau {
+                        ", not reached"
+                    } else {
+                        ""
+                    }
                 )
             });
-            let rrw = f.fit.map_or("-".into(), |n| format!("{:.2}", n.random_walk_k / MPS2_PER_UG));
+            let rrw = f.fit.map_or("-".into(), |n| {
+                format!("{:.2}", n.random_walk_k / MPS2_PER_UG)
+            });
             s += &format!(
                 "a{}  {:>11.5}  {:>9.2}  {:>6.1}  {:>12}  {:>18}  {:>9}  {}\n",
                 i + 1,
@@ -712,11 +737,17 @@ impl Characterisation {
                 nd,
                 bi,
                 rrw,
-                if v.reasons.is_empty() { "pass".to_string() } else { format!("FAIL: {}", v.reasons.join("; ")) }
+                if v.reasons.is_empty() {
+                    "pass".to_string()
+                } else {
+                    format!("FAIL: {}", v.reasons.join("; "))
+                }
             );
         }
         let host = match (t.drift_ppm, t.host_jitter_us) {
-            (Some(d), Some(j)) => format!("board clock {d:+.3} ppm against host; host receive jitter {j:.2} µs"),
+            (Some(d), Some(j)) => {
+                format!("board clock {d:+.3} ppm against host; host receive jitter {j:.2} µs")
+            }
             _ => "no host time: drift not measured".into(),
         };
         s += &format!(
@@ -748,7 +779,10 @@ impl Characterisation {
     /// The report folder's plots: `psd.svg` and `allan.svg`, as `(file, text)`.
     pub fn plots(&self, sheet: &Datasheet) -> Vec<(&'static str, String)> {
         let mut psd = Plot::new(
-            &format!("Noise spectral density (Welch, Hann, {} samples)", self.config.segment_len),
+            &format!(
+                "Noise spectral density (Welch, Hann, {} samples)",
+                self.config.segment_len
+            ),
             Axis::log("frequency (Hz)"),
             Axis::log("amplitude density (µg/√Hz)"),
         );
@@ -765,7 +799,11 @@ impl Characterisation {
         }
         if let Some(l) = sheet.channels.noise_density_ug_rthz {
             let (lo, hi) = self.config.band_hz;
-            psd = psd.series(Series::line("datasheet", vec![(lo, l), (hi, l)]).dashed().color("black"));
+            psd = psd.series(
+                Series::line("datasheet", vec![(lo, l), (hi, l)])
+                    .dashed()
+                    .color("black"),
+            );
         }
         let mut allan = Plot::new(
             "Overlapping Allan deviation (68 % intervals)",
@@ -773,7 +811,11 @@ impl Characterisation {
             Axis::log("Allan deviation σ(τ) (µg)"),
         );
         for (i, f) in self.channels.iter().enumerate() {
-            let pts = f.allan.iter().map(|p| (p.tau_s, p.adev / MPS2_PER_UG)).collect();
+            let pts = f
+                .allan
+                .iter()
+                .map(|p| (p.tau_s, p.adev / MPS2_PER_UG))
+                .collect();
             let err = f
                 .allan
                 .iter()
@@ -786,7 +828,12 @@ impl Characterisation {
 }
 
 /// Files the report folder gets.
-pub const REPORT_FILES: [&str; 4] = ["psd.svg", "allan.svg", "characterisation.json", "summary.txt"];
+pub const REPORT_FILES: [&str; 4] = [
+    "psd.svg",
+    "allan.svg",
+    "characterisation.json",
+    "summary.txt",
+];
 
 /// `rig characterise`.
 pub fn characterise_cmd(args: &CharacteriseArgs) -> Result<Outcome> {
@@ -816,7 +863,12 @@ pub fn characterise_cmd(args: &CharacteriseArgs) -> Result<Outcome> {
     let c = if opened.regular {
         let file = File::open(&args.input)
             .map_err(|e| anyhow!("cannot open {name}: {}", output::io_cause(&e)))?;
-        characterise_stream(std::io::BufReader::with_capacity(1 << 20, file), &name, &sheet, args.recover)?
+        characterise_stream(
+            std::io::BufReader::with_capacity(1 << 20, file),
+            &name,
+            &sheet,
+            args.recover,
+        )?
     } else {
         characterise_stream(opened.reader(), &name, &sheet, args.recover)?
     };
@@ -828,8 +880,13 @@ pub fn characterise_cmd(args: &CharacteriseArgs) -> Result<Outcome> {
         output::write_whole(j, &text)?;
     }
     if let Some(dir) = &args.report {
-        std::fs::create_dir_all(dir)
-            .map_err(|e| anyhow!("cannot create report folder {}: {}", dir.display(), output::io_cause(&e)))?;
+        std::fs::create_dir_all(dir).map_err(|e| {
+            anyhow!(
+                "cannot create report folder {}: {}",
+                dir.display(),
+                output::io_cause(&e)
+            )
+        })?;
         for (file, svg) in c.plots(&sheet) {
             output::write_whole(&dir.join(file), &svg)?;
         }

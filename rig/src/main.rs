@@ -12,7 +12,8 @@ use std::process::ExitCode;
 use rig::cli::{self, Command, NotACommand};
 use rig::verdict::Outcome;
 use rig::{
-    analysis, characterise, commands, diag, error, error_table, mock_board, output, record, recover, signal,
+    analysis, characterise, commands, diag, error, error_table, mock_board, output, record,
+    recover, signal,
 };
 
 fn main() -> ExitCode {

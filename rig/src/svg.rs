@@ -184,9 +184,20 @@ impl Plot {
             return (0.0, 1.0);
         }
         match axis.scale {
-            Scale::Log => (lo.floor(), if hi.ceil() > lo.floor() { hi.ceil() } else { lo.floor() + 1.0 }),
+            Scale::Log => (
+                lo.floor(),
+                if hi.ceil() > lo.floor() {
+                    hi.ceil()
+                } else {
+                    lo.floor() + 1.0
+                },
+            ),
             Scale::Linear => {
-                let pad = if hi > lo { 0.05 * (hi - lo) } else { lo.abs().max(1.0) * 0.5 };
+                let pad = if hi > lo {
+                    0.05 * (hi - lo)
+                } else {
+                    lo.abs().max(1.0) * 0.5
+                };
                 (lo - pad, hi + pad)
             }
         }
@@ -222,7 +233,11 @@ impl Plot {
         // Grid and ticks.
         for (v, major) in ticks(self.x.scale, xr) {
             let x = px(v);
-            let (stroke, len) = if major { ("#ddd", 6.0) } else { ("#f0f0f0", 3.0) };
+            let (stroke, len) = if major {
+                ("#ddd", 6.0)
+            } else {
+                ("#f0f0f0", 3.0)
+            };
             let _ = write!(
                 out,
                 r#"<line x1="{x:.1}" y1="{y1}" x2="{x:.1}" y2="{y0}" stroke="{stroke}"/><line x1="{x:.1}" y1="{y0}" x2="{x:.1}" y2="{:.1}" stroke="black"/>"#,
@@ -239,7 +254,11 @@ impl Plot {
         }
         for (v, major) in ticks(self.y.scale, yr) {
             let y = py(v);
-            let (stroke, len) = if major { ("#ddd", 6.0) } else { ("#f0f0f0", 3.0) };
+            let (stroke, len) = if major {
+                ("#ddd", 6.0)
+            } else {
+                ("#f0f0f0", 3.0)
+            };
             let _ = write!(
                 out,
                 r#"<line x1="{x0}" y1="{y:.1}" x2="{x1}" y2="{y:.1}" stroke="{stroke}"/><line x1="{:.1}" y1="{y:.1}" x2="{x0}" y2="{y:.1}" stroke="black"/>"#,
@@ -294,7 +313,11 @@ impl Plot {
                 for (k, (x, y)) in pts.iter().enumerate() {
                     let _ = write!(d, "{}{x:.1},{y:.1}", if k == 0 { "M" } else { " L" });
                 }
-                let dash = if s.dashed { r#" stroke-dasharray="6 4""# } else { "" };
+                let dash = if s.dashed {
+                    r#" stroke-dasharray="6 4""#
+                } else {
+                    ""
+                };
                 let _ = write!(
                     out,
                     r#"<path d="{d}" fill="none" stroke="{color}" stroke-width="1.5"{dash}/>"#
@@ -302,7 +325,8 @@ impl Plot {
             }
             if let Some(errors) = &s.errors {
                 for (&(x, _), &(lo, hi)) in s.points.iter().zip(errors) {
-                    let (Some(x), Some(lo), Some(hi)) = (self.x.map(x), self.y.map(lo), self.y.map(hi))
+                    let (Some(x), Some(lo), Some(hi)) =
+                        (self.x.map(x), self.y.map(lo), self.y.map(hi))
                     else {
                         continue;
                     };
@@ -321,7 +345,11 @@ impl Plot {
         for (i, s) in self.series.iter().enumerate() {
             let color = s.color.as_deref().unwrap_or(PALETTE[i % PALETTE.len()]);
             let y = y1 + 14.0 + 18.0 * i as f64;
-            let dash = if s.dashed { r#" stroke-dasharray="6 4""# } else { "" };
+            let dash = if s.dashed {
+                r#" stroke-dasharray="6 4""#
+            } else {
+                ""
+            };
             let _ = write!(
                 out,
                 r#"<line x1="{:.1}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="{color}" stroke-width="2"{dash}/><text x="{:.1}" y="{:.1}">{}</text>"#,
@@ -467,14 +495,20 @@ mod tests {
         assert_eq!(t.iter().filter(|t| !t.1).count(), 3 * 8);
         assert_eq!(label(Scale::Log, -2.0), "0.01");
         assert_eq!(label(Scale::Log, -6.0), "1e-6");
-        let lin: Vec<f64> = ticks(Scale::Linear, (0.0, 10.0)).iter().map(|t| t.0).collect();
+        let lin: Vec<f64> = ticks(Scale::Linear, (0.0, 10.0))
+            .iter()
+            .map(|t| t.0)
+            .collect();
         assert_eq!(lin, [0.0, 2.0, 4.0, 6.0, 8.0, 10.0]);
     }
 
     #[test]
     fn plot_has_axes_labels_legend_and_escapes() {
         let p = Plot::new("PSD <a&b>", Axis::log("f (Hz)"), Axis::log("µg/√Hz"))
-            .series(Series::line("a1", vec![(1.0, 10.0), (10.0, 20.0), (0.0, 5.0)]))
+            .series(Series::line(
+                "a1",
+                vec![(1.0, 10.0), (10.0, 20.0), (0.0, 5.0)],
+            ))
             .series(Series::line("limit", vec![(1.0, 30.0), (10.0, 30.0)]).dashed());
         let svg = p.to_svg();
         assert!(svg.contains("PSD &lt;a&amp;b&gt;"));

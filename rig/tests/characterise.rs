@@ -49,8 +49,7 @@ fn characterise(rec: &Path, dir: &Path, extra: &[&str]) -> (Value, std::process:
     ];
     args.extend_from_slice(extra);
     let o = run(&args);
-    let text = std::fs::read_to_string(&json)
-        .unwrap_or_else(|_| panic!("no JSON: {}", stderr(&o)));
+    let text = std::fs::read_to_string(&json).unwrap_or_else(|_| panic!("no JSON: {}", stderr(&o)));
     (serde_json::from_str(&text).unwrap(), o)
 }
 
@@ -149,11 +148,19 @@ fn simulated_board_figures_match_the_truth() {
         let c = &j[format!("a{}", i + 1)];
         let nd = c["noise_density_ug_rthz"].as_f64().unwrap() * UG;
         let truth = true_density(i);
-        assert!((nd / truth - 1.0).abs() < 0.10, "a{}: {nd} vs {truth}", i + 1);
+        assert!(
+            (nd / truth - 1.0).abs() < 0.10,
+            "a{}: {nd} vs {truth}",
+            i + 1
+        );
         let walk_psd = walk(i).powi(2) / (2.0 * std::f64::consts::PI.powi(2)) * mean_inv_f2;
         let with_q = (truth * truth + quantiser + walk_psd).sqrt();
-        assert!((nd / with_q - 1.0).abs() < 0.03, "a{}: {nd} vs {with_q}", i + 1);
-        assert_eq!(c["noise_band_used_hz"][0].as_f64().unwrap() >= 1.0, true);
+        assert!(
+            (nd / with_q - 1.0).abs() < 0.03,
+            "a{}: {nd} vs {with_q}",
+            i + 1
+        );
+        assert!(c["noise_band_used_hz"][0].as_f64().unwrap() >= 1.0);
         assert_eq!(c["stuck"], false, "a{}", i + 1);
     }
     // Rate random walk within 10 % where the board has one.
@@ -166,7 +173,11 @@ fn simulated_board_figures_match_the_truth() {
         let n = 2.45e-4 / 2f64.sqrt();
         let floor = (2.0 * n * k / 3f64.sqrt()).sqrt();
         let got = c["allan_floor_ug"].as_f64().unwrap() * UG;
-        assert!((got / floor - 1.0).abs() < 0.25, "a{}: {got} vs {floor}", i + 1);
+        assert!(
+            (got / floor - 1.0).abs() < 0.25,
+            "a{}: {got} vs {floor}",
+            i + 1
+        );
         let bi = c["bias_instability_ug"].as_f64().unwrap() * UG;
         assert!((bi * 0.664 / got - 1.0).abs() < 1e-3);
     }
@@ -211,11 +222,20 @@ fn simulated_board_figures_match_the_truth() {
             .unwrap()
             * UG;
         let theirs = independent_welch(&x, FS, n, 1.0, 10.0);
-        assert!((ours / theirs - 1.0).abs() < 0.01, "a{}: {ours} vs {theirs}", i + 1);
+        assert!(
+            (ours / theirs - 1.0).abs() < 0.01,
+            "a{}: {ours} vs {theirs}",
+            i + 1
+        );
     }
 
     // The report folder.
-    for f in ["psd.svg", "allan.svg", "characterisation.json", "summary.txt"] {
+    for f in [
+        "psd.svg",
+        "allan.svg",
+        "characterisation.json",
+        "summary.txt",
+    ] {
         let text = std::fs::read_to_string(report.join(f)).unwrap();
         assert!(!text.is_empty(), "{f}");
     }

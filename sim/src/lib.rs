@@ -601,7 +601,10 @@ impl Simulation {
         let mut flags = 0u16;
         for (i, (c, v)) in counts.iter_mut().zip(value).enumerate() {
             let (q, over) = match self.board.channels[i].stuck_at_counts {
-                Some(stuck) => (stuck, stuck == board::COUNTS_MIN || stuck == board::COUNTS_MAX),
+                Some(stuck) => (
+                    stuck,
+                    stuck == board::COUNTS_MIN || stuck == board::COUNTS_MAX,
+                ),
                 None => board::quantise_accel(v),
             };
             *c = q;

@@ -513,7 +513,10 @@ mod tests {
         assert_eq!(got, [("rest", 0.0, Some(2.0)), ("forced", 2.0, None)]);
         let p = Scenario::parse("rest").unwrap().phases();
         assert_eq!(p.len(), 1);
-        assert_eq!((p[0].name.as_str(), p[0].start_s, p[0].end_s), ("rest", 0.0, None));
+        assert_eq!(
+            (p[0].name.as_str(), p[0].start_s, p[0].end_s),
+            ("rest", 0.0, None)
+        );
     }
 
     #[test]
