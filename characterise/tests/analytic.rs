@@ -18,6 +18,18 @@ fn adev_spread(edf: f64) -> f64 {
     1.0 / (2.0 * edf).sqrt()
 }
 
+/// `p` within four of its own standard deviations of `want`.
+fn assert_within_spread(p: &characterise::AllanPoint, want: f64) {
+    let tol = 4.0 * adev_spread(p.edf);
+    assert!(
+        (p.adev / want - 1.0).abs() < tol,
+        "m {}: {} vs {want} (tol {tol}, edf {})",
+        p.m,
+        p.adev,
+        p.edf
+    );
+}
+
 #[test]
 fn white_noise_psd_level_and_adev_slope() {
     let (fs, sigma, n): (f64, f64, usize) = (100.0, 0.7, 400_000);
@@ -45,15 +57,7 @@ fn white_noise_psd_level_and_adev_slope() {
     let curve = allan.curve(0.1);
     assert_eq!(curve.len(), 16); // m = 1 … 32768 ≤ 40 000
     for p in &curve {
-        let want = sigma / (p.m as f64).sqrt();
-        let tol = 4.0 * adev_spread(p.edf);
-        assert!(
-            (p.adev / want - 1.0).abs() < tol,
-            "m {}: {} vs {want} (tol {tol}, edf {})",
-            p.m,
-            p.adev,
-            p.edf
-        );
+        assert_within_spread(p, sigma / (p.m as f64).sqrt());
         assert!(p.adev_lo < p.adev && p.adev_hi > p.adev);
     }
     // N from the −½ line at τ = 1 s: σ²(τ) = σ²τ0/τ, N = σ√τ0.
@@ -84,15 +88,7 @@ fn random_walk_adev_slope() {
     let curve = allan.curve(0.1);
     for p in &curve {
         let m = p.m as f64;
-        let want = (q * q * (2.0 * m * m + 1.0) / (6.0 * m)).sqrt();
-        let tol = 4.0 * adev_spread(p.edf);
-        assert!(
-            (p.adev / want - 1.0).abs() < tol,
-            "m {}: {} vs {want} (tol {tol}, edf {})",
-            p.m,
-            p.adev,
-            p.edf
-        );
+        assert_within_spread(p, (q * q * (2.0 * m * m + 1.0) / (6.0 * m)).sqrt());
     }
     // The +½ line read at τ = 3 s.
     let fit = fit_noise_terms(&curve, 1.0).unwrap();

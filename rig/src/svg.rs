@@ -233,11 +233,7 @@ impl Plot {
         // Grid and ticks.
         for (v, major) in ticks(self.x.scale, xr) {
             let x = px(v);
-            let (stroke, len) = if major {
-                ("#ddd", 6.0)
-            } else {
-                ("#f0f0f0", 3.0)
-            };
+            let (stroke, len) = tick_style(major);
             let _ = write!(
                 out,
                 r#"<line x1="{x:.1}" y1="{y1}" x2="{x:.1}" y2="{y0}" stroke="{stroke}"/><line x1="{x:.1}" y1="{y0}" x2="{x:.1}" y2="{:.1}" stroke="black"/>"#,
@@ -254,11 +250,7 @@ impl Plot {
         }
         for (v, major) in ticks(self.y.scale, yr) {
             let y = py(v);
-            let (stroke, len) = if major {
-                ("#ddd", 6.0)
-            } else {
-                ("#f0f0f0", 3.0)
-            };
+            let (stroke, len) = tick_style(major);
             let _ = write!(
                 out,
                 r#"<line x1="{x0}" y1="{y:.1}" x2="{x1}" y2="{y:.1}" stroke="{stroke}"/><line x1="{:.1}" y1="{y:.1}" x2="{x0}" y2="{y:.1}" stroke="black"/>"#,
@@ -394,6 +386,15 @@ pub fn decimate(points: &[(f64, f64)]) -> Vec<(f64, f64)> {
         i = j;
     }
     out
+}
+
+/// Grid colour and tick length, px, of a major or minor tick.
+fn tick_style(major: bool) -> (&'static str, f64) {
+    if major {
+        ("#ddd", 6.0)
+    } else {
+        ("#f0f0f0", 3.0)
+    }
 }
 
 /// Tick positions (in mapped units) with whether each is major.
