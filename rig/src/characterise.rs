@@ -786,7 +786,20 @@ impl Characterisation {
             Axis::log("frequency (Hz)"),
             Axis::log("amplitude density (µg/√Hz)"),
         );
+        // A stuck channel's spectrum is zero: drawn, it would take the log
+        // axis down twenty decades. It is named in the legend only.
+        let name = |i: usize, f: &ChannelFigures| {
+            if f.stuck {
+                format!("a{} (stuck)", i + 1)
+            } else {
+                format!("a{}", i + 1)
+            }
+        };
         for (i, f) in self.channels.iter().enumerate() {
+            if f.stuck {
+                psd = psd.series(Series::line(&name(i, f), Vec::new()));
+                continue;
+            }
             let pts = f
                 .psd
                 .freq_hz
@@ -811,6 +824,10 @@ impl Characterisation {
             Axis::log("Allan deviation σ(τ) (µg)"),
         );
         for (i, f) in self.channels.iter().enumerate() {
+            if f.stuck {
+                allan = allan.series(Series::line(&name(i, f), Vec::new()));
+                continue;
+            }
             let pts = f
                 .allan
                 .iter()
