@@ -160,7 +160,7 @@ fn simulated_board_figures_match_the_truth() {
             "a{}: {nd} vs {with_q}",
             i + 1
         );
-        assert_eq!(c["noise_band_used_hz"][0].as_f64().unwrap() >= 1.0, true);
+        assert!(c["noise_band_used_hz"][0].as_f64().unwrap() >= 1.0);
         assert_eq!(c["stuck"], false, "a{}", i + 1);
     }
     // Rate random walk within 10 % where the board has one.
