@@ -153,7 +153,8 @@ fn acceptance_passes_on_the_default_board_with_a_complete_run_record() {
     assert_eq!((count("teardown_started"), count("teardown_done")), (1, 1));
 
     // One recording for the whole run, readable: the events on /run/events
-    // (all but run_started and run_ended, written before and after it), and
+    // (all but run_ended, written after it; run_started is in it since the
+    // report branch, so reports carry station, DUT and operator), and
     // `rig validate` reads it with its phases.
     let bytes = std::fs::read(&recording).expect("recording");
     let mut on_topic = 0;
@@ -161,11 +162,11 @@ fn acceptance_passes_on_the_default_board_with_a_complete_run_record() {
         let m = m.expect("message");
         if m.channel.topic == "/run/events" {
             let e: Value = serde_json::from_slice(&m.data).expect("json");
-            assert_eq!(e, ev[on_topic + 1]);
+            assert_eq!(e, ev[on_topic]);
             on_topic += 1;
         }
     }
-    assert_eq!(on_topic, ev.len() - 2);
+    assert_eq!(on_topic, ev.len() - 1);
     let v = run(&["validate", recording.to_str().expect("utf-8")]);
     assert_eq!(v.status.code(), Some(0), "{}", stderr(&v));
     let report = String::from_utf8_lossy(&v.stdout);
