@@ -79,6 +79,15 @@ pub enum Command {
     /// swing): per-channel bias, gain and misalignment, the resolver zero,
     /// the site distances and offsets; writes the calibration file.
     Calibrate(CalibrateArgs),
+    /// Characterise a board from a recording at rest: per channel noise
+    /// density, Allan deviation, bias instability and random walk, stuck or
+    /// saturated channels, the resolver, sample timing and clock drift,
+    /// against a datasheet.
+    Characterise(CharacteriseArgs),
+    /// The acceptance report of a recording or a run folder: one
+    /// self-contained HTML file with the paper's figures, Markdown and JSON
+    /// beside it, byte-identical when regenerated (docs/reports.md).
+    Report(ReportArgs),
 }
 
 /// `rig run`.
@@ -158,6 +167,26 @@ pub struct CalibrateArgs {
     pub check: Option<PathBuf>,
 }
 
+/// `rig characterise`.
+#[derive(Debug, Args)]
+pub struct CharacteriseArgs {
+    /// A recording of the rig at rest (e.g. `rig record --source mock:rest`).
+    pub input: PathBuf,
+    /// Datasheet (TOML) the channels and the clock are judged against;
+    /// without it only stuck, saturated and noisy-beside-siblings fail.
+    #[arg(long, value_name = "DATASHEET.toml")]
+    pub spec: Option<PathBuf>,
+    /// Write the figures as JSON.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+    /// Write spectra and Allan plots (SVG), the JSON and the summary into this folder.
+    #[arg(long, value_name = "DIR")]
+    pub report: Option<PathBuf>,
+    /// Use the complete part of a truncated recording (exit code 4 marks it).
+    #[arg(long)]
+    pub recover: bool,
+}
+
 /// `rig recover`.
 #[derive(Debug, Args)]
 pub struct RecoverArgs {
@@ -171,7 +200,7 @@ pub struct RecoverArgs {
 /// `rig record`.
 #[derive(Debug, Args)]
 pub struct RecordArgs {
-    /// Source: `mock:free-swing`, `mock:forced` or `mock:static-poses` (the simulated rig),
+    /// Source: `mock:free-swing`, `mock:forced`, `mock:static-poses` or `mock:rest` (the simulated rig),
     /// `serial:PATH` (the board's UART), `slcan:PATH` (a SLCAN adapter),
     /// `can:IFACE` (SocketCAN), `candump:FILE` (replay a `candump -L` log), or
     /// `mcap:FILE` (replay a recording's raw samples).
@@ -331,7 +360,33 @@ pub struct ValidateArgs {
     /// Use the complete part of a truncated recording (exit code 4 marks it).
     #[arg(long)]
     pub recover: bool,
+    /// Also write the acceptance report (report.html, report.md,
+    /// report.json) into this folder (docs/reports.md).
+    #[arg(long, value_name = "DIR")]
+    pub report: Option<PathBuf>,
     /// Acceptance limits.
+    #[command(flatten)]
+    pub limits: LimitArgs,
+}
+
+/// `rig report`.
+#[derive(Debug, Args)]
+pub struct ReportArgs {
+    /// A recording, or a run folder holding `recording.mcap` (`rig run --out`).
+    pub input: PathBuf,
+    /// Output folder: report.html, report.md, report.json (created).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Rig file (TOML): overrides the one stored in the recording.
+    #[arg(long, value_name = "FILE")]
+    pub rig: Option<PathBuf>,
+    /// Zero-phase low-pass cutoff, Hz (default: the plan's, else 5).
+    #[arg(long, value_name = "HZ")]
+    pub lowpass_hz: Option<f64>,
+    /// Use the complete part of a truncated recording.
+    #[arg(long)]
+    pub recover: bool,
+    /// Limits for a recording made without a plan (`rig validate`'s).
     #[command(flatten)]
     pub limits: LimitArgs,
 }
@@ -360,7 +415,7 @@ pub struct MockBoardArgs {
     /// SocketCAN interface IFACE, e.g. `can:vcan0`; Linux).
     #[arg(long, value_name = "uart|slcan|can:IFACE", default_value = "uart", value_parser = BoardLink::parse)]
     pub link: BoardLink,
-    /// What the rig does: free-swing or forced.
+    /// What the rig does: free-swing, forced or rest.
     #[arg(long, value_name = "NAME", default_value = "free-swing")]
     pub scenario: String,
     /// Seed of the simulation's noise and of the faults.

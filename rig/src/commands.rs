@@ -7,7 +7,7 @@ use std::path::Path;
 use acc8r_proto::RawSample;
 use anyhow::{anyhow, bail, Result};
 
-use crate::cli::{EstimateArgs, ValidateArgs};
+use crate::cli::{EstimateArgs, ReportArgs, ValidateArgs};
 use crate::config::RigConfig;
 use crate::csvio::EstimateWriter;
 use crate::input::{self, EstimateEvent};
@@ -116,7 +116,7 @@ pub fn validate_cmd(args: &ValidateArgs) -> Result<Outcome> {
             &[("--json".into(), json.as_path())],
         )?;
     }
-    validate_file(
+    let outcome = validate_file(
         &args.input,
         args.rig.as_deref(),
         args.cal.as_deref(),
@@ -124,7 +124,42 @@ pub fn validate_cmd(args: &ValidateArgs) -> Result<Outcome> {
         args.lowpass_hz,
         args.recover,
         &limits,
-    )
+    )?;
+    if let Some(dir) = &args.report {
+        let opts = report::gather::Options {
+            rig: args.rig.clone(),
+            cal: args.cal.clone(),
+            lowpass_hz: args.lowpass_hz,
+            recover: args.recover,
+            limits,
+        };
+        let w = report::write(&args.input, dir, &opts)?;
+        crate::diag!("rig validate: report in {} ({})", dir.display(), w.outcome);
+    }
+    Ok(outcome)
+}
+
+/// `rig report`: the acceptance report of a recording or a run folder.
+/// Exit 0 once written, whatever the verdict (it is in the report).
+pub fn report_cmd(args: &ReportArgs) -> Result<Outcome> {
+    let opts = report::gather::Options {
+        rig: args.rig.clone(),
+        cal: None,
+        lowpass_hz: args.lowpass_hz,
+        recover: args.recover,
+        limits: args.limits.limits()?,
+    };
+    let w = report::write(&args.input, &args.out, &opts)?;
+    output::print(&format!(
+        "rig report: {} in {} (report.html {} B, report.md {} B, report.json {} B; record sha256 {})\n",
+        w.outcome,
+        args.out.display(),
+        w.bytes[0],
+        w.bytes[1],
+        w.bytes[2],
+        w.record_sha256
+    ))?;
+    Ok(Outcome::Ok)
 }
 
 /// Validates `input` (a CSV or a recording) against `limits`, prints the

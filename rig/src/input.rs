@@ -173,11 +173,23 @@ pub fn for_validation(
     cal_path: Option<&Path>,
     recover: bool,
 ) -> Result<ValidationInput> {
+    for_validation_observed(path, rig_path, cal_path, recover, &mut |_| Ok(()))
+}
+
+/// [`for_validation`], handing every record of a recording to `side` as it
+/// is read (the report's metadata, events and problems, in the same pass).
+pub fn for_validation_observed(
+    path: &Path,
+    rig_path: Option<&Path>,
+    cal_path: Option<&Path>,
+    recover: bool,
+    side: &mut dyn FnMut(&Event<'_>) -> Result<()>,
+) -> Result<ValidationInput> {
     let opened = open(path)?;
     if opened.mcap {
         let mut store: Option<SampleStore> = None;
         let mut excluded = Exclusions::default();
-        let run = read_recording(opened, rig_path, cal_path, recover, &mut |s| {
+        let run = read_recording(opened, rig_path, cal_path, recover, side, &mut |s| {
             excluded.count(&s.estimate, s.reference_rad);
             store
                 .get_or_insert_with(|| SampleStore::resolver(s.zero_offset_rad))
@@ -278,16 +290,23 @@ pub fn for_estimate(
         sink(EstimateEvent::Begin {
             with_reference: true,
         })?;
-        let run = read_recording(opened, rig_path, cal_path, recover, &mut |s| {
-            row(
-                sink,
-                EstimateRow {
-                    t_s: s.t_s,
-                    knee_rad: s.estimate.valid_psi_rad(),
-                    reference_rad: s.reference_rad,
-                },
-            )
-        })?;
+        let run = read_recording(
+            opened,
+            rig_path,
+            cal_path,
+            recover,
+            &mut |_| Ok(()),
+            &mut |s| {
+                row(
+                    sink,
+                    EstimateRow {
+                        t_s: s.t_s,
+                        knee_rad: s.estimate.valid_psi_rad(),
+                        reference_rad: s.reference_rad,
+                    },
+                )
+            },
+        )?;
         let mut problems = run.problems();
         if run.samples == 0 {
             problems.push(format!(
@@ -469,6 +488,7 @@ fn read_recording(
     rig_path: Option<&Path>,
     cal_path: Option<&Path>,
     recover: bool,
+    side: &mut dyn FnMut(&Event<'_>) -> Result<()>,
     out: &mut dyn FnMut(Ingested) -> Result<()>,
 ) -> Result<RecordingRun> {
     let name = opened.name.as_str();
@@ -494,37 +514,40 @@ fn read_recording(
         recover,
         offers_recover: true,
     };
-    let report = read_mcap(opened.reader, name, options, |event| match event {
-        Event::Metadata { name: m, entries } => {
-            if m == META_RUN && st.meta.is_none() {
-                st.meta = Some(RunMeta::from_metadata(entries, name)?);
-                if st.run.is_none() && !st.early.is_empty() {
-                    st.start()?;
-                    st.flush_early(out)?;
+    let report = read_mcap(opened.reader, name, options, |event| {
+        side(&event)?;
+        match event {
+            Event::Metadata { name: m, entries } => {
+                if m == META_RUN && st.meta.is_none() {
+                    st.meta = Some(RunMeta::from_metadata(entries, name)?);
+                    if st.run.is_none() && !st.early.is_empty() {
+                        st.start()?;
+                        st.flush_early(out)?;
+                    }
+                } else if m == META_CALIBRATION && st.stored_cal.is_none() {
+                    st.stored_cal = Some(entries.clone());
+                } else if m == META_SUMMARY {
+                    st.summary = Some(entries.clone());
                 }
-            } else if m == META_CALIBRATION && st.stored_cal.is_none() {
-                st.stored_cal = Some(entries.clone());
-            } else if m == META_SUMMARY {
-                st.summary = Some(entries.clone());
+                Ok(())
             }
-            Ok(())
-        }
-        Event::Message {
-            topic: TOPIC_SAMPLE,
-            data,
-            number,
-            offset,
-            ..
-        } => {
-            let msg: SampleMsg = parse_message(data).map_err(|e| {
-                anyhow!(
+            Event::Message {
+                topic: TOPIC_SAMPLE,
+                data,
+                number,
+                offset,
+                ..
+            } => {
+                let msg: SampleMsg = parse_message(data).map_err(|e| {
+                    anyhow!(
                     "{name}: message {number} on {TOPIC_SAMPLE} (record at byte {offset}) is not \
                      valid: {e}"
                 )
-            })?;
-            st.sample(msg, out)
+                })?;
+                st.sample(msg, out)
+            }
+            Event::Message { .. } => Ok(()),
         }
-        Event::Message { .. } => Ok(()),
     })?;
     recording::check_is_rig_recording(name, &report)?;
     if st.run.is_none() {

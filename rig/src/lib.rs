@@ -16,6 +16,8 @@
 //!   [`calibrate`]: `rig calibrate` (the board's calibration file and
 //!   report); [`calfile`]: calibration files loaded, stored in and found
 //!   in recordings, checked against the board and rig;
+//!   [`characterise`]: `rig characterise`, a board at rest against its
+//!   datasheet (noise density, Allan deviation, bias stability, timing);
 //! * [`spec`]: `--source` and `--link` parsed once into typed specs;
 //!   [`sources`]: opening a source from its spec, and the simulated rig's
 //!   configuration; [`sim_source`] (`mock:`) and [`replay`] (`mcap:`), the
@@ -36,6 +38,7 @@
 //!   stdout ends quietly, [`diag!`] drops what stderr cannot take), output
 //!   files written under a temporary or `.partial` name and renamed into
 //!   place, an output that is an input refused;
+//! * [`svg`]: small SVG line plots for report folders;
 //! * [`error`]: the usage error `main` maps to exit code 2;
 //!   [`signal`]: the one Ctrl-C handler (real-time pacing is
 //!   `drivers::clock::Pacer`).
@@ -43,6 +46,7 @@
 pub mod analysis;
 pub mod calfile;
 pub mod calibrate;
+pub mod characterise;
 pub mod cli;
 pub mod commands;
 pub mod config;
@@ -66,6 +70,7 @@ pub mod sim_source;
 pub mod sources;
 pub mod spec;
 pub mod stall;
+pub mod svg;
 pub mod text;
 pub mod timing;
 pub mod validate;

@@ -12,8 +12,8 @@ use std::process::ExitCode;
 use rig::cli::{self, Command, NotACommand};
 use rig::verdict::Outcome;
 use rig::{
-    analysis, calibrate, commands, diag, error, error_table, mock_board, output, record, recover,
-    run, signal,
+    analysis, calibrate, characterise, commands, diag, error, error_table, mock_board, output,
+    record, recover, run, signal,
 };
 
 fn main() -> ExitCode {
@@ -32,6 +32,8 @@ fn main() -> ExitCode {
         Command::ErrorTable(a) => error_table::error_table_cmd(a),
         Command::Run(a) => run::run(a, &signal::stop_flag()),
         Command::Calibrate(a) => calibrate::calibrate_cmd(a),
+        Command::Characterise(a) => characterise::characterise_cmd(a),
+        Command::Report(a) => commands::report_cmd(a),
     };
     match result {
         Ok(Outcome::Ok) => ExitCode::SUCCESS,

@@ -286,6 +286,7 @@ fn with_params(scenario: Scenario, flags: &SourceFlags) -> Scenario {
             knee_free: flags.knee_free || p.knee_free,
             ..p
         }),
+        Scenario::Rest => Scenario::Rest,
     }
 }
 
@@ -537,7 +538,9 @@ mod tests {
                 assert_eq!(p.theta1_rad, 45f64.to_radians());
                 assert_eq!(p.psi_rad, FreeSwingParams::default().psi_rad);
             }
-            Scenario::Forced(_) | Scenario::StaticPoses(_) => panic!("free-swing expected"),
+            Scenario::Forced(_) | Scenario::StaticPoses(_) | Scenario::Rest => {
+                panic!("free-swing expected")
+            }
         }
         let d = parse("mock:forced", SourceFlags::default()).unwrap();
         assert_eq!(d.sim().unwrap().seed, DEFAULT_SEED);

@@ -325,6 +325,41 @@ pub fn validate_store(
     }
 }
 
+/// One sample as the validation sees it, for drawing it: the estimate and
+/// the reference (rad, wrapped), and both after the validation's own
+/// zero-phase low-pass (unwrapped), `None` where there is none.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SeriesPoint {
+    /// Time, s.
+    pub t_s: f64,
+    /// Whether the sample counts in the statistics.
+    pub used: bool,
+    /// The estimate, rad.
+    pub estimate_rad: Option<f64>,
+    /// The reference, rad.
+    pub reference_rad: Option<f64>,
+    /// `[estimate, reference]` low-passed, rad.
+    pub lowpass_rad: Option<[f64; 2]>,
+}
+
+/// Walks the run in `store` once, a sample at a time, with the same
+/// series [`validate_store`] computes its figures from (the low-pass in
+/// blocks, never held whole): reports draw from it without keeping it.
+pub fn visit_series(store: &SampleStore, opts: &ValidationOptions, f: &mut dyn FnMut(SeriesPoint)) {
+    let streams = Streams::new(store, store.sample_rate_hz(), opts);
+    let mut lp = streams.lowpass();
+    for i in 0..store.len() {
+        let lowpass_rad = lp.as_mut().and_then(Iterator::next);
+        f(SeriesPoint {
+            t_s: store.t_s(i),
+            used: store.used(i),
+            estimate_rad: store.estimate_rad(i),
+            reference_rad: store.reference_rad(i),
+            lowpass_rad,
+        });
+    }
+}
+
 // ---------------------------------------------------------------------------
 // Compact per-sample storage.
 

@@ -22,6 +22,9 @@
 //!   `move_s` between them (exact θ, θ̇, θ̈ throughout: the whole run is
 //!   prescribed). Both bars take at least six clearly different absolute
 //!   angles. Phases `rest` (the first pose), then `move` and `hold` in turn.
+//! * `rest`: the rig hanging still for the whole run (any duration), one
+//!   phase `rest`: what `rig characterise` measures a board on. The
+//!   channels then read only gravity, the board's errors and its noise.
 //!
 //! Times are seconds of simulated board time from the first sample; angles are
 //! radians, ICD conventions.
@@ -37,7 +40,7 @@ use super::dynamics::Dynamics;
 use estimator::Phase;
 
 /// The valid scenario names, as given after `mock:`.
-pub const SCENARIO_NAMES: [&str; 3] = ["free-swing", "forced", "static-poses"];
+pub const SCENARIO_NAMES: [&str; 4] = ["free-swing", "forced", "static-poses", "rest"];
 
 /// Why a scenario was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -405,6 +408,8 @@ pub enum Scenario {
     Forced(ForcedParams),
     /// Held in a sequence of calibration poses.
     StaticPoses(StaticPosesParams),
+    /// Hanging still for the whole run.
+    Rest,
 }
 
 /// How the pendulum moves over an interval.
@@ -423,6 +428,7 @@ impl Scenario {
             "free-swing" => Ok(Self::FreeSwing(FreeSwingParams::default())),
             "forced" => Ok(Self::Forced(ForcedParams::default())),
             "static-poses" => Ok(Self::StaticPoses(StaticPosesParams::default())),
+            "rest" => Ok(Self::Rest),
             _ => Err(ScenarioError::Unknown {
                 name: name.to_owned(),
             }),
@@ -435,6 +441,7 @@ impl Scenario {
             Self::FreeSwing(_) => SCENARIO_NAMES[0],
             Self::Forced(_) => SCENARIO_NAMES[1],
             Self::StaticPoses(_) => SCENARIO_NAMES[2],
+            Self::Rest => SCENARIO_NAMES[3],
         }
     }
 
@@ -444,6 +451,7 @@ impl Scenario {
             Self::FreeSwing(p) => p.validate(),
             Self::Forced(p) => p.validate(),
             Self::StaticPoses(p) => p.validate(),
+            Self::Rest => Ok(()),
         }
     }
 
@@ -476,6 +484,7 @@ impl Scenario {
                     out.push(phase("hold", t, end));
                 }
             }
+            Self::Rest => out.push(phase("rest", 0.0, None)),
         }
         out.retain(|ph| ph.end_s.is_none_or(|e| e > ph.start_s));
         out
@@ -518,6 +527,7 @@ impl Scenario {
                 kv("poses", p.poses as f64),
                 kv("knee_free", f64::from(u8::from(p.knee_free))),
             ],
+            Self::Rest => Vec::new(),
         }
     }
 
@@ -525,7 +535,7 @@ impl Scenario {
     pub(crate) fn breakpoints_s(&self) -> Vec<f64> {
         match self {
             Self::FreeSwing(p) => vec![p.release_s()],
-            Self::Forced(_) | Self::StaticPoses(_) => Vec::new(),
+            Self::Forced(_) | Self::StaticPoses(_) | Self::Rest => Vec::new(),
         }
     }
 
@@ -534,6 +544,8 @@ impl Scenario {
         match self {
             Self::FreeSwing(p) if t_s < p.release_s() => Regime::Prescribed,
             Self::StaticPoses(_) => Regime::Prescribed,
+            // Held still: exactly at rest, whatever the integrator would do.
+            Self::Rest => Regime::Prescribed,
             _ => Regime::Dynamic,
         }
     }
@@ -543,7 +555,7 @@ impl Scenario {
     pub(crate) fn prescribed(&self, t_s: f64) -> PendulumState {
         match self {
             Self::FreeSwing(p) => p.prescribed(t_s),
-            Self::Forced(_) => PendulumState::default(),
+            Self::Forced(_) | Self::Rest => PendulumState::default(),
             Self::StaticPoses(p) => p.prescribed(t_s),
         }
     }
@@ -618,6 +630,12 @@ mod tests {
             .map(|p| (p.name.as_str(), p.start_s, p.end_s))
             .collect();
         assert_eq!(got, [("rest", 0.0, Some(2.0)), ("forced", 2.0, None)]);
+        let p = Scenario::parse("rest").unwrap().phases();
+        assert_eq!(p.len(), 1);
+        assert_eq!(
+            (p[0].name.as_str(), p[0].start_s, p[0].end_s),
+            ("rest", 0.0, None)
+        );
     }
 
     #[test]
