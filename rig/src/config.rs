@@ -1,5 +1,7 @@
 //! The rig file (TOML): geometry and sites as the issue pins them, plus
-//! optional `[dynamics]` (simulated rigs) and `[estimator]` (validity thresholds).
+//! optional `[dynamics]` (simulated rigs), `[estimator]` (validity thresholds)
+//! and `[safety]` (the hip drive's software limits, [`crate::drive::SafetyLimits`];
+//! defaults when absent).
 //!
 //! Untrusted input: every key of `[geometry]` and `[sites]` is required, any
 //! unknown key or section is an error, and every error names the file, the key
@@ -16,6 +18,8 @@ use serde::Deserialize;
 use sim::board::line_column;
 use sim::{BoardModel, DynamicsSpec};
 use toml::Spanned;
+
+use crate::drive::SafetyLimits;
 
 /// The nominal rig file, written into recordings made without `--rig`.
 pub const NOMINAL_RIG_TOML: &str = "\
@@ -39,6 +43,17 @@ struct RigFileToml {
     dynamics: Option<DynamicsSpec>,
     #[serde(default)]
     estimator: Option<EstimatorToml>,
+    #[serde(default)]
+    safety: Option<SafetyToml>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SafetyToml {
+    theta1_min_rad: Option<Spanned<f64>>,
+    theta1_max_rad: Option<Spanned<f64>>,
+    hip_velocity_max_radps: Option<Spanned<f64>>,
+    torque_max_nm: Option<Spanned<f64>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -77,6 +92,8 @@ pub struct RigConfig {
     pub dynamics: DynamicsSpec,
     /// Validity thresholds.
     pub estimator: EstimatorConfig,
+    /// The hip drive's software limits (`[safety]`, defaults when absent).
+    pub safety: SafetyLimits,
     /// The file's text, stored verbatim in recordings.
     pub text: String,
     /// Where it came from (a path, or `nominal`).
@@ -91,6 +108,7 @@ impl RigConfig {
             geometry: Geometry::nominal(),
             dynamics: DynamicsSpec::default(),
             estimator: EstimatorConfig::default(),
+            safety: SafetyLimits::default(),
             text: NOMINAL_RIG_TOML.to_string(),
             origin: "nominal rig".into(),
         })
@@ -169,6 +187,21 @@ impl RigConfig {
                 &mut estimator.length_tolerance_rel,
             )?;
         }
+        let mut safety = SafetyLimits::default();
+        if let Some(sf) = &file.safety {
+            for (key, v) in [
+                ("theta1_min_rad", &sf.theta1_min_rad),
+                ("theta1_max_rad", &sf.theta1_max_rad),
+                ("hip_velocity_max_radps", &sf.hip_velocity_max_radps),
+                ("torque_max_nm", &sf.torque_max_nm),
+            ] {
+                if let Some(v) = v {
+                    safety.set(key, *v.get_ref()).map_err(|e| {
+                        anyhow!("rig file {origin}, line {}, key {e}", line_of(v.span()))
+                    })?;
+                }
+            }
+        }
         let dynamics = file.dynamics.unwrap_or_default();
         // Check the dynamics now so a bad value is reported against the rig file.
         dynamics
@@ -178,6 +211,7 @@ impl RigConfig {
             geometry,
             dynamics,
             estimator,
+            safety,
             text: text.to_string(),
             origin: origin.to_string(),
         })
@@ -238,6 +272,35 @@ mod tests {
         let text = NOMINAL_RIG_TOML.replace("s1 = 0.10", "s1 = -0.10");
         let e = format!("{:#}", RigConfig::parse(&text, "r.toml").unwrap_err());
         assert!(e.contains("sites.s1") && e.contains("line 6"), "{e}");
+    }
+
+    #[test]
+    fn safety_section_sets_limits_and_refuses_bad_keys_by_name_and_line() {
+        let c = RigConfig::parse(NOMINAL_RIG_TOML, "x").unwrap();
+        assert_eq!(c.safety, SafetyLimits::default());
+        let text =
+            format!("{NOMINAL_RIG_TOML}\n[safety]\ntheta1_max_rad = 0.5\ntorque_max_nm = 3.0\n");
+        let c = RigConfig::parse(&text, "r.toml").unwrap();
+        assert_eq!(
+            (c.safety.theta1_max_rad, c.safety.torque_max_nm),
+            (0.5, 3.0)
+        );
+        assert_eq!(
+            c.safety.theta1_min_rad,
+            SafetyLimits::default().theta1_min_rad
+        );
+        let bad = format!("{NOMINAL_RIG_TOML}\n[safety]\ntheta1_max_rad = 4.0\n");
+        let e = format!("{:#}", RigConfig::parse(&bad, "r.toml").unwrap_err());
+        assert!(
+            e.contains("r.toml") && e.contains("safety.theta1_max_rad") && e.contains("line 12"),
+            "{e}"
+        );
+        let bad = format!("{NOMINAL_RIG_TOML}\n[safety]\ntheta1_max_deg = 40\n");
+        let e = format!("{:#}", RigConfig::parse(&bad, "r.toml").unwrap_err());
+        assert!(e.contains("theta1_max_deg"), "{e}");
+        let bad = format!("{NOMINAL_RIG_TOML}\n[safety]\nhip_velocity_max_radps = -1.0\n");
+        let e = format!("{:#}", RigConfig::parse(&bad, "r.toml").unwrap_err());
+        assert!(e.contains("safety.hip_velocity_max_radps"), "{e}");
     }
 
     #[test]

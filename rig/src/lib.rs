@@ -21,6 +21,8 @@
 //! * [`recording`]: MCAP recordings (typed writers per topic, the `rig.run`
 //!   [`recording::RunMeta`]); [`config`]: the rig and board files;
 //!   [`csvio`]: CSV input and output; [`link`]: the link budget;
+//!   [`drive`]: the hip drive's host-side control and safety limits
+//!   (`DriveGuard`, the rig file's `[safety]`), `rig drive`;
 //! * [`output`]: standard output and error that never panic (a closed
 //!   stdout ends quietly, [`diag!`] drops what stderr cannot take), output
 //!   files written under a temporary or `.partial` name and renamed into
@@ -35,6 +37,7 @@ pub mod cli;
 pub mod commands;
 pub mod config;
 pub mod csvio;
+pub mod drive;
 pub mod error;
 pub mod error_table;
 pub mod input;

@@ -1,5 +1,5 @@
 //! The simulated rig behind the [`Source`] trait (`mock:free-swing`,
-//! `mock:forced`), in two layers:
+//! `mock:forced`, `mock:driven`), in two layers:
 //!
 //! * [`SimulatedBoard`] (the default, `--mock-link uart|slcan|can`): the
 //!   simulated board's wire output — UART packets, SLCAN adapter lines or CAN
@@ -7,7 +7,9 @@
 //!   faults — goes through an in-memory link into the REAL transport source
 //!   (`SerialSource`, `SlcanSource`, `CanBusSource`) and so through the real
 //!   decoders, exactly as a board on a port would. Host commands (START, the
-//!   SLCAN C/S8/O handshake) go back to the simulated board. Host time is the
+//!   SLCAN C/S8/O handshake, and MOTOR_CMD from [`Source::control`]'s
+//!   `send_motor`, encoded by the real transport) go back to the simulated
+//!   board and its drive; the drive's MOTOR_FB comes out with each sample. Host time is the
 //!   simulation's true time, so a drifting board clock shows as on hardware.
 //! * [`MockSource`] (`--mock-link none`): the simulation's samples handed over
 //!   directly, for speed comparisons; no decoder runs.
@@ -418,8 +420,11 @@ impl Source for SimulatedBoard {
 /// was set. Truth rides along in [`SampleEvent::truth`]; board time is the
 /// simulated board's own ([`BoardTimeProvenance::Native`]). [`Source::stop`]
 /// pauses and [`Source::start`] resumes where it left off: the simulated clock
-/// only advances as samples are taken. It takes no commands (no
-/// [`Source::control`]).
+/// only advances as samples are taken. Its [`Source::control`] takes hip-drive
+/// commands straight to the simulated drive (`mock:driven`; each takes effect
+/// at the next sample, as on a link), and each sample is followed by the
+/// drive's [`SourceEvent::MotorFeedback`]; board commands (START, STOP,
+/// SET_RATE) are `Unsupported` without a link.
 #[derive(Debug, Clone)]
 pub struct MockSource {
     sim: Simulation,
@@ -427,6 +432,8 @@ pub struct MockSource {
     end_seq: Option<u64>,
     status_every: Option<u64>,
     next_status_seq: u64,
+    /// The drive's feedback for the sample just handed out.
+    feedback: Option<acc8r_proto::MotorFeedback>,
 }
 
 impl MockSource {
@@ -440,6 +447,7 @@ impl MockSource {
                 .status_interval_s
                 .map(|s| ((s * fs).round() as u64).max(1)),
             next_status_seq: 0,
+            feedback: None,
             started: false,
             sim,
         })
@@ -476,6 +484,12 @@ impl Source for MockSource {
         if !self.started {
             return Err(SourceError::not_started(&self.spec()));
         }
+        if let Some(feedback) = self.feedback.take() {
+            return Ok(Some(SourceEvent::MotorFeedback {
+                feedback,
+                host_time_ns: None,
+            }));
+        }
         let seq = self.sim.next_seq();
         if self.end_seq.is_some_and(|end| seq >= end) {
             return Ok(Some(SourceEvent::EndOfStream));
@@ -490,6 +504,7 @@ impl Source for MockSource {
             }
         }
         let (raw, truth) = self.sim.next_sample();
+        self.feedback = self.sim.last_drive_feedback();
         Ok(Some(SourceEvent::Sample(SampleEvent {
             raw,
             host_time_ns: None,
@@ -505,6 +520,45 @@ impl Source for MockSource {
 
     fn info(&self) -> SourceInfo {
         mock_info(&self.sim, None, Vec::new())
+    }
+
+    fn control(&mut self) -> Option<&mut dyn Control> {
+        Some(self)
+    }
+}
+
+impl Control for MockSource {
+    /// `Unsupported`: without a link there is no board to command.
+    fn send(&mut self, command: &drivers::Command) -> Result<(), SourceError> {
+        if !self.started {
+            return Err(SourceError::not_started(&self.spec()));
+        }
+        Err(SourceError::new(
+            ErrorKind::Unsupported,
+            format!(
+                "{}: {command:?} needs a link (--mock-link uart or slcan); --mock-link none has no board to command",
+                self.spec()
+            ),
+        ))
+    }
+
+    /// To the simulated drive, for the next sample; `Unsupported` when the
+    /// scenario has no drive.
+    fn send_motor(&mut self, command: &acc8r_proto::MotorCommand) -> Result<(), SourceError> {
+        if !self.started {
+            return Err(SourceError::not_started(&self.spec()));
+        }
+        if self.sim.command_drive(*command) {
+            Ok(())
+        } else {
+            Err(SourceError::new(
+                ErrorKind::Unsupported,
+                format!(
+                    "{}: this scenario has no hip drive (mock:driven has one)",
+                    self.spec()
+                ),
+            ))
+        }
     }
 }
 

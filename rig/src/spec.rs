@@ -280,6 +280,7 @@ fn with_params(scenario: Scenario, flags: &SourceFlags) -> Scenario {
                 .map_or(p.amplitude_rad, f64::to_radians),
             ..p
         }),
+        Scenario::Driven => Scenario::Driven,
     }
 }
 
@@ -526,7 +527,7 @@ mod tests {
                 assert_eq!(p.theta1_rad, 45f64.to_radians());
                 assert_eq!(p.psi_rad, FreeSwingParams::default().psi_rad);
             }
-            Scenario::Forced(_) => panic!("free-swing expected"),
+            _ => panic!("free-swing expected"),
         }
         let d = parse("mock:forced", SourceFlags::default()).unwrap();
         assert_eq!(d.sim().unwrap().seed, DEFAULT_SEED);

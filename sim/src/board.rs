@@ -101,6 +101,12 @@
 //!
 //! [knee]
 //! slide_coefficient = 0.0   # m/rad², the lower bar's sites sit Δ(ψ) = c·ψ² further out
+//!
+//! [drive]                   # the hip drive of the `driven` scenario (crate::drive)
+//! bandwidth_hz = 20.0       # position loop, 0 < · ≤ 200
+//! damping_ratio = 1.0       # position loop, 0 < · ≤ 10
+//! torque_limit_nm = 20.0    # N·m, > 0
+//! fault_at_s = 3.0          # s of board time: the drive reports a fault and disables (none without this key)
 //! ```
 //!
 //! Displacements along a bar (`vibration_*`, `burst_*`, the knee's slide) are
@@ -113,6 +119,8 @@ use acc8r_proto::icd::{NOMINAL_LSB_PER_G, RESOLVER_COUNTS_PER_REV};
 use estimator::{G_MPS2, N_CHANNELS};
 use serde::{Deserialize, Serialize};
 use toml::Spanned;
+
+use crate::drive::DriveModel;
 
 /// Default white-noise density of each channel, m/s²/√Hz (25 µg/√Hz).
 pub const DEFAULT_NOISE_DENSITY_MPS2_RTHZ: f64 = 2.45e-4;
@@ -386,6 +394,9 @@ pub struct BoardModel {
     /// Impacts that excite the sites' bursts.
     #[serde(default)]
     pub impacts: ImpactModel,
+    /// The hip drive (used by the `driven` scenario).
+    #[serde(default)]
+    pub drive: DriveModel,
 }
 
 impl Default for BoardModel {
@@ -400,6 +411,7 @@ impl Default for BoardModel {
             out_of_plane: OutOfPlaneModel::default(),
             knee: KneeModel::default(),
             impacts: ImpactModel::default(),
+            drive: DriveModel::default(),
         }
     }
 }
@@ -498,6 +510,8 @@ struct BoardFile {
     knee: KneeFile,
     #[serde(default)]
     impacts: ImpactsFile,
+    #[serde(default)]
+    drive: DriveFile,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -599,6 +613,15 @@ struct ImpactsFile {
     first_s: Option<Spanned<f64>>,
     period_s: Option<Spanned<f64>>,
     count: Option<Spanned<i64>>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct DriveFile {
+    bandwidth_hz: Option<Spanned<f64>>,
+    damping_ratio: Option<Spanned<f64>>,
+    torque_limit_nm: Option<Spanned<f64>>,
+    fault_at_s: Option<Spanned<f64>>,
 }
 
 /// Line and column (both from 1) of byte `offset` in `text`: where a TOML
@@ -860,6 +883,29 @@ impl BoardModel {
         if let Some(n) = int("impacts.count", &file.impacts.count, COUNT_RULE)? {
             model.impacts.count = n;
         }
+        let d = &file.drive;
+        for (v, dst) in [
+            (&d.bandwidth_hz, &mut model.drive.bandwidth_hz),
+            (&d.damping_ratio, &mut model.drive.damping_ratio),
+            (&d.torque_limit_nm, &mut model.drive.torque_limit_nm),
+        ] {
+            if let Some(s) = v {
+                *dst = *s.get_ref();
+            }
+        }
+        if let Some(s) = &d.fault_at_s {
+            model.drive.fault_at_s = Some(*s.get_ref());
+        }
+        if let Err((key, value, reason)) = model.drive.check() {
+            let span = match key {
+                "drive.bandwidth_hz" => &d.bandwidth_hz,
+                "drive.damping_ratio" => &d.damping_ratio,
+                "drive.torque_limit_nm" => &d.torque_limit_nm,
+                _ => &d.fault_at_s,
+            };
+            let start = span.as_ref().map_or(0, |s| s.span().start);
+            return Err(invalid(key.into(), value, start, reason));
+        }
         if let Some(s) = &file.impacts.first_s {
             let value = *s.get_ref();
             Rule::NonNegative.check(value).map_err(|reason| {
@@ -914,6 +960,13 @@ impl BoardModel {
                 });
             }
         }
+        self.drive
+            .check()
+            .map_err(|(key, value, reason)| BoardModelError::Invalid {
+                key: key.to_owned(),
+                value,
+                reason,
+            })?;
         Rule::Positive
             .check(self.anti_alias_cutoff_hz)
             .map_err(|reason| BoardModelError::Invalid {
@@ -1014,6 +1067,9 @@ impl BoardModel {
         }
         if self.impacts != defaults.impacts {
             out.push(("board.impacts".to_owned(), format!("{:?}", self.impacts)));
+        }
+        if self.drive != defaults.drive {
+            out.push(("board.drive".to_owned(), format!("{:?}", self.drive)));
         }
         out
     }

@@ -78,6 +78,7 @@
 //! ```
 
 pub mod board;
+pub mod drive;
 pub mod dynamics;
 mod ode;
 pub mod scenario;
@@ -85,7 +86,7 @@ pub mod truth;
 pub mod wire;
 
 use acc8r_proto::icd::{rate_allowed, MAX_RATE_HZ, MIN_RATE_HZ};
-use acc8r_proto::RawSample;
+use acc8r_proto::{MotorCommand, MotorFeedback, RawSample};
 use estimator::{Geometry, PendulumState, Phase, N_CHANNELS};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -95,6 +96,7 @@ pub use board::{
     AdcModel, BarTilt, BoardFileError, BoardModel, BoardModelError, ChannelModel, ClockModel,
     ImpactModel, KneeModel, OutOfPlaneModel, ResolverModel, SiteModel,
 };
+pub use drive::{Drive, DriveModel, DriveStats, WATCHDOG_US};
 pub use dynamics::{
     BaseExcitation, Dynamics, DynamicsError, DynamicsSpec, PivotMotion, PowerBalance,
 };
@@ -285,6 +287,10 @@ pub struct Simulation {
     dynamics: Dynamics,
     board: BoardModel,
     servo: Option<HipServo>,
+    /// The hip drive (`driven` only).
+    drive: Option<Drive>,
+    /// MOTOR_FB of the last sample (`driven` only).
+    last_feedback: Option<MotorFeedback>,
     seed: u64,
     fs_hz: f64,
     substeps: u32,
@@ -363,10 +369,19 @@ impl Simulation {
             }
             _ => None,
         };
+        let drive = match &config.scenario {
+            Scenario::Driven => Some(Drive::new(config.board.drive, &dynamics)),
+            _ => None,
+        };
         let wc_radps = std::f64::consts::TAU * cutoff_hz;
         let rate_per_s = wc_radps
             .max(dynamics.max_linear_frequency_radps())
             .max(servo.map_or(0.0, |s| s.fastest_rate_per_s(&dynamics)))
+            .max(
+                drive
+                    .as_ref()
+                    .map_or(0.0, |d| d.servo().fastest_rate_per_s(&dynamics)),
+            )
             .max(dynamics.fastest_damping_rate_per_s())
             .max(truth.fastest_rate_per_s());
         let needed = (rate_per_s / (MAX_RATE_STEP * fs_hz))
@@ -397,6 +412,8 @@ impl Simulation {
             dynamics,
             board: config.board,
             servo,
+            drive,
+            last_feedback: None,
             seed: config.seed,
             fs_hz,
             substeps,
@@ -454,6 +471,7 @@ impl Simulation {
             (None, Scenario::Forced(p)) if p.hip_drive == HipDrive::Torque => {
                 p.drive_torque_nm(t_s)
             }
+            (None, Scenario::Driven) => self.drive.as_ref().map_or(0.0, |d| d.torque_nm(t_s, s)),
             _ => 0.0,
         }
     }
@@ -548,8 +566,13 @@ impl Simulation {
     pub fn next_sample(&mut self) -> (RawSample, PendulumState) {
         let k = self.index;
         let t = self.true_time_s();
+        let board_us = (self.time_s() * 1e6).round() as u64;
+        if let Some(d) = &mut self.drive {
+            d.tick(board_us, t);
+        }
         let (truth, tau) = self.state_at(t, &self.y, self.scenario.regime(t));
         self.last_hip_torque_nm = tau;
+        self.last_feedback = self.drive.as_mut().map(|d| d.feedback(&truth));
         let resolver = self
             .board
             .resolver
@@ -608,7 +631,7 @@ impl Simulation {
         }
         let raw = RawSample {
             seq: k,
-            board_time_us: (self.time_s() * 1e6).round() as u64,
+            board_time_us: board_us,
             counts,
             resolver,
             flags,
@@ -689,6 +712,30 @@ impl Simulation {
         self.servo.as_ref()
     }
 
+    /// The simulated hip drive (`driven` only).
+    pub fn drive(&self) -> Option<&Drive> {
+        self.drive.as_ref()
+    }
+
+    /// A MOTOR_CMD from the host for the simulated drive: it takes effect at
+    /// the next sample instant ([`crate::drive`]). False (and ignored) when
+    /// the scenario has no drive.
+    pub fn command_drive(&mut self, command: MotorCommand) -> bool {
+        match &mut self.drive {
+            Some(d) => {
+                d.receive(command);
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// The drive's MOTOR_FB for the last sample (`None` without a drive or
+    /// before the first sample).
+    pub fn last_drive_feedback(&self) -> Option<MotorFeedback> {
+        self.last_feedback
+    }
+
     /// Hip torque at the last sample's instant, N·m (0 when nothing drives the hip).
     pub fn last_hip_torque_nm(&self) -> f64 {
         self.last_hip_torque_nm
@@ -756,6 +803,16 @@ impl Simulation {
                     b.y_amplitude_m,
                     b.y_frequency_hz,
                     b.y_phase_rad
+                ),
+            ));
+        }
+        if let Some(d) = &self.drive {
+            let s = d.servo();
+            out.push((
+                "drive".to_owned(),
+                format!(
+                    "position PD Kp {:.1} N·m/rad · Kd {:.2} N·m·s/rad · limit {} N·m · watchdog 50 ms",
+                    s.kp_nm_per_rad, s.kd_nms_per_rad, s.torque_limit_nm
                 ),
             ));
         }

@@ -16,6 +16,10 @@
 //!   - `torque`: a pure torque source, `τ(t) = torque_amplitude_nm · env(t) ·
 //!     sin(2π f (t − rest_s))` with the same envelope, zero during `rest`.
 //!     Nothing holds θ1: the rig answers the torque with its own dynamics.
+//! * `driven`: hanging at rest, and from then on moved by the host through
+//!   the simulated hip drive ([`crate::drive`]): MOTOR_CMD in (position or
+//!   torque mode), MOTOR_FB out. Without commands the drive stays disabled
+//!   and the rig hangs. No phases: the host (the plan runner) names them.
 //!
 //! Times are seconds of simulated board time from the first sample; angles are
 //! radians, ICD conventions.
@@ -31,7 +35,7 @@ use super::dynamics::Dynamics;
 use estimator::Phase;
 
 /// The valid scenario names, as given after `mock:`.
-pub const SCENARIO_NAMES: [&str; 2] = ["free-swing", "forced"];
+pub const SCENARIO_NAMES: [&str; 3] = ["free-swing", "forced", "driven"];
 
 /// Why a scenario was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -306,6 +310,8 @@ pub enum Scenario {
     FreeSwing(FreeSwingParams),
     /// The hip is driven along a sine (a position servo or a torque source).
     Forced(ForcedParams),
+    /// The hip moved by the host's commands through the simulated drive.
+    Driven,
 }
 
 /// How the pendulum moves over an interval.
@@ -323,6 +329,7 @@ impl Scenario {
         match name {
             "free-swing" => Ok(Self::FreeSwing(FreeSwingParams::default())),
             "forced" => Ok(Self::Forced(ForcedParams::default())),
+            "driven" => Ok(Self::Driven),
             _ => Err(ScenarioError::Unknown {
                 name: name.to_owned(),
             }),
@@ -334,6 +341,7 @@ impl Scenario {
         match self {
             Self::FreeSwing(_) => SCENARIO_NAMES[0],
             Self::Forced(_) => SCENARIO_NAMES[1],
+            Self::Driven => SCENARIO_NAMES[2],
         }
     }
 
@@ -342,6 +350,7 @@ impl Scenario {
         match self {
             Self::FreeSwing(p) => p.validate(),
             Self::Forced(p) => p.validate(),
+            Self::Driven => Ok(()),
         }
     }
 
@@ -365,6 +374,7 @@ impl Scenario {
                 out.push(phase("rest", 0.0, Some(p.rest_s)));
                 out.push(phase("forced", p.rest_s, None));
             }
+            Self::Driven => {}
         }
         out.retain(|ph| ph.end_s.is_none_or(|e| e > ph.start_s));
         out
@@ -401,6 +411,7 @@ impl Scenario {
                 }
                 v
             }
+            Self::Driven => Vec::new(),
         }
     }
 
@@ -408,7 +419,7 @@ impl Scenario {
     pub(crate) fn breakpoints_s(&self) -> Vec<f64> {
         match self {
             Self::FreeSwing(p) => vec![p.release_s()],
-            Self::Forced(_) => Vec::new(),
+            Self::Forced(_) | Self::Driven => Vec::new(),
         }
     }
 
@@ -425,7 +436,7 @@ impl Scenario {
     pub(crate) fn prescribed(&self, t_s: f64) -> PendulumState {
         match self {
             Self::FreeSwing(p) => p.prescribed(t_s),
-            Self::Forced(_) => PendulumState::default(),
+            Self::Forced(_) | Self::Driven => PendulumState::default(),
         }
     }
 

@@ -2,7 +2,7 @@
 //! of transmission, in the order the ICD sends them, and where each unit goes
 //! next. On [`Link::Uart`], a STATUS packet when due and the SAMPLE packet; on
 //! [`Link::Slcan`] and [`Link::Can`], STATUS and TIME frames when due and
-//! ACC_A/B/C, each frame through the [SLCAN adapter](super::slcan_adapter)
+//! ACC_A/B/C; then, with the simulated drive (`driven`), its MOTOR_FB; each frame through the [SLCAN adapter](super::slcan_adapter)
 //! on SLCAN. Every unit then passes the [fault stage](super::faults). A byte
 //! stream opens with one idle delimiter, so a decoder is in sync from its
 //! first frame.
@@ -118,7 +118,14 @@ impl Framing {
         }
         self.scratch.clear();
         uart::encode_sample(&tick.sample, &mut self.scratch);
-        self.put_scratch(out, down)
+        let damaged = self.put_scratch(out, down);
+        if let Some(fb) = &tick.motor_feedback {
+            self.scratch.clear();
+            uart::encode_motor_feedback(fb, &mut self.scratch);
+            self.put_scratch(out, down);
+            down.stats.motor_feedback_sent += 1;
+        }
+        damaged
     }
 
     /// The byte frame in `scratch` through the faults to `out`.
@@ -151,6 +158,12 @@ impl Framing {
         let mut damaged = false;
         for frame in frames {
             damaged |= self.put_can_frame(frame, t_us, out, down);
+        }
+        if let Some(fb) = &tick.motor_feedback {
+            if let Ok(frame) = self.can.encode_motor_feedback(fb) {
+                self.put_can_frame(frame, t_us, out, down);
+                down.stats.motor_feedback_sent += 1;
+            }
         }
         damaged
     }

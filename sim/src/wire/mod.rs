@@ -206,7 +206,7 @@
 
 use std::fmt;
 
-use acc8r_proto::can::CanSetupError;
+use acc8r_proto::can::{CanDecoder, CanEvent, CanLayout, CanSetupError};
 use acc8r_proto::frame::CanFrame;
 use acc8r_proto::stats::DecodeStats;
 use acc8r_proto::{BoardStatus, RawSample};
@@ -311,6 +311,11 @@ pub struct WireStats {
     pub ignored_packets: u64,
     /// Sample rate changes carried out.
     pub rate_changes: u64,
+    /// MOTOR_CMD messages from the host handed to the simulated drive
+    /// (`driven`; elsewhere they count as ignored packets).
+    pub motor_commands: u64,
+    /// MOTOR_FB messages put on the link (faults aside).
+    pub motor_feedback_sent: u64,
     /// Faults injected.
     pub faults: FaultCounters,
 }
@@ -433,6 +438,8 @@ pub struct BoardWire {
     disconnected: bool,
     stats: WireStats,
     outbox: Outbox,
+    /// Decodes the host's CAN frames (SLCAN, CAN) for MOTOR_CMD.
+    host_frames: CanDecoder,
 }
 
 impl BoardWire {
@@ -450,6 +457,7 @@ impl BoardWire {
             disconnected: false,
             stats: WireStats::default(),
             outbox: Outbox::default(),
+            host_frames: CanDecoder::with_defaults(CanLayout::acc8r()?),
         })
     }
 
@@ -572,7 +580,26 @@ impl BoardWire {
                 self.receive(bytes, &mut replies);
                 self.outbox.bytes = replies;
             }
+            WireData::Frames(frames) if self.link == Link::Can && !self.disconnected => {
+                self.host_frames_to_bus(frames)
+            }
             WireData::Frames(_) => {}
+        }
+    }
+
+    /// Frames the host put on the bus: MOTOR_CMD goes to the simulated drive;
+    /// nothing else on the bus listens.
+    fn host_frames_to_bus(&mut self, frames: &[CanFrame]) {
+        let mut commands = Vec::new();
+        for f in frames {
+            self.host_frames.push_with(f, None, &mut |e| {
+                if let CanEvent::MotorCommand(c) = e {
+                    commands.push(c);
+                }
+            });
+        }
+        for c in commands {
+            self.schedule.motor_command(c, &mut self.stats);
         }
     }
 
@@ -611,11 +638,11 @@ impl BoardWire {
         match self.link {
             Link::Uart => self.schedule.receive_uart(bytes, &mut self.stats),
             Link::Slcan => {
-                // Nothing on the bus listens to the host's frames.
                 let mut to_bus = Vec::new();
                 let r = self.adapter.receive(bytes, out, &mut to_bus);
                 self.stats.commands += r.accepted;
                 self.stats.rejected_commands += r.refused;
+                self.host_frames_to_bus(&to_bus);
             }
             Link::Can => {}
         }

@@ -6,7 +6,9 @@
 //! at the next sample. See [the board's clock](super#the-boards-clock) and
 //! [ICD points this model decides](super#icd-points-this-model-decides).
 
-use acc8r_proto::icd::{rate_allowed, BoardStatus, Command, RawSample};
+use acc8r_proto::icd::{
+    rate_allowed, BoardStatus, Command, MotorCommand, MotorFeedback, RawSample,
+};
 use acc8r_proto::stats::DecodeStats;
 use acc8r_proto::uart::{UartDecoder, UartEvent};
 use estimator::PendulumState;
@@ -28,6 +30,8 @@ pub(super) struct SampleTick {
     /// The STATUS to send before the sample, when a heartbeat is due (the
     /// first sample at or after each whole second of board time).
     pub status: Option<BoardStatus>,
+    /// The hip drive's MOTOR_FB for this sample (`driven` only), sent after it.
+    pub motor_feedback: Option<MotorFeedback>,
 }
 
 /// A rate change waiting for the next sample: the new rate and its simulation.
@@ -145,6 +149,7 @@ impl Schedule {
             truth,
             true_time_s,
             status: heartbeat.then(|| self.status()),
+            motor_feedback: self.sim.last_drive_feedback(),
         }
     }
 
@@ -154,15 +159,27 @@ impl Schedule {
     pub(super) fn receive_uart(&mut self, bytes: &[u8], stats: &mut WireStats) {
         let mut packets = Vec::new();
         self.commands.push_with(bytes, &mut |e| match e {
-            UartEvent::Command(c) => packets.push(Some(c)),
+            UartEvent::Command(c) => packets.push(Host::Board(c)),
+            UartEvent::MotorCommand(c) => packets.push(Host::Drive(c)),
             UartEvent::Problem(_) => {}
-            _ => packets.push(None),
+            _ => packets.push(Host::Other),
         });
         for p in packets {
             match p {
-                Some(c) => self.command(c, stats),
-                None => stats.ignored_packets += 1,
+                Host::Board(c) => self.command(c, stats),
+                Host::Drive(c) => self.motor_command(c, stats),
+                Host::Other => stats.ignored_packets += 1,
             }
+        }
+    }
+
+    /// A MOTOR_CMD from the host (any link): to the simulated drive, for
+    /// the next sample; counted as ignored when the scenario has none.
+    pub(super) fn motor_command(&mut self, command: MotorCommand, stats: &mut WireStats) {
+        if self.sim.command_drive(command) {
+            stats.motor_commands += 1;
+        } else {
+            stats.ignored_packets += 1;
         }
     }
 
@@ -171,6 +188,12 @@ impl Schedule {
             Command::Start => self.streaming = true,
             Command::Stop => self.streaming = false,
             Command::SetRate { fs_hz } if fs_hz == self.fs_hz => self.pending = None,
+            // The rebuilt simulation could not replay the drive's commands.
+            Command::SetRate { .. } if self.sim.drive().is_some() => {
+                stats.rejected_commands += 1;
+                self.error_count = self.error_count.wrapping_add(1);
+                return;
+            }
             Command::SetRate { fs_hz } => {
                 let mut config = self.config.clone();
                 config.fs_hz = f64::from(fs_hz);
@@ -209,6 +232,13 @@ impl Schedule {
         self.config.fs_hz = f64::from(fs_hz);
         stats.rate_changes += 1;
     }
+}
+
+/// A valid packet from the host.
+enum Host {
+    Board(Command),
+    Drive(MotorCommand),
+    Other,
 }
 
 /// `round(n / fs · 10⁶)`, as the [`Simulation`] computes board time.

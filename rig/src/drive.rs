@@ -1,0 +1,587 @@
+//! Host-side hip-drive control with software safety limits: [`DriveGuard`]
+//! turns the plan's setpoints into MOTOR_CMD messages (ICD section 6), one
+//! per sample, with an incrementing watchdog counter, and refuses to send a
+//! motion command once anything is wrong.
+//!
+//! # Use (the plan runner, `rig drive`)
+//!
+//! ```text
+//! let mut guard = DriveGuard::new(&rig.safety, fs_hz)?;
+//! loop {
+//!     if stop_flag.is_set() { guard.stop(StopReason::Interrupted); }
+//!     match source.next_event(SAMPLE_TIMEOUT)? {
+//!         Some(SourceEvent::Sample(s)) => {
+//!             guard.on_sample(s.raw.board_time_us);
+//!             let cmd = match guard.command(plan.setpoint_at(t)) {
+//!                 Ok(cmd) => cmd,                      // a motion command
+//!                 Err(stop) => { record(stop); guard.disable_command() } // mode 0
+//!             };
+//!             source.control().unwrap().send_motor(&cmd)?;
+//!         }
+//!         Some(SourceEvent::MotorFeedback { feedback, .. }) => { guard.on_feedback(&feedback); }
+//!         None => { guard.on_no_sample(); }           // nothing for SAMPLE_TIMEOUT
+//!         _ => {}
+//!     }
+//! }
+//! // teardown: send guard.disable_command() (also after an error).
+//! ```
+//!
+//! * One command per sample ([`DriveGuard::command`] on each
+//!   [`SourceEvent::Sample`](drivers::SourceEvent)): commands are paced by
+//!   the board's samples, so when samples stop, commands stop and the
+//!   drive's own 50 ms watchdog disables it even if the host hangs or dies
+//!   (`kill -9`).
+//! * Every check latches a [`Stop`]: from then on [`DriveGuard::command`]
+//!   returns it and the caller sends only [`DriveGuard::disable_command`]
+//!   (mode 0, the next counter): no motion command is ever sent once a
+//!   limit is exceeded, the feedback reports a fault or a tripped watchdog,
+//!   samples stopped, or the run was interrupted. The disable command goes
+//!   out with the very next sample (within one sample period, 2 ms at
+//!   500 Hz), or at once from [`DriveGuard::on_no_sample`].
+//! * Checks: a setpoint outside the limits (position beyond `theta1_*`,
+//!   torque beyond `torque_max_nm`) is refused before it is sent; the
+//!   feedback's θ1 beyond `theta1_*` or |θ̇1| beyond
+//!   `hip_velocity_max_radps`, its fault or watchdog bit, stop the run;
+//!   an enabled command whose feedback has not come for [`FEEDBACK_TIMEOUT_US`]
+//!   of board time stops it; a gap of [`SAMPLE_GAP_US`] or more of board time
+//!   between two samples, or [`DriveGuard::on_no_sample`], stops it.
+//! * MOTOR_FB carries no torque (ICD 1.0), so `torque_max_nm` bounds the
+//!   torque-mode setpoints only; in position mode the drive's own torque
+//!   limit applies.
+//!
+//! The limits come from the rig file's `[safety]` section
+//! ([`SafetyLimits`]; keys in `docs/drive.md`).
+
+use std::fmt;
+
+use acc8r_proto::{MotorCommand, MotorFeedback, MotorMode};
+use serde::Serialize;
+
+/// A wait of this long for the next sample means the samples stopped: the
+/// plan runner's `next_event` timeout (on a real link), µs.
+pub const SAMPLE_TIMEOUT_US: u64 = 20_000;
+/// The same, as a `Duration` for `Source::next_event`.
+pub const SAMPLE_TIMEOUT: std::time::Duration = std::time::Duration::from_micros(SAMPLE_TIMEOUT_US);
+/// Two samples this far apart in board time (or more) mean samples were lost
+/// for longer than the guard may go without: the run stops, µs.
+pub const SAMPLE_GAP_US: u64 = 20_000;
+/// While enabled, no feedback for this long (board time of the samples) stops
+/// the run: the drive is not answering, µs.
+pub const FEEDBACK_TIMEOUT_US: u64 = 40_000;
+
+/// Software limits of the hip drive (rig file `[safety]`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SafetyLimits {
+    /// Lowest θ1 allowed, rad (`theta1_min_rad`, default −60°).
+    pub theta1_min_rad: f64,
+    /// Highest θ1 allowed, rad (`theta1_max_rad`, default +60°).
+    pub theta1_max_rad: f64,
+    /// Highest |θ̇1| allowed, rad/s (`hip_velocity_max_radps`, default 12).
+    pub hip_velocity_max_radps: f64,
+    /// Highest |torque| a torque-mode setpoint may ask, N·m
+    /// (`torque_max_nm`, default 10).
+    pub torque_max_nm: f64,
+}
+
+impl Default for SafetyLimits {
+    fn default() -> Self {
+        Self {
+            theta1_min_rad: -60f64.to_radians(),
+            theta1_max_rad: 60f64.to_radians(),
+            hip_velocity_max_radps: 12.0,
+            torque_max_nm: 10.0,
+        }
+    }
+}
+
+/// Outer bounds the `[safety]` keys must lie in: (key, low, high).
+pub const SAFETY_BOUNDS: [(&str, f64, f64); 4] = [
+    ("theta1_min_rad", -std::f64::consts::PI, 0.0),
+    ("theta1_max_rad", 0.0, std::f64::consts::PI),
+    ("hip_velocity_max_radps", 0.0, 50.0),
+    ("torque_max_nm", 0.0, 100.0),
+];
+
+impl SafetyLimits {
+    /// The limit `key` (one of [`SAFETY_BOUNDS`]' keys).
+    fn get_mut(&mut self, key: &str) -> Option<&mut f64> {
+        Some(match key {
+            "theta1_min_rad" => &mut self.theta1_min_rad,
+            "theta1_max_rad" => &mut self.theta1_max_rad,
+            "hip_velocity_max_radps" => &mut self.hip_velocity_max_radps,
+            "torque_max_nm" => &mut self.torque_max_nm,
+            _ => return None,
+        })
+    }
+
+    /// Sets `key` to `value`, checked against its bounds (the message names
+    /// the key as `safety.KEY`).
+    pub fn set(&mut self, key: &str, value: f64) -> Result<(), String> {
+        let Some(&(_, lo, hi)) = SAFETY_BOUNDS.iter().find(|(k, ..)| *k == key) else {
+            return Err(format!("safety.{key}: unknown key"));
+        };
+        let open = matches!(key, "hip_velocity_max_radps" | "torque_max_nm");
+        let ok = value.is_finite() && value >= lo && value <= hi && !(open && value == 0.0);
+        if !ok {
+            return Err(format!(
+                "safety.{key} = {value}: must be a finite number from {lo} to {hi}{}",
+                if open { ", greater than zero" } else { "" }
+            ));
+        }
+        if let Some(slot) = self.get_mut(key) {
+            *slot = value;
+        }
+        Ok(())
+    }
+
+    /// True when θ1 = `theta1_rad` is inside the limits.
+    pub fn theta1_ok(&self, theta1_rad: f64) -> bool {
+        (self.theta1_min_rad..=self.theta1_max_rad).contains(&theta1_rad)
+    }
+}
+
+/// What the plan asks of the drive for the next sample.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[serde(tag = "mode", rename_all = "snake_case")]
+pub enum Setpoint {
+    /// Mode 0: disabled, the hip free.
+    Disabled,
+    /// Mode 1: hip torque, N·m.
+    Torque {
+        /// N·m.
+        torque_nm: f64,
+    },
+    /// Mode 2: hip angle θ1, rad.
+    Position {
+        /// rad.
+        theta1_rad: f64,
+    },
+}
+
+/// Why the drive was stopped.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum StopReason {
+    /// No sample for [`SAMPLE_TIMEOUT_US`], or a gap of [`SAMPLE_GAP_US`].
+    SamplesStopped {
+        /// What was seen.
+        detail: String,
+    },
+    /// The feedback's fault bit.
+    DriveFault,
+    /// The feedback's watchdog bit (the drive disabled itself).
+    DriveWatchdog,
+    /// No feedback while enabled for [`FEEDBACK_TIMEOUT_US`].
+    FeedbackLost,
+    /// A setpoint or the feedback outside a `[safety]` limit.
+    LimitExceeded {
+        /// The `[safety]` key.
+        key: String,
+        /// The value found (SI units).
+        value: f64,
+        /// The limit.
+        limit: f64,
+        /// `setpoint` (refused before sending) or `feedback`.
+        source: String,
+    },
+    /// Ctrl-C or SIGTERM.
+    Interrupted,
+    /// The source failed.
+    SourceLost {
+        /// Its error.
+        detail: String,
+    },
+    /// The plan or operator ended the motion.
+    Finished,
+}
+
+impl StopReason {
+    /// A short machine-readable name (`samples_stopped`, `limit_exceeded`…).
+    pub fn kind(&self) -> &'static str {
+        match self {
+            StopReason::SamplesStopped { .. } => "samples_stopped",
+            StopReason::DriveFault => "drive_fault",
+            StopReason::DriveWatchdog => "drive_watchdog",
+            StopReason::FeedbackLost => "feedback_lost",
+            StopReason::LimitExceeded { .. } => "limit_exceeded",
+            StopReason::Interrupted => "interrupted",
+            StopReason::SourceLost { .. } => "source_lost",
+            StopReason::Finished => "finished",
+        }
+    }
+
+    /// True for stops that are not a normal end (everything but `Finished`).
+    pub fn is_abnormal(&self) -> bool {
+        !matches!(self, StopReason::Finished)
+    }
+}
+
+impl fmt::Display for StopReason {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            StopReason::SamplesStopped { detail } => write!(f, "samples stopped ({detail})"),
+            StopReason::DriveFault => f.write_str("the drive reports a fault"),
+            StopReason::DriveWatchdog => f.write_str("the drive's watchdog tripped"),
+            StopReason::FeedbackLost => f.write_str("no drive feedback while enabled"),
+            StopReason::LimitExceeded {
+                key,
+                value,
+                limit,
+                source,
+            } => write!(
+                f,
+                "{source} outside the safety limit: safety.{key} = {limit}, found {value:.4}"
+            ),
+            StopReason::Interrupted => f.write_str("interrupted (Ctrl-C or SIGTERM)"),
+            StopReason::SourceLost { detail } => write!(f, "source lost: {detail}"),
+            StopReason::Finished => f.write_str("finished"),
+        }
+    }
+}
+
+/// A latched stop: why, and the board time of the last sample seen then.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Stop {
+    /// Why.
+    pub reason: StopReason,
+    /// Board time of the last sample before the stop, µs (`None` before any).
+    pub board_time_us: Option<u64>,
+}
+
+impl fmt::Display for Stop {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.board_time_us {
+            Some(t) => write!(f, "{} at board time {:.3} s", self.reason, t as f64 * 1e-6),
+            None => write!(f, "{} before the first sample", self.reason),
+        }
+    }
+}
+
+impl std::error::Error for Stop {}
+
+/// The host's drive controller: counter, limits, latched stop (see the
+/// [module docs](self)).
+#[derive(Debug, Clone)]
+pub struct DriveGuard {
+    limits: SafetyLimits,
+    period_us: f64,
+    counter: u8,
+    stop: Option<Stop>,
+    last_sample_us: Option<u64>,
+    /// Board time of the last sample when feedback last came.
+    last_feedback_us: Option<u64>,
+    /// A motion command was sent and not yet followed by a disable.
+    enabled_sent: bool,
+    /// Board time of the first enabling command, µs.
+    enabled_since_us: Option<u64>,
+    commands_sent: u64,
+    last_feedback: Option<MotorFeedback>,
+}
+
+impl DriveGuard {
+    /// A guard for `limits` at the sample rate `rate_hz` (the ICD's
+    /// 100–2000 Hz), nothing sent yet.
+    pub fn new(limits: &SafetyLimits, rate_hz: f64) -> Result<Self, String> {
+        if !(rate_hz.is_finite() && (100.0..=2000.0).contains(&rate_hz)) {
+            return Err(format!(
+                "drive guard: sample rate {rate_hz} Hz outside the ICD's 100–2000 Hz"
+            ));
+        }
+        Ok(Self {
+            limits: *limits,
+            period_us: 1e6 / rate_hz,
+            counter: 0,
+            stop: None,
+            last_sample_us: None,
+            last_feedback_us: None,
+            enabled_sent: false,
+            enabled_since_us: None,
+            commands_sent: 0,
+            last_feedback: None,
+        })
+    }
+
+    /// The limits in force.
+    pub fn limits(&self) -> &SafetyLimits {
+        &self.limits
+    }
+
+    /// The latched stop, if any.
+    pub fn stopped(&self) -> Option<&Stop> {
+        self.stop.as_ref()
+    }
+
+    /// Commands handed out so far (motion and disable).
+    pub fn commands_sent(&self) -> u64 {
+        self.commands_sent
+    }
+
+    /// The last feedback seen.
+    pub fn last_feedback(&self) -> Option<&MotorFeedback> {
+        self.last_feedback.as_ref()
+    }
+
+    /// Latches a stop for `reason` (the first one stays) and returns it.
+    pub fn stop(&mut self, reason: StopReason) -> Stop {
+        self.stop
+            .get_or_insert(Stop {
+                reason,
+                board_time_us: self.last_sample_us,
+            })
+            .clone()
+    }
+
+    fn check(&mut self, failed: Option<StopReason>) -> Result<(), Stop> {
+        match failed {
+            Some(r) => Err(self.stop(r)),
+            None => self.stop.clone().map_or(Ok(()), Err),
+        }
+    }
+
+    /// A sample of board time `board_time_us` arrived: the guard's clock.
+    /// A gap of [`SAMPLE_GAP_US`] since the last one stops the run, as does
+    /// feedback missing for [`FEEDBACK_TIMEOUT_US`] while enabled.
+    pub fn on_sample(&mut self, board_time_us: u64) -> Result<(), Stop> {
+        let gap = self
+            .last_sample_us
+            .map(|last| board_time_us.saturating_sub(last));
+        self.last_sample_us = Some(board_time_us);
+        if let Some(gap) = gap.filter(|&g| g >= SAMPLE_GAP_US) {
+            return self.check(Some(StopReason::SamplesStopped {
+                detail: format!("{:.1} ms between two samples", gap as f64 * 1e-3),
+            }));
+        }
+        let since = self.last_feedback_us.or(self.enabled_since_us);
+        let lost = self.enabled_sent
+            && since.is_some_and(|t| board_time_us.saturating_sub(t) >= FEEDBACK_TIMEOUT_US);
+        self.check(lost.then_some(StopReason::FeedbackLost))
+    }
+
+    /// No sample came within [`SAMPLE_TIMEOUT`]: the run stops.
+    pub fn on_no_sample(&mut self) -> Stop {
+        self.stop(StopReason::SamplesStopped {
+            detail: format!("none for {} ms", SAMPLE_TIMEOUT_US as f64 * 1e-3),
+        })
+    }
+
+    /// Feedback from the drive: fault and watchdog bits, θ1 and |θ̇1|
+    /// against the limits.
+    pub fn on_feedback(&mut self, fb: &MotorFeedback) -> Result<(), Stop> {
+        self.last_feedback = Some(*fb);
+        self.last_feedback_us = self.last_sample_us.or(Some(0));
+        let l = self.limits;
+        let theta = fb.hip_angle_rad();
+        let omega = fb.hip_velocity_radps();
+        let limit = |key: &str, value: f64, limit: f64| StopReason::LimitExceeded {
+            key: key.to_owned(),
+            value,
+            limit,
+            source: "feedback".to_owned(),
+        };
+        let failed = if fb.fault() {
+            Some(StopReason::DriveFault)
+        } else if fb.watchdog_tripped() {
+            Some(StopReason::DriveWatchdog)
+        } else if theta > l.theta1_max_rad {
+            Some(limit("theta1_max_rad", theta, l.theta1_max_rad))
+        } else if theta < l.theta1_min_rad {
+            Some(limit("theta1_min_rad", theta, l.theta1_min_rad))
+        } else if omega.abs() > l.hip_velocity_max_radps {
+            Some(limit(
+                "hip_velocity_max_radps",
+                omega,
+                l.hip_velocity_max_radps,
+            ))
+        } else {
+            None
+        };
+        self.check(failed)
+    }
+
+    /// Checks `setpoint` against the limits without sending anything (for a
+    /// plan checked before it starts).
+    pub fn check_setpoint(limits: &SafetyLimits, setpoint: &Setpoint) -> Result<(), StopReason> {
+        let limit = |key: &str, value: f64, limit: f64| StopReason::LimitExceeded {
+            key: key.to_owned(),
+            value,
+            limit,
+            source: "setpoint".to_owned(),
+        };
+        match *setpoint {
+            Setpoint::Disabled => Ok(()),
+            Setpoint::Position { theta1_rad: t } if !t.is_finite() || t > limits.theta1_max_rad => {
+                Err(limit("theta1_max_rad", t, limits.theta1_max_rad))
+            }
+            Setpoint::Position { theta1_rad: t } if t < limits.theta1_min_rad => {
+                Err(limit("theta1_min_rad", t, limits.theta1_min_rad))
+            }
+            Setpoint::Position { .. } => Ok(()),
+            Setpoint::Torque { torque_nm: q }
+                if !q.is_finite() || q.abs() > limits.torque_max_nm =>
+            {
+                Err(limit("torque_max_nm", q, limits.torque_max_nm))
+            }
+            Setpoint::Torque { .. } => Ok(()),
+        }
+    }
+
+    /// The MOTOR_CMD for this sample: `setpoint` with the next watchdog
+    /// counter, unless the guard has stopped or `setpoint` is outside the
+    /// limits (then the latched [`Stop`]; send [`DriveGuard::disable_command`]).
+    pub fn command(&mut self, setpoint: Setpoint) -> Result<MotorCommand, Stop> {
+        self.check(None)?;
+        if let Err(reason) = Self::check_setpoint(&self.limits, &setpoint) {
+            return Err(self.stop(reason));
+        }
+        let (mode, value) = match setpoint {
+            Setpoint::Disabled => (MotorMode::Disabled, 0.0),
+            Setpoint::Torque { torque_nm } => (MotorMode::Torque, torque_nm * 1e3),
+            Setpoint::Position { theta1_rad } => (MotorMode::Position, theta1_rad * 1e6),
+        };
+        if mode == MotorMode::Disabled {
+            return Ok(self.disable_command());
+        }
+        if !self.enabled_sent {
+            self.enabled_since_us = self.last_sample_us.or(Some(0));
+            self.last_feedback_us = None;
+        }
+        self.enabled_sent = true;
+        Ok(self.next(mode, value.round() as i32))
+    }
+
+    /// A mode-0 (disable) command with the next counter: the only command
+    /// that goes out after a stop.
+    pub fn disable_command(&mut self) -> MotorCommand {
+        self.enabled_sent = false;
+        self.enabled_since_us = None;
+        self.next(MotorMode::Disabled, 0)
+    }
+
+    fn next(&mut self, mode: MotorMode, setpoint: i32) -> MotorCommand {
+        let c = MotorCommand {
+            mode,
+            counter: self.counter,
+            setpoint,
+        };
+        self.counter = self.counter.wrapping_add(1);
+        self.commands_sent += 1;
+        c
+    }
+
+    /// The sample period, µs.
+    pub fn period_us(&self) -> f64 {
+        self.period_us
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    fn fb(theta1_rad: f64, state: u8) -> MotorFeedback {
+        MotorFeedback {
+            hip_angle_urad: (theta1_rad * 1e6) as i32,
+            hip_velocity_mradps: 0,
+            state,
+            counter: None,
+        }
+    }
+
+    #[test]
+    fn counter_increments_and_wraps() {
+        let mut g = DriveGuard::new(&SafetyLimits::default(), 500.0).unwrap();
+        let mut last = None;
+        for k in 0..600u64 {
+            g.on_sample(k * 2000).unwrap();
+            let c = g.command(Setpoint::Position { theta1_rad: 0.1 }).unwrap();
+            if let Some(p) = last {
+                assert_eq!(c.counter, u8::wrapping_add(p, 1));
+            }
+            assert_eq!((c.mode, c.setpoint), (MotorMode::Position, 100_000));
+            last = Some(c.counter);
+            g.on_feedback(&fb(0.1, 1)).unwrap();
+        }
+        assert_eq!(g.commands_sent(), 600);
+    }
+
+    #[test]
+    fn setpoints_outside_the_limits_are_refused_and_latch() {
+        let mut g = DriveGuard::new(&SafetyLimits::default(), 500.0).unwrap();
+        g.on_sample(0).unwrap();
+        let e = g
+            .command(Setpoint::Position { theta1_rad: 1.2 })
+            .unwrap_err();
+        assert_eq!(e.reason.kind(), "limit_exceeded");
+        assert!(e.to_string().contains("safety.theta1_max_rad"), "{e}");
+        // Latched: even a harmless setpoint is refused now.
+        assert!(g.command(Setpoint::Position { theta1_rad: 0.0 }).is_err());
+        assert_eq!(g.disable_command().mode, MotorMode::Disabled);
+        let mut g = DriveGuard::new(&SafetyLimits::default(), 500.0).unwrap();
+        let e = g
+            .command(Setpoint::Torque { torque_nm: -10.5 })
+            .unwrap_err();
+        assert!(e.to_string().contains("torque_max_nm"), "{e}");
+        assert!(g
+            .command(Setpoint::Torque {
+                torque_nm: f64::NAN
+            })
+            .is_err());
+    }
+
+    #[test]
+    fn feedback_bits_limits_and_sample_gaps_stop() {
+        let l = SafetyLimits::default();
+        let cases: [(MotorFeedback, &str); 4] = [
+            (fb(0.0, 0b011), "drive_fault"),
+            (fb(0.0, 0b100), "drive_watchdog"),
+            (fb(1.1, 1), "limit_exceeded"),
+            (
+                MotorFeedback {
+                    hip_velocity_mradps: -13_000,
+                    ..fb(0.0, 1)
+                },
+                "limit_exceeded",
+            ),
+        ];
+        for (f, kind) in cases {
+            let mut g = DriveGuard::new(&l, 500.0).unwrap();
+            g.on_sample(1000).unwrap();
+            assert_eq!(g.on_feedback(&f).unwrap_err().reason.kind(), kind);
+            assert_eq!(g.stopped().unwrap().board_time_us, Some(1000));
+        }
+        let mut g = DriveGuard::new(&l, 500.0).unwrap();
+        g.on_sample(0).unwrap();
+        g.on_sample(2000).unwrap();
+        let e = g.on_sample(2000 + SAMPLE_GAP_US).unwrap_err();
+        assert_eq!(e.reason.kind(), "samples_stopped");
+        assert_eq!(e.board_time_us, Some(2000 + SAMPLE_GAP_US));
+        // No feedback while enabled.
+        let mut g = DriveGuard::new(&l, 500.0).unwrap();
+        for k in 0..30u64 {
+            g.on_sample(k * 2000)
+                .map_err(|e| (k, e))
+                .unwrap_or_else(|(k, e)| {
+                    assert!(k * 2000 >= FEEDBACK_TIMEOUT_US, "{e} at {k}");
+                });
+            let _ = g.command(Setpoint::Torque { torque_nm: 0.0 });
+        }
+        assert_eq!(g.stopped().unwrap().reason, StopReason::FeedbackLost);
+    }
+
+    #[test]
+    fn limits_are_bounds_checked_by_key() {
+        let mut l = SafetyLimits::default();
+        assert!(l.set("theta1_max_rad", 0.5).is_ok());
+        let e = l.set("theta1_max_rad", 4.0).unwrap_err();
+        assert!(e.contains("safety.theta1_max_rad"), "{e}");
+        assert!(l
+            .set("torque_max_nm", 0.0)
+            .unwrap_err()
+            .contains("torque_max_nm"));
+        assert!(l.set("theta1_min_rad", 0.1).is_err());
+        assert!(l.set("hip_velocity_max_radps", f64::NAN).is_err());
+        assert!(l.set("nope", 1.0).unwrap_err().contains("safety.nope"));
+        assert_eq!(l.theta1_max_rad, 0.5);
+    }
+}
