@@ -69,6 +69,152 @@ pub enum Command {
     /// The paper's error table (one row per model violation) reproduced on
     /// the simulated rig, the paper's figure beside ours.
     ErrorTable(ErrorTableArgs),
+    /// Command the hip drive (MOTOR_CMD at the sample rate, within the rig
+    /// file's `[safety]` limits) for a while, then disable it.
+    Drive(DriveArgs),
+}
+
+/// `rig drive`.
+#[derive(Debug, Args)]
+pub struct DriveArgs {
+    /// Source with a link to the drive: `mock:driven` (the simulated rig),
+    /// `serial:PATH`, `slcan:PATH` or `can:IFACE`.
+    #[arg(long)]
+    pub source: String,
+    /// `position` (θ1), `torque` or `disabled`.
+    #[arg(
+        long,
+        value_name = "position|torque|disabled",
+        default_value = "position"
+    )]
+    pub mode: String,
+    /// Position mode: θ1 setpoint (or the sine's amplitude), degrees.
+    #[arg(long, value_name = "DEG")]
+    pub setpoint_deg: Option<f64>,
+    /// Torque mode: hip torque, N·m.
+    #[arg(long, value_name = "NM")]
+    pub torque_nm: Option<f64>,
+    /// Position mode: a sine of this frequency, Hz, instead of a hold.
+    #[arg(long, value_name = "HZ")]
+    pub sine_hz: Option<f64>,
+    /// Position mode: the hold's setpoint is reached along a minimum-jerk
+    /// ramp of this long, s.
+    #[arg(long, value_name = "S", default_value_t = 0.5)]
+    pub ramp_s: f64,
+    /// How long to command the drive, s of board time (then it is disabled).
+    #[arg(long, value_name = "S")]
+    pub duration: f64,
+    /// Rig file (TOML): its `[safety]` limits apply; the nominal rig (default limits) without it.
+    #[arg(long, value_name = "FILE")]
+    pub rig: Option<PathBuf>,
+    /// `serial:` and `slcan:`: the serial line's baud rate (default 921600).
+    #[arg(long, value_name = "BAUD")]
+    pub baud: Option<u32>,
+    /// `slcan:`: the CAN bus bit rate, bit/s (default 1000000).
+    #[arg(long, value_name = "BPS")]
+    pub bitrate: Option<u32>,
+    /// Simulated sources: seed (default 1).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Simulated sources: board file (TOML; `[drive]` sets the simulated drive).
+    #[arg(long, value_name = "FILE")]
+    pub board: Option<PathBuf>,
+    /// Simulated sources: sample rate, Hz (default 500).
+    #[arg(long, value_name = "HZ")]
+    pub rate: Option<f64>,
+    /// Simulated sources: `uart` (default), `slcan`, `can` or `none`.
+    #[arg(long, value_name = "uart|slcan|can|none")]
+    pub mock_link: Option<String>,
+}
+
+impl DriveArgs {
+    /// The source `--source` and its flags name, checked.
+    pub fn source_spec(&self) -> Result<SourceSpec, UsageError> {
+        let flags = SourceFlags {
+            realtime: false,
+            baud: self.baud,
+            bitrate_bps: self.bitrate,
+            candump_out: false,
+            seed: self.seed,
+            rate_hz: self.rate,
+            board: self.board.clone(),
+            theta1_deg: None,
+            psi_deg: None,
+            sine_hz: None,
+            sine_amplitude_deg: None,
+            mock_link: self.mock_link.clone(),
+            faults: Faults::none(),
+        };
+        SourceSpec::parse(&self.source, &flags)
+    }
+
+    /// The motion the flags ask for and `--duration`, s, checked.
+    pub fn motion(&self) -> Result<(crate::drive::Motion, f64), UsageError> {
+        use crate::drive::Motion;
+        let duration_s = positive("--duration", self.duration, "number of seconds")?;
+        let only = |flag: &str, given: bool, mode: &str| {
+            if given {
+                Err(UsageError::new(format!(
+                    "{flag} does not apply to --mode {mode}"
+                )))
+            } else {
+                Ok(())
+            }
+        };
+        let finite = |flag: &str, v: f64| {
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(UsageError::new(format!(
+                    "{flag} {v}: must be a finite number"
+                )))
+            }
+        };
+        let motion = match self.mode.as_str() {
+            "position" => {
+                only("--torque-nm", self.torque_nm.is_some(), "position")?;
+                let deg = self
+                    .setpoint_deg
+                    .ok_or_else(|| UsageError::new("--mode position needs --setpoint-deg"))?;
+                let theta1_rad = finite("--setpoint-deg", deg)?.to_radians();
+                match self.sine_hz {
+                    Some(f) => Motion::Sine {
+                        amplitude_rad: theta1_rad,
+                        frequency_hz: positive("--sine-hz", f, "frequency in Hz")?,
+                    },
+                    None => Motion::Hold {
+                        theta1_rad,
+                        ramp_s: if self.ramp_s == 0.0 {
+                            0.0
+                        } else {
+                            positive("--ramp-s", self.ramp_s, "number of seconds")?
+                        },
+                    },
+                }
+            }
+            "torque" => {
+                only("--setpoint-deg", self.setpoint_deg.is_some(), "torque")?;
+                only("--sine-hz", self.sine_hz.is_some(), "torque")?;
+                let q = self
+                    .torque_nm
+                    .ok_or_else(|| UsageError::new("--mode torque needs --torque-nm"))?;
+                Motion::Torque {
+                    torque_nm: finite("--torque-nm", q)?,
+                }
+            }
+            "disabled" => {
+                only("--setpoint-deg", self.setpoint_deg.is_some(), "disabled")?;
+                only("--torque-nm", self.torque_nm.is_some(), "disabled")?;
+                Motion::Disabled
+            }
+            other => {
+                return Err(UsageError::new(format!(
+                    "--mode {other}: must be position, torque or disabled"
+                )))
+            }
+        };
+        Ok((motion, duration_s))
+    }
 }
 
 /// `rig recover`.

@@ -474,6 +474,228 @@ impl DriveGuard {
     }
 }
 
+/// What `rig drive` asks of the drive.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Motion {
+    /// Mode 0 commands only (the watchdog counter still steps).
+    Disabled,
+    /// Torque mode, N·m.
+    Torque {
+        /// N·m.
+        torque_nm: f64,
+    },
+    /// Position mode: to θ1 along a minimum-jerk ramp of `ramp_s`, then held.
+    Hold {
+        /// rad.
+        theta1_rad: f64,
+        /// s (0: a step).
+        ramp_s: f64,
+    },
+    /// Position mode: θ1 = A·sin(2πft).
+    Sine {
+        /// rad.
+        amplitude_rad: f64,
+        /// Hz.
+        frequency_hz: f64,
+    },
+}
+
+impl Motion {
+    /// The setpoint `t_s` after the start.
+    pub fn setpoint(&self, t_s: f64) -> Setpoint {
+        match *self {
+            Motion::Disabled => Setpoint::Disabled,
+            Motion::Torque { torque_nm } => Setpoint::Torque { torque_nm },
+            Motion::Hold { theta1_rad, ramp_s } => {
+                let s = if ramp_s > 0.0 {
+                    sim::scenario::min_jerk(t_s / ramp_s).0
+                } else {
+                    1.0
+                };
+                Setpoint::Position {
+                    theta1_rad: theta1_rad * s,
+                }
+            }
+            Motion::Sine {
+                amplitude_rad,
+                frequency_hz,
+            } => Setpoint::Position {
+                theta1_rad: amplitude_rad * (std::f64::consts::TAU * frequency_hz * t_s).sin(),
+            },
+        }
+    }
+
+    /// The most extreme setpoints of the motion (to check before it starts).
+    pub fn extremes(&self) -> [Setpoint; 2] {
+        match *self {
+            Motion::Hold { theta1_rad, .. } => [
+                Setpoint::Position { theta1_rad },
+                Setpoint::Position { theta1_rad: 0.0 },
+            ],
+            Motion::Sine { amplitude_rad, .. } => [
+                Setpoint::Position {
+                    theta1_rad: amplitude_rad,
+                },
+                Setpoint::Position {
+                    theta1_rad: -amplitude_rad,
+                },
+            ],
+            other => [other.setpoint(0.0), other.setpoint(0.0)],
+        }
+    }
+}
+
+/// Before moving, `rig drive` sends disable commands for this long of board
+/// time, µs: on a CAN link the decoder holds the samples until the board's
+/// first TIME frame (up to a second; ICD-NOTES 14) and then hands them out in
+/// a burst; motion starts once the samples are live.
+pub const SETTLE_US: u64 = 1_100_000;
+
+/// `rig drive`: commands the drive for `--duration` s of board time within
+/// the rig file's limits, one MOTOR_CMD per sample (mode 0 for the first
+/// [`SETTLE_US`]), then disables it. Exit
+/// 0 when the motion ran to its end; an error (exit 1) naming the stop
+/// otherwise (drive fault, watchdog, limit, samples stopped, Ctrl-C).
+pub fn drive_cmd(
+    args: &crate::cli::DriveArgs,
+    stop_flag: &crate::signal::StopFlag,
+) -> anyhow::Result<crate::verdict::Outcome> {
+    use anyhow::{anyhow, bail};
+    use drivers::SourceEvent;
+
+    let (motion, duration_s) = args.motion()?;
+    let spec = args.source_spec()?;
+    let rig = crate::config::RigConfig::load_or_nominal(args.rig.as_deref())?;
+    for sp in motion.extremes() {
+        if let Err(reason) = DriveGuard::check_setpoint(&rig.safety, &sp) {
+            return Err(crate::error::UsageError::new(format!(
+                "refused before anything moved: {reason} (rig file {})",
+                rig.origin
+            ))
+            .into());
+        }
+    }
+    if let Motion::Sine {
+        amplitude_rad,
+        frequency_hz,
+    } = motion
+    {
+        let v = amplitude_rad.abs() * std::f64::consts::TAU * frequency_hz;
+        if v > rig.safety.hip_velocity_max_radps {
+            return Err(crate::error::UsageError::new(format!(
+                "refused before anything moved: the sine's peak velocity {v:.3} rad/s exceeds safety.hip_velocity_max_radps = {} (rig file {})",
+                rig.safety.hip_velocity_max_radps, rig.origin
+            ))
+            .into());
+        }
+    }
+    let mock = matches!(spec, crate::spec::SourceSpec::Mock(_));
+    let mut opened = crate::sources::open(&spec, &rig)?;
+    let src = &mut opened.source;
+    src.start().map_err(|e| anyhow!("--source {spec}: {e}"))?;
+    let rate_hz = src.info().sample_rate_hz.unwrap_or(sim::DEFAULT_FS_HZ);
+    let mut guard = DriveGuard::new(&rig.safety, rate_hz).map_err(|e| anyhow!(e))?;
+    // In process the simulation never goes quiet; a wall-clock timeout there
+    // would only say the machine is busy.
+    let timeout = if mock {
+        std::time::Duration::from_millis(500)
+    } else {
+        SAMPLE_TIMEOUT
+    };
+    let duration_us = (duration_s * 1e6).round() as u64;
+    let mut start_us = None;
+    let mut first_counter = None;
+    let mut send = |src: &mut Box<dyn drivers::Source>, cmd: &MotorCommand| -> anyhow::Result<()> {
+        first_counter.get_or_insert(cmd.counter);
+        src.control()
+            .ok_or_else(|| anyhow!("--source {spec}: this source cannot command the drive"))?
+            .send_motor(cmd)
+            .map_err(|e| anyhow!("--source {spec}: MOTOR_CMD: {e}"))
+    };
+    let mut finished = false;
+    while guard.stopped().is_none() {
+        if stop_flag.is_set() {
+            guard.stop(StopReason::Interrupted);
+            break;
+        }
+        let event = match src.next_event(timeout) {
+            Ok(e) => e,
+            Err(e) => {
+                guard.stop(StopReason::SourceLost {
+                    detail: e.to_string(),
+                });
+                break;
+            }
+        };
+        match event {
+            Some(SourceEvent::Sample(s)) => {
+                let t_us = s.raw.board_time_us;
+                let t0 = *start_us.get_or_insert(t_us) + SETTLE_US;
+                if t_us >= t0 + duration_us {
+                    guard.stop(StopReason::Finished);
+                    finished = true;
+                    break;
+                }
+                let setpoint = match t_us.checked_sub(t0) {
+                    Some(elapsed) => motion.setpoint(elapsed as f64 * 1e-6),
+                    None => Setpoint::Disabled,
+                };
+                let cmd = match guard.on_sample(t_us).and_then(|()| guard.command(setpoint)) {
+                    Ok(c) => c,
+                    Err(_) => break,
+                };
+                send(src, &cmd)?;
+            }
+            Some(SourceEvent::MotorFeedback { feedback, .. }) => {
+                let _ = guard.on_feedback(&feedback);
+            }
+            Some(SourceEvent::EndOfStream) => {
+                guard.stop(StopReason::SourceLost {
+                    detail: "end of stream".into(),
+                });
+            }
+            Some(_) => {}
+            None => {
+                guard.on_no_sample();
+            }
+        }
+    }
+    // Disable: at once, and (if the link still works) once more with the
+    // next sample so a lost frame does not leave it to the watchdog.
+    let disable = guard.disable_command();
+    let sent = send(src, &disable);
+    let _ = sent.as_ref().map(|()| -> anyhow::Result<()> {
+        if let Ok(Some(_)) = src.next_event(timeout) {
+            send(src, &guard.disable_command())?;
+        }
+        Ok(())
+    });
+    let _ = src.stop();
+    let stop = guard.stopped().cloned();
+    let last = guard
+        .last_feedback()
+        .map(|f| {
+            format!(
+                "; last feedback θ1 {:.2}°, θ̇1 {:.3} rad/s, state {:#05b}",
+                f.hip_angle_rad().to_degrees(),
+                f.hip_velocity_radps(),
+                f.state
+            )
+        })
+        .unwrap_or_else(|| "; no feedback from the drive".into());
+    crate::diag!(
+        "drive: {} commands sent (counter from {}){last}; {}",
+        guard.commands_sent(),
+        first_counter.map_or("-".into(), |c| c.to_string()),
+        stop.as_ref().map_or("stopped".into(), |s| s.to_string())
+    );
+    match (finished, stop) {
+        (true, _) => Ok(crate::verdict::Outcome::Ok),
+        (false, Some(s)) => bail!("drive stopped: {s}"),
+        (false, None) => bail!("drive stopped"),
+    }
+}
+
 #[cfg(test)]
 #[allow(clippy::unwrap_used)]
 mod tests {

@@ -12,7 +12,8 @@ use std::process::ExitCode;
 use rig::cli::{self, Command, NotACommand};
 use rig::verdict::Outcome;
 use rig::{
-    analysis, commands, diag, error, error_table, mock_board, output, record, recover, signal,
+    analysis, commands, diag, drive, error, error_table, mock_board, output, record, recover,
+    signal,
 };
 
 fn main() -> ExitCode {
@@ -29,6 +30,7 @@ fn main() -> ExitCode {
         Command::Budget(a) => analysis::budget_cmd(a),
         Command::Recover(a) => recover::run(a),
         Command::ErrorTable(a) => error_table::error_table_cmd(a),
+        Command::Drive(a) => drive::drive_cmd(a, &signal::stop_flag()),
     };
     match result {
         Ok(Outcome::Ok) => ExitCode::SUCCESS,
