@@ -16,7 +16,7 @@
 # scratch folder; default a new temporary one), CI_VM_MOCK_BOARD_ARGS (the
 # arguments of `rig mock-board` after `--link can:IF`, when the guessed ones
 # do not fit), CI_VM_DRIVE_CMD (the command that makes rig command the hip
-# drive, for scenario `drive`).
+# drive, for scenario `drive`, instead of rig mock-board + rig drive).
 # `local` is not POSIX but dash, bash and busybox ash all have it.
 # shellcheck disable=SC3043
 set -u
@@ -437,24 +437,76 @@ check_motor_cmds() { # CANDUMP_LOG
 }
 
 # --- d. hip-drive commands seen by candump ------------------------------------
+# rig mock-board plays the board and its drive (`--scenario driven`: samples
+# and MOTOR_FB on the bus, MOTOR_CMD taken from it); `rig drive` commands a
+# 0.5 Hz position sine until SIGTERM; candump logs 0x140 and a marker frame
+# (0x7FF) sent after rig has exited. PASS: MOTOR_CMD frames with the counter
+# stepping by one and <= 50 ms apart, the last one a disable (mode 0), none
+# after the marker, and the simulated drive took them.
+DRIVE_RUN_S=4        # s rig drive commands before it is sent SIGTERM
 scenario_drive() {
   w=$WORK/drive
   mkdir -p "$w"
-  cmd=${CI_VM_DRIVE_CMD:-}
-  if [ -z "$cmd" ]; then
-    if rig_has_command drive; then
-      cmd="$RIG drive --link can:$IF --mode position --setpoint-deg 10 --duration 2"
-    else
-      result drive SKIP "rig has no hip-drive command yet (no \`rig drive\`; set CI_VM_DRIVE_CMD to test one)"
-      return
-    fi
+  if [ -n "${CI_VM_DRIVE_CMD:-}" ]; then
+    scenario_drive_cmd "$CI_VM_DRIVE_CMD"
+    return
   fi
+  if ! rig_has_command drive; then
+    result drive FAIL "rig has no \`rig drive\` command"
+    return
+  fi
+  before=$(rx_count "$IF")
+  timeout 60 candump -L "$IF,140:7FF,7FF:7FF" >"$w/candump.log" 2>"$w/candump.err" </dev/null &
+  cpid=$!
+  wait_bound "$IF" "$before" "$cpid" || { result drive FAIL "candump did not bind"; return; }
+  before=$(rx_count "$IF")
+  "$RIG" mock-board --link "can:$IF" --scenario driven --duration 40 >"$w/mock.out" 2>"$w/mock.err" </dev/null &
+  mpid=$!
+  wait_bound "$IF" "$before" "$mpid" || { kill "$cpid" 2>/dev/null; result drive FAIL "rig mock-board did not bind"; show "$w/mock.err"; return; }
+  note "$RIG drive --source can:$IF --mode position --setpoint-deg 10 --sine-hz 0.5 --duration 60 (SIGTERM after $DRIVE_RUN_S s)"
+  "$RIG" drive --source "can:$IF" --mode position --setpoint-deg 10 --sine-hz 0.5 --duration 60 >"$w/drive.out" 2>&1 </dev/null &
+  rpid=$!
+  sleep "$DRIVE_RUN_S"
+  kill -TERM "$rpid" 2>/dev/null
+  wait "$rpid"
+  drc=$?
+  sleep 0.3
+  cansend "$IF" '7FF#00'
+  sleep 0.3
+  kill -INT "$mpid" 2>/dev/null
+  wait "$mpid" 2>/dev/null
+  kill "$cpid" 2>/dev/null
+  wait "$cpid" 2>/dev/null
+  show "$w/drive.out" 3
+  show "$w/mock.err" 1
+  # Interrupted: rig says so and exits 1 (an ABORTED run), having disabled the drive.
+  if [ "$drc" != 1 ] || ! grep -q 'interrupted' "$w/drive.out"; then
+    result drive FAIL "rig drive exited $drc on SIGTERM (expected 1, 'interrupted')"
+    return
+  fi
+  grep -q ' 7FF#' "$w/candump.log" || { result drive FAIL "the marker frame sent after rig exited was not logged"; return; }
+  sed -n '/ 7FF#/q;p' "$w/candump.log" >"$w/cmds.log"
+  after=$(sed -n '/ 7FF#/,$p' "$w/candump.log" | grep -c ' 140#')
+  [ "$after" = 0 ] || { result drive FAIL "$after MOTOR_CMD frames after rig had exited"; return; }
+  last=$(tail -n 1 "$w/cmds.log" | sed 's/.*#//' | cut -c1-2)
+  [ "$last" = 00 ] || { result drive FAIL "the last MOTOR_CMD has mode $last, not 00 (disable)"; return; }
+  taken=$(sed -n 's/.*drive: \([0-9][0-9]*\) MOTOR_CMD taken.*/\1/p' "$w/mock.err" | head -n 1)
+  [ -n "$taken" ] && [ "$taken" -gt 0 ] || { result drive FAIL "the simulated drive took no MOTOR_CMD"; return; }
+  msg=$(check_motor_cmds "$w/cmds.log")
+  case $msg in
+    FAIL*) result drive FAIL "${msg#FAIL }" ;;
+    *) result drive PASS "$msg; the last a disable, none after rig exited; the simulated drive took $taken" ;;
+  esac
+}
+
+# The drive scenario with a command of the caller's (CI_VM_DRIVE_CMD).
+scenario_drive_cmd() { # CMD
   before=$(rx_count "$IF")
   timeout 30 candump -L "$IF,140:7FF" >"$w/candump.log" 2>"$w/candump.err" </dev/null &
   cpid=$!
   wait_bound "$IF" "$before" "$cpid" || { result drive FAIL "candump did not bind"; return; }
-  note "$cmd"
-  sh -c "$cmd" >"$w/drive.out" 2>&1
+  note "$1"
+  sh -c "$1" >"$w/drive.out" 2>&1
   drc=$?
   sleep 0.3
   kill "$cpid" 2>/dev/null

@@ -28,7 +28,10 @@
 //! ([`BoardWire::next_frames`]), and so are the faults, at frame level: see
 //! [CAN faults](sim::wire#can-faults) (corruption flips payload
 //! bits and gives the frame a wrong DLC, garbage is frames with unknown
-//! identifiers). There is no host input on CAN: the board always streams.
+//! identifiers). The board always streams on CAN; with `--scenario driven`
+//! a second, receiving socket takes the host's MOTOR_CMD frames to the
+//! simulated hip drive between samples (paced runs only), whose MOTOR_FB
+//! goes out with each sample.
 //!
 //! Opening fails, and the process exits 1, with a message that says why:
 //! errno 19 (no interface IFACE) or errno 97 (this kernel has no CAN support).
@@ -179,8 +182,16 @@ pub fn summary(ending: Ending, s: &WireStats) -> String {
     } else {
         String::new()
     };
+    let drive = if s.motor_commands > 0 || s.motor_feedback_sent > 0 {
+        format!(
+            "; drive: {} MOTOR_CMD taken, {} MOTOR_FB sent",
+            s.motor_commands, s.motor_feedback_sent
+        )
+    } else {
+        String::new()
+    };
     format!(
-        "{why}: {} samples taken, {} sent, {volume}; {} host commands, {} refused; \
+        "{why}: {} samples taken, {} sent, {volume}; {} host commands, {} refused{drive}; \
          faults: {} bytes corrupted in {} frames, {} frames dropped, {} truncated, \
          {} samples reordered, {} garbage bursts{garbage_frames}; {} samples damaged",
         s.samples,
@@ -383,9 +394,25 @@ fn serve_can(
         let mut wire = board_wire(args)?;
         let mut bus = SocketCanSender::open(iface, POLL)
             .map_err(|e| anyhow!("mock-board: cannot send on can:{iface}: {e}"))?;
+        // The simulated drive listens for MOTOR_CMD on the same interface.
+        let mut host = match wire.simulation().drive() {
+            Some(_) => {
+                let mut config = drivers::link::SocketCanConfig::new(iface);
+                config.kernel_timestamps = false;
+                config.error_frames = false;
+                Some(
+                    drivers::link::SocketCanLink::open(&config)
+                        .map_err(|e| anyhow!("mock-board: cannot receive on can:{iface}: {e}"))?,
+                )
+            }
+            None => None,
+        };
         announce(iface).context("cannot print the interface's name")?;
         announce_board(args, &format!("CAN board on {iface}"), &wire);
-        let (ending, discarded) = send_frames(args, &mut wire, &mut bus, stop)?;
+        let host = host
+            .as_mut()
+            .map(|h| h as &mut dyn drivers::link::FrameLink);
+        let (ending, discarded) = send_frames_with_host(args, &mut wire, &mut bus, host, stop)?;
         if discarded > 0 {
             crate::diag!(
                 "mock-board: {discarded} samples discarded (or cut short) while the transmit queue of {iface} was full"
@@ -407,14 +434,42 @@ pub fn send_frames(
     bus: &mut dyn CanFrameSink,
     stop: &StopFlag,
 ) -> Result<(Ending, u64)> {
+    send_frames_with_host(args, wire, bus, None, stop)
+}
+
+/// [`send_frames`], and while paced, between samples, the MOTOR_CMD frames
+/// received on `host` handed to the simulated drive (they take effect at the
+/// next sample). A receive error ends the run with it.
+pub fn send_frames_with_host(
+    args: &MockBoardArgs,
+    wire: &mut BoardWire,
+    bus: &mut dyn CanFrameSink,
+    mut host: Option<&mut dyn drivers::link::FrameLink>,
+    stop: &StopFlag,
+) -> Result<(Ending, u64)> {
     let mut schedule = Schedule::new(args);
     let realtime = schedule.realtime();
     let mut frames = Vec::with_capacity(16);
     // Paced: samples discarded on a full transmit queue, and until when.
     let mut discarded = 0u64;
     let mut blocked_until_us = None;
-    let mut sleep = |_: &mut BoardWire, wait: Duration| {
-        thread::sleep(wait);
+    let motor_cmd = acc8r_proto::can::CanLayout::acc8r().ok().and_then(|l| {
+        l.messages()
+            .find(|(name, ..)| *name == "MOTOR_CMD")
+            .map(|(_, id, ext)| (id, ext))
+    });
+    let mut sleep = |wire: &mut BoardWire, wait: Duration| {
+        let Some(host) = host.as_deref_mut() else {
+            thread::sleep(wait);
+            return Ok(());
+        };
+        if let Some(drivers::link::FrameRead::Frame { frame, .. }) =
+            host.recv(wait).map_err(|e| anyhow!("mock-board: {e}"))?
+        {
+            if motor_cmd == Some((frame.id, frame.extended)) {
+                wire.push_host(sim::wire::WireData::Frames(std::slice::from_ref(&frame)));
+            }
+        }
         Ok(())
     };
     let ending = 'run: loop {
