@@ -64,7 +64,9 @@ show() { # FILE [LINES]: a file's tail, indented
 # Receivers registered on IF in the kernel (raw sockets bound to it), or -1.
 rx_count() {
   [ -r /proc/net/can/rcvlist_all ] || { echo -1; return; }
-  awk -v i="$1" '$1 == i' /proc/net/can/rcvlist_all | wc -l | tr -d ' '
+  # Sockets without a filter are in rcvlist_all; those filtering on ids in
+  # rcvlist_fil, rcvlist_sff, rcvlist_eff or rcvlist_inv.
+  cat /proc/net/can/rcvlist_* 2>/dev/null | awk -v i="$1" '$1 == i' | wc -l | tr -d ' '
 }
 # Wait until a process (PID) has bound a CAN socket on IF: the receiver count
 # grows past BEFORE. 20 s at most; fails if the process dies first.

@@ -59,7 +59,7 @@ use serde::Serialize;
 
 /// A wait of this long for the next sample means the samples stopped: the
 /// plan runner's `next_event` timeout (on a real link), µs.
-pub const SAMPLE_TIMEOUT_US: u64 = 20_000;
+pub const SAMPLE_TIMEOUT_US: u64 = 40_000;
 /// The same, as a `Duration` for `Source::next_event`.
 pub const SAMPLE_TIMEOUT: std::time::Duration = std::time::Duration::from_micros(SAMPLE_TIMEOUT_US);
 /// Two samples this far apart in board time (or more) mean samples were lost
@@ -545,6 +545,9 @@ impl Motion {
     }
 }
 
+/// `rig drive` waits this long for the first sample.
+pub const FIRST_SAMPLE_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(3);
+
 /// Before moving, `rig drive` sends disable commands for this long of board
 /// time, µs: on a CAN link the decoder holds the samples until the board's
 /// first TIME frame (up to a second; ICD-NOTES 14) and then hands them out in
@@ -613,6 +616,7 @@ pub fn drive_cmd(
             .map_err(|e| anyhow!("--source {spec}: MOTOR_CMD: {e}"))
     };
     let mut finished = false;
+    let waited = std::time::Instant::now();
     while guard.stopped().is_none() {
         if stop_flag.is_set() {
             guard.stop(StopReason::Interrupted);
@@ -655,6 +659,18 @@ pub fn drive_cmd(
                 });
             }
             Some(_) => {}
+            // Before the first sample nothing has been enabled: wait (a CAN
+            // decoder holds samples until the board's first TIME frame).
+            None if start_us.is_none() => {
+                if waited.elapsed() > FIRST_SAMPLE_TIMEOUT {
+                    guard.stop(StopReason::SamplesStopped {
+                        detail: format!(
+                            "no sample from {spec} in {} s",
+                            FIRST_SAMPLE_TIMEOUT.as_secs()
+                        ),
+                    });
+                }
+            }
             None => {
                 guard.on_no_sample();
             }

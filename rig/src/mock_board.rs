@@ -458,25 +458,36 @@ pub fn send_frames_with_host(
             .find(|(name, ..)| *name == "MOTOR_CMD")
             .map(|(_, id, ext)| (id, ext))
     });
-    let mut sleep = |wire: &mut BoardWire, wait: Duration| {
+    // The host's frames go to the drive (`listened`: read since the last sample).
+    let mut take = |wire: &mut BoardWire, wait: Duration, listened: &mut bool| -> Result<bool> {
         let Some(host) = host.as_deref_mut() else {
             thread::sleep(wait);
-            return Ok(());
+            return Ok(false);
         };
-        if let Some(drivers::link::FrameRead::Frame { frame, .. }) =
-            host.recv(wait).map_err(|e| anyhow!("mock-board: {e}"))?
-        {
-            if motor_cmd == Some((frame.id, frame.extended)) {
-                wire.push_host(sim::wire::WireData::Frames(std::slice::from_ref(&frame)));
-            }
+        *listened = true;
+        let read = host.recv(wait).map_err(|e| anyhow!("mock-board: {e}"))?;
+        let Some(drivers::link::FrameRead::Frame { frame, .. }) = read else {
+            return Ok(false);
+        };
+        if motor_cmd == Some((frame.id, frame.extended)) {
+            wire.push_host(sim::wire::WireData::Frames(std::slice::from_ref(&frame)));
         }
-        Ok(())
+        Ok(true)
     };
     let ending = 'run: loop {
+        let mut listened = false;
+        let mut sleep =
+            |wire: &mut BoardWire, wait: Duration| take(wire, wait, &mut listened).map(|_| ());
         let due_us = match schedule.next(wire, stop, &mut sleep)? {
             Step::Due(due_us) => due_us,
             Step::End(ending) => break ending,
         };
+        // Catching up (no wait before this sample): the host's frames are
+        // still taken before each sample, so the drive gets its commands at
+        // the sample they answer.
+        if !listened && realtime {
+            while take(wire, Duration::ZERO, &mut listened)? {}
+        }
         frames.clear();
         if wire.next_frames(&mut frames).is_none() {
             break Ending::Disconnected;

@@ -42,6 +42,8 @@ pub const TOPIC_STATUS: &str = "/acc8r/status";
 pub const TOPIC_PROBLEMS: &str = "/acc8r/problems";
 /// Topic of the hip drive's feedback (MOTOR_FB).
 pub const TOPIC_DRIVE_FEEDBACK: &str = "/drive/feedback";
+/// Topic of the hip-drive commands this host sent (MOTOR_CMD).
+pub const TOPIC_DRIVE_COMMAND: &str = "/drive/command";
 /// Topic of the other link events: CAN TIME frames, commands seen on the
 /// link, SLCAN adapter replies.
 pub const TOPIC_LINK: &str = "/acc8r/link";
@@ -335,6 +337,41 @@ pub struct DriveFeedbackMsg {
     pub host_time_ns: Option<u64>,
 }
 
+/// A hip-drive command this host sent, on `/drive/command`: the wire values
+/// and the setpoint in SI units.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DriveCommandMsg {
+    /// `disabled`, `torque` or `position`.
+    pub mode: acc8r_proto::MotorMode,
+    /// The watchdog counter.
+    pub counter: u8,
+    /// The setpoint as sent: mN·m (torque) or µrad (position); 0 when disabled.
+    pub setpoint: i32,
+    /// The setpoint in SI units: N·m (torque) or rad of θ1 (position).
+    pub setpoint_si: f64,
+    /// Board time of the sample the command answered, µs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub board_time_us: Option<u64>,
+}
+
+impl DriveCommandMsg {
+    /// The message for `command`, sent after the sample of `board_time_us`.
+    pub fn new(command: &acc8r_proto::MotorCommand, board_time_us: Option<u64>) -> Self {
+        let scale = match command.mode {
+            acc8r_proto::MotorMode::Disabled => 0.0,
+            acc8r_proto::MotorMode::Torque => 1e-3,
+            acc8r_proto::MotorMode::Position => 1e-6,
+        };
+        Self {
+            mode: command.mode,
+            counter: command.counter,
+            setpoint: command.setpoint,
+            setpoint_si: f64::from(command.setpoint) * scale,
+            board_time_us,
+        }
+    }
+}
+
 /// A link event on `/acc8r/link` that is neither a sample, a STATUS, a
 /// problem nor drive feedback: `kind` is `board_time` (a CAN TIME frame:
 /// `seq`, `board_time_us`), `command` or `motor_command` (seen on the link:
@@ -401,6 +438,13 @@ const DRIVE_FEEDBACK_SCHEMA: &str = r#"{"type":"object","title":"drive.Feedback"
 "state":{"type":"integer","description":"bit 0 enabled, bit 1 fault, bit 2 watchdog tripped"},
 "counter":{"type":"integer"},"host_time_ns":{"type":"integer"}},
 "required":["hip_angle_rad","hip_velocity_radps","state"]}"#;
+const DRIVE_COMMAND_SCHEMA: &str = r#"{"type":"object","title":"drive.Command","properties":{
+"mode":{"type":"string","enum":["disabled","torque","position"]},
+"counter":{"type":"integer","description":"watchdog counter, incremented with every command"},
+"setpoint":{"type":"integer","description":"as sent: mN*m (torque) or urad (position)"},
+"setpoint_si":{"type":"number","description":"N*m (torque) or rad of theta1 (position)"},
+"board_time_us":{"type":"integer","description":"board time of the sample the command answered"}},
+"required":["mode","counter","setpoint","setpoint_si"]}"#;
 const LINK_SCHEMA: &str = r#"{"type":"object","title":"acc8r.Link","properties":{
 "kind":{"type":"string","enum":["board_time","command","motor_command","adapter_reply"]},
 "seq":{"type":"integer"},"board_time_us":{"type":"integer"},"text":{"type":"string"},
@@ -452,6 +496,7 @@ struct Channels {
     status: Channel,
     problems: Channel,
     drive_feedback: Channel,
+    drive_command: Channel,
     link: Channel,
 }
 
@@ -561,6 +606,7 @@ impl<W: Write + Seek> Recorder<W> {
                 "drive.Feedback",
                 DRIVE_FEEDBACK_SCHEMA,
             )?,
+            drive_command: channel(TOPIC_DRIVE_COMMAND, "drive.Command", DRIVE_COMMAND_SCHEMA)?,
             link: channel(TOPIC_LINK, "acc8r.Link", LINK_SCHEMA)?,
         };
         Ok(Self {
@@ -635,6 +681,11 @@ impl<W: Write + Seek> Recorder<W> {
     /// Hip-drive feedback on `/drive/feedback`.
     pub fn write_drive_feedback(&mut self, log_time_ns: u64, msg: &DriveFeedbackMsg) -> Result<()> {
         self.put(|c| &mut c.drive_feedback, log_time_ns, msg)
+    }
+
+    /// A hip-drive command this host sent, on `/drive/command`.
+    pub fn write_drive_command(&mut self, log_time_ns: u64, msg: &DriveCommandMsg) -> Result<()> {
+        self.put(|c| &mut c.drive_command, log_time_ns, msg)
     }
 
     /// A link event on `/acc8r/link`.
@@ -729,6 +780,8 @@ pub struct Recording {
     pub problems: Vec<(u64, ProblemMsg)>,
     /// `/drive/feedback` messages.
     pub drive_feedback: Vec<(u64, DriveFeedbackMsg)>,
+    /// `/drive/command` messages.
+    pub drive_command: Vec<(u64, DriveCommandMsg)>,
     /// `/acc8r/link` messages.
     pub link: Vec<(u64, LinkMsg)>,
     /// Set when the file ended early; says where and what was recovered.
@@ -801,6 +854,9 @@ pub fn read_recording_bytes(buf: &[u8], name: &str, recover: bool) -> Result<Rec
                     TOPIC_PROBLEMS => rec.problems.push((t, parse(&data).map_err(bad)?)),
                     TOPIC_DRIVE_FEEDBACK => {
                         rec.drive_feedback.push((t, parse(&data).map_err(bad)?))
+                    }
+                    TOPIC_DRIVE_COMMAND => {
+                        rec.drive_command.push((t, parse(&data).map_err(bad)?))
                     }
                     TOPIC_LINK => rec.link.push((t, parse(&data).map_err(bad)?)),
                     _ => {}

@@ -1,6 +1,6 @@
 //! The simulated rig: a compound double pendulum and a simulated ACC8-R board,
 //! with the board's wire side. The `rig` crate puts it behind its `Source`
-//! trait (`mock:free-swing`, `mock:forced`) and serves its wire on a
+//! trait (`mock:free-swing`, `mock:forced`, `mock:driven`) and serves its wire on a
 //! pseudo-terminal or CAN interface (`rig mock-board`).
 //!
 //! # Layers
@@ -10,7 +10,11 @@
 //!   torque and an optionally moving pivot), RK4.
 //! * [`scenario`]: what the rig does — a kinematic move, hold and release
 //!   (`free-swing`) or a hip driven along a sine by a position servo or a
-//!   torque source (`forced`) — and its named phases.
+//!   torque source (`forced`), or moved by the host through the hip drive
+//!   (`driven`) — and its named phases.
+//! * [`drive`]: the simulated hip drive (ICD section 6): position and torque
+//!   modes, its 50 ms command watchdog, an injectable fault, MOTOR_FB at fs;
+//!   [`Simulation::command_drive`] in, [`Simulation::last_drive_feedback`] out.
 //! * [`truth`]: what the sensors truly feel where the rig departs from the
 //!   estimator's model (site errors, misalignment, vibration, out-of-plane
 //!   motion, a sliding knee, a moving pivot).
