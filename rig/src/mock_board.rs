@@ -82,6 +82,7 @@ use std::sync::Arc;
 use std::thread;
 use std::time::{Duration, Instant};
 
+use acc8r_proto::CanFrame;
 use anyhow::{anyhow, Context, Result};
 use drivers::transport::CanFrameSink;
 #[cfg(target_os = "linux")]
@@ -395,24 +396,16 @@ fn serve_can(
         let mut bus = SocketCanSender::open(iface, POLL)
             .map_err(|e| anyhow!("mock-board: cannot send on can:{iface}: {e}"))?;
         // The simulated drive listens for MOTOR_CMD on the same interface.
-        let mut host = match wire.simulation().drive() {
-            Some(_) => {
-                let mut config = drivers::link::SocketCanConfig::new(iface);
-                config.kernel_timestamps = false;
-                config.error_frames = false;
-                Some(
-                    drivers::link::SocketCanLink::open(&config)
-                        .map_err(|e| anyhow!("mock-board: cannot receive on can:{iface}: {e}"))?,
-                )
-            }
+        // The simulated drive listens for MOTOR_CMD on the same interface,
+        // through a thread of its own so the sample loop never waits on it.
+        let host = match wire.simulation().drive() {
+            Some(_) => Some(host_frames(iface)?),
             None => None,
         };
         announce(iface).context("cannot print the interface's name")?;
         announce_board(args, &format!("CAN board on {iface}"), &wire);
-        let host = host
-            .as_mut()
-            .map(|h| h as &mut dyn drivers::link::FrameLink);
-        let (ending, discarded) = send_frames_with_host(args, &mut wire, &mut bus, host, stop)?;
+        let (ending, discarded) =
+            send_frames_with_host(args, &mut wire, &mut bus, host.as_ref(), stop)?;
         if discarded > 0 {
             crate::diag!(
                 "mock-board: {discarded} samples discarded (or cut short) while the transmit queue of {iface} was full"
@@ -420,6 +413,39 @@ fn serve_can(
         }
         Ok((ending, *wire.stats()))
     }
+}
+
+/// A thread receiving the host's MOTOR_CMD frames on `iface`, handing them
+/// over a channel; it ends when the receiver is dropped or the interface fails.
+#[cfg(target_os = "linux")]
+fn host_frames(iface: &str) -> Result<Receiver<CanFrame>> {
+    use drivers::link::{FrameLink, FrameRead, SocketCanConfig, SocketCanLink};
+    let mut config = SocketCanConfig::new(iface);
+    config.kernel_timestamps = false;
+    config.error_frames = false;
+    let mut link = SocketCanLink::open(&config)
+        .map_err(|e| anyhow!("mock-board: cannot receive on can:{iface}: {e}"))?;
+    let motor_cmd = acc8r_proto::can::CanLayout::acc8r()
+        .map_err(|e| anyhow!("the built-in ACC8-R CAN layout is unusable: {e}"))?
+        .messages()
+        .find(|(name, ..)| *name == "MOTOR_CMD")
+        .map(|(_, id, ext)| (id, ext));
+    let (tx, rx) = mpsc::channel();
+    thread::Builder::new()
+        .name("mock-board-can-rx".into())
+        .spawn(move || loop {
+            match link.recv(POLL) {
+                Ok(Some(FrameRead::Frame { frame, .. })) => {
+                    if motor_cmd == Some((frame.id, frame.extended)) && tx.send(frame).is_err() {
+                        return;
+                    }
+                }
+                Ok(_) => {}
+                Err(_) => return,
+            }
+        })
+        .context("cannot start the CAN receive thread")?;
+    Ok(rx)
 }
 
 /// The CAN board's loop: takes `wire`'s samples, paced or as fast as
@@ -437,14 +463,14 @@ pub fn send_frames(
     send_frames_with_host(args, wire, bus, None, stop)
 }
 
-/// [`send_frames`], and while paced, between samples, the MOTOR_CMD frames
-/// received on `host` handed to the simulated drive (they take effect at the
-/// next sample). A receive error ends the run with it.
+/// [`send_frames`], with the MOTOR_CMD frames the host sent (`host`, from
+/// [`host_frames`]' thread) handed to the simulated drive before each sample
+/// (they take effect at it).
 pub fn send_frames_with_host(
     args: &MockBoardArgs,
     wire: &mut BoardWire,
     bus: &mut dyn CanFrameSink,
-    mut host: Option<&mut dyn drivers::link::FrameLink>,
+    host: Option<&Receiver<CanFrame>>,
     stop: &StopFlag,
 ) -> Result<(Ending, u64)> {
     let mut schedule = Schedule::new(args);
@@ -453,40 +479,30 @@ pub fn send_frames_with_host(
     // Paced: samples discarded on a full transmit queue, and until when.
     let mut discarded = 0u64;
     let mut blocked_until_us = None;
-    let motor_cmd = acc8r_proto::can::CanLayout::acc8r().ok().and_then(|l| {
-        l.messages()
-            .find(|(name, ..)| *name == "MOTOR_CMD")
-            .map(|(_, id, ext)| (id, ext))
-    });
-    // The host's frames go to the drive (`listened`: read since the last sample).
-    let mut take = |wire: &mut BoardWire, wait: Duration, listened: &mut bool| -> Result<bool> {
-        let Some(host) = host.as_deref_mut() else {
-            thread::sleep(wait);
-            return Ok(false);
-        };
-        *listened = true;
-        let read = host.recv(wait).map_err(|e| anyhow!("mock-board: {e}"))?;
-        let Some(drivers::link::FrameRead::Frame { frame, .. }) = read else {
-            return Ok(false);
-        };
-        if motor_cmd == Some((frame.id, frame.extended)) {
-            wire.push_host(sim::wire::WireData::Frames(std::slice::from_ref(&frame)));
+    let give = |wire: &mut BoardWire, frame: CanFrame| {
+        wire.push_host(sim::wire::WireData::Frames(std::slice::from_ref(&frame)));
+    };
+    let mut sleep = |wire: &mut BoardWire, wait: Duration| {
+        match host {
+            Some(rx) => {
+                if let Ok(frame) = rx.recv_timeout(wait) {
+                    give(wire, frame);
+                }
+            }
+            None => thread::sleep(wait),
         }
-        Ok(true)
+        Ok(())
     };
     let ending = 'run: loop {
-        let mut listened = false;
-        let mut sleep =
-            |wire: &mut BoardWire, wait: Duration| take(wire, wait, &mut listened).map(|_| ());
         let due_us = match schedule.next(wire, stop, &mut sleep)? {
             Step::Due(due_us) => due_us,
             Step::End(ending) => break ending,
         };
-        // Catching up (no wait before this sample): the host's frames are
-        // still taken before each sample, so the drive gets its commands at
-        // the sample they answer.
-        if !listened && realtime {
-            while take(wire, Duration::ZERO, &mut listened)? {}
+        // What the host sent by now takes effect at this sample.
+        if let Some(rx) = host {
+            while let Ok(frame) = rx.try_recv() {
+                give(wire, frame);
+            }
         }
         frames.clear();
         if wire.next_frames(&mut frames).is_none() {

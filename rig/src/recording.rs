@@ -855,9 +855,7 @@ pub fn read_recording_bytes(buf: &[u8], name: &str, recover: bool) -> Result<Rec
                     TOPIC_DRIVE_FEEDBACK => {
                         rec.drive_feedback.push((t, parse(&data).map_err(bad)?))
                     }
-                    TOPIC_DRIVE_COMMAND => {
-                        rec.drive_command.push((t, parse(&data).map_err(bad)?))
-                    }
+                    TOPIC_DRIVE_COMMAND => rec.drive_command.push((t, parse(&data).map_err(bad)?)),
                     TOPIC_LINK => rec.link.push((t, parse(&data).map_err(bad)?)),
                     _ => {}
                 }
