@@ -39,8 +39,6 @@ enum Inject {
     /// The source's samples are swallowed from this board time on (the
     /// drive's feedback still arrives).
     SamplesStop(u64),
-    /// `[drive] fault_at_s` in the board file.
-    DriveFault(f64),
     /// Ctrl-C at this board time (`guard.stop(Interrupted)`).
     Interrupt(u64),
     /// The host stops sending anything at this board time (killed).
