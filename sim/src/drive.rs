@@ -37,8 +37,6 @@
 //! Deterministic: the same commands at the same sample instants give the same
 //! motion, bit for bit.
 
-use std::f64::consts::TAU;
-
 use acc8r_proto::{MotorCommand, MotorFeedback, MotorMode};
 use estimator::PendulumState;
 use serde::{Deserialize, Serialize};
@@ -118,13 +116,12 @@ impl DriveModel {
 
     /// The position servo for these settings on `dynamics`.
     pub fn servo(&self, dynamics: &Dynamics) -> HipServo {
-        let j = dynamics.hip_inertia_kgm2();
-        let w = TAU * self.bandwidth_hz;
-        HipServo {
-            kp_nm_per_rad: j * w * w,
-            kd_nms_per_rad: 2.0 * self.damping_ratio * j * w,
-            torque_limit_nm: self.torque_limit_nm,
-        }
+        HipServo::sized(
+            dynamics,
+            self.bandwidth_hz,
+            self.damping_ratio,
+            self.torque_limit_nm,
+        )
     }
 }
 

@@ -278,12 +278,28 @@ pub struct HipServo {
 impl HipServo {
     /// Gains sized for `params` on `dynamics`.
     pub fn new(params: &ForcedParams, dynamics: &Dynamics) -> Self {
+        Self::sized(
+            dynamics,
+            params.servo_bandwidth_hz,
+            params.servo_damping_ratio,
+            params.torque_limit_nm,
+        )
+    }
+
+    /// Gains for a loop of `bandwidth_hz` and `damping_ratio` on `dynamics`'
+    /// hip inertia, torque clamped to ±`torque_limit_nm`.
+    pub fn sized(
+        dynamics: &Dynamics,
+        bandwidth_hz: f64,
+        damping_ratio: f64,
+        torque_limit_nm: f64,
+    ) -> Self {
         let j = dynamics.hip_inertia_kgm2();
-        let w = TAU * params.servo_bandwidth_hz;
+        let w = TAU * bandwidth_hz;
         Self {
             kp_nm_per_rad: j * w * w,
-            kd_nms_per_rad: 2.0 * params.servo_damping_ratio * j * w,
-            torque_limit_nm: params.torque_limit_nm,
+            kd_nms_per_rad: 2.0 * damping_ratio * j * w,
+            torque_limit_nm,
         }
     }
 
