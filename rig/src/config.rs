@@ -1,5 +1,7 @@
 //! The rig file (TOML): geometry and sites as the issue pins them, plus
-//! optional `[dynamics]` (simulated rigs) and `[estimator]` (validity thresholds).
+//! optional `[dynamics]` (simulated rigs), `[estimator]` (validity thresholds)
+//! and `[safety]` (the hip drive's software limits, [`crate::drive::SafetyLimits`];
+//! defaults when absent).
 //!
 //! Untrusted input: every key of `[geometry]` and `[sites]` is required, any
 //! unknown key or section is an error, and every error names the file, the key
@@ -50,6 +52,7 @@ pub const BASE_PHASE_RANGE_RAD: (f64, f64) = (-100.0, 100.0);
 pub const DEFAULT_MAX_ABS_ACCEL_MPS2: f64 = 50.0 * 9.80665;
 /// Mass of a bar the rig file does not give, kg (the simulation's default).
 const DEFAULT_MASS_KG: f64 = 1.0;
+use crate::drive::SafetyLimits;
 
 /// The nominal rig file, written into recordings made without `--rig`.
 pub const NOMINAL_RIG_TOML: &str = "\
@@ -73,6 +76,17 @@ struct RigFileToml {
     dynamics: Option<DynamicsToml>,
     #[serde(default)]
     estimator: Option<EstimatorToml>,
+    #[serde(default)]
+    safety: Option<SafetyToml>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SafetyToml {
+    theta1_min_rad: Option<Spanned<f64>>,
+    theta1_max_rad: Option<Spanned<f64>>,
+    hip_velocity_max_radps: Option<Spanned<f64>>,
+    torque_max_nm: Option<Spanned<f64>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -177,6 +191,8 @@ pub struct RigConfig {
     /// Largest |channel value| of a physical reading, m/s² (`[estimator]
     /// max_abs_accel_mps2`): a CSV value beyond it is refused.
     pub max_abs_accel_mps2: f64,
+    /// The hip drive's software limits (`[safety]`, defaults when absent).
+    pub safety: SafetyLimits,
     /// The file's text, stored verbatim in recordings.
     pub text: String,
     /// Where it came from (a path, or `nominal`).
@@ -192,6 +208,7 @@ impl RigConfig {
             dynamics: DynamicsSpec::default(),
             estimator: EstimatorConfig::default(),
             max_abs_accel_mps2: DEFAULT_MAX_ABS_ACCEL_MPS2,
+            safety: SafetyLimits::default(),
             text: NOMINAL_RIG_TOML.to_string(),
             origin: "nominal rig".into(),
         })
@@ -326,6 +343,21 @@ impl RigConfig {
                 max_abs_accel_mps2 = x;
             }
         }
+        let mut safety = SafetyLimits::default();
+        if let Some(sf) = &file.safety {
+            for (key, v) in [
+                ("theta1_min_rad", &sf.theta1_min_rad),
+                ("theta1_max_rad", &sf.theta1_max_rad),
+                ("hip_velocity_max_radps", &sf.hip_velocity_max_radps),
+                ("torque_max_nm", &sf.torque_max_nm),
+            ] {
+                if let Some(v) = v {
+                    safety.set(key, *v.get_ref()).map_err(|e| {
+                        anyhow!("rig file {origin}, line {}, key {e}", line_of(v.span()))
+                    })?;
+                }
+            }
+        }
         let dynamics_toml = file.dynamics.unwrap_or_default();
         check_dynamics(&dynamics_toml, &geometry, &at)?;
         let dynamics = dynamics_toml.spec();
@@ -338,6 +370,7 @@ impl RigConfig {
             dynamics,
             estimator,
             max_abs_accel_mps2,
+            safety,
             text: text.to_string(),
             origin: origin.to_string(),
         })
@@ -546,6 +579,35 @@ mod tests {
         let text = NOMINAL_RIG_TOML.replace("s1 = 0.10", "s1 = -0.10");
         let e = format!("{:#}", RigConfig::parse(&text, "r.toml").unwrap_err());
         assert!(e.contains("sites.s1") && e.contains("line 6"), "{e}");
+    }
+
+    #[test]
+    fn safety_section_sets_limits_and_refuses_bad_keys_by_name_and_line() {
+        let c = RigConfig::parse(NOMINAL_RIG_TOML, "x").unwrap();
+        assert_eq!(c.safety, SafetyLimits::default());
+        let text =
+            format!("{NOMINAL_RIG_TOML}\n[safety]\ntheta1_max_rad = 0.5\ntorque_max_nm = 3.0\n");
+        let c = RigConfig::parse(&text, "r.toml").unwrap();
+        assert_eq!(
+            (c.safety.theta1_max_rad, c.safety.torque_max_nm),
+            (0.5, 3.0)
+        );
+        assert_eq!(
+            c.safety.theta1_min_rad,
+            SafetyLimits::default().theta1_min_rad
+        );
+        let bad = format!("{NOMINAL_RIG_TOML}\n[safety]\ntheta1_max_rad = 4.0\n");
+        let e = format!("{:#}", RigConfig::parse(&bad, "r.toml").unwrap_err());
+        assert!(
+            e.contains("r.toml") && e.contains("safety.theta1_max_rad") && e.contains("line 12"),
+            "{e}"
+        );
+        let bad = format!("{NOMINAL_RIG_TOML}\n[safety]\ntheta1_max_deg = 40\n");
+        let e = format!("{:#}", RigConfig::parse(&bad, "r.toml").unwrap_err());
+        assert!(e.contains("theta1_max_deg"), "{e}");
+        let bad = format!("{NOMINAL_RIG_TOML}\n[safety]\nhip_velocity_max_radps = -1.0\n");
+        let e = format!("{:#}", RigConfig::parse(&bad, "r.toml").unwrap_err());
+        assert!(e.contains("safety.hip_velocity_max_radps"), "{e}");
     }
 
     #[test]

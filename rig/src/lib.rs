@@ -34,6 +34,8 @@
 //!   [`csvio`]: CSV input and output, a row at a time; [`link`]: the link
 //!   budget; [`stall`]: `record`'s watch on a source that sends no sample;
 //!   [`text`]: numbers and untrusted text, short, for messages;
+//!   [`drive`]: the hip drive's host-side control and safety limits
+//!   (`DriveGuard`, the rig file's `[safety]`), `rig drive`;
 //! * [`output`]: standard output and error that never panic (a closed
 //!   stdout ends quietly, [`diag!`] drops what stderr cannot take), output
 //!   files written under a temporary or `.partial` name and renamed into
@@ -51,6 +53,7 @@ pub mod cli;
 pub mod commands;
 pub mod config;
 pub mod csvio;
+pub mod drive;
 pub mod error;
 pub mod error_table;
 pub mod input;

@@ -12,8 +12,8 @@ use std::process::ExitCode;
 use rig::cli::{self, Command, NotACommand};
 use rig::verdict::Outcome;
 use rig::{
-    analysis, calibrate, characterise, commands, diag, error, error_table, mock_board, output,
-    record, recover, run, signal,
+    analysis, calibrate, characterise, commands, diag, drive, error, error_table, mock_board,
+    output, record, recover, run, signal,
 };
 
 fn main() -> ExitCode {
@@ -34,6 +34,7 @@ fn main() -> ExitCode {
         Command::Calibrate(a) => calibrate::calibrate_cmd(a),
         Command::Characterise(a) => characterise::characterise_cmd(a),
         Command::Report(a) => commands::report_cmd(a),
+        Command::Drive(a) => drive::drive_cmd(a, &signal::stop_flag()),
     };
     match result {
         Ok(Outcome::Ok) => ExitCode::SUCCESS,

@@ -28,7 +28,10 @@
 //! ([`BoardWire::next_frames`]), and so are the faults, at frame level: see
 //! [CAN faults](sim::wire#can-faults) (corruption flips payload
 //! bits and gives the frame a wrong DLC, garbage is frames with unknown
-//! identifiers). There is no host input on CAN: the board always streams.
+//! identifiers). The board always streams on CAN; with `--scenario driven`
+//! a second, receiving socket takes the host's MOTOR_CMD frames to the
+//! simulated hip drive between samples (paced runs only), whose MOTOR_FB
+//! goes out with each sample.
 //!
 //! Opening fails, and the process exits 1, with a message that says why:
 //! errno 19 (no interface IFACE) or errno 97 (this kernel has no CAN support).
@@ -79,6 +82,7 @@ use std::sync::Arc;
 use std::thread;
 use std::time::{Duration, Instant};
 
+use acc8r_proto::CanFrame;
 use anyhow::{anyhow, Context, Result};
 use drivers::transport::CanFrameSink;
 #[cfg(target_os = "linux")]
@@ -179,8 +183,16 @@ pub fn summary(ending: Ending, s: &WireStats) -> String {
     } else {
         String::new()
     };
+    let drive = if s.motor_commands > 0 || s.motor_feedback_sent > 0 {
+        format!(
+            "; drive: {} MOTOR_CMD taken, {} MOTOR_FB sent",
+            s.motor_commands, s.motor_feedback_sent
+        )
+    } else {
+        String::new()
+    };
     format!(
-        "{why}: {} samples taken, {} sent, {volume}; {} host commands, {} refused; \
+        "{why}: {} samples taken, {} sent, {volume}; {} host commands, {} refused{drive}; \
          faults: {} bytes corrupted in {} frames, {} frames dropped, {} truncated, \
          {} samples reordered, {} garbage bursts{garbage_frames}; {} samples damaged",
         s.samples,
@@ -383,9 +395,17 @@ fn serve_can(
         let mut wire = board_wire(args)?;
         let mut bus = SocketCanSender::open(iface, POLL)
             .map_err(|e| anyhow!("mock-board: cannot send on can:{iface}: {e}"))?;
+        // The simulated drive listens for MOTOR_CMD on the same interface.
+        // The simulated drive listens for MOTOR_CMD on the same interface,
+        // through a thread of its own so the sample loop never waits on it.
+        let host = match wire.simulation().drive() {
+            Some(_) => Some(host_frames(iface)?),
+            None => None,
+        };
         announce(iface).context("cannot print the interface's name")?;
         announce_board(args, &format!("CAN board on {iface}"), &wire);
-        let (ending, discarded) = send_frames(args, &mut wire, &mut bus, stop)?;
+        let (ending, discarded) =
+            send_frames_with_host(args, &mut wire, &mut bus, host.as_ref(), stop)?;
         if discarded > 0 {
             crate::diag!(
                 "mock-board: {discarded} samples discarded (or cut short) while the transmit queue of {iface} was full"
@@ -393,6 +413,39 @@ fn serve_can(
         }
         Ok((ending, *wire.stats()))
     }
+}
+
+/// A thread receiving the host's MOTOR_CMD frames on `iface`, handing them
+/// over a channel; it ends when the receiver is dropped or the interface fails.
+#[cfg(target_os = "linux")]
+fn host_frames(iface: &str) -> Result<Receiver<CanFrame>> {
+    use drivers::link::{FrameLink, FrameRead, SocketCanConfig, SocketCanLink};
+    let mut config = SocketCanConfig::new(iface);
+    config.kernel_timestamps = false;
+    config.error_frames = false;
+    let mut link = SocketCanLink::open(&config)
+        .map_err(|e| anyhow!("mock-board: cannot receive on can:{iface}: {e}"))?;
+    let motor_cmd = acc8r_proto::can::CanLayout::acc8r()
+        .map_err(|e| anyhow!("the built-in ACC8-R CAN layout is unusable: {e}"))?
+        .messages()
+        .find(|(name, ..)| *name == "MOTOR_CMD")
+        .map(|(_, id, ext)| (id, ext));
+    let (tx, rx) = mpsc::channel();
+    thread::Builder::new()
+        .name("mock-board-can-rx".into())
+        .spawn(move || loop {
+            match link.recv(POLL) {
+                Ok(Some(FrameRead::Frame { frame, .. })) => {
+                    if motor_cmd == Some((frame.id, frame.extended)) && tx.send(frame).is_err() {
+                        return;
+                    }
+                }
+                Ok(_) => {}
+                Err(_) => return,
+            }
+        })
+        .context("cannot start the CAN receive thread")?;
+    Ok(rx)
 }
 
 /// The CAN board's loop: takes `wire`'s samples, paced or as fast as
@@ -407,14 +460,37 @@ pub fn send_frames(
     bus: &mut dyn CanFrameSink,
     stop: &StopFlag,
 ) -> Result<(Ending, u64)> {
+    send_frames_with_host(args, wire, bus, None, stop)
+}
+
+/// [`send_frames`], with the MOTOR_CMD frames the host sent (`host`, from
+/// [`host_frames`]' thread) handed to the simulated drive before each sample
+/// (they take effect at it).
+pub fn send_frames_with_host(
+    args: &MockBoardArgs,
+    wire: &mut BoardWire,
+    bus: &mut dyn CanFrameSink,
+    host: Option<&Receiver<CanFrame>>,
+    stop: &StopFlag,
+) -> Result<(Ending, u64)> {
     let mut schedule = Schedule::new(args);
     let realtime = schedule.realtime();
     let mut frames = Vec::with_capacity(16);
     // Paced: samples discarded on a full transmit queue, and until when.
     let mut discarded = 0u64;
     let mut blocked_until_us = None;
-    let mut sleep = |_: &mut BoardWire, wait: Duration| {
-        thread::sleep(wait);
+    let give = |wire: &mut BoardWire, frame: CanFrame| {
+        wire.push_host(sim::wire::WireData::Frames(std::slice::from_ref(&frame)));
+    };
+    let mut sleep = |wire: &mut BoardWire, wait: Duration| {
+        match host {
+            Some(rx) => {
+                if let Ok(frame) = rx.recv_timeout(wait) {
+                    give(wire, frame);
+                }
+            }
+            None => thread::sleep(wait),
+        }
         Ok(())
     };
     let ending = 'run: loop {
@@ -422,6 +498,12 @@ pub fn send_frames(
             Step::Due(due_us) => due_us,
             Step::End(ending) => break ending,
         };
+        // What the host sent by now takes effect at this sample.
+        if let Some(rx) = host {
+            while let Ok(frame) = rx.try_recv() {
+                give(wire, frame);
+            }
+        }
         frames.clear();
         if wire.next_frames(&mut frames).is_none() {
             break Ending::Disconnected;

@@ -287,6 +287,7 @@ fn with_params(scenario: Scenario, flags: &SourceFlags) -> Scenario {
             ..p
         }),
         Scenario::Rest => Scenario::Rest,
+        Scenario::Driven => Scenario::Driven,
     }
 }
 
@@ -538,9 +539,7 @@ mod tests {
                 assert_eq!(p.theta1_rad, 45f64.to_radians());
                 assert_eq!(p.psi_rad, FreeSwingParams::default().psi_rad);
             }
-            Scenario::Forced(_) | Scenario::StaticPoses(_) | Scenario::Rest => {
-                panic!("free-swing expected")
-            }
+            _ => panic!("free-swing expected"),
         }
         let d = parse("mock:forced", SourceFlags::default()).unwrap();
         assert_eq!(d.sim().unwrap().seed, DEFAULT_SEED);

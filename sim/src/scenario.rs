@@ -25,6 +25,10 @@
 //! * `rest`: the rig hanging still for the whole run (any duration), one
 //!   phase `rest`: what `rig characterise` measures a board on. The
 //!   channels then read only gravity, the board's errors and its noise.
+//! * `driven`: hanging at rest, and from then on moved by the host through
+//!   the simulated hip drive ([`crate::drive`]): MOTOR_CMD in (position or
+//!   torque mode), MOTOR_FB out. Without commands the drive stays disabled
+//!   and the rig hangs. No phases: the host (the plan runner) names them.
 //!
 //! Times are seconds of simulated board time from the first sample; angles are
 //! radians, ICD conventions.
@@ -40,7 +44,7 @@ use super::dynamics::Dynamics;
 use estimator::Phase;
 
 /// The valid scenario names, as given after `mock:`.
-pub const SCENARIO_NAMES: [&str; 4] = ["free-swing", "forced", "static-poses", "rest"];
+pub const SCENARIO_NAMES: [&str; 5] = ["free-swing", "forced", "static-poses", "rest", "driven"];
 
 /// Why a scenario was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -283,12 +287,28 @@ pub struct HipServo {
 impl HipServo {
     /// Gains sized for `params` on `dynamics`.
     pub fn new(params: &ForcedParams, dynamics: &Dynamics) -> Self {
+        Self::sized(
+            dynamics,
+            params.servo_bandwidth_hz,
+            params.servo_damping_ratio,
+            params.torque_limit_nm,
+        )
+    }
+
+    /// Gains for a loop of `bandwidth_hz` and `damping_ratio` on `dynamics`'
+    /// hip inertia, torque clamped to ±`torque_limit_nm`.
+    pub fn sized(
+        dynamics: &Dynamics,
+        bandwidth_hz: f64,
+        damping_ratio: f64,
+        torque_limit_nm: f64,
+    ) -> Self {
         let j = dynamics.hip_inertia_kgm2();
-        let w = TAU * params.servo_bandwidth_hz;
+        let w = TAU * bandwidth_hz;
         Self {
             kp_nm_per_rad: j * w * w,
-            kd_nms_per_rad: 2.0 * params.servo_damping_ratio * j * w,
-            torque_limit_nm: params.torque_limit_nm,
+            kd_nms_per_rad: 2.0 * damping_ratio * j * w,
+            torque_limit_nm,
         }
     }
 
@@ -410,6 +430,8 @@ pub enum Scenario {
     StaticPoses(StaticPosesParams),
     /// Hanging still for the whole run.
     Rest,
+    /// The hip moved by the host's commands through the simulated drive.
+    Driven,
 }
 
 /// How the pendulum moves over an interval.
@@ -429,6 +451,7 @@ impl Scenario {
             "forced" => Ok(Self::Forced(ForcedParams::default())),
             "static-poses" => Ok(Self::StaticPoses(StaticPosesParams::default())),
             "rest" => Ok(Self::Rest),
+            "driven" => Ok(Self::Driven),
             _ => Err(ScenarioError::Unknown {
                 name: name.to_owned(),
             }),
@@ -442,6 +465,7 @@ impl Scenario {
             Self::Forced(_) => SCENARIO_NAMES[1],
             Self::StaticPoses(_) => SCENARIO_NAMES[2],
             Self::Rest => SCENARIO_NAMES[3],
+            Self::Driven => SCENARIO_NAMES[4],
         }
     }
 
@@ -452,6 +476,7 @@ impl Scenario {
             Self::Forced(p) => p.validate(),
             Self::StaticPoses(p) => p.validate(),
             Self::Rest => Ok(()),
+            Self::Driven => Ok(()),
         }
     }
 
@@ -485,6 +510,7 @@ impl Scenario {
                 }
             }
             Self::Rest => out.push(phase("rest", 0.0, None)),
+            Self::Driven => {}
         }
         out.retain(|ph| ph.end_s.is_none_or(|e| e > ph.start_s));
         out
@@ -528,6 +554,7 @@ impl Scenario {
                 kv("knee_free", f64::from(u8::from(p.knee_free))),
             ],
             Self::Rest => Vec::new(),
+            Self::Driven => Vec::new(),
         }
     }
 
@@ -535,7 +562,7 @@ impl Scenario {
     pub(crate) fn breakpoints_s(&self) -> Vec<f64> {
         match self {
             Self::FreeSwing(p) => vec![p.release_s()],
-            Self::Forced(_) | Self::StaticPoses(_) | Self::Rest => Vec::new(),
+            Self::Forced(_) | Self::StaticPoses(_) | Self::Rest | Self::Driven => Vec::new(),
         }
     }
 
@@ -555,7 +582,7 @@ impl Scenario {
     pub(crate) fn prescribed(&self, t_s: f64) -> PendulumState {
         match self {
             Self::FreeSwing(p) => p.prescribed(t_s),
-            Self::Forced(_) | Self::Rest => PendulumState::default(),
+            Self::Forced(_) | Self::Rest | Self::Driven => PendulumState::default(),
             Self::StaticPoses(p) => p.prescribed(t_s),
         }
     }
