@@ -213,12 +213,15 @@ pub struct EstimateArgs {
 /// `rig validate`.
 #[derive(Debug, Args)]
 pub struct ValidateArgs {
-    /// A CSV with a `reference` column, or a recording.
-    pub input: PathBuf,
+    /// CSVs with a `reference` column, or recordings: several are validated
+    /// in parallel, each with its own report, then a summary table.
+    #[arg(required = true, num_args = 1.., value_name = "FILE")]
+    pub inputs: Vec<PathBuf>,
     /// Rig file (TOML). For a recording, overrides the one stored in it.
     #[arg(long, value_name = "FILE")]
     pub rig: Option<PathBuf>,
-    /// Write the validation as JSON (radians).
+    /// Write the validation as JSON (radians); with several inputs, a JSON
+    /// array of one object per input, in the order given.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
     /// Zero-phase low-pass cutoff, Hz (default 5, the paper's).

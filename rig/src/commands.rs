@@ -92,24 +92,140 @@ pub fn estimate(args: &EstimateArgs) -> Result<Outcome> {
     Ok(Outcome::Ok)
 }
 
-/// `rig validate`.
+/// `rig validate`: one input as before; several validated in parallel
+/// ([`validate_many`]).
 pub fn validate_cmd(args: &ValidateArgs) -> Result<Outcome> {
     let limits = args.limits.limits()?;
     if let Some(json) = &args.json {
-        refuse_same_files(
-            &args.input,
-            args.rig.as_deref(),
-            &[("--json".into(), json.as_path())],
-        )?;
+        let mut inputs: Vec<Named<'_>> = args
+            .inputs
+            .iter()
+            .map(|p| ("the input".to_string(), p.as_path()))
+            .collect();
+        inputs.extend(args.rig.as_deref().map(|r| ("--rig".to_string(), r)));
+        output::refuse_same_files(&inputs, &[("--json".into(), json.as_path())])?;
     }
-    validate_file(
-        &args.input,
-        args.rig.as_deref(),
-        args.json.as_deref(),
-        args.lowpass_hz,
-        args.recover,
-        &limits,
-    )
+    if let [input] = args.inputs.as_slice() {
+        return validate_file(
+            input,
+            args.rig.as_deref(),
+            args.json.as_deref(),
+            args.lowpass_hz,
+            args.recover,
+            &limits,
+        );
+    }
+    validate_many(args, &limits)
+}
+
+/// One input of [`validate_many`], validated.
+struct Validated {
+    human: String,
+    json: serde_json::Value,
+    outcome: Outcome,
+    samples: usize,
+    delay_s: Option<f64>,
+    rms_rad: Option<f64>,
+}
+
+/// Several inputs, each validated on its own thread (at most one per core,
+/// taking the next input as one finishes), each with its own report and
+/// verdict, printed in the order given, then a summary table. The outcome
+/// is the worst: an input that could not be validated (exit 1) over data
+/// quality (4) over accuracy (3) over pass (0); every input is validated
+/// whatever the others give.
+fn validate_many(args: &ValidateArgs, limits: &Limits) -> Result<Outcome> {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    use std::sync::Mutex;
+    let n = args.inputs.len();
+    let results: Vec<Mutex<Option<Result<Validated>>>> = (0..n).map(|_| Mutex::new(None)).collect();
+    let next = AtomicUsize::new(0);
+    let workers = std::thread::available_parallelism()
+        .map_or(1, |c| c.get())
+        .min(n);
+    std::thread::scope(|scope| {
+        for _ in 0..workers {
+            scope.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                if i >= n {
+                    break;
+                }
+                let r = validate_input(
+                    &args.inputs[i],
+                    args.rig.as_deref(),
+                    args.lowpass_hz,
+                    args.recover,
+                    limits,
+                );
+                if let Ok(mut slot) = results[i].lock() {
+                    *slot = Some(r);
+                }
+            });
+        }
+    });
+    let mut worst = 0u8;
+    let mut docs = Vec::with_capacity(n);
+    let mut table =
+        String::from("\nsummary\n  verdict    samples    delay_ms    rms_rad   input\n");
+    for (input, slot) in args.inputs.iter().zip(results) {
+        let name = input.display().to_string();
+        let r = slot
+            .into_inner()
+            .ok()
+            .flatten()
+            .unwrap_or_else(|| Err(anyhow!("{name}: the validation thread stopped")));
+        match r {
+            Ok(v) => {
+                output::print(&v.human)?;
+                let (rank, word) = match v.outcome {
+                    Outcome::Ok => (0, "PASS"),
+                    Outcome::AccuracyFailed => (1, "ACCURACY"),
+                    Outcome::DataQualityFailed => (2, "DATA"),
+                };
+                worst = worst.max(rank);
+                let fmt = |x: Option<f64>, scale: f64, p: usize| {
+                    x.map_or("-".to_string(), |x| format!("{:.*}", p, x * scale))
+                };
+                table += &format!(
+                    "  {word:<9} {:>8} {:>11} {:>10}   {name}\n",
+                    v.samples,
+                    fmt(v.delay_s, 1e3, 4),
+                    fmt(v.rms_rad, 1.0, 6),
+                );
+                let mut doc = v.json;
+                if let serde_json::Value::Object(map) = &mut doc {
+                    map.insert("input".into(), serde_json::json!(name));
+                }
+                docs.push(doc);
+            }
+            Err(e) => {
+                crate::diag!("rig: error: {e:#}");
+                worst = 3;
+                table += &format!(
+                    "  {:<9} {:>8} {:>11} {:>10}   {name}\n",
+                    "ERROR", "-", "-", "-"
+                );
+                docs.push(serde_json::json!({ "input": name, "error": format!("{e:#}") }));
+            }
+        }
+    }
+    output::print(&table)?;
+    if let Some(path) = &args.json {
+        output::write_whole(path, &(serde_json::to_string_pretty(&docs)? + "\n"))?;
+    }
+    match worst {
+        0 => Ok(Outcome::Ok),
+        1 => Ok(Outcome::AccuracyFailed),
+        2 => Ok(Outcome::DataQualityFailed),
+        _ => bail!(
+            "{} of {n} inputs could not be validated",
+            count_errors(&docs)
+        ),
+    }
+}
+
+fn count_errors(docs: &[serde_json::Value]) -> usize {
+    docs.iter().filter(|d| d.get("error").is_some()).count()
 }
 
 /// Validates `input` (a CSV or a recording) against `limits`, prints the
@@ -125,6 +241,22 @@ pub fn validate_file(
     recover: bool,
     limits: &Limits,
 ) -> Result<Outcome> {
+    let v = validate_input(input, rig, lowpass_hz, recover, limits)?;
+    if let Some(path) = json {
+        output::write_whole(path, &(serde_json::to_string_pretty(&v.json)? + "\n"))?;
+    }
+    output::print(&v.human)?;
+    Ok(v.outcome)
+}
+
+/// Validates one input: its report as text and JSON, and the verdict.
+fn validate_input(
+    input: &Path,
+    rig: Option<&Path>,
+    lowpass_hz: Option<f64>,
+    recover: bool,
+    limits: &Limits,
+) -> Result<Validated> {
     if let Some(hz) = lowpass_hz {
         crate::error::positive("--lowpass-hz", hz, "frequency")?;
     }
@@ -158,12 +290,12 @@ pub fn validate_file(
         problems: &p.problems,
         verdict: &verdict,
     };
-    if let Some(path) = json {
-        output::write_whole(
-            path,
-            &(serde_json::to_string_pretty(&report::json(&rep))? + "\n"),
-        )?;
-    }
-    output::print(&report::human(&rep))?;
-    Ok(verdict.outcome())
+    Ok(Validated {
+        human: report::human(&rep),
+        json: report::json(&rep),
+        outcome: verdict.outcome(),
+        samples: v.samples,
+        delay_s: v.aligned.delay_s,
+        rms_rad: verdict.rms_rad,
+    })
 }

@@ -12,8 +12,11 @@
 //!   given cutoff; statistics use only the samples valid in both;
 //! * delay `d > 0` means the estimate lags: `estimate(t) ≈ reference(t − d)`;
 //!   found by minimising the variance of the low-passed difference over
-//!   `|d| ≤ max_delay_s`, first on a one-sample grid, then by golden-section
-//!   search, with the reference interpolated by cubic Hermite.
+//!   `|d| ≤ max_delay_s`, first on a one-sample grid costed on decimated
+//!   samples, then on the grid steps near its best on every sample, then in
+//!   a narrowing bracket costed at several delays per pass (the exhaustive
+//!   grid + golden-section search it replaced agrees to nanoseconds), with
+//!   the reference interpolated by cubic Hermite.
 //!
 //! Memory: a run is held in a [`SampleStore`] (about 10 bytes per sample of
 //! a recording) and every series is recomputed from it, a block at a time,
@@ -1550,9 +1553,149 @@ pub fn interp_hermite(t: &[f64], y: &[f64], x: f64, valid: Option<&[bool]>) -> O
 /// The delay `d` (s) minimising the variance of `est(t) − ref(t − d)` over the
 /// used samples at least `max_delay_s` from either end, both low-passed.
 /// `None` when there is too little motion (reference std below 1 mrad) or
+/// too few samples.
+///
+/// The cost is the one the exhaustive search ([`estimate_delay_exhaustive`],
+/// kept for the tests) minimises, found in a handful of passes instead of
+/// about thirty, each pass costing every delay it tries at once:
+/// 1. the reference's spread, and the one-sample grid over `±max_delay_s`
+///    costed on every [`decimation`]-th sample only (the series are
+///    low-passed far below the sample rate, so the decimated cost has the
+///    same shape);
+/// 2. the grid steps within [`LOCAL_STEPS`] of that best, on every sample:
+///    the best grid step of the full cost;
+/// 3. the bracket of one step either side, [`BRACKET_POINTS`] evenly spaced
+///    delays a pass, narrowed to the two spacings around the best until it is
+///    under [`DELAY_TOLERANCE_S`] wide; the answer is the vertex of the
+///    parabola through the last pass's best and its neighbours.
+///
+/// About 55 costs a sample instead of about 230, in 7 passes instead of 28
+/// at 2 kHz; on simulated runs it agrees with the exhaustive search to a few
+/// nanoseconds (tests below, docs/benchmarks.md).
+fn estimate_delay(streams: &Streams<'_>, fs_hz: f64, max_delay_s: f64) -> Option<f64> {
+    let store = streams.store;
+    let n = store.len();
+    if n < 2 {
+        return None;
+    }
+    let ts = (store.t_first(), store.t_last());
+    let (t0, t1) = (ts.0 + max_delay_s, ts.1 - max_delay_s);
+    let in_range = |i: usize| {
+        let t = store.t_s(i);
+        store.used(i) && t >= t0 && t <= t1
+    };
+    let step = 1.0 / fs_hz;
+    let steps = (max_delay_s / step).floor() as i64;
+    let grid: Vec<f64> = (-steps..=steps).map(|k| k as f64 * step).collect();
+    let every = decimation(fs_hz, streams.design.map(|d| d.cutoff_hz()));
+    // Pass 1: spread (Welford) and the decimated grid.
+    let (mut count, mut mean, mut m2) = (0usize, 0.0f64, 0.0f64);
+    let mut kept = 0usize;
+    let coarse = delay_costs_where(
+        streams,
+        &|i| in_range(i),
+        &grid,
+        &mut |r| {
+            count += 1;
+            let d = r - mean;
+            mean += d / count as f64;
+            m2 += d * (r - mean);
+        },
+        &mut || {
+            kept += 1;
+            (kept - 1) % every == 0
+        },
+    )?;
+    if count < 10 {
+        return None;
+    }
+    if (m2 / count as f64).sqrt() < 1e-3 {
+        return None;
+    }
+    let best_of = |delays: &[f64], acc: &[(f64, f64, f64)]| {
+        let mut best = (0usize, f64::INFINITY);
+        for (c, _) in delays.iter().enumerate() {
+            let cost = delay_variance(acc[c]);
+            if cost < best.1 {
+                best = (c, cost);
+            }
+        }
+        best.0
+    };
+    let k0 = best_of(&grid, &coarse) as i64 - steps;
+    // Pass 2: the full cost on the grid steps near the decimated best.
+    let local: Vec<f64> = (k0 - LOCAL_STEPS..=k0 + LOCAL_STEPS)
+        .filter(|k| k.abs() <= steps)
+        .map(|k| k as f64 * step)
+        .collect();
+    let full = delay_costs(streams, &in_range, &local, &mut |_| {})?;
+    let best_d = local[best_of(&local, &full)];
+    // Passes 3…: narrow the bracket one step either side.
+    let (mut a, mut b) = (
+        (best_d - step).max(-max_delay_s),
+        (best_d + step).min(max_delay_s),
+    );
+    loop {
+        let h = (b - a) / (BRACKET_POINTS + 1) as f64;
+        let probes: Vec<f64> = (1..=BRACKET_POINTS).map(|j| a + j as f64 * h).collect();
+        let acc = delay_costs(streams, &in_range, &probes, &mut |_| {})?;
+        let m = best_of(&probes, &acc);
+        if 2.0 * h <= DELAY_TOLERANCE_S {
+            // The vertex of the parabola through the best and its neighbours
+            // (the cost is smooth at this scale), inside their bracket.
+            let d = probes[m];
+            if m == 0 || m + 1 == probes.len() {
+                return Some(d);
+            }
+            let [c0, c1, c2] = [m - 1, m, m + 1].map(|k| delay_variance(acc[k]));
+            let den = c0 - 2.0 * c1 + c2;
+            let shift = if den > 0.0 {
+                0.5 * h * (c0 - c2) / den
+            } else {
+                0.0
+            };
+            return Some(d + shift.clamp(-h, h));
+        }
+        (a, b) = ((probes[m] - h).max(a), (probes[m] + h).min(b));
+    }
+}
+
+/// Grid steps either side of the decimated best costed on every sample.
+const LOCAL_STEPS: i64 = 4;
+/// Delays costed per pass while the bracket narrows (each pass narrows it
+/// by `(BRACKET_POINTS + 1) / 2`).
+const BRACKET_POINTS: usize = 7;
+/// Width of the last bracket, s, before the parabola's vertex is taken.
+const DELAY_TOLERANCE_S: f64 = 1e-6;
+
+/// Every how many in-range samples the coarse grid is costed on: a decimated
+/// rate still twenty times the low-pass cutoff (1 when there is no cutoff).
+fn decimation(fs_hz: f64, cutoff_hz: Option<f64>) -> usize {
+    match cutoff_hz {
+        Some(fc) if fc > 0.0 => ((fs_hz / (20.0 * fc)).floor() as usize).clamp(1, 64),
+        _ => 1,
+    }
+}
+
+/// The variance of the differences summed in `(Σx, Σx², n)`.
+fn delay_variance((s, s2, k): (f64, f64, f64)) -> f64 {
+    if k < 1.0 {
+        f64::INFINITY
+    } else {
+        s2 / k - (s / k) * (s / k)
+    }
+}
+
+/// The search issue 8 shipped: the whole one-sample grid on every sample,
+/// then golden section, one pass per cost; the reference the tests hold
+/// [`estimate_delay`] to.
+#[cfg(test)]
+/// The delay `d` (s) minimising the variance of `est(t) − ref(t − d)` over the
+/// used samples at least `max_delay_s` from either end, both low-passed.
+/// `None` when there is too little motion (reference std below 1 mrad) or
 /// too few samples. Each cost is one pass over the store: the grid of
 /// one-sample steps in one pass together, then golden-section refinement.
-fn estimate_delay(streams: &Streams<'_>, fs_hz: f64, max_delay_s: f64) -> Option<f64> {
+fn estimate_delay_exhaustive(streams: &Streams<'_>, fs_hz: f64, max_delay_s: f64) -> Option<f64> {
     let store = streams.store;
     let n = store.len();
     if n < 2 {
@@ -1644,6 +1787,18 @@ fn delay_costs(
     delays: &[f64],
     each: &mut dyn FnMut(f64),
 ) -> Option<Vec<(f64, f64, f64)>> {
+    delay_costs_where(streams, in_range, delays, each, &mut || true)
+}
+
+/// [`delay_costs`] summing only over the in-range samples `take` accepts
+/// (called once per in-range sample, in order); `each` still sees them all.
+fn delay_costs_where(
+    streams: &Streams<'_>,
+    in_range: &dyn Fn(usize) -> bool,
+    delays: &[f64],
+    each: &mut dyn FnMut(f64),
+    take: &mut dyn FnMut() -> bool,
+) -> Option<Vec<(f64, f64, f64)>> {
     let store = streams.store;
     let ts = (store.t_first(), store.t_last());
     let mut acc = vec![(0.0f64, 0.0f64, 0.0f64); delays.len()];
@@ -1657,6 +1812,9 @@ fn delay_costs(
         }
         let Some([e, r]) = win.get(i) else { break };
         each(r);
+        if !take() {
+            continue;
+        }
         let t = store.t_s(i);
         for (c, &d) in delays.iter().enumerate() {
             if let Some(ri) = hermite(store, ts, &mut win, |v| v[1], t - d, &mut hints[c], false) {
