@@ -1896,6 +1896,47 @@ mod tests {
     }
 
     #[test]
+    fn fast_delay_search_agrees_with_the_exhaustive_one() {
+        // Swings of several frequencies, delays and noise levels, with and
+        // without lost samples: the bracketed search finds the delay the
+        // exhaustive grid + golden section finds, to well within 1 µs.
+        let cases = [
+            (500.0, 0.00563, 1.3, 0.0, 0usize),
+            (2000.0, 0.00562, 0.9, 2e-3, 0),
+            (2000.0, -0.0131, 1.7, 5e-3, 37),
+            (1000.0, 0.0004, 0.6, 1e-2, 11),
+            (250.0, 0.0313, 2.1, 3e-3, 0),
+        ];
+        for (seed, &(fs, d_true, hz, noise_rad, drop_every)) in cases.iter().enumerate() {
+            let n = (20.0 * fs) as usize;
+            let w = noise(2 * n, seed as u64 + 1);
+            let f = |x: f64| 0.6 * (2.0 * std::f64::consts::PI * hz * x).sin();
+            let mut store = SampleStore::radians();
+            for i in 0..n {
+                if drop_every > 0 && i % drop_every == 5 {
+                    continue;
+                }
+                let t = i as f64 / fs;
+                store.push(
+                    t,
+                    Some(f(t - d_true) + noise_rad * w[i]),
+                    Some(f(t) + noise_rad * w[n + i]),
+                );
+            }
+            let opts = ValidationOptions::default();
+            let fs_hz = store.sample_rate_hz().unwrap();
+            let streams = Streams::new(&store, Some(fs_hz), &opts);
+            let fast = estimate_delay(&streams, fs_hz, opts.max_delay_s).unwrap();
+            let slow = estimate_delay_exhaustive(&streams, fs_hz, opts.max_delay_s).unwrap();
+            assert!((fast - slow).abs() < 1e-7, "case {seed}: {fast} vs {slow}");
+            assert!(
+                (fast - d_true).abs() < 2e-4,
+                "case {seed}: {fast} vs true {d_true}"
+            );
+        }
+    }
+
+    #[test]
     fn lost_samples_are_gaps_in_time_not_closed_up() {
         // The same delayed sine with every 37th sample missing (as a lossy
         // link leaves it): the delay and the aligned error are as without loss.
