@@ -1638,7 +1638,7 @@ fn estimate_delay(streams: &Streams<'_>, fs_hz: f64, max_delay_s: f64) -> Option
         },
         &mut || {
             kept += 1;
-            (kept - 1) % every == 0
+            (kept - 1).is_multiple_of(every)
         },
     )?;
     if count < 10 {
