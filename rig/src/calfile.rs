@@ -12,7 +12,7 @@ use drivers::SourceInfo;
 use estimator::Geometry;
 use sha2::{Digest, Sha256};
 
-use crate::recording::{Recording, RunMeta};
+use crate::recording::RunMeta;
 
 /// Name of the metadata record holding the calibration a recording was made with.
 pub const META_CALIBRATION: &str = "rig.calibration";
@@ -64,14 +64,6 @@ impl Loaded {
             ("sha256".into(), self.sha256.clone()),
             ("origin".into(), self.origin.clone()),
         ])
-    }
-
-    /// The calibration a recording was made with, if it stored one.
-    pub fn stored(rec: &Recording, name: &str) -> Result<Option<Self>> {
-        rec.metadata
-            .get(META_CALIBRATION)
-            .map(|entries| Self::from_entries(entries, name))
-            .transpose()
     }
 
     /// The calibration of a `rig.calibration` record's `entries`, read
@@ -156,22 +148,4 @@ pub fn recording_board(meta: &RunMeta) -> String {
         meta.source.as_deref(),
         meta.board_toml.as_deref(),
     )
-}
-
-/// The calibration to use for a recording: `--cal` when given (it
-/// overrides), else the one stored in it; checked against its board.
-pub fn for_recording(
-    cal: Option<&Path>,
-    rec: &Recording,
-    meta: &RunMeta,
-    name: &str,
-    nominal: &Geometry,
-) -> Result<Option<Applied>> {
-    let loaded = match cal {
-        Some(p) => Some(Loaded::load(p)?),
-        None => Loaded::stored(rec, name)?,
-    };
-    loaded
-        .map(|l| l.applied(&recording_board(meta), nominal))
-        .transpose()
 }

@@ -69,19 +69,24 @@ fn estimate_follows_the_simulated_truth() {
     assert!(rms < 2e-3, "rms {rms} rad");
 }
 
+/// A recorder at `path` whose `rig.run` names the nominal rig.
+fn recorder_on_nominal_rig(path: &std::path::Path) -> Recorder<rig::output::OutFile> {
+    let mut rec = Recorder::create(path).unwrap();
+    let meta = std::collections::BTreeMap::from([(
+        "rig_toml".to_string(),
+        rig::config::NOMINAL_RIG_TOML.to_string(),
+    )]);
+    rec.metadata(rig::recording::META_RUN, meta).unwrap();
+    rec
+}
+
 #[test]
 fn record_read_back_round_trip_is_lossless() {
     let mut src = mock("forced", 9);
     let s = samples(&mut src, 1200);
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("r.mcap");
-    let mut rec = Recorder::create(&path).unwrap();
-    let mut meta = std::collections::BTreeMap::new();
-    meta.insert(
-        "rig_toml".to_string(),
-        rig::config::NOMINAL_RIG_TOML.to_string(),
-    );
-    rec.metadata(rig::recording::META_RUN, meta).unwrap();
+    let mut rec = recorder_on_nominal_rig(&path);
     for ev in &s {
         let t = ev.raw.board_time_us * 1000;
         rec.write_sample(t, &SampleMsg::new(&ev.raw, None)).unwrap();
@@ -106,13 +111,7 @@ fn issue7_link_topics_read_back_as_written() {
     use rig::recording::{DriveFeedbackMsg, LinkMsg, ProblemMsg};
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("t.mcap");
-    let mut rec = Recorder::create(&path).unwrap();
-    let mut meta = std::collections::BTreeMap::new();
-    meta.insert(
-        "rig_toml".to_string(),
-        rig::config::NOMINAL_RIG_TOML.to_string(),
-    );
-    rec.metadata(rig::recording::META_RUN, meta).unwrap();
+    let mut rec = recorder_on_nominal_rig(&path);
     let problem = ProblemMsg {
         layer: "uart".into(),
         kind: "crc_mismatch".into(),
