@@ -8,13 +8,15 @@
 //!
 //! Modes: `plain` (eq. 5 + eq. 8 with the platform's atan2, no checks),
 //! `streaming` (`StreamingEstimator::update`), `batch`
-//! (`KneeEstimator::estimate_columns`); the second argument is the number of
-//! passes over 10 000 samples. Prints the wall time and samples/s too.
+//! (`KneeEstimator::estimate_columns`, the kernel detected at run time) or
+//! `batch-portable`, `batch-avx2_fma`, `batch-avx512` (that kernel: see
+//! `estimator::batch::Kernel`); the second argument is the number of passes
+//! over 10 000 samples. Prints the wall time, samples/s and the kernel too.
 
 use std::hint::black_box;
 use std::time::Instant;
 
-use estimator::batch::{Angles, SampleColumns};
+use estimator::batch::{Angles, Kernel, SampleColumns};
 use estimator::{EstimatorConfig, Geometry, KneeEstimator, StreamingEstimator};
 
 #[path = "../benches/support/mod.rs"]
@@ -30,6 +32,14 @@ fn main() {
     let est = KneeEstimator::new(g, EstimatorConfig::default());
     let columns = SampleColumns::from_samples(&data);
     let mut angles = Angles::zeroed(N);
+    let kernel = match mode.strip_prefix("batch-") {
+        Some(name) => match Kernel::ALL.into_iter().find(|k| k.name() == name) {
+            Some(k) if k.is_supported() => k,
+            Some(k) => return println!("kernel {} is not supported here", k.name()),
+            None => return println!("no kernel {name}"),
+        },
+        None => Kernel::detect(),
+    };
     let start = Instant::now();
     let mut acc = 0.0;
     for _ in 0..passes {
@@ -43,7 +53,11 @@ fn main() {
             }
             _ => {
                 let n = est
-                    .estimate_columns(black_box(&columns.columns()), &mut angles.columns_mut())
+                    .estimate_columns_with(
+                        kernel,
+                        black_box(&columns.columns()),
+                        &mut angles.columns_mut(),
+                    )
                     .unwrap_or(0);
                 acc += black_box(&angles.psi_rad)[n / 2];
             }
@@ -51,8 +65,14 @@ fn main() {
     }
     let wall_s = start.elapsed().as_secs_f64();
     let total = (passes * N) as f64;
+    let kernel = if mode.starts_with("batch") {
+        kernel.name()
+    } else {
+        "-"
+    };
     println!(
-        "{mode}: {total:.0} samples in {wall_s:.3} s = {:.1} M samples/s (checksum {acc:.3})",
+        "{mode} (kernel {kernel}): {total:.0} samples in {wall_s:.3} s = {:.1} M samples/s \
+         (checksum {acc:.3})",
         total / wall_s / 1e6
     );
 }

@@ -116,6 +116,18 @@ impl KneeEstimator {
         input: &ChannelColumns<'_>,
         out: &mut AngleColumns<'_>,
     ) -> Result<usize, ColumnLengthError> {
+        self.estimate_columns_with(Kernel::detect(), input, out)
+    }
+
+    /// [`KneeEstimator::estimate_columns`] through a chosen [`Kernel`]
+    /// (tests and benches compare them); a kernel this CPU does not support
+    /// runs as [`Kernel::Portable`]. Every kernel gives the same bits.
+    pub fn estimate_columns_with(
+        &self,
+        kernel: Kernel,
+        input: &ChannelColumns<'_>,
+        out: &mut AngleColumns<'_>,
+    ) -> Result<usize, ColumnLengthError> {
         let n = input.len();
         // The column's name is built only for the error.
         let check = |column: &dyn Fn() -> String, len: usize| {
@@ -138,6 +150,16 @@ impl KneeEstimator {
         check(&|| "theta1_rad".into(), out.theta1_rad.len())?;
         check(&|| "theta2_rad".into(), out.theta2_rad.len())?;
         check(&|| "reason".into(), out.reason.len())?;
+        kernel.supported_or_portable().run(self, input, out);
+        Ok(n)
+    }
+
+    /// Every block of `input` through [`KneeEstimator::block`], then the
+    /// out-of-range samples of the blocks that have some one by one. Inlined
+    /// into each kernel, which compiles it for its instruction set.
+    #[inline(always)]
+    fn columns(&self, input: &ChannelColumns<'_>, out: &mut AngleColumns<'_>) {
+        let n = input.len();
         let mut start = 0;
         while start < n {
             let end = (start + BLOCK).min(n);
@@ -167,7 +189,6 @@ impl KneeEstimator {
             }
             start = end;
         }
-        Ok(n)
     }
 
     /// One block through the branch-free kernel; true when a sample in it
@@ -227,6 +248,136 @@ impl KneeEstimator {
         }
         !in_range_all
     }
+}
+
+/// The instruction sets [`KneeEstimator::estimate_columns`] can run on.
+///
+/// The workspace is built for the baseline x86-64 (SSE2, two f64 lanes); the
+/// kernel is compiled a second time with AVX2 and FMA enabled (four lanes)
+/// and chosen at run time by [`Kernel::detect`]. The same IEEE operations run
+/// in the same order in both (Rust never contracts `a·b + c` into an FMA on
+/// its own), so the results are the same bits; the tests run every kernel the
+/// machine supports and the portable one everywhere.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kernel {
+    /// The build's target features only (SSE2 on x86-64); runs everywhere.
+    Portable,
+    /// x86-64 with AVX2 and FMA (Haswell, Zen and later).
+    Avx2Fma,
+    /// x86-64 with AVX-512 F, DQ, VL and BW (eight lanes, 32 registers:
+    /// Skylake-SP, Ice Lake, Sapphire Rapids, Zen 4 and later).
+    Avx512,
+}
+
+impl Kernel {
+    /// Every kernel, portable first.
+    pub const ALL: [Kernel; 3] = [Kernel::Portable, Kernel::Avx2Fma, Kernel::Avx512];
+
+    /// The fastest kernel this CPU supports (the detection is cached by the
+    /// standard library: a few loads after the first call).
+    pub fn detect() -> Kernel {
+        if Kernel::Avx512.is_supported() {
+            Kernel::Avx512
+        } else if Kernel::Avx2Fma.is_supported() {
+            Kernel::Avx2Fma
+        } else {
+            Kernel::Portable
+        }
+    }
+
+    /// True when this CPU can run the kernel.
+    pub fn is_supported(self) -> bool {
+        match self {
+            Kernel::Portable => true,
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2Fma => {
+                std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+            }
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx512 => {
+                Kernel::Avx2Fma.is_supported()
+                    && std::arch::is_x86_feature_detected!("avx512f")
+                    && std::arch::is_x86_feature_detected!("avx512dq")
+                    && std::arch::is_x86_feature_detected!("avx512vl")
+                    && std::arch::is_x86_feature_detected!("avx512bw")
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            Kernel::Avx2Fma | Kernel::Avx512 => false,
+        }
+    }
+
+    /// Its name as benches and docs give it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Kernel::Portable => "portable",
+            Kernel::Avx2Fma => "avx2_fma",
+            Kernel::Avx512 => "avx512",
+        }
+    }
+
+    /// `self` when supported, else [`Kernel::Portable`].
+    fn supported_or_portable(self) -> Kernel {
+        if self.is_supported() {
+            self
+        } else {
+            Kernel::Portable
+        }
+    }
+
+    /// Runs the columns through this kernel; `self` must be supported.
+    fn run(
+        self,
+        estimator: &KneeEstimator,
+        input: &ChannelColumns<'_>,
+        out: &mut AngleColumns<'_>,
+    ) {
+        match self {
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2Fma if self.is_supported() => {
+                // SAFETY: the only requirement of a `#[target_feature]`
+                // function is that the CPU has those features, checked on the
+                // line above (`is_supported`: avx2 and fma detected).
+                #[allow(unsafe_code)]
+                unsafe {
+                    columns_avx2_fma(estimator, input, out)
+                }
+            }
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx512 if self.is_supported() => {
+                // SAFETY: as above, the CPU has every feature the function
+                // enables (`is_supported`).
+                #[allow(unsafe_code)]
+                unsafe {
+                    columns_avx512(estimator, input, out)
+                }
+            }
+            _ => estimator.columns(input, out),
+        }
+    }
+}
+
+/// [`KneeEstimator::columns`] compiled for AVX2 and FMA (the whole kernel is
+/// `#[inline(always)]`, so all of it is compiled with these features).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn columns_avx2_fma(
+    estimator: &KneeEstimator,
+    input: &ChannelColumns<'_>,
+    out: &mut AngleColumns<'_>,
+) {
+    estimator.columns(input, out);
+}
+
+/// [`KneeEstimator::columns`] compiled for AVX-512 (with AVX2 and FMA).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,avx512f,avx512dq,avx512vl,avx512bw")]
+fn columns_avx512(
+    estimator: &KneeEstimator,
+    input: &ChannelColumns<'_>,
+    out: &mut AngleColumns<'_>,
+) {
+    estimator.columns(input, out);
 }
 
 /// Owned columns, built from samples (a convenience for callers that have

@@ -590,6 +590,19 @@ proptest! {
             prop_assert_eq!(angles.reason[i], e.invalid.map_or(0, |r| r.code()), "reason of sample {}", i);
             prop_assert_eq!(Invalid::kind_of_code(angles.reason[i]), e.invalid.map(|r| r.kind()));
         }
+        // Every kernel this CPU runs (the portable one everywhere) gives
+        // the detected kernel's bits.
+        for kernel in batch::Kernel::ALL.into_iter().filter(|k| k.is_supported()) {
+            let mut other = batch::Angles::zeroed(samples.len());
+            est.estimate_columns_with(kernel, &columns.columns(), &mut other.columns_mut())
+                .expect("equal lengths");
+            for i in 0..samples.len() {
+                prop_assert_eq!(other.psi_rad[i].to_bits(), angles.psi_rad[i].to_bits(), "{} ψ {}", kernel.name(), i);
+                prop_assert_eq!(other.theta1_rad[i].to_bits(), angles.theta1_rad[i].to_bits(), "{} θ1 {}", kernel.name(), i);
+                prop_assert_eq!(other.theta2_rad[i].to_bits(), angles.theta2_rad[i].to_bits(), "{} θ2 {}", kernel.name(), i);
+                prop_assert_eq!(other.reason[i], angles.reason[i], "{} reason {}", kernel.name(), i);
+            }
+        }
     }
 
     // -----------------------------------------------------------------------
