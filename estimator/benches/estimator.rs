@@ -1,13 +1,15 @@
 //! Throughput of the estimator: the streaming API per sample (with and without
 //! the paper's 5 Hz causal low-pass), the batch API and zero-phase filtering on
 //! 10 000 samples. Run with `cargo bench -p rig-estimator`; `-- --quick` for a
-//! fast pass. Figures are elements (samples) per second.
+//! fast pass. Figures are elements (samples) per second. The batch group
+//! runs the kernel detected at run time and then every kernel the CPU
+//! supports (`batch/estimate_columns_{portable,avx2_fma,avx512}_10k`).
 
 use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
-use estimator::batch::{Angles, SampleColumns};
+use estimator::batch::{Angles, Kernel, SampleColumns};
 use estimator::{
     estimate_batch, filtfilt, Butterworth, EstimatorConfig, Geometry, KneeEstimator,
     StreamingEstimator,
@@ -60,12 +62,27 @@ fn benches(c: &mut Criterion) {
     group.throughput(Throughput::Elements(N as u64));
     let columns = SampleColumns::from_samples(&data);
     let mut angles = Angles::zeroed(N);
+    // The kernel `estimate_columns` detects (named in the output), then
+    // each kernel this CPU supports.
+    eprintln!("batch kernel detected: {}", Kernel::detect().name());
     group.bench_function("estimate_columns_10k", |b| {
         b.iter(|| {
             est.estimate_columns(black_box(&columns.columns()), &mut angles.columns_mut())
                 .expect("equal lengths")
         })
     });
+    for kernel in Kernel::ALL.into_iter().filter(|k| k.is_supported()) {
+        group.bench_function(format!("estimate_columns_{}_10k", kernel.name()), |b| {
+            b.iter(|| {
+                est.estimate_columns_with(
+                    kernel,
+                    black_box(&columns.columns()),
+                    &mut angles.columns_mut(),
+                )
+                .expect("equal lengths")
+            })
+        });
+    }
     group.bench_function("estimate_batch_10k", |b| {
         b.iter(|| estimate_batch(&est, black_box(&data)))
     });

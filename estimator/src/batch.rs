@@ -13,6 +13,16 @@
 //! but for exact free fall) are recomputed one by one through the per-sample
 //! path's exact branch, found per block of 64.
 //!
+//! The kernel is compiled for the build's target (SSE2 on x86-64: two lanes)
+//! and again for AVX2 + FMA (four lanes) and AVX-512 (eight lanes, 32
+//! registers); [`Kernel::detect`] picks the widest the CPU has at run time,
+//! so the workspace needs no `target-cpu`. All kernels give the same bits
+//! (Rust never fuses `a·b + c` into an FMA by itself); `tests/batch_kernels.rs`
+//! runs every kernel the machine supports, and the portable one everywhere,
+//! against the per-sample path. Throughput per CPU-second on the
+//! development VM (docs/benchmarks.md): portable 54 M samples/s, AVX2 102 M,
+//! AVX-512 157 M.
+//!
 //! ```
 //! use estimator::batch::{AngleColumns, ChannelColumns};
 //! use estimator::{forward, EstimatorConfig, Geometry, KneeEstimator, PendulumState};

@@ -20,7 +20,8 @@
 //! (docs/error-analysis.md).
 //!
 //! [`batch`] is the same estimate over columns of samples (structure of
-//! arrays), vectorised and equal bit for bit to the per-sample path.
+//! arrays), vectorised (SSE2, or AVX2 / AVX-512 chosen at run time,
+//! [`batch::Kernel`]) and equal bit for bit to the per-sample path.
 //!
 //! The forward model ([`forward::ideal_channels`]) sits beside its inverse so
 //! that `estimate(forward(state)) = ψ(state)` is tested here.
