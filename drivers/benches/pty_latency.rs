@@ -381,12 +381,16 @@ struct Report {
     write_us: Vec<f64>,
     /// CLOCK_REALTIME minus CLOCK_MONOTONIC moved by this much over the run, µs.
     clock_step_us: f64,
+    /// The reader thread's run-queue wait over the run, µs, and its number
+    /// of times scheduled in.
+    reader_wait: Option<(f64, u64)>,
     stats: String,
 }
 
 fn run(reader: Reader, o: &Options) -> Report {
     let total = o.warmup + o.samples;
     let (wall0, mono0) = (SystemTime::now(), Instant::now());
+    let sched0 = schedstat();
     let (read, written) = match o.writer {
         Writer::Python => {
             let mut w = PythonWriter::spawn(&o.python, total, o.rate_hz);
@@ -422,6 +426,10 @@ fn run(reader: Reader, o: &Options) -> Report {
             let (_master, written) = writer.join().expect("the writer thread");
             (read, written)
         }
+    };
+    let reader_wait = match (sched0, schedstat()) {
+        (Some((_, w0, n0)), Some((_, w1, n1))) => Some(((w1 - w0) as f64 / 1e3, n1 - n0)),
+        _ => None,
     };
     let wall_s = system_time_ns(SystemTime::now()) as f64 - system_time_ns(wall0) as f64;
     let clock_step_us = (wall_s - mono0.elapsed().as_nanos() as f64).abs() / 1e3;
@@ -473,6 +481,7 @@ fn run(reader: Reader, o: &Options) -> Report {
         from_write_us,
         write_us,
         clock_step_us,
+        reader_wait,
         stats: read.stats,
     }
 }
@@ -523,6 +532,24 @@ fn print(label: &str, r: &Report) {
         "  out before the write returned: {}; realtime vs monotonic clock moved {:.0} µs; decoder: {}",
         r.negative, r.clock_step_us, r.stats
     );
+    if let Some((wait_us, n)) = r.reader_wait {
+        let sum_us: f64 = r.wake_us.iter().filter(|&&x| x > 0.0).sum();
+        println!(
+            "  reader thread: {:.0} ms runnable but waiting for a CPU over {n} runs \
+             (mean {:.1} µs); write → read returned summed over all samples: {:.0} ms",
+            wait_us / 1e3,
+            wait_us / n.max(1) as f64,
+            sum_us / 1e3
+        );
+    }
+}
+
+/// This thread's `/proc/thread-self/schedstat`: ns on the CPU, ns waiting
+/// on a run queue (runnable but not running), times it was scheduled in.
+fn schedstat() -> Option<(u64, u64, u64)> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    let mut f = s.split_whitespace().map(|x| x.parse::<u64>().ok());
+    Some((f.next()??, f.next()??, f.next()??))
 }
 
 fn load_average() -> String {
