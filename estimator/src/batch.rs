@@ -367,28 +367,29 @@ impl Kernel {
     }
 }
 
-/// [`KneeEstimator::columns`] compiled for AVX2 and FMA (the whole kernel is
-/// `#[inline(always)]`, so all of it is compiled with these features).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn columns_avx2_fma(
-    estimator: &KneeEstimator,
-    input: &ChannelColumns<'_>,
-    out: &mut AngleColumns<'_>,
-) {
-    estimator.columns(input, out);
+/// `fn $name`: [`KneeEstimator::columns`] compiled with the target features
+/// `$features` (the whole kernel is `#[inline(always)]`, so all of it is).
+macro_rules! kernel_with_features {
+    ($(#[$doc:meta])* $name:ident, $features:literal) => {
+        $(#[$doc])*
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = $features)]
+        fn $name(estimator: &KneeEstimator, input: &ChannelColumns<'_>, out: &mut AngleColumns<'_>) {
+            estimator.columns(input, out);
+        }
+    };
 }
 
-/// [`KneeEstimator::columns`] compiled for AVX-512 (with AVX2 and FMA).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma,avx512f,avx512dq,avx512vl,avx512bw")]
-fn columns_avx512(
-    estimator: &KneeEstimator,
-    input: &ChannelColumns<'_>,
-    out: &mut AngleColumns<'_>,
-) {
-    estimator.columns(input, out);
-}
+kernel_with_features!(
+    /// The kernel for AVX2 and FMA.
+    columns_avx2_fma,
+    "avx2,fma"
+);
+kernel_with_features!(
+    /// The kernel for AVX-512 (with AVX2 and FMA).
+    columns_avx512,
+    "avx2,fma,avx512f,avx512dq,avx512vl,avx512bw"
+);
 
 /// Owned columns, built from samples (a convenience for callers that have
 /// [`AccelSample`]s; a reader can fill the vectors directly).
