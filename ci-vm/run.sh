@@ -5,10 +5,12 @@
 #
 #   bash ci-vm/run.sh [PATH/TO/rig]
 #
-# Exit 0 only if the guest reported every scenario PASS (SKIP allowed only for
-# scenarios that say why, e.g. the hip drive while rig has no drive command)
-# and the host-side MCAP checks passed. Exit 1 otherwise, and also when qemu
-# cannot run at all (never a silent skip). See docs/socketcan-vm.md.
+# Exit 0 only if the guest reported every scenario PASS and the host-side
+# MCAP checks passed. Exit 1 otherwise: a FAIL, a SKIP (every scenario runs
+# now, the hip drive included; CI_VM_ALLOW_SKIP=1 tolerates one that names
+# why), and also when qemu cannot run at all (never a silent skip). The
+# `latency` scenario's figures are printed at the end (report only). See
+# docs/socketcan-vm.md.
 #
 # Environment (all optional):
 #   CI_VM_SCENARIOS  comma-separated scenario names (default: all), e.g. selftest
@@ -17,6 +19,9 @@
 #   CI_VM_OUT        initramfs, console log, artifacts (default target/ci-vm)
 #   CI_VM_MEM        guest memory, MiB (default 512)
 #   CI_VM_SMP        guest CPUs (default 2)
+#   CI_VM_ALLOW_SKIP 1: a SKIP does not fail the run
+#   CI_VM_DRIVE_RATE, CI_VM_DRIVE_SAMPLE_TIMEOUT_S, CI_VM_DRIVE_MAX_LAG_MS, CI_VM_LATENCY_RATE,
+#   CI_VM_LATENCY_SAMPLES  passed to the guest's scenarios (see scenarios.sh)
 set -euo pipefail
 
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
@@ -85,6 +90,14 @@ if [ -z "$rig" ]; then
 fi
 [ -x "$rig" ] || die "rig binary $rig is not an executable"
 rig=$(cd "$(dirname "$rig")" && pwd)/$(basename "$rig")
+# The latency reader (drivers/examples/can_latency.rs), next to rig's build.
+latency_bin=${CI_VM_CAN_LATENCY:-$(dirname "$rig")/examples/can_latency}
+if [ ! -x "$latency_bin" ] && [ -z "${CI_VM_CAN_LATENCY:-}" ]; then
+  say "no $latency_bin: cargo build --release -p rig-drivers --example can_latency"
+  (cd "$root" && cargo build --release -p rig-drivers --example can_latency) >&2 ||
+    die "cargo build --release -p rig-drivers --example can_latency failed"
+fi
+[ -x "$latency_bin" ] || die "no latency reader $latency_bin"
 
 # ---------------------------------------------------------------------------
 # 3. Guest packages: downloaded and unpacked, never installed on the host.
@@ -213,6 +226,8 @@ done
 # rig, without its debug info (the release profile keeps line tables: 40 MB -> ~8 MB).
 strip -o "$rootfs/usr/bin/rig" "$rig" 2>/dev/null || cp "$rig" "$rootfs/usr/bin/rig"
 copy_libs "$rig"
+strip -o "$rootfs/usr/bin/can_latency" "$latency_bin" 2>/dev/null || cp "$latency_bin" "$rootfs/usr/bin/can_latency"
+copy_libs "$latency_bin"
 
 cp "$here/scenarios.sh" "$rootfs/ci-vm/scenarios.sh"
 for f in acc8r_swing.candump.log acc8r_swing.expected.csv acc8r.dbc; do
@@ -298,6 +313,10 @@ log=$out/console.log
 art=$out/artifacts.b64
 rm -f "$log" "$art"
 cmdline="console=ttyS0 panic=-1 quiet loglevel=4 ci_vm_scenarios=$scenarios"
+# Scenario settings: kernel command-line words with '=' reach /init's environment.
+for v in CI_VM_DRIVE_RATE CI_VM_DRIVE_SAMPLE_TIMEOUT_S CI_VM_DRIVE_MAX_LAG_MS CI_VM_LATENCY_RATE CI_VM_LATENCY_SAMPLES; do
+  [ -n "${!v:-}" ] && cmdline="$cmdline $v=${!v}"
+done
 t_boot=$(date +%s.%N)
 say "booting: qemu-system-x86_64 -accel tcg -m $mem -smp $smp (timeout ${vm_timeout}s), console log $log"
 set +e
@@ -364,8 +383,14 @@ g_fail=$(grep -c '^SCENARIO [^ ]*: FAIL' "$log.clean" || true)
 g_skip=$(grep -c '^SCENARIO [^ ]*: SKIP' "$log.clean" || true)
 n_pass=$((g_pass + host_pass)) n_fail=$((g_fail + host_fail))
 say "boot to /init ${boot_s:-?} s (guest uptime); VM ${t_vm} s; total $(elapsed) s; $result"
+# The latency figures (report only: an emulated guest, see docs/benchmarks.md).
+grep '^    can_latency:' "$log.clean" | sed 's/^ *can_latency:/ci-vm: latency (TCG guest, report only):/' || true
+if [ "$g_skip" -gt 0 ]; then
+  grep '^SCENARIO [^ ]*: SKIP' "$log.clean" | sed 's/^/ci-vm: /'
+  [ "${CI_VM_ALLOW_SKIP:-0}" = 1 ] || say "a skipped scenario fails the run (CI_VM_ALLOW_SKIP=1 to tolerate it)"
+fi
 echo "ci-vm: $n_pass passed, $n_fail failed, $g_skip skipped"
 case $result in
-  "CI-VM RESULT: PASS"*) [ "$n_fail" = 0 ] && exit 0 ;;
+  "CI-VM RESULT: PASS"*) [ "$n_fail" = 0 ] && { [ "$g_skip" = 0 ] || [ "${CI_VM_ALLOW_SKIP:-0}" = 1 ]; } && exit 0 ;;
 esac
 exit 1

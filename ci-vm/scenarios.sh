@@ -62,9 +62,12 @@ show() { # FILE [LINES]: a file's tail, indented
 # --- helpers ---------------------------------------------------------------
 
 # Receivers registered on IF in the kernel (raw sockets bound to it), or -1.
+# Every receive list counts: a socket without filters is in rcvlist_all, one
+# with filters (candump IF,140:7FF; rig mock-board's MOTOR_CMD listener) in
+# rcvlist_sff/eff/fil/inv, error-frame receivers also in rcvlist_err.
 rx_count() {
   [ -r /proc/net/can/rcvlist_all ] || { echo -1; return; }
-  awk -v i="$1" '$1 == i' /proc/net/can/rcvlist_all | wc -l | tr -d ' '
+  cat /proc/net/can/rcvlist_* 2>/dev/null | awk -v i="$1" '$1 == i' | wc -l | tr -d ' '
 }
 # Wait until a process (PID) has bound a CAN socket on IF: the receiver count
 # grows past BEFORE. 20 s at most; fails if the process dies first.
@@ -420,43 +423,201 @@ scenario_inject() {
   mcap_check inject-mcap "$w/rec.mcap" --expected "$EXP" --subset --max-missing 60 --kernel-time --rate "$FIXTURE_RATE" --min-samples $((REPLAY_ROWS - 60))
 }
 
-# MOTOR_CMD frames (ICD 6) in a candump -L log: mode 0..2, a watchdog counter
-# that steps by one, bytes 6-7 zero, and never more than 50 ms between
-# commands (the drive disables itself after 50 ms without a new counter).
-check_motor_cmds() { # CANDUMP_LOG
-  awk '
+# MOTOR_CMD frames (ICD 6; fixtures/acc8r.dbc: mode byte 0, counter byte 1,
+# setpoint bytes 2-5 signed little-endian, µrad in position mode, bytes 6-7
+# zero) in a candump -L log, decoded here independently of rig: mode 0..2,
+# the counter stepping by one from frame to frame (mod 256), |position
+# setpoint| <= MAX_URAD. Wall-clock gaps are reported, not judged: in an
+# emulated guest the whole VM stalls for tens of ms (see docs/socketcan-vm.md).
+check_motor_cmds() { # CANDUMP_LOG [MAX_URAD]
+  awk -v max_urad="${2:-3141593}" '
     function hex(h,   i, v) { v = 0; h = toupper(h); for (i = 1; i <= length(h); i++) v = v * 16 + index("0123456789ABCDEF", substr(h, i, 1)) - 1; return v }
-    { split($3, f, "#"); d = f[2]; n++
+    function fail(msg) { print "FAIL " msg; bad = 1; exit 1 }
+    { split($3, f, "#"); if (f[1] != "140") next
+      d = f[2]; n++
       ts = substr($1, 2, length($1) - 2) + 0
+      if (length(d) != 16) fail("MOTOR_CMD with DLC " length(d) / 2 ": " $3)
+      if (substr(d, 13, 4) != "0000") fail("bytes 6-7 not zero: " $3)
       mode = hex(substr(d, 1, 2)); ctr = hex(substr(d, 3, 2))
-      if (f[1] != "140" || length(d) != 16) { print "FAIL bad MOTOR_CMD frame " $3; bad = 1; exit 1 }
-      if (substr(d, 13, 4) != "0000") { print "FAIL bytes 6-7 not zero: " $3; bad = 1; exit 1 }
-      if (mode > 2) { print "FAIL mode " mode; bad = 1; exit 1 }
-      if (n > 1 && ctr != (prev + 1) % 256) { print "FAIL counter " prev " then " ctr; bad = 1; exit 1 }
-      if (n > 1 && ts - pts > 0.050) { print "FAIL " ts - pts " s between commands (watchdog 50 ms)"; bad = 1; exit 1 }
-      prev = ctr; pts = ts }
-    END { if (bad) exit 1; if (n < 2) { print "FAIL " n + 0 " MOTOR_CMD frames seen"; bad = 1; exit 1 } print n " MOTOR_CMD frames, counter stepping by one, gaps <= 50 ms" }' "$1"
+      sp = hex(substr(d, 11, 2) substr(d, 9, 2) substr(d, 7, 2) substr(d, 5, 2)); if (sp >= 2147483648) sp -= 4294967296
+      if (mode > 2) fail("mode " mode ": " $3)
+      if (mode == 0 && sp != 0) fail("disable with setpoint " sp ": " $3)
+      if (mode == 2 && (sp > max_urad || -sp > max_urad)) fail("position setpoint " sp " urad beyond " max_urad ": " $3)
+      if (n > 1 && ctr != (prev + 1) % 256) fail("counter " prev " then " ctr " (frame " n ")")
+      if (n > 1 && ts - pts > gap) gap = ts - pts
+      nmode[mode]++; if (mode == 2 && (sp > spmax)) spmax = sp; if (mode == 2 && (-sp > spmax)) spmax = -sp
+      prev = ctr; pts = ts; lastmode = mode }
+    END { if (bad) exit 1; if (n < 2) { print "FAIL " n + 0 " MOTOR_CMD frames"; exit 1 }
+      printf "%d MOTOR_CMD (mode 0: %d, 2: %d), counter +1 each frame, |setpoint| <= %.4f rad, last mode %d, longest wall-clock gap %.1f ms\n", n, nmode[0], nmode[2], spmax * 1e-6, lastmode, gap * 1e3 }' "$1"
 }
 
-# --- d. hip-drive commands seen by candump ------------------------------------
+# MOTOR_FB (ICD 6: state byte 6, bit 0 enabled, bit 1 fault, bit 2 watchdog)
+# after the last MOTOR_CMD of a candump -L log: how many feedback frames (one
+# per sample) until the drive reports itself disabled, and whether by its
+# watchdog. Prints "N_FB WATCHDOG(0|1) FAULTS_BEFORE WATCHDOG_BEFORE".
+feedback_after_last_cmd() { # CANDUMP_LOG
+  awk '
+    function hex(h,   i, v) { v = 0; h = toupper(h); for (i = 1; i <= length(h); i++) v = v * 16 + index("0123456789ABCDEF", substr(h, i, 1)) - 1; return v }
+    { split($3, f, "#"); id[NR] = f[1]; d[NR] = f[2]; if (f[1] == "140") last = NR }
+    END {
+      for (i = 1; i < last; i++) if (id[i] == "141") { s = hex(substr(d[i], 13, 2)); if (int(s / 2) % 2) fb++; if (int(s / 4) % 2) wb++ }
+      n = 0; off = -1; wd = 0
+      for (i = last + 1; i <= NR; i++) if (id[i] == "141") { n++; s = hex(substr(d[i], 13, 2))
+        if (s % 2 == 0) { off = n; wd = int(s / 4) % 2; break } }
+      print off, wd, fb + 0, wb + 0 }' "$1"
+}
+
+# --- d. hip drive: rig drive against rig mock-board's driven board -------------
+# rig mock-board --scenario driven plays the board and its hip drive (samples
+# and MOTOR_FB out, MOTOR_CMD taken from the bus); rig drive commands a 0.5 Hz
+# position sine. Twice: stopped by SIGINT (rig disables the drive and exits 1,
+# "interrupted"), then killed with SIGKILL (nothing is disabled by rig: the
+# drive's own 50 ms watchdog must do it). candump logs MOTOR_CMD, MOTOR_FB and
+# a marker frame 7FF#0n sent after each rig has gone. The rig file's
+# [safety] sample_timeout_s is set explicitly for this guest (docs/socketcan-vm.md).
+DRIVE_RATE=${CI_VM_DRIVE_RATE:-250}                   # Hz, the board's sample rate (what the guest holds: docs/socketcan-vm.md)
+DRIVE_SAMPLE_TIMEOUT_S=${CI_VM_DRIVE_SAMPLE_TIMEOUT_S:-0.5} # s, safety.sample_timeout_s in the guest
+DRIVE_MAX_LAG_MS=${CI_VM_DRIVE_MAX_LAG_MS:-10}        # ms, rig mock-board --max-lag-ms in the guest
+# Board and host on one CPU (taskset mask; empty: no pinning), so that the
+# emulator stalling a vCPU stalls both alike (docs/socketcan-vm.md).
+DRIVE_CPUS=${CI_VM_DRIVE_CPUS-1}
+PIN=""
+[ -n "$DRIVE_CPUS" ] && command -v taskset >/dev/null 2>&1 && PIN="taskset $DRIVE_CPUS"
+DRIVE_AMPL_DEG=10
+DRIVE_MAX_URAD=174533                                 # 10 degrees
+# Frames the kernel dropped from its receive backlogs (/proc/net/softnet_stat,
+# column 2, hex, one line per CPU): a frame dropped there reaches no socket.
+backlog_drops() {
+  [ -r /proc/net/softnet_stat ] || { echo 0; return; }
+  awk '{ v = 0; h = toupper($2); for (i = 1; i <= length(h); i++) v = v * 16 + index("0123456789ABCDEF", substr(h, i, 1)) - 1; n += v } END { print n + 0 }' /proc/net/softnet_stat
+}
+# Waits until candump's log has a position command (mode 02) after LINE, at
+# most 20 s; then MORE seconds more. Fails if PID dies first.
+wait_moving() { # LOG LINE PID MORE
+  local t=0
+  while [ $t -lt 200 ]; do
+    kill -0 "$3" 2>/dev/null || return 1
+    tail -n "+$(($2 + 1))" "$1" | grep -q ' 140#02' && { sleep "$4"; return 0; }
+    sleep 0.1
+    t=$((t + 1))
+  done
+  return 1
+}
 scenario_drive() {
   w=$WORK/drive
   mkdir -p "$w"
-  cmd=${CI_VM_DRIVE_CMD:-}
-  if [ -z "$cmd" ]; then
-    # `rig drive` exists, but against `rig mock-board --scenario driven` on
-    # this vcan it stopped with "samples stopped (none for 40 ms)" after the
-    # first TIME-frame burst (issue 11, open); the scenario that runs it
-    # lands with that fix. Until then: SKIP, saying so.
-    result drive SKIP "rig drive over SocketCAN in the guest is not yet checked here (issue 11: it stops after the first TIME burst; set CI_VM_DRIVE_CMD to test a command)"
+  if [ -n "${CI_VM_DRIVE_CMD:-}" ]; then
+    scenario_drive_cmd "$CI_VM_DRIVE_CMD"
     return
   fi
+  if ! rig_has_command drive; then
+    result drive FAIL "rig has no \`rig drive\` command"
+    return
+  fi
+  cat >"$w/rig.toml" <<RIG
+[geometry]
+upper_length = 0.40
+lower_length = 0.40
+[sites]
+s1 = 0.10
+s2 = 0.30
+s3 = 0.10
+s4 = 0.30
+[safety]
+# Emulated guest: the whole VM stalls for 40-100 ms under load (ci-vm, docs/socketcan-vm.md).
+sample_timeout_s = $DRIVE_SAMPLE_TIMEOUT_S
+RIG
+  drops0=$(backlog_drops)
+  before=$(rx_count "$IF")
+  timeout 90 candump -d -L "$IF,140:7FF,141:7FF,7FF:7FF" >"$w/candump.log" 2>"$w/candump.err" </dev/null &
+  cpid=$!
+  wait_bound "$IF" "$before" "$cpid" || { result drive FAIL "candump did not bind on $IF"; return; }
+  before=$(rx_count "$IF")
+  # shellcheck disable=SC2086
+  timeout -s INT 80 $PIN "$RIG" mock-board --link "can:$IF" --scenario driven --rate "$DRIVE_RATE" --max-lag-ms "$DRIVE_MAX_LAG_MS" >"$w/mock.out" 2>"$w/mock.err" </dev/null &
+  mpid=$!
+  wait_bound "$IF" "$before" "$mpid" || { kill "$cpid"; result drive FAIL "rig mock-board did not bind on $IF"; show "$w/mock.err"; return; }
+  dcmd="$PIN $RIG drive --source can:$IF --rig $w/rig.toml --mode position --setpoint-deg $DRIVE_AMPL_DEG --sine-hz 0.5 --duration 60"
+  note "board: rig mock-board --link can:$IF --scenario driven --rate $DRIVE_RATE --max-lag-ms $DRIVE_MAX_LAG_MS; host: $dcmd (safety.sample_timeout_s = $DRIVE_SAMPLE_TIMEOUT_S)"
+  # 1. SIGINT while moving.
+  $dcmd >"$w/int.out" 2>&1 </dev/null &
+  rpid=$!
+  if wait_moving "$w/candump.log" 0 "$rpid" 1.5; then moved1=yes; else moved1=no; fi
+  kill -INT "$rpid" 2>/dev/null
+  wait "$rpid"
+  rc1=$?
+  sleep 0.3
+  cansend "$IF" 7FF#01
+  sleep 0.3
+  m1=$(grep -n ' 7FF#01' "$w/candump.log" | head -n 1 | cut -d: -f1)
+  # 2. SIGKILL while moving.
+  $dcmd >"$w/kill.out" 2>&1 </dev/null &
+  rpid=$!
+  if wait_moving "$w/candump.log" "${m1:-0}" "$rpid" 1.5; then moved2=yes; else moved2=no; fi
+  kill -KILL "$rpid" 2>/dev/null
+  wait "$rpid" 2>/dev/null
+  rc2=$?
+  sleep 0.5
+  cansend "$IF" 7FF#02
+  sleep 0.3
+  kill -INT "$mpid" 2>/dev/null
+  wait "$mpid"
+  mrc=$?
+  sleep 0.2
+  kill "$cpid" 2>/dev/null
+  wait "$cpid" 2>/dev/null
+  note "frames dropped by the kernel's receive backlog: $(($(backlog_drops) - drops0)); candump's socket: $(grep 'DROPCOUNT' "$w/candump.log" | tail -n 1 | sed -n 's/.*total drops \([0-9]*\).*/\1/p' | grep . || echo 0)"
+  show "$w/candump.err" 2
+  show "$w/int.out" 2
+  show "$w/kill.out" 2
+  show "$w/mock.err" 2
+  m1=$(grep -n ' 7FF#01' "$w/candump.log" | head -n 1 | cut -d: -f1)
+  m2=$(grep -n ' 7FF#02' "$w/candump.log" | head -n 1 | cut -d: -f1)
+  [ -n "$m1" ] && [ -n "$m2" ] || { result drive FAIL "the marker frames sent after rig had gone were not logged (candump: $(wc -l <"$w/candump.log") lines)"; return; }
+  sed -n "1,$((m1 - 1))p" "$w/candump.log" >"$w/int.log"
+  sed -n "$((m1 + 1)),$((m2 - 1))p" "$w/candump.log" >"$w/kill.log"
+  after=$(sed -n "$m2,\$p" "$w/candump.log" | grep -c ' 140#')
+  # SIGINT: exit 1 saying interrupted, counter +1 each frame, the last a disable, taken at once.
+  if [ "$moved1" != yes ] || [ "$rc1" != 1 ] || ! grep -q 'interrupted' "$w/int.out"; then
+    result drive FAIL "SIGINT run: moving $moved1, rig drive exited $rc1 (expected 1, 'interrupted'): $(tail -n 1 "$w/int.out")"
+    return
+  fi
+  msg1=$(check_motor_cmds "$w/int.log" "$DRIVE_MAX_URAD")
+  case $msg1 in FAIL*) result drive FAIL "SIGINT run: ${msg1#FAIL }"; return ;; esac
+  case $msg1 in *"last mode 0"*) ;; *) result drive FAIL "SIGINT run: the last MOTOR_CMD is no disable: $msg1"; return ;; esac
+  set -- $(feedback_after_last_cmd "$w/int.log")
+  fb1=$1 wb1=$4
+  note "SIGINT: $msg1; MOTOR_FB disabled $fb1 sample(s) ($(awk -v n="$fb1" -v r="$DRIVE_RATE" 'BEGIN { printf "%.1f", n * 1000 / r }') ms of board time) after the disable; watchdog bits before: $wb1"
+  [ "$wb1" = 0 ] || { result drive FAIL "SIGINT run: the drive's watchdog tripped while rig was commanding ($wb1 MOTOR_FB)"; return; }
+  lim=$((DRIVE_RATE * 50 / 1000))
+  [ "$fb1" -ge 1 ] && [ "$fb1" -le "$lim" ] || { result drive FAIL "SIGINT run: MOTOR_FB shows the drive disabled $fb1 samples after the disable (50 ms: $lim)"; return; }
+  # SIGKILL: the commands stop mid-motion; the drive's watchdog disables it.
+  [ "$moved2" = yes ] || { result drive FAIL "SIGKILL run: rig drive never commanded a position: $(tail -n 1 "$w/kill.out")"; return; }
+  msg2=$(check_motor_cmds "$w/kill.log" "$DRIVE_MAX_URAD")
+  case $msg2 in FAIL*) result drive FAIL "SIGKILL run: ${msg2#FAIL }"; return ;; esac
+  set -- $(feedback_after_last_cmd "$w/kill.log")
+  fb2=$1 wd2=$2 wb2=$4
+  lim=$((DRIVE_RATE * 50 / 1000 + 2))
+  note "SIGKILL: $msg2; MOTOR_FB disabled $fb2 sample(s) ($(awk -v n="$fb2" -v r="$DRIVE_RATE" 'BEGIN { printf "%.1f", n * 1000 / r }') ms of board time) after the last command, watchdog bit $wd2"
+  [ "$wb2" = 0 ] || { result drive FAIL "SIGKILL run: the drive's watchdog tripped while rig was commanding"; return; }
+  [ "$wd2" = 1 ] && [ "$fb2" -ge 1 ] && [ "$fb2" -le "$lim" ] ||
+    { result drive FAIL "SIGKILL run: the drive was not disabled by its watchdog within $lim samples (50 ms) of the last command (after $fb2, watchdog bit $wd2)"; return; }
+  [ "$after" = 0 ] || { result drive FAIL "$after MOTOR_CMD frames after rig had gone"; return; }
+  taken=$(sed -n 's/.*drive: \([0-9][0-9]*\) MOTOR_CMD taken.*/\1/p' "$w/mock.err" | head -n 1)
+  [ -n "$taken" ] && [ "$taken" -gt 0 ] || { result drive FAIL "the simulated drive took no MOTOR_CMD (mock-board exit $mrc)"; return; }
+  result drive PASS "at $DRIVE_RATE Hz: SIGINT: ${msg1%% MOTOR_CMD*} MOTOR_CMD, counter +1 each, the last a disable, drive off $fb1 sample(s) later; SIGKILL: ${msg2%% MOTOR_CMD*} MOTOR_CMD, counter +1 each, the drive's own watchdog off $fb2 samples after the last; none after rig had gone; the simulated drive took $taken"
+}
+
+# The drive scenario with a command of the caller's (CI_VM_DRIVE_CMD): the
+# MOTOR_CMD checks only.
+scenario_drive_cmd() { # CMD
+  w=$WORK/drive
   before=$(rx_count "$IF")
   timeout 30 candump -L "$IF,140:7FF" >"$w/candump.log" 2>"$w/candump.err" </dev/null &
   cpid=$!
   wait_bound "$IF" "$before" "$cpid" || { result drive FAIL "candump did not bind"; return; }
-  note "$cmd"
-  sh -c "$cmd" >"$w/drive.out" 2>&1
+  note "$1"
+  sh -c "$1" >"$w/drive.out" 2>&1
   drc=$?
   sleep 0.3
   kill "$cpid" 2>/dev/null
@@ -470,10 +631,115 @@ scenario_drive() {
   esac
 }
 
+# --- e. latency on the bus: an independent writer, rig's reader ---------------
+# canplayer (can-utils) plays a generated LAT_RATE Hz log (ACC_A/B/C per
+# sample, TIME every second, counts of the fixture's first sample, seq
+# stepping) onto IF; drivers' example can_latency reads it with CanBusSource
+# and the streaming estimator and reports, per sample, the kernel receive time
+# of its last frame -> estimate out: p50, p90, p99, p99.9, max. Report only:
+# PASS means the figures were measured (at least 95 % of the samples); no
+# timed assertion (docs/benchmarks.md says what an emulated guest can show).
+LAT_RATE=${CI_VM_LATENCY_RATE:-2000}
+LAT_SAMPLES=${CI_VM_LATENCY_SAMPLES:-20000}
+LAT_WARMUP=1000
+scenario_latency() {
+  w=$WORK/latency
+  mkdir -p "$w"
+  lat=${CAN_LATENCY:-}
+  if [ -z "$lat" ]; then
+    for c in "$(dirname "$RIG")/can_latency" "$(dirname "$RIG")/examples/can_latency"; do
+      [ -x "$c" ] && { lat=$c; break; }
+    done
+  fi
+  [ -n "$lat" ] && [ -x "$lat" ] || { result latency FAIL "no can_latency binary (cargo build --release -p rig-drivers --example can_latency; or set CAN_LATENCY)"; return; }
+  n=$((LAT_SAMPLES + LAT_WARMUP))
+  awk -v n="$n" -v rate="$LAT_RATE" 'BEGIN {
+      period = 1 / rate
+      for (k = 0; k < n; k++) {
+        t = 1700000000 + k * period; s = sprintf("%02X", k % 256)
+        if (k % rate == 0) { us = k * 1000000 / rate
+          printf "(%.6f) can0 123#%s000000%02X%02X%02X%02X\n", t, s, us % 256, int(us / 256) % 256, int(us / 65536) % 256, int(us / 16777216) % 256 }
+        printf "(%.6f) can0 120#%s040D040DB1F600\n", t, s
+        printf "(%.6f) can0 121#%sB1F67D057D0500\n", t, s
+        printf "(%.6f) can0 122#%sF8F0F8F0430E00\n", t, s
+      } }' >"$w/gen.log"
+  before=$(rx_count "$IF")
+  "$lat" "$IF" --samples "$LAT_SAMPLES" --warmup "$LAT_WARMUP" --idle-s 3 >"$w/lat.out" 2>"$w/lat.err" </dev/null &
+  lpid=$!
+  wait_bound "$IF" "$before" "$lpid" || { show "$w/lat.err"; result latency FAIL "can_latency did not bind on $IF"; return; }
+  note "canplayer -I gen.log $IF=can0: $n samples at $LAT_RATE Hz ($(wc -l <"$w/gen.log" | tr -d ' ') frames); loadavg $(cut -d' ' -f1-3 /proc/loadavg)"
+  t0=$(cut -d' ' -f1 /proc/uptime)
+  canplayer -I "$w/gen.log" "$IF=can0" || note "canplayer exited $?"
+  t1=$(cut -d' ' -f1 /proc/uptime)
+  wait "$lpid"
+  lrc=$?
+  show "$w/lat.err"
+  line=$(grep '^can_latency:' "$w/lat.out")
+  note "canplayer took $(awk -v a="$t0" -v b="$t1" 'BEGIN { printf "%.1f", b - a }') s for $(awk -v n="$n" -v r="$LAT_RATE" 'BEGIN { printf "%.1f", n / r }') s of log"
+  note "$line"
+  got=$(printf '%s\n' "$line" | sed -n 's/.*: n \([0-9][0-9]*\) .*/\1/p')
+  if [ "$lrc" != 0 ] || [ -z "$got" ]; then
+    result latency FAIL "can_latency exited $lrc: $(tail -n 1 "$w/lat.err")"
+  elif [ "$got" -lt $((LAT_SAMPLES * 95 / 100)) ]; then
+    result latency FAIL "only $got of $LAT_SAMPLES samples measured"
+  else
+    result latency PASS "report only, at $LAT_RATE Hz: $(printf '%s\n' "$line" | sed -n 's/.*estimate out: \(p50.* us\);.*/\1/p')"
+  fi
+}
+
+# --- timing (not in the default list): what the guest's clock holds -----------
+# Gaps of a 2 ms stream on IF from cangen alone, from rig mock-board alone
+# (driven and free-swing, with its CPU time), and of cangen beside the board:
+# the figures behind the drive scenario's settings (docs/socketcan-vm.md).
+gaps() { # LOG ID: max gap and gaps > 10 ms of frames ID
+  awk -v id="$2" '{ ts = substr($1, 2, length($1) - 2) + 0; split($3, f, "#"); if (f[1] != id) next
+      n++; if (n > 1) { g = ts - p; if (g > mx) mx = g; if (g > 0.010) big++; if (g > 0.040) huge++ } else t0 = ts; p = ts }
+      END { printf "%d frames of %s over %.3f s, max gap %.1f ms, gaps > 10 ms: %d, > 40 ms: %d", n, id, p - t0, mx * 1e3, big, huge }' "$1"
+}
+cpu_of() { awk '{ print $14 + $15 }' "/proc/$1/stat" 2>/dev/null; }
+scenario_timing() {
+  w=$WORK/timing
+  mkdir -p "$w"
+  note "loadavg $(cat /proc/loadavg); CLK_TCK 100 assumed"
+  # 1. cangen alone, a frame every 2 ms
+  before=$(rx_count "$IF")
+  timeout 60 candump -L "$IF" >"$w/gen.log" 2>/dev/null </dev/null & cpid=$!
+  wait_bound "$IF" "$before" "$cpid"
+  timeout 3 cangen -g 2 -I 555 -L 8 -D i "$IF"
+  kill "$cpid"; wait "$cpid"
+  note "cangen -g 2 alone: $(gaps "$w/gen.log" 555)"
+  # 2. mock-board alone
+  before=$(rx_count "$IF")
+  timeout 60 candump -L "$IF" >"$w/mb.log" 2>/dev/null </dev/null & cpid=$!
+  wait_bound "$IF" "$before" "$cpid"
+  "$RIG" mock-board --link "can:$IF" --scenario driven --duration 30 >/dev/null 2>"$w/mb.err" </dev/null & mpid=$!
+  sleep 1; c0=$(cpu_of "$mpid"); sleep 3; c1=$(cpu_of "$mpid")
+  kill -INT "$mpid"; wait "$mpid"; kill "$cpid"; wait "$cpid"
+  note "mock-board driven alone: $(gaps "$w/mb.log" 120); cpu $((c1 - c0)) ticks in 3 s"
+  # 3. mock-board free-swing alone
+  before=$(rx_count "$IF")
+  timeout 60 candump -L "$IF" >"$w/fs.log" 2>/dev/null </dev/null & cpid=$!
+  wait_bound "$IF" "$before" "$cpid"
+  "$RIG" mock-board --link "can:$IF" --scenario free-swing --duration 30 >/dev/null 2>"$w/fs.err" </dev/null & mpid=$!
+  sleep 1; c0=$(cpu_of "$mpid"); sleep 3; c1=$(cpu_of "$mpid")
+  kill -INT "$mpid"; wait "$mpid"; kill "$cpid"; wait "$cpid"
+  note "mock-board free-swing alone: $(gaps "$w/fs.log" 120); cpu $((c1 - c0)) ticks in 3 s"
+  # 4. cangen while a rig mock-board runs
+  before=$(rx_count "$IF")
+  timeout 60 candump -L "$IF" >"$w/both.log" 2>/dev/null </dev/null & cpid=$!
+  wait_bound "$IF" "$before" "$cpid"
+  "$RIG" mock-board --link "can:$IF" --scenario driven --duration 30 >/dev/null 2>"$w/mb.err" </dev/null & mpid=$!
+  sleep 1
+  timeout 3 cangen -g 2 -I 555 -L 8 -D i "$IF"
+  kill -INT "$mpid"; wait "$mpid"; kill "$cpid"; wait "$cpid"
+  note "with mock-board: cangen $(gaps "$w/both.log" 555); board $(gaps "$w/both.log" 120)"
+  result timing PASS "report only"
+}
+
 # --- main -----------------------------------------------------------------
 # CI_VM_LIB=1: define the functions only (for checking the checks).
 [ -n "${CI_VM_LIB:-}" ] && return 0 2>/dev/null
-ALL="selftest replay mock-board inject drive"
+ALL="selftest replay mock-board inject drive latency"
 LIST=${*:-$ALL}
 echo "scenarios: $LIST on $IF; rig ${RIG:-(none)}; fixtures $FIXTURES; work $WORK"
 if ! ip link show "$IF" >/dev/null 2>&1; then
@@ -496,9 +762,11 @@ for s in $LIST; do
         case $s in replay) scenario_replay ;; mock-board) scenario_mock_board ;; inject) scenario_inject ;; esac
       fi
       ;;
+    timing) scenario_timing ;;
     drive)
       if [ -n "${RIG_MISSING:-}" ]; then result drive FAIL "no rig binary (set RIG=...)"; else scenario_drive; fi
       ;;
+    latency) scenario_latency ;;
     *) result "$s" FAIL "unknown scenario (known: $ALL)" ;;
   esac
   t1=$(cut -d' ' -f1 /proc/uptime 2>/dev/null || echo 0)

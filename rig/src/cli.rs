@@ -580,6 +580,12 @@ pub struct MockBoardArgs {
     /// Stop after this many seconds of board time; runs until Ctrl-C without it.
     #[arg(long, value_name = "S")]
     pub duration: Option<f64>,
+    /// Paced: when the board falls more than this far behind its schedule
+    /// (its process was not run: a loaded or emulated machine), it goes on
+    /// from now instead of sending the missed samples in a burst; board time
+    /// then runs slower than the wall clock. Default: catch up at once.
+    #[arg(long, value_name = "MS")]
+    pub max_lag_ms: Option<f64>,
     /// Rig file (TOML): geometry and dynamics; the nominal rig without it.
     #[arg(long, value_name = "FILE")]
     pub rig: Option<PathBuf>,
@@ -736,6 +742,16 @@ impl MockBoardArgs {
     pub fn duration_s(&self) -> Result<Option<f64>, UsageError> {
         self.duration
             .map(|d| positive("--duration", d, "number of seconds"))
+            .transpose()
+    }
+
+    /// `--max-lag-ms`, checked: a positive number of milliseconds, when given.
+    pub fn max_lag(&self) -> Result<Option<std::time::Duration>, UsageError> {
+        self.max_lag_ms
+            .map(|ms| {
+                positive("--max-lag-ms", ms, "number of milliseconds")
+                    .map(|ms| std::time::Duration::from_secs_f64(ms * 1e-3))
+            })
             .transpose()
     }
 

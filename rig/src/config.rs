@@ -87,6 +87,7 @@ struct SafetyToml {
     theta1_max_rad: Option<Spanned<f64>>,
     hip_velocity_max_radps: Option<Spanned<f64>>,
     torque_max_nm: Option<Spanned<f64>>,
+    sample_timeout_s: Option<Spanned<f64>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -350,6 +351,7 @@ impl RigConfig {
                 ("theta1_max_rad", &sf.theta1_max_rad),
                 ("hip_velocity_max_radps", &sf.hip_velocity_max_radps),
                 ("torque_max_nm", &sf.torque_max_nm),
+                ("sample_timeout_s", &sf.sample_timeout_s),
             ] {
                 if let Some(v) = v {
                     safety.set(key, *v.get_ref()).map_err(|e| {

@@ -9,7 +9,7 @@
 //! let mut guard = DriveGuard::new(&rig.safety, fs_hz)?;
 //! loop {
 //!     if stop_flag.is_set() { guard.stop(StopReason::Interrupted); }
-//!     match source.next_event(SAMPLE_TIMEOUT)? {
+//!     match source.next_event(guard.sample_timeout())? {
 //!         Some(SourceEvent::Sample(s)) => {
 //!             guard.on_sample(s.raw.board_time_us);
 //!             let cmd = match guard.command(plan.setpoint_at(t)) {
@@ -19,7 +19,7 @@
 //!             source.control().unwrap().send_motor(&cmd)?;
 //!         }
 //!         Some(SourceEvent::MotorFeedback { feedback, .. }) => { guard.on_feedback(&feedback); }
-//!         None => { guard.on_no_sample(); }           // nothing for SAMPLE_TIMEOUT
+//!         None => { guard.on_no_sample(); }           // nothing for safety.sample_timeout_s
 //!         _ => {}
 //!     }
 //! }
@@ -58,9 +58,10 @@ use acc8r_proto::{MotorCommand, MotorFeedback, MotorMode};
 use serde::Serialize;
 
 /// A wait of this long for the next sample means the samples stopped: the
-/// plan runner's `next_event` timeout (on a real link), µs.
+/// default of the rig file's `safety.sample_timeout_s` (the `next_event`
+/// timeout of `rig drive` on a real link), µs.
 pub const SAMPLE_TIMEOUT_US: u64 = 40_000;
-/// The same, as a `Duration` for `Source::next_event`.
+/// The default, as a `Duration` for `Source::next_event`.
 pub const SAMPLE_TIMEOUT: std::time::Duration = std::time::Duration::from_micros(SAMPLE_TIMEOUT_US);
 /// Two samples this far apart in board time (or more) mean samples were lost
 /// for longer than the guard may go without: the run stops, µs.
@@ -81,6 +82,13 @@ pub struct SafetyLimits {
     /// Highest |torque| a torque-mode setpoint may ask, N·m
     /// (`torque_max_nm`, default 10).
     pub torque_max_nm: f64,
+    /// No sample for this long (host clock) stops the run, s
+    /// (`sample_timeout_s`, default [`SAMPLE_TIMEOUT_US`] = 0.040). Longer
+    /// only for a host that cannot hold the board's pace, such as the
+    /// emulated VM of `ci-vm/` (docs/socketcan-vm.md): the drive's own 50 ms
+    /// watchdog still disables it when commands stop, since commands are
+    /// paced by the samples.
+    pub sample_timeout_s: f64,
 }
 
 impl Default for SafetyLimits {
@@ -90,16 +98,18 @@ impl Default for SafetyLimits {
             theta1_max_rad: 60f64.to_radians(),
             hip_velocity_max_radps: 12.0,
             torque_max_nm: 10.0,
+            sample_timeout_s: SAMPLE_TIMEOUT_US as f64 * 1e-6,
         }
     }
 }
 
 /// Outer bounds the `[safety]` keys must lie in: (key, low, high).
-pub const SAFETY_BOUNDS: [(&str, f64, f64); 4] = [
+pub const SAFETY_BOUNDS: [(&str, f64, f64); 5] = [
     ("theta1_min_rad", -std::f64::consts::PI, 0.0),
     ("theta1_max_rad", 0.0, std::f64::consts::PI),
     ("hip_velocity_max_radps", 0.0, 50.0),
     ("torque_max_nm", 0.0, 100.0),
+    ("sample_timeout_s", 0.001, 2.0),
 ];
 
 impl SafetyLimits {
@@ -110,6 +120,7 @@ impl SafetyLimits {
             "theta1_max_rad" => &mut self.theta1_max_rad,
             "hip_velocity_max_radps" => &mut self.hip_velocity_max_radps,
             "torque_max_nm" => &mut self.torque_max_nm,
+            "sample_timeout_s" => &mut self.sample_timeout_s,
             _ => return None,
         })
     }
@@ -357,11 +368,18 @@ impl DriveGuard {
         self.check(lost.then_some(StopReason::FeedbackLost))
     }
 
-    /// No sample came within [`SAMPLE_TIMEOUT`]: the run stops.
+    /// No sample came within [`SafetyLimits::sample_timeout_s`] (the caller's
+    /// wait): the run stops.
     pub fn on_no_sample(&mut self) -> Stop {
         self.stop(StopReason::SamplesStopped {
-            detail: format!("none for {} ms", SAMPLE_TIMEOUT_US as f64 * 1e-3),
+            detail: format!("none for {} ms", self.limits.sample_timeout_s * 1e3),
         })
+    }
+
+    /// The wait for the next sample after which [`DriveGuard::on_no_sample`]
+    /// applies (`safety.sample_timeout_s`).
+    pub fn sample_timeout(&self) -> std::time::Duration {
+        std::time::Duration::from_secs_f64(self.limits.sample_timeout_s)
     }
 
     /// Feedback from the drive: fault and watchdog bits, θ1 and |θ̇1|
@@ -603,7 +621,7 @@ pub fn drive_cmd(
     let timeout = if mock {
         std::time::Duration::from_millis(500)
     } else {
-        SAMPLE_TIMEOUT
+        guard.sample_timeout()
     };
     let duration_us = (duration_s * 1e6).round() as u64;
     let mut start_us = None;
@@ -821,5 +839,12 @@ mod tests {
         assert!(l.set("hip_velocity_max_radps", f64::NAN).is_err());
         assert!(l.set("nope", 1.0).unwrap_err().contains("safety.nope"));
         assert_eq!(l.theta1_max_rad, 0.5);
+        assert_eq!(l.sample_timeout_s, 0.040);
+        assert!(l.set("sample_timeout_s", 0.0).is_err());
+        assert!(l.set("sample_timeout_s", 2.5).is_err());
+        l.set("sample_timeout_s", 0.25).unwrap();
+        let mut g = DriveGuard::new(&l, 500.0).unwrap();
+        assert_eq!(g.sample_timeout(), std::time::Duration::from_millis(250));
+        assert!(g.on_no_sample().to_string().contains("none for 250 ms"));
     }
 }

@@ -47,7 +47,15 @@
 //!
 //! Each sample is written when its board time is due against a monotonic
 //! clock started at the first sample ([`BoardWire::next_board_time_us`]); a
-//! writer that falls behind catches up at once. In between, the host's bytes
+//! writer that falls behind catches up at once. With `--max-lag-ms MS` a
+//! writer more than MS behind (its process was not run for that long: a
+//! loaded machine, or the emulated VM of `ci-vm/`, which stalls whole for
+//! 40–200 ms) goes on from now instead: no burst of missed samples, board
+//! time (the simulation's own clock) falls behind the wall clock by the
+//! stall, and the run's last line says how often and by how much. A burst
+//! would step the simulated drive through sample instants before the host
+//! could answer them and trip its 50 ms watchdog, which a real board, whose
+//! clock does not stall with the host, never does. In between, the host's bytes
 //! are read and answered (UART START/STOP/SET_RATE, SLCAN adapter commands).
 //! With `--as-fast-as-possible` samples are produced as fast as the
 //! simulation runs and the reader takes them: the pty then blocks the writer,
@@ -129,6 +137,7 @@ pub fn mock_config(args: &MockBoardArgs) -> Result<MockConfig> {
 /// apply is a [`UsageError`].
 pub fn board_wire(args: &MockBoardArgs) -> Result<BoardWire> {
     args.duration_s()?;
+    args.max_lag()?;
     let faults = args.checked_faults()?;
     if args.slcan_open && args.link != BoardLink::Slcan {
         return Err(UsageError::new("--slcan-open needs --link slcan").into());
@@ -238,6 +247,11 @@ enum Step {
 struct Schedule {
     pacer: Option<Pacer>,
     duration_us: Option<u64>,
+    /// `--max-lag-ms`: further behind than this, go on from now.
+    max_lag: Option<Duration>,
+    /// Times the board went on from now, and the wall time it gave up.
+    resyncs: u64,
+    lag_dropped: Duration,
 }
 
 impl Schedule {
@@ -245,6 +259,21 @@ impl Schedule {
         Self {
             pacer: (!args.as_fast_as_possible).then(Pacer::new),
             duration_us: args.duration.map(|d| (d * 1e6).round() as u64),
+            max_lag: args.max_lag().ok().flatten(),
+            resyncs: 0,
+            lag_dropped: Duration::ZERO,
+        }
+    }
+
+    /// The `--max-lag-ms` line for the end of a run (none when it never applied).
+    fn report(&self) {
+        if self.resyncs > 0 {
+            crate::diag!(
+                "mock-board: fell more than {:.1} ms behind {} times; went on from then each time (board time now {:.1} ms behind the wall clock)",
+                self.max_lag.unwrap_or_default().as_secs_f64() * 1e3,
+                self.resyncs,
+                self.lag_dropped.as_secs_f64() * 1e3
+            );
         }
     }
 
@@ -268,6 +297,15 @@ impl Schedule {
             return Ok(Step::End(Ending::Duration));
         }
         if let Some(pacer) = &mut self.pacer {
+            let t_ns = due_us.saturating_mul(1000);
+            if let Some(max) = self.max_lag {
+                let late = std::time::Instant::now().saturating_duration_since(pacer.due(t_ns));
+                if late > max {
+                    self.resyncs += 1;
+                    self.lag_dropped += late;
+                    pacer.reset();
+                }
+            }
             loop {
                 let wait = pacer
                     .due(due_us.saturating_mul(1000))
@@ -343,6 +381,7 @@ pub fn serve(
             }
         }
     };
+    schedule.report();
     match ending {
         Ending::Duration => {
             port.send(&mut buf, stop)?;
@@ -395,7 +434,6 @@ fn serve_can(
         let mut wire = board_wire(args)?;
         let mut bus = SocketCanSender::open(iface, POLL)
             .map_err(|e| anyhow!("mock-board: cannot send on can:{iface}: {e}"))?;
-        // The simulated drive listens for MOTOR_CMD on the same interface.
         // The simulated drive listens for MOTOR_CMD on the same interface,
         // through a thread of its own so the sample loop never waits on it.
         let host = match wire.simulation().drive() {
@@ -420,16 +458,24 @@ fn serve_can(
 #[cfg(target_os = "linux")]
 fn host_frames(iface: &str) -> Result<Receiver<CanFrame>> {
     use drivers::link::{FrameLink, FrameRead, SocketCanConfig, SocketCanLink};
-    let mut config = SocketCanConfig::new(iface);
-    config.kernel_timestamps = false;
-    config.error_frames = false;
-    let mut link = SocketCanLink::open(&config)
-        .map_err(|e| anyhow!("mock-board: cannot receive on can:{iface}: {e}"))?;
     let motor_cmd = acc8r_proto::can::CanLayout::acc8r()
         .map_err(|e| anyhow!("the built-in ACC8-R CAN layout is unusable: {e}"))?
         .messages()
         .find(|(name, ..)| *name == "MOTOR_CMD")
         .map(|(_, id, ext)| (id, ext));
+    let mut config = SocketCanConfig::new(iface);
+    config.kernel_timestamps = false;
+    config.error_frames = false;
+    // Only MOTOR_CMD wakes this thread: the board's own 3000+ frames/s
+    // would otherwise be received here too (at 2 kHz, under emulation, that
+    // alone cost the board its real-time pace; ci-vm, docs/socketcan-vm.md).
+    if let Some((id, false)) = motor_cmd {
+        if let Ok(id) = u16::try_from(id) {
+            config = config.only_standard_id(id);
+        }
+    }
+    let mut link = SocketCanLink::open(&config)
+        .map_err(|e| anyhow!("mock-board: cannot receive on can:{iface}: {e}"))?;
     let (tx, rx) = mpsc::channel();
     thread::Builder::new()
         .name("mock-board-can-rx".into())
@@ -538,6 +584,7 @@ pub fn send_frames_with_host(
             }
         }
     };
+    schedule.report();
     Ok((ending, discarded))
 }
 
@@ -825,6 +872,46 @@ mod tests {
         (samples, decoder)
     }
 
+    /// `--max-lag-ms`: a board held up for longer than the lag goes on from
+    /// now (the next sample is one period later, not due at once); without
+    /// it the missed samples are all due at once.
+    #[test]
+    fn max_lag_goes_on_from_now_instead_of_bursting() {
+        let stop = StopFlag::Flag(Arc::new(AtomicBool::new(false)));
+        for (argv, want_resync) in [(&["--max-lag-ms", "5"][..], true), (&[][..], false)] {
+            let a = args(argv);
+            let mut wire = board_wire(&a).unwrap();
+            let mut schedule = Schedule::new(&a);
+            let mut idle = |_: &mut BoardWire, wait: Duration| {
+                thread::sleep(wait);
+                Ok(())
+            };
+            let mut frames = Vec::new();
+            for k in 0..3 {
+                assert!(matches!(
+                    schedule.next(&mut wire, &stop, &mut idle).unwrap(),
+                    Step::Due(_)
+                ));
+                let _ = wire.next_sample(&mut frames);
+                if k == 0 {
+                    thread::sleep(Duration::from_millis(60)); // the process held up: 30 samples at 500 Hz
+                }
+            }
+            // Sample 3 is due 2 ms after sample 2 when the board went on from
+            // sample 1; at once (60 ms late) when it catches up.
+            let due = schedule
+                .pacer
+                .as_mut()
+                .unwrap()
+                .due(wire.next_board_time_us() * 1000);
+            let late = Instant::now().saturating_duration_since(due);
+            assert_eq!(schedule.resyncs > 0, want_resync, "{argv:?}");
+            if !want_resync {
+                assert!(late >= Duration::from_millis(50), "{argv:?}: {late:?}");
+            }
+        }
+    }
+
     #[test]
     fn flags_parse() {
         let a = args(&[
@@ -877,6 +964,7 @@ mod tests {
             &["--corrupt-prob", "2"],
             &["--disconnect-after", "inf"],
             &["--slcan-open"],
+            &["--max-lag-ms", "0"],
         ] {
             let err = board_wire(&args(bad)).unwrap_err();
             assert!(crate::error::is_usage(&err), "{bad:?}: {err:#}");

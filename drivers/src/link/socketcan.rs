@@ -52,6 +52,13 @@ pub struct SocketCanConfig {
     pub error_frames: bool,
     /// Time allowed for one frame to be queued for transmission. Default 100 ms.
     pub write_timeout: Duration,
+    /// Kernel receive filters, `(can_id, can_mask)` as in `struct
+    /// can_filter` (a frame passes when `frame_id & mask == can_id & mask`;
+    /// the id word carries `CAN_EFF_FLAG`/`CAN_RTR_FLAG`, see
+    /// [`SocketCanConfig::only_standard_id`]). Empty (the default): every frame.
+    /// A socket that wants a few ids (the mock board's MOTOR_CMD listener)
+    /// then never wakes for the others: under emulation each wake costs.
+    pub filters: Vec<(u32, u32)>,
 }
 
 impl SocketCanConfig {
@@ -62,7 +69,20 @@ impl SocketCanConfig {
             kernel_timestamps: true,
             error_frames: true,
             write_timeout: Duration::from_millis(100),
+            filters: Vec::new(),
         }
+    }
+
+    /// Receive only the standard-id data frames with identifier `id`
+    /// (no extended, remote or other frames); error frames as
+    /// [`SocketCanConfig::error_frames`] says.
+    pub fn only_standard_id(mut self, id: u16) -> Self {
+        use ::socketcan::id::{CAN_EFF_FLAG, CAN_RTR_FLAG, CAN_SFF_MASK};
+        self.filters = vec![(
+            u32::from(id) & CAN_SFF_MASK,
+            CAN_SFF_MASK | CAN_EFF_FLAG | CAN_RTR_FLAG,
+        )];
+        self
     }
 }
 
@@ -73,6 +93,9 @@ pub struct SocketCanLink {
     socket: CanSocket,
     /// Frames that came without a kernel timestamp (host clock used).
     untimestamped: u64,
+    /// The receive timeout last set on the socket (`SO_RCVTIMEO`), so a
+    /// `recv` with the same timeout costs one system call, not two.
+    read_timeout: Option<Duration>,
 }
 
 impl std::fmt::Debug for SocketCanLink {
@@ -99,6 +122,16 @@ impl SocketCanLink {
                 .set_error_filter_accept_all()
                 .map_err(|e| setup_failure(iface, "ask for error frames", &e))?;
         }
+        if !config.filters.is_empty() {
+            let filters: Vec<::socketcan::CanFilter> = config
+                .filters
+                .iter()
+                .map(|&(id, mask)| ::socketcan::CanFilter::new(id, mask))
+                .collect();
+            socket
+                .set_filters(&filters)
+                .map_err(|e| setup_failure(iface, "set the receive filters", &e))?;
+        }
         socket
             .set_write_timeout(config.write_timeout.max(MIN_TIMEOUT))
             .map_err(|e| setup_failure(iface, "set the write timeout", &e))?;
@@ -107,6 +140,7 @@ impl SocketCanLink {
             config: config.clone(),
             socket,
             untimestamped: 0,
+            read_timeout: None,
         })
     }
 
@@ -128,9 +162,17 @@ impl FrameLink for SocketCanLink {
     fn recv(&mut self, timeout: Duration) -> Result<Option<FrameRead>, SourceError> {
         let iface = &self.config.iface;
         let socket = &self.socket;
-        let result = socket
-            .set_read_timeout(timeout.max(MIN_TIMEOUT))
-            .and_then(|()| socket.read_frame_with_timestamps());
+        let timeout = timeout.max(MIN_TIMEOUT);
+        let set = if self.read_timeout == Some(timeout) {
+            Ok(())
+        } else {
+            self.read_timeout = None;
+            socket.set_read_timeout(timeout)
+        };
+        if set.is_ok() {
+            self.read_timeout = Some(timeout);
+        }
+        let result = set.and_then(|()| socket.read_frame_with_timestamps());
         match result {
             Ok((frame, ts)) => {
                 let host = match ts.socket {
@@ -411,6 +453,22 @@ mod tests {
             got,
             CanFrame::new_error(0x40, &[0, 1, 2, 3, 4, 5, 6, 7]).expect("valid")
         );
+    }
+
+    #[test]
+    fn a_standard_id_filter_passes_that_data_frame_only() {
+        let c = SocketCanConfig::new("vcan0").only_standard_id(0x140);
+        let [(id, mask)] = c.filters[..] else {
+            panic!("one filter: {:?}", c.filters)
+        };
+        // The kernel's rule: a frame passes when frame_id & mask == id & mask,
+        // the id word carrying CAN_EFF_FLAG (bit 31) and CAN_RTR_FLAG (bit 30).
+        let passes = |word: u32| word & mask == id & mask;
+        assert!(passes(0x140));
+        assert!(!passes(0x141) && !passes(0x120) && !passes(0x540));
+        assert!(!passes(0x140 | 0x8000_0000), "extended id 0x140");
+        assert!(!passes(0x140 | 0x4000_0000), "remote frame");
+        assert!(SocketCanConfig::new("vcan0").filters.is_empty());
     }
 
     #[test]
