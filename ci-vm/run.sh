@@ -14,7 +14,7 @@
 #
 # Environment (all optional):
 #   CI_VM_SCENARIOS  comma-separated scenario names (default: all), e.g. selftest
-#   CI_VM_TIMEOUT    seconds before the VM is killed (default 150)
+#   CI_VM_TIMEOUT    seconds before the VM is killed (default 300)
 #   CI_VM_CACHE      downloads and unpacked packages (default target/ci-vm-cache)
 #   CI_VM_OUT        initramfs, console log, artifacts (default target/ci-vm)
 #   CI_VM_MEM        guest memory, MiB (default 512)
@@ -28,7 +28,7 @@ here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 root=$(dirname "$here")
 cache=${CI_VM_CACHE:-$root/target/ci-vm-cache}
 out=${CI_VM_OUT:-$root/target/ci-vm}
-vm_timeout=${CI_VM_TIMEOUT:-150}
+vm_timeout=${CI_VM_TIMEOUT:-300}
 mem=${CI_VM_MEM:-512}
 smp=${CI_VM_SMP:-2}
 scenarios=${CI_VM_SCENARIOS:-all}

@@ -610,6 +610,15 @@ mod tests {
         let bad = format!("{NOMINAL_RIG_TOML}\n[safety]\nhip_velocity_max_radps = -1.0\n");
         let e = format!("{:#}", RigConfig::parse(&bad, "r.toml").unwrap_err());
         assert!(e.contains("safety.hip_velocity_max_radps"), "{e}");
+        let text = format!("{NOMINAL_RIG_TOML}\n[safety]\nsample_timeout_s = 0.5\n");
+        let c = RigConfig::parse(&text, "r.toml").unwrap();
+        assert_eq!(c.safety.sample_timeout_s, 0.5);
+        let bad = format!("{NOMINAL_RIG_TOML}\n[safety]\nsample_timeout_s = 5\n");
+        let e = format!("{:#}", RigConfig::parse(&bad, "r.toml").unwrap_err());
+        assert!(
+            e.contains("safety.sample_timeout_s") && e.contains("line 12"),
+            "{e}"
+        );
     }
 
     #[test]
