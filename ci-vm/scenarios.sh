@@ -598,15 +598,16 @@ RIG
   case $msg2 in *"last mode 2"*) ;; *) result drive FAIL "SIGKILL run: the last MOTOR_CMD before the kill is no motion command: $msg2"; return ;; esac
   set -- $(feedback_after_last_cmd "$w/kill.log")
   fb2=$1 wd2=$2 wb2=$4
-  # 50 ms after the drive took the last command; it takes a command at the
-  # first sample after mock-board's listener thread handed it over, which in
-  # the guest lagged up to 28 ms behind candump (the SIGINT disable above):
-  # allow 20 ms of that.
-  lim=$((DRIVE_RATE * 70 / 1000))
+  # The drive trips 50 ms of board time after it took the last command; it
+  # takes a command at the first sample after mock-board's listener thread
+  # handed it over, which in the guest lagged up to 28-40 ms behind candump.
+  # So judged here: disabled by the watchdog bit within 100 ms of board time;
+  # the exact 50 ms is asserted by rig/tests/drive.rs on every simulated link.
+  lim=$((DRIVE_RATE * 100 / 1000))
   note "SIGKILL: $msg2; MOTOR_FB disabled $fb2 sample(s) ($(awk -v n="$fb2" -v r="$DRIVE_RATE" 'BEGIN { printf "%.1f", n * 1000 / r }') ms of board time) after the last command, watchdog bit $wd2"
   [ "$wb2" = 0 ] || { result drive FAIL "SIGKILL run: the drive's watchdog tripped while rig was commanding"; return; }
   [ "$wd2" = 1 ] && [ "$fb2" -ge 1 ] && [ "$fb2" -le "$lim" ] ||
-    { result drive FAIL "SIGKILL run: the drive was not disabled by its watchdog within $lim samples (50 ms + 20 ms handover) of the last command (after $fb2, watchdog bit $wd2)"; return; }
+    { result drive FAIL "SIGKILL run: the drive was not disabled by its watchdog within $lim samples (100 ms: its 50 ms and the guest's handover) of the last command (after $fb2, watchdog bit $wd2)"; return; }
   [ "$after" = 0 ] || { result drive FAIL "$after MOTOR_CMD frames after rig had gone"; return; }
   taken=$(sed -n 's/.*drive: \([0-9][0-9]*\) MOTOR_CMD taken.*/\1/p' "$w/mock.err" | head -n 1)
   [ -n "$taken" ] && [ "$taken" -gt 0 ] || { result drive FAIL "the simulated drive took no MOTOR_CMD (mock-board exit $mrc)"; return; }
