@@ -714,22 +714,16 @@ scenario_timing() {
   timeout 3 cangen -g 2 -I 555 -L 8 -D i "$IF"
   kill "$cpid"; wait "$cpid"
   note "cangen -g 2 alone: $(gaps "$w/gen.log" 555)"
-  # 2. mock-board alone
-  before=$(rx_count "$IF")
-  timeout 60 candump -L "$IF" >"$w/mb.log" 2>/dev/null </dev/null & cpid=$!
-  wait_bound "$IF" "$before" "$cpid"
-  "$RIG" mock-board --link "can:$IF" --scenario driven --duration 30 >/dev/null 2>"$w/mb.err" </dev/null & mpid=$!
-  sleep 1; c0=$(cpu_of "$mpid"); sleep 3; c1=$(cpu_of "$mpid")
-  kill -INT "$mpid"; wait "$mpid"; kill "$cpid"; wait "$cpid"
-  note "mock-board driven alone: $(gaps "$w/mb.log" 120); cpu $((c1 - c0)) ticks in 3 s"
-  # 3. mock-board free-swing alone
-  before=$(rx_count "$IF")
-  timeout 60 candump -L "$IF" >"$w/fs.log" 2>/dev/null </dev/null & cpid=$!
-  wait_bound "$IF" "$before" "$cpid"
-  "$RIG" mock-board --link "can:$IF" --scenario free-swing --duration 30 >/dev/null 2>"$w/fs.err" </dev/null & mpid=$!
-  sleep 1; c0=$(cpu_of "$mpid"); sleep 3; c1=$(cpu_of "$mpid")
-  kill -INT "$mpid"; wait "$mpid"; kill "$cpid"; wait "$cpid"
-  note "mock-board free-swing alone: $(gaps "$w/fs.log" 120); cpu $((c1 - c0)) ticks in 3 s"
+  # 2, 3. rig mock-board alone, driven (with its MOTOR_CMD listener) and free-swing
+  for sc in driven free-swing; do
+    before=$(rx_count "$IF")
+    timeout 60 candump -L "$IF" >"$w/$sc.log" 2>/dev/null </dev/null & cpid=$!
+    wait_bound "$IF" "$before" "$cpid"
+    "$RIG" mock-board --link "can:$IF" --scenario "$sc" --duration 30 >/dev/null 2>"$w/$sc.err" </dev/null & mpid=$!
+    sleep 1; c0=$(cpu_of "$mpid"); sleep 3; c1=$(cpu_of "$mpid")
+    kill -INT "$mpid"; wait "$mpid"; kill "$cpid"; wait "$cpid"
+    note "mock-board $sc alone: $(gaps "$w/$sc.log" 120); cpu $((c1 - c0)) ticks in 3 s"
+  done
   # 4. cangen while a rig mock-board runs
   before=$(rx_count "$IF")
   timeout 60 candump -L "$IF" >"$w/both.log" 2>/dev/null </dev/null & cpid=$!
