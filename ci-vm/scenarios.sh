@@ -40,6 +40,10 @@ KNEE_TOL=0.005       # rad: 16-bit counts at 4096/g, knee force >= 4.4 m/s^2 (wo
 REF_TOL=0.002        # rad: resolver 2pi/65536 plus the zero offset found at rest (worst seen 2.2e-4)
 REC_TIMEOUT=30       # s: a live recording that has not ended by then is interrupted (a 3.9 s one takes ~4.3 s)
 MOCK_S=8             # s of board time recorded from rig mock-board
+# rig record --stall-timeout of the live recordings (rig's default 2 s): at
+# host load 15-17 the emulated guest took 0.4 s per cansend and held the mock
+# board silent for 2.2 s, so a 2 s stall ended recordings there (docs/socketcan-vm.md).
+STALL_S=${CI_VM_STALL_TIMEOUT_S:-10}
 mkdir -p "$WORK"
 
 N_PASS=0 N_FAIL=0 N_SKIP=0
@@ -171,7 +175,7 @@ start_recorder() {
   local out="$1" dur="$2" before
   shift 2
   before=$(rx_count "$IF")
-  timeout -s INT "$REC_TIMEOUT" "$RIG" record --source "can:$IF" --duration "$dur" --out "$out" "$@" \
+  timeout -s INT "$REC_TIMEOUT" "$RIG" record --source "can:$IF" --duration "$dur" --stall-timeout "$STALL_S" --out "$out" "$@" \
     >"$out.stdout" 2>"$out.stderr" </dev/null &
   REC_PID=$!
   wait_bound "$IF" "$before" "$REC_PID"
