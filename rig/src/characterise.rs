@@ -230,6 +230,20 @@ impl ResolverStats {
         self.lot += u64::from(sample_flags & flags::LOT != 0);
     }
 
+    /// The summary's resolver line.
+    fn line(&self) -> String {
+        let res = self.json();
+        let step = match self.min_step {
+            Some(c) => format!("smallest step {c} counts"),
+            None if self.first.is_none() => "no reading".into(),
+            None => "no step (every reading the same)".into(),
+        };
+        format!(
+            "resolver: std {} counts, {} distinct readings, {step}, faults {}\n",
+            res["std_counts"], res["distinct_counts"], res["faults"]
+        )
+    }
+
     fn json(&self) -> Value {
         let distinct: u32 = self.seen.iter().map(|w| w.count_ones()).sum();
         // The finest step seen says the resolution at least: steps of 2^k
@@ -626,8 +640,8 @@ impl Characterisation {
                 "allan_floor_ug": f.floor.map(|b| b.adev_min / MPS2_PER_UG),
                 "allan_floor_tau_s": f.floor.map(|b| b.tau_s),
                 "allan_floor_reached": f.floor.map(|b| !b.at_longest_tau),
-                "random_walk": fit.map(|n| n.random_walk_k / MPS2_PER_UG),
-                "random_walk_unit": "ug_rts",
+                "random_walk": fit.map(|n| json!({"ug_rts": n.random_walk_k / MPS2_PER_UG,
+                                                  "mps2_rts": n.random_walk_k})),
                 "white_noise_ug_rthz": fit.map(|n| n.white_density_one_sided() / MPS2_PER_UG),
                 "velocity_random_walk_mps_rts": fit.map(|n| n.white_n),
                 "rate_random_walk_mps2_rts": fit.map(|n| n.random_walk_k),
@@ -761,11 +775,7 @@ impl Characterisation {
         for r in self.judge_clock(sheet) {
             s += &format!("clock FAIL: {r}\n");
         }
-        let res = self.resolver.json();
-        s += &format!(
-            "resolver: std {} counts, {} distinct readings, smallest step {} counts, faults {}\n",
-            res["std_counts"], res["distinct_counts"], res["smallest_step_counts"], res["faults"]
-        );
+        s += &self.resolver.line();
         if !self.problems.is_empty() {
             s += &format!("decode problems: {:?}\n", self.problems);
         }
@@ -908,4 +918,28 @@ pub fn characterise_cmd(args: &CharacteriseArgs) -> Result<Outcome> {
     }
     output::print(&human)?;
     Ok(c.outcome(&sheet))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn resolver_line_says_what_is_true_without_a_step() {
+        let mut r = ResolverStats::new();
+        assert!(r.line().contains("no reading"), "{}", r.line());
+        for _ in 0..5 {
+            r.push(1000, 0);
+        }
+        let still = r.line();
+        assert!(still.contains("1 distinct readings"), "{still}");
+        assert!(
+            still.contains("no step (every reading the same)"),
+            "{still}"
+        );
+        assert!(!still.contains("null"), "{still}");
+        r.push(1003, 0);
+        r.push(1001, 0);
+        assert!(r.line().contains("smallest step 2 counts"), "{}", r.line());
+    }
 }

@@ -415,6 +415,11 @@ pub struct RecordArgs {
     /// With --validate: also write the validation as JSON.
     #[arg(long, value_name = "FILE", requires = "validate")]
     pub json: Option<PathBuf>,
+    /// Print progress and events as JSON lines on standard output (no
+    /// display; everything else the command prints goes to standard
+    /// error). An output file that is standard output is refused.
+    #[arg(long)]
+    pub progress_json: bool,
     /// Acceptance limits used with --validate.
     #[command(flatten)]
     pub limits: LimitArgs,
@@ -514,6 +519,11 @@ pub struct ValidateArgs {
     /// report.json) into this folder (docs/reports.md).
     #[arg(long, value_name = "DIR")]
     pub report: Option<PathBuf>,
+    /// Print progress and events as JSON lines on standard output (no
+    /// display; the reports go to standard error). A `--json` that is
+    /// standard output is refused.
+    #[arg(long)]
+    pub progress_json: bool,
     /// Acceptance limits.
     #[command(flatten)]
     pub limits: LimitArgs,

@@ -12,6 +12,7 @@ use crate::config::RigConfig;
 use crate::csvio::EstimateWriter;
 use crate::input::{self, EstimateEvent};
 use crate::output::{self, Named, OutFile};
+use crate::progress::{Shared, Watch};
 use crate::recording::{Recording, RunMeta, TOPIC_SAMPLE};
 use crate::report;
 use crate::validate::{check_lowpass, validate_store, ValidationOptions};
@@ -109,6 +110,12 @@ pub fn estimate(args: &EstimateArgs) -> Result<Outcome> {
 /// ([`validate_many`]).
 pub fn validate_cmd(args: &ValidateArgs) -> Result<Outcome> {
     let limits = args.limits.limits()?;
+    if args.progress_json {
+        if let Some(json) = &args.json {
+            output::refuse_stdout(&[("--json".into(), json.as_path())])?;
+        }
+        crate::progress::json_on_stdout();
+    }
     if let Some(json) = &args.json {
         let mut inputs: Vec<Named<'_>> = args
             .inputs
@@ -176,6 +183,7 @@ fn validate_many(args: &ValidateArgs, limits: &Limits) -> Result<Outcome> {
     let workers = std::thread::available_parallelism()
         .map_or(1, |c| c.get())
         .min(n);
+    let shared = Shared::new();
     std::thread::scope(|scope| {
         for _ in 0..workers {
             scope.spawn(|| loop {
@@ -190,6 +198,7 @@ fn validate_many(args: &ValidateArgs, limits: &Limits) -> Result<Outcome> {
                     args.lowpass_hz,
                     args.recover,
                     limits,
+                    Some(&shared),
                 );
                 if let Ok(mut slot) = results[i].lock() {
                     *slot = Some(r);
@@ -197,6 +206,7 @@ fn validate_many(args: &ValidateArgs, limits: &Limits) -> Result<Outcome> {
             });
         }
     });
+    drop(shared);
     let mut worst = 0u8;
     let mut docs = Vec::with_capacity(n);
     let mut table =
@@ -299,7 +309,7 @@ pub fn validate_file(
     recover: bool,
     limits: &Limits,
 ) -> Result<Outcome> {
-    let v = validate_input(input, rig, cal, lowpass_hz, recover, limits)?;
+    let v = validate_input(input, rig, cal, lowpass_hz, recover, limits, None)?;
     if let Some(path) = json {
         output::write_whole(path, &(serde_json::to_string_pretty(&v.json)? + "\n"))?;
     }
@@ -307,7 +317,8 @@ pub fn validate_file(
     Ok(v.outcome)
 }
 
-/// Validates one input: its report as text and JSON, and the verdict.
+/// Validates one input: its report as text and JSON, and the verdict; its
+/// progress shown on `shared` (several inputs) or on its own.
 fn validate_input(
     input: &Path,
     rig: Option<&Path>,
@@ -315,11 +326,45 @@ fn validate_input(
     lowpass_hz: Option<f64>,
     recover: bool,
     limits: &Limits,
+    shared: Option<&Shared>,
+) -> Result<Validated> {
+    let name = input.display().to_string();
+    let mut watch = match shared {
+        Some(s) => Watch::validate_in(&name, s),
+        None => Watch::validate(&name),
+    };
+    let paths = (input, rig, cal);
+    let r = validate_watched(paths, lowpass_hz, recover, limits, &mut watch);
+    watch.finish(match &r {
+        Ok(v) => serde_json::json!({"input": name, "outcome": outcome_word(v.outcome),
+                                    "result": v.json}),
+        Err(e) => serde_json::json!({"input": name, "error": format!("{e:#}")}),
+    });
+    r
+}
+
+/// `pass`, `accuracy` or `data_quality`.
+fn outcome_word(o: Outcome) -> &'static str {
+    match o {
+        Outcome::Ok => "pass",
+        Outcome::AccuracyFailed => "accuracy",
+        Outcome::DataQualityFailed => "data_quality",
+    }
+}
+
+/// [`validate_input`] with its progress on `watch`.
+fn validate_watched(
+    (input, rig, cal): (&Path, Option<&Path>, Option<&Path>),
+    lowpass_hz: Option<f64>,
+    recover: bool,
+    limits: &Limits,
+    watch: &mut Watch,
 ) -> Result<Validated> {
     if let Some(hz) = lowpass_hz {
         crate::error::positive("--lowpass-hz", hz, "frequency")?;
     }
-    let p = input::for_validation(input, rig, cal, recover)?;
+    let p = input::for_validation_watched((input, rig, cal), recover, &mut |_| Ok(()), watch)?;
+    watch.stage("analysing");
     if !p.has_reference {
         return Err(anyhow!(
             "{}: no `reference` column: validation needs an independent reference angle",

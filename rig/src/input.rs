@@ -24,8 +24,10 @@ use crate::csvio::{self, CsvReader, CsvRun, EstimateRow};
 use crate::mcap_read::{read_mcap, Event, ReadOptions, ReadReport};
 use crate::output::io_cause;
 use crate::pipeline::{Ingest, Ingested, ResolverZero, SequenceCheck, MAX_HELD};
+use crate::progress::{knee_error, Watch};
 use crate::recording::{
-    self, parse_message, Recording, RunMeta, SampleMsg, META_RUN, META_SUMMARY, TOPIC_SAMPLE,
+    self, parse_message, Recording, RunMeta, SampleMsg, META_RUN, META_SUMMARY, TOPIC_PROBLEMS,
+    TOPIC_SAMPLE,
 };
 use crate::text::num;
 use crate::timing::{TimingCheck, TimingReport};
@@ -36,6 +38,8 @@ struct Opened {
     reader: Box<dyn Read>,
     mcap: bool,
     name: String,
+    /// The same open file (a duplicate descriptor): its offset is the bytes read.
+    position: Option<std::fs::File>,
 }
 
 /// Opens `path`: a recording when it starts with the MCAP magic or is named
@@ -62,12 +66,14 @@ fn open(path: &Path) -> Result<Opened> {
         .and_then(|e| e.to_str())
         .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
     let mcap = (got == head.len() && head == *mcap::MAGIC) || ext_mcap;
+    let position = file.try_clone().ok();
     let reader = std::io::Cursor::new(head[..got].to_vec())
         .chain(std::io::BufReader::with_capacity(1 << 16, file));
     Ok(Opened {
         reader: Box::new(reader),
         mcap,
         name,
+        position,
     })
 }
 
@@ -185,11 +191,39 @@ pub fn for_validation_observed(
     recover: bool,
     side: &mut dyn FnMut(&Event<'_>) -> Result<()>,
 ) -> Result<ValidationInput> {
-    let opened = open(path)?;
+    let paths = (path, rig_path, cal_path);
+    for_validation_watched(paths, recover, side, &mut Watch::off())
+}
+
+/// [`for_validation_observed`] with its progress shown by `watch` (bytes
+/// read, samples, the live knee error, lost samples, decode problems).
+pub fn for_validation_watched(
+    (path, rig_path, cal_path): (&Path, Option<&Path>, Option<&Path>),
+    recover: bool,
+    side: &mut dyn FnMut(&Event<'_>) -> Result<()>,
+    watch: &mut Watch,
+) -> Result<ValidationInput> {
+    let mut opened = open(path)?;
+    watch.attach(opened.position.take());
     if opened.mcap {
         let mut store: Option<SampleStore> = None;
         let mut excluded = Exclusions::default();
+        let problems = std::cell::Cell::new(0u64);
+        let side = &mut |e: &Event<'_>| {
+            if let Event::Message {
+                topic: TOPIC_PROBLEMS,
+                ..
+            } = e
+            {
+                problems.set(problems.get() + 1);
+            }
+            side(e)
+        };
         let run = read_recording(opened, rig_path, cal_path, recover, side, &mut |s| {
+            watch.problems_seen(problems.get());
+            watch.sample(s.t_s, Some(s.raw.seq), || {
+                knee_error(&s.estimate, s.reference_rad)
+            });
             excluded.count(&s.estimate, s.reference_rad);
             store
                 .get_or_insert_with(|| SampleStore::resolver(s.zero_offset_rad))
@@ -224,6 +258,7 @@ pub fn for_validation_observed(
         let mut excluded = Exclusions::default();
         while let Some(row) = rdr.next_row()? {
             let e = est.estimate(&cal.correct(row.sample));
+            watch.sample(row.t_s, None, || knee_error(&e, row.reference_rad));
             excluded.count(&e, row.reference_rad);
             store.push(row.t_s, e.valid_psi_rad(), row.reference_rad);
         }

@@ -40,6 +40,9 @@
 //!   stdout ends quietly, [`diag!`] drops what stderr cannot take), output
 //!   files written under a temporary or `.partial` name and renamed into
 //!   place, an output that is an input refused;
+//! * [`progress`]: progress on a terminal (`rig run`'s display, the live
+//!   watch of `rig record` and `rig validate`) or as JSON lines on standard
+//!   output (`--progress-json`);
 //! * [`svg`]: small SVG line plots for report folders;
 //! * [`error`]: the usage error `main` maps to exit code 2;
 //!   [`signal`]: the one Ctrl-C handler (real-time pacing is
@@ -62,6 +65,7 @@ pub mod mcap_read;
 pub mod mock_board;
 pub mod output;
 pub mod pipeline;
+pub mod progress;
 pub mod record;
 pub mod recording;
 pub mod recover;

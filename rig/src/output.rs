@@ -16,6 +16,13 @@
 //!   device and inode: through symlinks and hard links too) is refused
 //!   before anything is opened for writing.
 //!
+//! * standard output for events: with `--progress-json`
+//!   ([`stdout_for_events`]) only [`print_event`] writes there, and what
+//!   [`print()`] is given goes to standard error, so standard output holds
+//!   JSON lines alone; [`refuse_stdout`] refuses an output file that is
+//!   standard output then; a progress display moves out of the way of
+//!   diagnostics ([`diag_around`]).
+//!
 //! No `println!`/`eprintln!` in `rig`: they panic when the stream is closed
 //! or full.
 
@@ -34,10 +41,30 @@ use crate::error::UsageError;
 /// Set once standard output is found closed: later output is dropped.
 static STDOUT_CLOSED: AtomicBool = AtomicBool::new(false);
 
-/// Writes `text` to standard output. A closed stdout (`EPIPE`) is not an
+/// Set by `--progress-json`: standard output is for [`print_event`] alone.
+static STDOUT_FOR_EVENTS: AtomicBool = AtomicBool::new(false);
+
+/// From now on standard output holds only what [`print_event`] writes;
+/// [`print()`] writes to standard error instead.
+pub fn stdout_for_events() {
+    STDOUT_FOR_EVENTS.store(true, Ordering::Relaxed);
+}
+
+/// Writes `text` to standard output (to standard error once
+/// [`stdout_for_events`] was called). A closed stdout (`EPIPE`) is not an
 /// error: the text, and everything after it, is dropped. Any other failure
 /// is an error naming standard output and its cause.
 pub fn print(text: &str) -> Result<()> {
+    if STDOUT_FOR_EVENTS.load(Ordering::Relaxed) {
+        let _ = io::stderr().lock().write_all(text.as_bytes());
+        return Ok(());
+    }
+    print_event(text)
+}
+
+/// Writes `text` (whole lines) to standard output, as [`print()`] does
+/// without `--progress-json`.
+pub fn print_event(text: &str) -> Result<()> {
     if STDOUT_CLOSED.load(Ordering::Relaxed) {
         return Ok(());
     }
@@ -57,7 +84,60 @@ pub fn print(text: &str) -> Result<()> {
 pub fn diag_line(args: fmt::Arguments<'_>) {
     let mut line = args.to_string();
     line.push('\n');
-    let _ = io::stderr().lock().write_all(line.as_bytes());
+    let mut write = || {
+        let _ = io::stderr().lock().write_all(line.as_bytes());
+    };
+    match DIAG_AROUND.lock() {
+        Ok(around) => match around.as_ref() {
+            Some(f) => f(&mut write),
+            None => write(),
+        },
+        Err(_) => write(),
+    }
+}
+
+/// What every diagnostic line is written through (a progress display
+/// clears itself around it).
+pub type DiagAround = Box<dyn Fn(&mut dyn FnMut()) + Send>;
+
+/// The current [`DiagAround`], if any.
+static DIAG_AROUND: Mutex<Option<DiagAround>> = Mutex::new(None);
+
+/// Sets (or with `None` removes) what diagnostics are written through.
+pub fn diag_around(f: Option<DiagAround>) {
+    if let Ok(mut around) = DIAG_AROUND.lock() {
+        *around = f;
+    }
+}
+
+/// Refuses (exit 2) an output file that is standard output (by device and
+/// inode: `/dev/stdout`, or the file standard output is redirected to)
+/// while standard output carries `--progress-json`'s lines.
+pub fn refuse_stdout(outputs: &[Named<'_>]) -> Result<(), UsageError> {
+    use std::os::fd::AsFd;
+    let Ok(fd) = io::stdout().as_fd().try_clone_to_owned() else {
+        return Ok(());
+    };
+    let Ok(out) = File::from(fd).metadata() else {
+        return Ok(());
+    };
+    let same = |m: &fs::Metadata| m.dev() == out.dev() && m.ino() == out.ino();
+    // Standard output on /dev/null takes anything.
+    if fs::metadata("/dev/null").is_ok_and(|m| same(&m)) {
+        return Ok(());
+    }
+    for (what, path) in outputs {
+        if let Ok(m) = fs::metadata(path) {
+            if same(&m) {
+                return Err(UsageError::new(format!(
+                    "{what} {} is standard output, where --progress-json writes its JSON lines: \
+                     drop --progress-json or give another {what}",
+                    path.display()
+                )));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// `diag!("rig record: warning: {w}")`: a line of diagnostics on standard

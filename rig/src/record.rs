@@ -31,6 +31,7 @@ use crate::error::UsageError;
 use crate::link::Link;
 use crate::output::{self, io_cause, with_suffix, Named, OutFile, PARTIAL_SUFFIX};
 use crate::pipeline::{self, ResolverZero, SequenceCheck};
+use crate::progress::{knee_error_raw, Watch};
 use crate::recording::{
     DriveFeedbackMsg, KneeMsg, LinkMsg, ProblemMsg, Recorder, ReferenceMsg, RunMeta, SampleMsg,
     TruthMsg, META_DECODE, META_RESOLVER_ZERO, META_SUMMARY,
@@ -55,6 +56,9 @@ pub fn record(args: &RecordArgs, stop: &StopFlag) -> Result<Outcome> {
     args.stall_timeout_s()?;
     let limits = args.limits.limits()?;
     check_files(args, &spec)?;
+    if args.progress_json {
+        crate::progress::json_on_stdout();
+    }
     let cal = args.cal.as_deref().map(calfile::Loaded::load).transpose()?;
     // Before the source starts (a board is sent START).
     OutFile::check_partial_free(&args.out)?;
@@ -122,6 +126,9 @@ fn check_files(args: &RecordArgs, spec: &SourceSpec) -> Result<(), UsageError> {
     );
     outputs.extend(args.json.as_deref().map(|p| ("--json".to_string(), p)));
     output::refuse_same_files(&inputs, &outputs)?;
+    if args.progress_json {
+        output::refuse_stdout(&outputs)?;
+    }
     if args.validate {
         if let Ok(m) = std::fs::metadata(&args.out) {
             if !m.is_file() {
@@ -270,6 +277,8 @@ struct Session {
     wall_start: Instant,
     stall: crate::stall::StallWatch,
     stalled: Option<String>,
+    /// The progress display or JSON lines (`crate::progress`).
+    watch: Watch,
 }
 
 impl Session {
@@ -351,6 +360,7 @@ impl Session {
             duration_s,
             source,
             rest_end_s: pipeline::rest_interval(&info.phases).1,
+            watch: Watch::record(&args.source, duration_s, &info.phases),
             phases: info.phases,
             tap,
             rec,
@@ -389,7 +399,10 @@ impl Session {
             let event = match self.source.next_event(EVENT_TIMEOUT) {
                 Ok(Some(e)) => e,
                 // Silence is the stall watch's, above.
-                Ok(None) => continue,
+                Ok(None) => {
+                    self.watch.idle();
+                    continue;
+                }
                 Err(e) => return Err(anyhow!("source {} failed: {e}", self.source_name)),
             };
             if matches!(event, SourceEvent::Sample(_)) {
@@ -415,6 +428,7 @@ impl Session {
                 Ok(Flow::Go)
             }
             SourceEvent::Problem(p) => {
+                self.watch.problem();
                 let t = self.log_time(p.host_time_ns);
                 self.rec.write_problem(t, &ProblemMsg::from_event(&p))?;
                 Ok(Flow::Go)
@@ -502,6 +516,9 @@ impl Session {
         if let Some(truth) = &ev.truth {
             self.rec.write_truth(log_ns, &TruthMsg::from(truth))?;
         }
+        let zero = self.zero;
+        self.watch
+            .sample(t_s, Some(raw.seq), || knee_error_raw(&estimate, &raw, zero));
         match self.zero {
             Some(z) => self
                 .rec
@@ -564,6 +581,14 @@ impl Session {
     /// that cannot be written (a full disk) stays `OUT.partial`, and the
     /// error says what it holds.
     fn finish(mut self, run: Result<()>) -> Result<Summary> {
+        let ended_by = if run.is_err() {
+            "error"
+        } else {
+            self.ended_by.name()
+        };
+        self.watch
+            .finish(serde_json::json!({"out": self.out, "ended_by": ended_by,
+                                             "valid": self.totals.valid}));
         let _ = self.source.stop();
         let tap = match self.tap.take() {
             Some(mut log) => {

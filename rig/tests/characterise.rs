@@ -166,9 +166,11 @@ fn simulated_board_figures_match_the_truth() {
     // Rate random walk within 10 % where the board has one.
     for (i, k) in [(0usize, 1e-3), (2, 4e-4)] {
         let c = &j[format!("a{}", i + 1)];
-        let rw = c["random_walk"].as_f64().unwrap() * UG;
+        let rw = c["random_walk"]["ug_rts"].as_f64().unwrap() * UG;
         assert!((rw / k - 1.0).abs() < 0.10, "a{}: {rw} vs {k}", i + 1);
-        assert_eq!(c["random_walk_unit"], "ug_rts");
+        // The same figure in SI, beside it.
+        let si = c["random_walk"]["mps2_rts"].as_f64().unwrap();
+        assert!((si / rw - 1.0).abs() < 1e-9, "a{}: {si} vs {rw}", i + 1);
         // White noise and a walk only: the floor is √(2NK/√3) with N = n/√2.
         let n = 2.45e-4 / 2f64.sqrt();
         let floor = (2.0 * n * k / 3f64.sqrt()).sqrt();
@@ -182,7 +184,7 @@ fn simulated_board_figures_match_the_truth() {
         assert!((bi * 0.664 / got - 1.0).abs() < 1e-3);
     }
     // The walk-free channels: a random walk far below the walking ones'.
-    assert!(j["a4"]["random_walk"].as_f64().unwrap() * UG < 1e-4);
+    assert!(j["a4"]["random_walk"]["ug_rts"].as_f64().unwrap() * UG < 1e-4);
 
     // The stuck channel flagged, failing; a2 fails the datasheet's noise.
     assert_eq!(j["a5"]["stuck"], true);
