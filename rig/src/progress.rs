@@ -283,13 +283,14 @@ impl Window {
     fn advance(&mut self, t_s: f64) {
         let next_end = ((t_s / Self::BLOCK_S).floor() + 1.0) * Self::BLOCK_S;
         let steps = ((next_end - self.block_end_s) / Self::BLOCK_S).round();
-        if !(steps < self.blocks.len() as f64) {
-            self.blocks = Default::default();
-        } else {
+        if steps < self.blocks.len() as f64 {
             for _ in 0..steps as usize {
                 self.at = (self.at + 1) % self.blocks.len();
                 self.blocks[self.at] = (0.0, 0);
             }
+        } else {
+            // A gap longer than the window (or a time that is not a number).
+            self.blocks = Default::default();
         }
         self.block_end_s = next_end;
     }

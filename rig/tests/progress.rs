@@ -63,6 +63,24 @@ fn on_a_terminal(args: &[&str], dir: &Path) -> (String, std::process::ExitStatus
     (String::from_utf8_lossy(&seen).into_owned(), status)
 }
 
+/// Runs `rig ARGS` in `dir` with its streams on pipes; it must succeed.
+fn on_a_pipe(args: &[&str], dir: &Path) -> std::process::Output {
+    let o = rig()
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("rig runs");
+    assert!(o.status.success(), "{}", stderr(&o));
+    o
+}
+
+/// Each of `wants` is in what the terminal got.
+fn drawn(seen: &str, wants: &[&str]) {
+    for want in wants {
+        assert!(seen.contains(want), "{want:?} not drawn in {seen:?}");
+    }
+}
+
 /// Standard output as JSON lines, each parsed; every line must be one.
 fn json_lines(stdout: &[u8]) -> Vec<Value> {
     let text = String::from_utf8(stdout.to_vec()).expect("utf-8");
@@ -103,27 +121,23 @@ fn record_draws_its_progress_on_a_terminal_and_nothing_on_a_pipe() {
     let (seen, status) = on_a_terminal(&args, dir.path());
     assert!(status.success(), "{seen}");
     // The bar: its phase, figures, and the terminal's escapes that redraw it.
-    for want in [
-        "rest (1/4)",
-        "samples",
-        "knee err",
-        "lost 0",
-        "problems 0",
-        "s left",
-    ] {
-        assert!(seen.contains(want), "{want:?} not drawn in {seen:?}");
-    }
+    drawn(
+        &seen,
+        &[
+            "rest (1/4)",
+            "samples",
+            "knee err",
+            "lost 0",
+            "problems 0",
+            "s left",
+        ],
+    );
     assert!(seen.contains('\r') && seen.contains("\x1b["), "{seen:?}");
     // Removed before the summary, which follows as before.
     assert!(seen.contains("rig record: 2500 samples"), "{seen:?}");
 
     // The same on a pipe: the summary lines alone, no escape, no bar.
-    let o = rig()
-        .args(args)
-        .current_dir(dir.path())
-        .output()
-        .expect("rig runs");
-    assert!(o.status.success());
+    let o = on_a_pipe(&args, dir.path());
     let err = stderr(&o);
     assert!(!err.contains('\r') && !err.contains('\x1b'), "{err:?}");
     assert!(!err.contains("knee err"), "{err:?}");
@@ -140,20 +154,16 @@ fn validate_draws_its_progress_on_a_terminal_and_nothing_on_a_pipe() {
     common::record_from(dir.path(), "a.mcap", "mock:free-swing", "5", &[]);
     let (seen, status) = on_a_terminal(&["validate", "a.mcap"], dir.path());
     assert!(status.success(), "{seen}");
-    for want in [
-        "a.mcap: reading",
-        "a.mcap: analysing",
-        "2500 samples",
-        "lost 0",
-    ] {
-        assert!(seen.contains(want), "{want:?} not drawn in {seen:?}");
-    }
-    let o = rig()
-        .args(["validate", "a.mcap"])
-        .current_dir(dir.path())
-        .output()
-        .expect("rig runs");
-    assert!(o.status.success());
+    drawn(
+        &seen,
+        &[
+            "a.mcap: reading",
+            "a.mcap: analysing",
+            "2500 samples",
+            "lost 0",
+        ],
+    );
+    let o = on_a_pipe(&["validate", "a.mcap"], dir.path());
     assert!(o.stderr.is_empty(), "{}", stderr(&o));
 }
 
