@@ -24,9 +24,9 @@ use crate::csvio::{self, CsvReader, CsvRun, EstimateRow};
 use crate::mcap_read::{read_mcap, Event, ReadOptions, ReadReport};
 use crate::output::io_cause;
 use crate::pipeline::{Ingest, Ingested, ResolverZero, SequenceCheck, MAX_HELD};
-use crate::recording::{
-    self, parse_message, Recording, RunMeta, SampleMsg, META_RUN, META_SUMMARY, TOPIC_SAMPLE,
-};
+use crate::recording::{self, Recording, RunMeta, SampleMsg, META_RUN, META_SUMMARY, TOPIC_SAMPLE};
+
+mod sample_json;
 use crate::text::num;
 use crate::timing::{TimingCheck, TimingReport};
 use crate::validate::{Exclusions, SampleStore};
@@ -536,13 +536,14 @@ fn read_recording(
                 data,
                 number,
                 offset,
+                log_time_ns,
                 ..
             } => {
-                let msg: SampleMsg = parse_message(data).map_err(|e| {
+                let msg = sample_json::parse_sample(data).map_err(|e| {
                     anyhow!(
-                    "{name}: message {number} on {TOPIC_SAMPLE} (record at byte {offset}) is not \
-                     valid: {e}"
-                )
+                        "{name}: message {number} on {TOPIC_SAMPLE} (log time {log_time_ns} ns, \
+                         record at byte {offset}) is not valid: {e:#}"
+                    )
                 })?;
                 st.sample(msg, out)
             }

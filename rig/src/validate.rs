@@ -30,6 +30,7 @@ use std::f64::consts::TAU;
 
 use acc8r_proto::RawSample;
 use estimator::angle::wrap_pi;
+use std::f64::consts::PI;
 use estimator::{Butterworth, CausalFilter, KneeEstimate};
 use serde::Serialize;
 
@@ -222,9 +223,12 @@ pub fn validate_store(
     let samples = (0..n).filter(|&i| store.used(i)).count();
     let fs_hz = store.sample_rate_hz();
     let streams = Streams::new(store, fs_hz, opts);
-    let delay_s = match fs_hz {
-        Some(fs) if streams.has_lowpass() && store.strictly_increasing() => {
-            estimate_delay(&streams, fs, opts.max_delay_s)
+    // The low-passed series, computed once for the delay search and the
+    // statistics (16 bytes a sample).
+    let series = streams.series();
+    let delay_s = match (fs_hz, &series) {
+        (Some(fs), Some(series)) if store.strictly_increasing() => {
+            estimate_delay(series, fs, opts.max_delay_s)
         }
         _ => None,
     };
@@ -235,15 +239,16 @@ pub fn validate_store(
     let set = |kind: usize, s: usize| kind * sel + s;
     let ts = (store.t_first(), store.t_last());
     let stats = stats_of_sets(4 * sel, &mut |add: &mut dyn FnMut(usize, f64)| {
-        let mut lp = streams.lowpass().map(Window::new);
+        let lp = series.as_ref();
         let mut ref_uw = streams.reference_unwrapped().map(Window::new);
         let (mut hint_raw, mut hint_lp) = (0usize, 0usize);
+        let taps = match (delay_s, lp) {
+            (Some(d), Some(s)) => s.uniform.map(|u| Taps::new(d, u)),
+            _ => None,
+        };
         for i in 0..n {
             // Nothing before this sample, or before the last bracket found,
             // is needed again (a long run of unused samples is not kept).
-            if let Some(w) = lp.as_mut() {
-                w.trim(i.min(hint_lp.saturating_sub(1)));
-            }
             if let Some(w) = ref_uw.as_mut() {
                 w.trim(i.min(hint_raw.saturating_sub(1)));
             }
@@ -263,21 +268,22 @@ pub fn validate_store(
                 (Some(e), Some(r)) => (e, r),
                 _ => continue,
             };
-            put(0, wrap_pi(est - reference));
-            let here = lp.as_mut().and_then(|w| w.get(i));
+            put(0, wrap(est - reference));
+            let here = lp.map(|s| s.lp[i]);
             if let Some([e_lp, r_lp]) = here {
-                put(1, wrap_pi(e_lp - r_lp));
+                put(1, wrap(e_lp - r_lp));
             }
             let Some(d) = delay_s else { continue };
             let x = t - d;
             if let Some(w) = ref_uw.as_mut() {
-                if let Some(ri) = hermite(store, ts, w, |v| v, x, &mut hint_raw, true) {
-                    put(2, wrap_pi(est - ri));
+                let mut y = |k: usize| w.get(k).unwrap_or(f64::NAN);
+                if let Some(ri) = hermite(store, ts, &mut y, x, &mut hint_raw, true) {
+                    put(2, wrap(est - ri));
                 }
             }
-            if let (Some(w), Some([e_lp, _])) = (lp.as_mut(), here) {
-                if let Some(ri) = hermite(store, ts, w, |v| v[1], x, &mut hint_lp, true) {
-                    put(3, wrap_pi(e_lp - ri));
+            if let (Some(s), Some([e_lp, _])) = (lp, here) {
+                if let Some(ri) = s.reference_at(taps.as_ref(), i, x, &mut hint_lp, true) {
+                    put(3, wrap(e_lp - ri));
                 }
             }
         }
@@ -410,7 +416,7 @@ impl EstStore {
     fn push(&mut self, estimate_rad: Option<f64>, base: f64) {
         let e = estimate_rad.filter(|e| e.is_finite());
         match self {
-            Self::F32(v) => v.push(e.map_or(f32::NAN, |e| wrap_pi(e - base) as f32)),
+            Self::F32(v) => v.push(e.map_or(f32::NAN, |e| wrap(e - base) as f32)),
             Self::F64(v) => v.push(e.unwrap_or(f64::NAN)),
         }
     }
@@ -518,7 +524,7 @@ impl SampleStore {
                         *w |= 1 << (i % 64);
                     }
                 }
-                let base = wrap_pi(raw.resolver_raw_rad() + offset_rad.unwrap_or(0.0));
+                let base = wrap(raw.resolver_raw_rad() + offset_rad.unwrap_or(0.0));
                 self.est.push(estimate_rad, base);
                 match &mut self.time {
                     TimeStore::Micros32(v) => match u32::try_from(t_rel_us) {
@@ -587,7 +593,7 @@ impl SampleStore {
         match &self.reference {
             RefStore::Resolver {
                 counts, offset_rad, ..
-            } => wrap_pi(resolver_rad(counts[i]) + offset_rad.unwrap_or(0.0)),
+            } => wrap(resolver_rad(counts[i]) + offset_rad.unwrap_or(0.0)),
             RefStore::Radians(r) => {
                 let v = r[i];
                 if v.is_nan() {
@@ -606,7 +612,7 @@ impl SampleStore {
             return None;
         }
         Some(match self.est {
-            EstStore::F32(_) => wrap_pi(self.base(i) + e),
+            EstStore::F32(_) => wrap(self.base(i) + e),
             EstStore::F64(_) => e,
         })
     }
@@ -621,7 +627,7 @@ impl SampleStore {
             } => {
                 let faulted = fault[i / 64] & (1 << (i % 64)) != 0;
                 match offset_rad {
-                    Some(z) if !faulted => Some(wrap_pi(resolver_rad(counts[i]) + z)),
+                    Some(z) if !faulted => Some(wrap(resolver_rad(counts[i]) + z)),
                     _ => None,
                 }
             }
@@ -657,9 +663,70 @@ impl SampleStore {
         (med > 0.0 && med.is_finite()).then(|| 1.0 / med)
     }
 
+    /// The nominal step of the times when every interval is a whole number
+    /// of it (lost samples leave gaps of several): the median interval,
+    /// exact in µs for a recording's integer-µs times.
+    fn uniform_step(&self) -> Option<Uniform> {
+        let h = 1.0 / self.sample_rate_hz()?;
+        match self.time {
+            TimeStore::Seconds(_) => Some(Uniform {
+                h,
+                us: None,
+                everywhere: false,
+            }),
+            _ => {
+                let us = (h * 1e6).round();
+                ((h * 1e6 - us).abs() < 1e-6 && us >= 1.0).then(|| Uniform {
+                    h: us * 1e-6,
+                    us: Some(us as u64),
+                    everywhere: false,
+                })
+            }
+        }
+    }
+
+    /// Time of sample `i` in µs from the first (stores of a recording).
+    #[inline]
+    fn t_us(&self, i: usize) -> u64 {
+        match &self.time {
+            TimeStore::Micros32(v) => u64::from(v[i]),
+            TimeStore::Micros64(v) => v[i],
+            TimeStore::Seconds(v) => (v[i] * 1e6).round() as u64,
+        }
+    }
+
+    /// Samples `lo ≤ hi` lie `steps` grid steps apart: exactly in µs, or
+    /// to a billionth of a step for times in s.
+    #[inline]
+    fn spans(&self, lo: usize, hi: usize, steps: u64, u: Uniform) -> bool {
+        match u.us {
+            Some(us) => self.t_us(hi).checked_sub(self.t_us(lo)) == steps.checked_mul(us),
+            None => {
+                ((self.t_s(hi) - self.t_s(lo)) - steps as f64 * u.h).abs() <= 1e-9 * u.h
+            }
+        }
+    }
+
     /// Times strictly increasing (the delay search needs it).
     pub fn strictly_increasing(&self) -> bool {
         (1..self.len()).all(|i| self.t_s(i) > self.t_s(i - 1))
+    }
+}
+
+/// [`wrap_pi`], bit for bit, without its `fmod` for angles within a turn
+/// (all but a few here): `rem_euclid` of such an angle is the angle, plus
+/// 2π when negative.
+#[inline]
+fn wrap(a: f64) -> f64 {
+    if a.abs() < TAU {
+        let r = if a < 0.0 { a + TAU } else { a };
+        if r > PI {
+            r - TAU
+        } else {
+            r
+        }
+    } else {
+        wrap_pi(a)
     }
 }
 
@@ -769,6 +836,21 @@ impl<'a> Streams<'a> {
         let reference = ZeroPhase::new(self.grid(SampleStore::reference_rad), n, design);
         let both = est.zip(reference).map(|(e, r)| [e, r]);
         Some(Gather::new(both, self.store, self.map))
+    }
+
+    /// [`Streams::lowpass`] computed once, with what the delay search
+    /// needs beside it.
+    fn series(&self) -> Option<Series<'a>> {
+        let lp: Vec<[f64; 2]> = self.lowpass()?.collect();
+        Some(Series {
+            store: self.store,
+            lp,
+            cutoff_hz: self.design.map(|d| d.cutoff_hz()),
+            uniform: self.store.uniform_step().map(|u| Uniform {
+                everywhere: (1..self.store.len()).all(|i| self.store.spans(i - 1, i, 1, u)),
+                ..u
+            }),
+        })
     }
 
     /// Per sample: the reference unwrapped and bridged (not filtered).
@@ -1266,14 +1348,13 @@ fn locate(store: &SampleStore, x: f64, hint: &mut usize) -> usize {
     lo.min(n - 2)
 }
 
-/// [`interp_hermite`] on the store's times and a window of values (`pick`
-/// selects the series); with `check_valid`, `None` unless the reference is
-/// valid at both bracketing samples.
-fn hermite<T: Copy, I: Iterator<Item = T>>(
+/// [`interp_hermite`] on the store's times and the values `y` gives per
+/// sample; with `check_valid`, `None` unless the reference is valid at both
+/// bracketing samples.
+fn hermite(
     store: &SampleStore,
     (t_first, t_last): (f64, f64),
-    win: &mut Window<T, I>,
-    pick: fn(T) -> f64,
+    y: &mut impl FnMut(usize) -> f64,
     x: f64,
     hint: &mut usize,
     check_valid: bool,
@@ -1287,7 +1368,6 @@ fn hermite<T: Copy, I: Iterator<Item = T>>(
         return None;
     }
     let t = |i: usize| store.t_s(i);
-    let mut y = |i: usize| win.get(i).map(pick).unwrap_or(f64::NAN);
     let h = t(j + 1) - t(j);
     let (a0, b0) = (j.saturating_sub(1), (j + 1).min(n - 1));
     let (a1, b1) = (j, (j + 2).min(n - 1));
@@ -1607,8 +1687,8 @@ pub fn interp_hermite(t: &[f64], y: &[f64], x: f64, valid: Option<&[bool]>) -> O
 /// About 55 costs a sample instead of about 230, in 7 passes instead of 28
 /// at 2 kHz; on simulated runs it agrees with the exhaustive search to a few
 /// nanoseconds (tests below, docs/benchmarks.md).
-fn estimate_delay(streams: &Streams<'_>, fs_hz: f64, max_delay_s: f64) -> Option<f64> {
-    let store = streams.store;
+fn estimate_delay(series: &Series<'_>, fs_hz: f64, max_delay_s: f64) -> Option<f64> {
+    let store = series.store;
     let n = store.len();
     if n < 2 {
         return None;
@@ -1622,12 +1702,12 @@ fn estimate_delay(streams: &Streams<'_>, fs_hz: f64, max_delay_s: f64) -> Option
     let step = 1.0 / fs_hz;
     let steps = (max_delay_s / step).floor() as i64;
     let grid: Vec<f64> = (-steps..=steps).map(|k| k as f64 * step).collect();
-    let every = decimation(fs_hz, streams.design.map(|d| d.cutoff_hz()));
+    let every = decimation(fs_hz, series.cutoff_hz);
     // Pass 1: spread (Welford) and the decimated grid.
     let (mut count, mut mean, mut m2) = (0usize, 0.0f64, 0.0f64);
     let mut kept = 0usize;
     let coarse = delay_costs_where(
-        streams,
+        series,
         &|i| in_range(i),
         &grid,
         &mut |r| {
@@ -1640,7 +1720,7 @@ fn estimate_delay(streams: &Streams<'_>, fs_hz: f64, max_delay_s: f64) -> Option
             kept += 1;
             (kept - 1).is_multiple_of(every)
         },
-    )?;
+    );
     if count < 10 {
         return None;
     }
@@ -1663,7 +1743,7 @@ fn estimate_delay(streams: &Streams<'_>, fs_hz: f64, max_delay_s: f64) -> Option
         .filter(|k| k.abs() <= steps)
         .map(|k| k as f64 * step)
         .collect();
-    let full = delay_costs(streams, &in_range, &local, &mut |_| {})?;
+    let full = delay_costs(series, &in_range, &local, &mut |_| {});
     let best_d = local[best_of(&local, &full)];
     // Passes 3…: narrow the bracket one step either side.
     let (mut a, mut b) = (
@@ -1673,7 +1753,7 @@ fn estimate_delay(streams: &Streams<'_>, fs_hz: f64, max_delay_s: f64) -> Option
     loop {
         let h = (b - a) / (BRACKET_POINTS + 1) as f64;
         let probes: Vec<f64> = (1..=BRACKET_POINTS).map(|j| a + j as f64 * h).collect();
-        let acc = delay_costs(streams, &in_range, &probes, &mut |_| {})?;
+        let acc = delay_costs(series, &in_range, &probes, &mut |_| {});
         let m = best_of(&probes, &acc);
         if 2.0 * h <= DELAY_TOLERANCE_S {
             // The vertex of the parabola through the best and its neighbours
@@ -1730,8 +1810,8 @@ fn delay_variance((s, s2, k): (f64, f64, f64)) -> f64 {
 /// `None` when there is too little motion (reference std below 1 mrad) or
 /// too few samples. Each cost is one pass over the store: the grid of
 /// one-sample steps in one pass together, then golden-section refinement.
-fn estimate_delay_exhaustive(streams: &Streams<'_>, fs_hz: f64, max_delay_s: f64) -> Option<f64> {
-    let store = streams.store;
+fn estimate_delay_exhaustive(series: &Series<'_>, fs_hz: f64, max_delay_s: f64) -> Option<f64> {
+    let store = series.store;
     let n = store.len();
     if n < 2 {
         return None;
@@ -1744,7 +1824,7 @@ fn estimate_delay_exhaustive(streams: &Streams<'_>, fs_hz: f64, max_delay_s: f64
     };
     // The reference's spread over those samples.
     let (mut count, mut sum) = (0usize, 0.0);
-    for (i, [_, r]) in streams.lowpass()?.enumerate() {
+    for (i, &[_, r]) in series.lp.iter().enumerate() {
         if in_range(i) {
             count += 1;
             sum += r;
@@ -1767,9 +1847,9 @@ fn estimate_delay_exhaustive(streams: &Streams<'_>, fs_hz: f64, max_delay_s: f64
     // Costs of every candidate in one pass (each accumulated in sample
     // order, as a pass per candidate would), with the spread.
     let mut dev_sq = 0.0;
-    let acc = delay_costs(streams, &in_range, &candidates, &mut |r| {
+    let acc = delay_costs(series, &in_range, &candidates, &mut |r| {
         dev_sq += (r - mean) * (r - mean);
-    })?;
+    });
     let sd = (dev_sq / count as f64).sqrt();
     if sd < 1e-3 {
         return None;
@@ -1783,8 +1863,7 @@ fn estimate_delay_exhaustive(streams: &Streams<'_>, fs_hz: f64, max_delay_s: f64
         }
     }
     let cost = |d: f64| -> f64 {
-        delay_costs(streams, &in_range, &[d], &mut |_| {})
-            .map_or(f64::INFINITY, |acc| variance(acc[0]))
+        variance(delay_costs(series, &in_range, &[d], &mut |_| {})[0])
     };
     // Golden-section refinement within one grid step either side.
     Some(estimator::search::golden_section_min(
@@ -1799,42 +1878,41 @@ fn estimate_delay_exhaustive(streams: &Streams<'_>, fs_hz: f64, max_delay_s: f64
 /// `x = est(t) − ref(t − d)` (both low-passed) over the samples `in_range`
 /// keeps, in sample order; `each` sees the reference at each such sample.
 fn delay_costs(
-    streams: &Streams<'_>,
+    series: &Series<'_>,
     in_range: &dyn Fn(usize) -> bool,
     delays: &[f64],
     each: &mut dyn FnMut(f64),
-) -> Option<Vec<(f64, f64, f64)>> {
-    delay_costs_where(streams, in_range, delays, each, &mut || true)
+) -> Vec<(f64, f64, f64)> {
+    delay_costs_where(series, in_range, delays, each, &mut || true)
 }
 
 /// [`delay_costs`] summing only over the in-range samples `take` accepts
 /// (called once per in-range sample, in order); `each` still sees them all.
 fn delay_costs_where(
-    streams: &Streams<'_>,
+    series: &Series<'_>,
     in_range: &dyn Fn(usize) -> bool,
     delays: &[f64],
     each: &mut dyn FnMut(f64),
     take: &mut dyn FnMut() -> bool,
-) -> Option<Vec<(f64, f64, f64)>> {
-    let store = streams.store;
-    let ts = (store.t_first(), store.t_last());
+) -> Vec<(f64, f64, f64)> {
     let mut acc = vec![(0.0f64, 0.0f64, 0.0f64); delays.len()];
     let mut hints = vec![0usize; delays.len()];
-    let mut win = Window::new(streams.lowpass()?);
-    for i in 0..store.len() {
-        let lo = hints.iter().copied().min().unwrap_or(0);
-        win.trim(i.min(lo.saturating_sub(1)));
+    let taps: Vec<Option<Taps>> = delays
+        .iter()
+        .map(|&d| series.uniform.map(|u| Taps::new(d, u)))
+        .collect();
+    for i in 0..series.store.len() {
         if !in_range(i) {
             continue;
         }
-        let Some([e, r]) = win.get(i) else { break };
+        let [e, r] = series.lp[i];
         each(r);
         if !take() {
             continue;
         }
-        let t = store.t_s(i);
+        let t = series.store.t_s(i);
         for (c, &d) in delays.iter().enumerate() {
-            if let Some(ri) = hermite(store, ts, &mut win, |v| v[1], t - d, &mut hints[c], false) {
+            if let Some(ri) = series.reference_at(taps[c].as_ref(), i, t - d, &mut hints[c], false) {
                 let x = e - ri;
                 acc[c].0 += x;
                 acc[c].1 += x * x;
@@ -1842,7 +1920,125 @@ fn delay_costs_where(
             }
         }
     }
-    Some(acc)
+    acc
+}
+
+/// The low-passed `[estimate, reference]` of every sample (computed once
+/// per validation), and what interpolating it needs.
+#[derive(Debug, Clone)]
+struct Series<'a> {
+    store: &'a SampleStore,
+    lp: Vec<[f64; 2]>,
+    cutoff_hz: Option<f64>,
+    /// The nominal sample step when the times are those of a grid
+    /// ([`SampleStore::uniform_step`]): interpolation at a fixed delay is
+    /// then a four-tap filter wherever the neighbours are evenly spaced.
+    uniform: Option<Uniform>,
+}
+
+impl Series<'_> {
+    /// The low-passed reference at `x` = `t(i) − d`, by [`hermite`]: with
+    /// `taps` (the delay's weights on a uniform grid) from the four samples
+    /// around `i − a − 1` when they are evenly spaced, else by locating `x`
+    /// from `hint`.
+    #[inline]
+    fn reference_at(
+        &self,
+        taps: Option<&Taps>,
+        i: usize,
+        x: f64,
+        hint: &mut usize,
+        check_valid: bool,
+    ) -> Option<f64> {
+        if let Some(k) = taps {
+            if let Some(j) = k.bracket(self.store, i) {
+                if check_valid
+                    && !(self.store.reference_valid(j) && self.store.reference_valid(j + 1))
+                {
+                    return None;
+                }
+                let y = |m: usize| self.lp[m][1];
+                return Some(
+                    k.w[0] * y(j - 1) + k.w[1] * y(j) + k.w[2] * y(j + 1) + k.w[3] * y(j + 2),
+                );
+            }
+        }
+        let ts = (self.store.t_first(), self.store.t_last());
+        hermite(self.store, ts, &mut |m| self.lp[m][1], x, hint, check_valid)
+    }
+
+    /// The same series without the uniform-grid shortcut (tests compare
+    /// the two).
+    #[cfg(test)]
+    fn general(&self) -> Self {
+        Self {
+            uniform: None,
+            ..self.clone()
+        }
+    }
+}
+
+/// A grid's nominal step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Uniform {
+    /// Step, s.
+    h: f64,
+    /// Step, µs, when the store keeps integer µs.
+    us: Option<u64>,
+    /// Every interval is one step (no sample lost).
+    everywhere: bool,
+}
+
+/// [`hermite`] at a fixed delay `d` on a uniform grid of step `h`: with
+/// `d = (a + φ)·h`, `0 ≤ φ < 1`, the point `t(i) − d` lies in
+/// `(t(i−a−1), t(i−a)]` at `s = 1 − φ`, and the cubic Hermite of central-
+/// difference slopes is `w·y[i−a−2 … i−a+1]`.
+#[derive(Debug, Clone, Copy)]
+struct Taps {
+    a: i64,
+    w: [f64; 4],
+    uniform: Uniform,
+}
+
+impl Taps {
+    fn new(d: f64, uniform: Uniform) -> Self {
+        let f = d / uniform.h;
+        let a = f.floor();
+        let s = 1.0 - (f - a);
+        let (s2, s3) = (s * s, s * s * s);
+        let h00 = 2.0 * s3 - 3.0 * s2 + 1.0;
+        let h10 = s3 - 2.0 * s2 + s;
+        let h01 = -2.0 * s3 + 3.0 * s2;
+        let h11 = s3 - s2;
+        Self {
+            a: a as i64,
+            w: [
+                -0.5 * h10,
+                h00 - 0.5 * h11,
+                h01 + 0.5 * h10,
+                0.5 * h11,
+            ],
+            uniform,
+        }
+    }
+
+    /// `j = i − a − 1` when samples `j − 1 … j + 2` exist and they and `i`
+    /// sit on the uniform grid (else the general interpolation is used).
+    #[inline]
+    fn bracket(&self, store: &SampleStore, i: usize) -> Option<usize> {
+        let j = i as i64 - self.a - 1;
+        if j < 1 || j + 2 >= store.len() as i64 {
+            return None;
+        }
+        let j = j as usize;
+        if self.uniform.everywhere {
+            return Some(j);
+        }
+        let steps = (self.a + 1).unsigned_abs();
+        let (lo, hi) = if j <= i { (j, i) } else { (i, j) };
+        (store.spans(j - 1, j + 2, 3, self.uniform) && store.spans(lo, hi, steps, self.uniform))
+            .then_some(j)
+    }
 }
 
 #[cfg(test)]
@@ -1859,6 +2055,15 @@ mod tests {
             knee_lower_mps2: [0.0, 9.8],
             hip_specific_force_mps2: 9.8,
             invalid: None,
+        }
+    }
+
+    #[test]
+    fn wrap_is_wrap_pi_bit_for_bit() {
+        let w = noise(20_000, 7);
+        let special = [0.0, -0.0, PI, -PI, TAU, -TAU, 3.0 * PI, 1e-300, -1e-300, f64::NAN];
+        for a in w.iter().map(|x| x * 8.0).chain(special) {
+            assert_eq!(wrap(a).to_bits(), wrap_pi(a).to_bits(), "{a}");
         }
     }
 
@@ -1943,9 +2148,16 @@ mod tests {
             let opts = ValidationOptions::default();
             let fs_hz = store.sample_rate_hz().unwrap();
             let streams = Streams::new(&store, Some(fs_hz), &opts);
-            let fast = estimate_delay(&streams, fs_hz, opts.max_delay_s).unwrap();
-            let slow = estimate_delay_exhaustive(&streams, fs_hz, opts.max_delay_s).unwrap();
+            let series = streams.series().unwrap();
+            assert!(series.uniform.is_some(), "case {seed}: a grid");
+            let fast = estimate_delay(&series, fs_hz, opts.max_delay_s).unwrap();
+            // The reference: the exhaustive search, interpolating every
+            // sample by locating it (no four-tap shortcut).
+            let general = series.general();
+            let slow = estimate_delay_exhaustive(&general, fs_hz, opts.max_delay_s).unwrap();
             assert!((fast - slow).abs() < 1e-7, "case {seed}: {fast} vs {slow}");
+            let also = estimate_delay(&general, fs_hz, opts.max_delay_s).unwrap();
+            assert!((fast - also).abs() < 1e-9, "case {seed}: {fast} vs {also}");
             assert!(
                 (fast - d_true).abs() < 2e-4,
                 "case {seed}: {fast} vs true {d_true}"
@@ -2123,7 +2335,7 @@ mod tests {
         assert_eq!(store.reference_rad(0), want);
         assert_eq!(store.reference_rad(1), None);
         assert!((store.estimate_rad(0).unwrap() - 0.31).abs() < 1e-9);
-        assert!((wrap_pi(store.estimate_rad(1).unwrap() + 3.1)).abs() < 1e-6);
+        assert!((wrap(store.estimate_rad(1).unwrap() + 3.1)).abs() < 1e-6);
         assert_eq!(store.estimate_rad(2), None);
         assert_eq!(
             (store.used(0), store.used(1), store.used(2)),
