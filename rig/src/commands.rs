@@ -161,53 +161,48 @@ struct Validated {
     rms_rad: Option<f64>,
 }
 
-/// Several inputs, each validated on its own thread (at most one per core,
-/// taking the next input as one finishes), each with its own report and
-/// verdict, printed in the order given, then a summary table. The outcome
-/// is the worst: an input that could not be validated (exit 1) over data
-/// quality (4) over accuracy (3) over pass (0); every input is validated
-/// whatever the others give.
+/// Several inputs, validated in parallel (rayon: one worker per core, each
+/// taking the next input as it finishes), each with its own report and
+/// verdict, printed in the order given, then a summary table. The options
+/// are checked once, before any input is read: a bad one is one usage error
+/// (exit 2), not one per input; a `--lowpass-hz` too high for the sample
+/// rate of some inputs is one usage error too, naming them, after the
+/// others' verdicts. The outcome is otherwise the worst: an input that
+/// could not be validated (exit 1) over data quality (4) over accuracy (3)
+/// over pass (0); every input is validated whatever the others give.
 fn validate_many(args: &ValidateArgs, limits: &Limits) -> Result<Outcome> {
-    use std::sync::atomic::{AtomicUsize, Ordering};
-    use std::sync::Mutex;
+    use rayon::prelude::*;
     let n = args.inputs.len();
-    let results: Vec<Mutex<Option<Result<Validated>>>> = (0..n).map(|_| Mutex::new(None)).collect();
-    let next = AtomicUsize::new(0);
-    let workers = std::thread::available_parallelism()
-        .map_or(1, |c| c.get())
-        .min(n);
-    std::thread::scope(|scope| {
-        for _ in 0..workers {
-            scope.spawn(|| loop {
-                let i = next.fetch_add(1, Ordering::Relaxed);
-                if i >= n {
-                    break;
-                }
-                let r = validate_input(
-                    &args.inputs[i],
-                    args.rig.as_deref(),
-                    args.cal.as_deref(),
-                    args.lowpass_hz,
-                    args.recover,
-                    limits,
-                );
-                if let Ok(mut slot) = results[i].lock() {
-                    *slot = Some(r);
-                }
-            });
-        }
-    });
+    if let Some(hz) = args.lowpass_hz {
+        crate::error::positive("--lowpass-hz", hz, "frequency")?;
+    }
+    if let Some(rig) = args.rig.as_deref() {
+        crate::config::RigConfig::load(rig)?;
+    }
+    if let Some(cal) = args.cal.as_deref() {
+        crate::calfile::Loaded::load(cal)?;
+    }
+    let results: Vec<Result<Validated>> = args
+        .inputs
+        .par_iter()
+        .map(|input| {
+            validate_input(
+                input,
+                args.rig.as_deref(),
+                args.cal.as_deref(),
+                args.lowpass_hz,
+                args.recover,
+                limits,
+            )
+        })
+        .collect();
+    let mut usage: Vec<String> = Vec::new();
     let mut worst = 0u8;
     let mut docs = Vec::with_capacity(n);
     let mut table =
         String::from("\nsummary\n  verdict    samples    delay_ms    rms_rad   input\n");
-    for (input, slot) in args.inputs.iter().zip(results) {
+    for (input, r) in args.inputs.iter().zip(results) {
         let name = input.display().to_string();
-        let r = slot
-            .into_inner()
-            .ok()
-            .flatten()
-            .unwrap_or_else(|| Err(anyhow!("{name}: the validation thread stopped")));
         match r {
             Ok(v) => {
                 output::print(&v.human)?;
@@ -232,6 +227,14 @@ fn validate_many(args: &ValidateArgs, limits: &Limits) -> Result<Outcome> {
                 }
                 docs.push(doc);
             }
+            Err(e) if e.downcast_ref::<crate::error::UsageError>().is_some() => {
+                table += &format!(
+                    "  {:<9} {:>8} {:>11} {:>10}   {name}\n",
+                    "USAGE", "-", "-", "-"
+                );
+                usage.push(e.to_string());
+                docs.push(serde_json::json!({ "input": name, "error": format!("{e:#}") }));
+            }
             Err(e) => {
                 crate::diag!("rig: error: {e:#}");
                 worst = 3;
@@ -246,6 +249,14 @@ fn validate_many(args: &ValidateArgs, limits: &Limits) -> Result<Outcome> {
     output::print(&table)?;
     if let Some(path) = &args.json {
         output::write_whole(path, &(serde_json::to_string_pretty(&docs)? + "\n"))?;
+    }
+    if !usage.is_empty() {
+        return Err(crate::error::UsageError::new(format!(
+            "{} of {n} inputs cannot be validated with these options: {}",
+            usage.len(),
+            usage.join("; ")
+        ))
+        .into());
     }
     match worst {
         0 => Ok(Outcome::Ok),

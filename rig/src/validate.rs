@@ -18,12 +18,17 @@
 //!   grid + golden-section search it replaced agrees to nanoseconds), with
 //!   the reference interpolated by cubic Hermite.
 //!
-//! Memory: a run is held in a [`SampleStore`] (about 10 bytes per sample of
-//! a recording) and every series is recomputed from it, a block at a time,
-//! for each pass ([`validate_store`]); the zero-phase filter runs in blocks
-//! whose backward pass starts far enough past their end to agree with
-//! `filtfilt` of the whole series to rounding, and the 95th percentile is
-//! found by radix selection. An hour at 2 kHz validates in under 100 MB.
+//! Memory and speed: a run is held in a [`SampleStore`] (about 10 bytes per
+//! sample of a recording); [`validate_store`] low-passes it once (the
+//! zero-phase filter in blocks whose backward pass starts far enough past
+//! their end to agree with `filtfilt` of the whole series to rounding) and
+//! keeps the two low-passed series (16 bytes a sample). On a uniform grid
+//! (no sample lost, integer-µs steps) the Hermite interpolation at a fixed
+//! delay is a four-tap filter with the same weights for every sample, so the
+//! delay search costs each candidate delay in a few operations a sample;
+//! elsewhere each point is located and interpolated as before. The 95th
+//! percentile is found by radix selection. An hour at 2 kHz validates in
+//! about 190 MB (docs/benchmarks.md).
 
 use std::collections::{BTreeMap, VecDeque};
 use std::f64::consts::TAU;
@@ -1393,8 +1398,8 @@ type Pass<'a> = dyn FnMut(&mut dyn FnMut(f64)) + 'a;
 type SetPass<'a> = dyn FnMut(&mut dyn FnMut(usize, f64)) + 'a;
 
 /// The [`Stats`] of several sets of errors that one pass yields together:
-/// `pass` is called a few times (the sums, the variance, then the
-/// 95th-percentile selection by radix), each time handing every error of
+/// `pass` is called a few times (the sums, then the 95th-percentile
+/// selection by radix, whose first pass also sums the deviations), each time handing every error of
 /// every set, in the same order, to its argument as `(set, error)`.
 fn stats_of_sets(sets: usize, pass: &mut SetPass<'_>) -> Vec<Option<Stats>> {
     #[derive(Clone, Copy, Default)]
@@ -1418,7 +1423,6 @@ fn stats_of_sets(sets: usize, pass: &mut SetPass<'_>) -> Vec<Option<Stats>> {
         });
     });
     let means: Vec<f64> = sums.iter().map(|a| a.sum / a.n.max(1) as f64).collect();
-    pass(&mut |s, e| sums[s].dev_sq += (e - means[s]) * (e - means[s]));
     // Nearest rank: the ⌈0.95·n⌉-th smallest |error|.
     let ranks: Vec<Option<u64>> = sums
         .iter()
@@ -1430,9 +1434,23 @@ fn stats_of_sets(sets: usize, pass: &mut SetPass<'_>) -> Vec<Option<Stats>> {
         })
         .collect();
     let counts: Vec<u64> = sums.iter().map(|a| a.n).collect();
+    // The deviations are summed in the selection's first pass (which needs
+    // only the counts), in the same order as a pass of their own would.
+    let mut deviations = true;
     let p95 = select_ranks(&ranks, &counts, &mut |add| {
-        pass(&mut |s, e| add(s, e.abs()))
+        if std::mem::take(&mut deviations) {
+            pass(&mut |s, e| {
+                sums[s].dev_sq += (e - means[s]) * (e - means[s]);
+                add(s, e.abs());
+            })
+        } else {
+            pass(&mut |s, e| add(s, e.abs()))
+        }
     });
+    if deviations {
+        // No selection pass ran (every set empty).
+        pass(&mut |s, e| sums[s].dev_sq += (e - means[s]) * (e - means[s]));
+    }
     sums.iter()
         .zip(p95)
         .map(|(a, p95)| {
