@@ -31,11 +31,10 @@
 //! about 190 MB (docs/benchmarks.md).
 
 use std::collections::{BTreeMap, VecDeque};
-use std::f64::consts::TAU;
+use std::f64::consts::{PI, TAU};
 
 use acc8r_proto::RawSample;
 use estimator::angle::wrap_pi;
-use std::f64::consts::PI;
 use estimator::{Butterworth, CausalFilter, KneeEstimate};
 use serde::Serialize;
 
@@ -706,9 +705,7 @@ impl SampleStore {
     fn spans(&self, lo: usize, hi: usize, steps: u64, u: Uniform) -> bool {
         match u.us {
             Some(us) => self.t_us(hi).checked_sub(self.t_us(lo)) == steps.checked_mul(us),
-            None => {
-                ((self.t_s(hi) - self.t_s(lo)) - steps as f64 * u.h).abs() <= 1e-9 * u.h
-            }
+            None => ((self.t_s(hi) - self.t_s(lo)) - steps as f64 * u.h).abs() <= 1e-9 * u.h,
         }
     }
 
@@ -1880,9 +1877,7 @@ fn estimate_delay_exhaustive(series: &Series<'_>, fs_hz: f64, max_delay_s: f64) 
             best_d = d;
         }
     }
-    let cost = |d: f64| -> f64 {
-        variance(delay_costs(series, &in_range, &[d], &mut |_| {})[0])
-    };
+    let cost = |d: f64| -> f64 { variance(delay_costs(series, &in_range, &[d], &mut |_| {})[0]) };
     // Golden-section refinement within one grid step either side.
     Some(estimator::search::golden_section_min(
         cost,
@@ -1930,7 +1925,8 @@ fn delay_costs_where(
         }
         let t = series.store.t_s(i);
         for (c, &d) in delays.iter().enumerate() {
-            if let Some(ri) = series.reference_at(taps[c].as_ref(), i, t - d, &mut hints[c], false) {
+            if let Some(ri) = series.reference_at(taps[c].as_ref(), i, t - d, &mut hints[c], false)
+            {
                 let x = e - ri;
                 acc[c].0 += x;
                 acc[c].1 += x * x;
@@ -2030,12 +2026,7 @@ impl Taps {
         let h11 = s3 - s2;
         Self {
             a: a as i64,
-            w: [
-                -0.5 * h10,
-                h00 - 0.5 * h11,
-                h01 + 0.5 * h10,
-                0.5 * h11,
-            ],
+            w: [-0.5 * h10, h00 - 0.5 * h11, h01 + 0.5 * h10, 0.5 * h11],
             uniform,
         }
     }
@@ -2079,7 +2070,18 @@ mod tests {
     #[test]
     fn wrap_is_wrap_pi_bit_for_bit() {
         let w = noise(20_000, 7);
-        let special = [0.0, -0.0, PI, -PI, TAU, -TAU, 3.0 * PI, 1e-300, -1e-300, f64::NAN];
+        let special = [
+            0.0,
+            -0.0,
+            PI,
+            -PI,
+            TAU,
+            -TAU,
+            3.0 * PI,
+            1e-300,
+            -1e-300,
+            f64::NAN,
+        ];
         for a in w.iter().map(|x| x * 8.0).chain(special) {
             assert_eq!(wrap(a).to_bits(), wrap_pi(a).to_bits(), "{a}");
         }

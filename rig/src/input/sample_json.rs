@@ -164,11 +164,19 @@ mod tests {
         }
         let edge = [0, 1, 9, 10, u64::MAX, u64::MAX / 10];
         SampleMsg {
-            seq: if k % 3 == 0 { edge[(k / 3) as usize % 6] } else { next() >> (k % 64) },
+            seq: if k % 3 == 0 {
+                edge[(k / 3) as usize % 6]
+            } else {
+                next() >> (k % 64)
+            },
             board_time_us: next() >> (next() % 64),
             counts,
             resolver: next() as u16,
-            flags: if k % 5 == 0 { u16::MAX } else { (next() % 4) as u16 },
+            flags: if k % 5 == 0 {
+                u16::MAX
+            } else {
+                (next() % 4) as u16
+            },
             host_time_ns: (k % 2 == 0).then(|| next()),
             board_time: match k % 4 {
                 0 => None,
@@ -184,7 +192,12 @@ mod tests {
         for k in 0..5000 {
             let m = msg(k);
             let bytes = serde_json::to_vec(&m).unwrap();
-            assert_eq!(exact(&bytes).as_ref(), Some(&m), "{}", String::from_utf8_lossy(&bytes));
+            assert_eq!(
+                exact(&bytes).as_ref(),
+                Some(&m),
+                "{}",
+                String::from_utf8_lossy(&bytes)
+            );
             assert_eq!(parse_sample(&bytes).unwrap(), m);
         }
     }
@@ -204,13 +217,18 @@ mod tests {
                 m.seq,
                 m.host_time_ns.unwrap()
             ),
-            serde_json::to_string(&m).unwrap().replace(r#""seq""#, r#""\u0073eq""#),
+            serde_json::to_string(&m)
+                .unwrap()
+                .replace(r#""seq""#, r#""\u0073eq""#),
             serde_json::to_string(&m).unwrap() + " \n",
         ];
         for text in &other {
             assert!(exact(text.as_bytes()).is_none(), "{text}");
             let got = parse_sample(text.as_bytes()).unwrap();
-            assert_eq!((got.seq, got.counts, got.resolver), (m.seq, m.counts, m.resolver));
+            assert_eq!(
+                (got.seq, got.counts, got.resolver),
+                (m.seq, m.counts, m.resolver)
+            );
         }
         let nulls = r#"{"seq":1,"board_time_us":2,"counts":[0,0,0,0,0,0,0,0],"resolver":3,"flags":0,"host_time_ns":null}"#;
         assert!(exact(nulls.as_bytes()).is_none());
@@ -219,19 +237,35 @@ mod tests {
 
     #[test]
     fn malformed_messages_are_refused_naming_the_field() {
-        let good = r#"{"seq":1,"board_time_us":2,"counts":[0,0,0,0,0,0,0,0],"resolver":3,"flags":0}"#;
+        let good =
+            r#"{"seq":1,"board_time_us":2,"counts":[0,0,0,0,0,0,0,0],"resolver":3,"flags":0}"#;
         let cases = [
-            (good.replace(r#""resolver":3"#, r#""resolver":70000"#), "resolver"),
-            (good.replace("[0,0,0,0,0,0,0,0]", "[0,0,0,40000,0,0,0,0]"), "counts"),
-            (good.replace("[0,0,0,0,0,0,0,0]", "[0,0,0,0,0,0,0]"), "counts"),
+            (
+                good.replace(r#""resolver":3"#, r#""resolver":70000"#),
+                "resolver",
+            ),
+            (
+                good.replace("[0,0,0,0,0,0,0,0]", "[0,0,0,40000,0,0,0,0]"),
+                "counts",
+            ),
+            (
+                good.replace("[0,0,0,0,0,0,0,0]", "[0,0,0,0,0,0,0]"),
+                "counts",
+            ),
             (good.replace(r#""seq":1"#, r#""seq":01"#), "seq"),
             (good.replace(r#""seq":1"#, r#""seq":-1"#), "seq"),
             (good.replace(r#""flags":0"#, r#""flags":0.5"#), "flags"),
             (
-                good.replace(r#""board_time_us":2"#, r#""board_time_us":18446744073709551616"#),
+                good.replace(
+                    r#""board_time_us":2"#,
+                    r#""board_time_us":18446744073709551616"#,
+                ),
                 "board_time_us",
             ),
-            (good.replace('}', r#","board_time":"guessed"}"#), "board_time"),
+            (
+                good.replace('}', r#","board_time":"guessed"}"#),
+                "board_time",
+            ),
         ];
         for (text, field) in &cases {
             assert!(exact(text.as_bytes()).is_none(), "{text}");
@@ -261,7 +295,12 @@ mod tests {
                     m[pos] = b;
                     let serde: Result<SampleMsg, _> = serde_json::from_slice(&m);
                     if let Some(fast) = exact(&m) {
-                        assert_eq!(serde.as_ref().ok(), Some(&fast), "{}", String::from_utf8_lossy(&m));
+                        assert_eq!(
+                            serde.as_ref().ok(),
+                            Some(&fast),
+                            "{}",
+                            String::from_utf8_lossy(&m)
+                        );
                     }
                 }
                 let cut = &bytes[..pos];
