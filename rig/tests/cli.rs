@@ -287,6 +287,14 @@ fn validate_limits_and_lowpass_are_checked_exit_2() {
         let mut args = vec!["validate", csv];
         args.extend_from_slice(extra);
         assert_usage_error(&run(&args), names);
+        // With several inputs a bad option is one usage error, not one per
+        // input (checked before any is read, or gathered after).
+        let mut args = vec!["validate", csv, csv, csv];
+        args.extend_from_slice(extra);
+        let o = run(&args);
+        assert_usage_error(&o, names);
+        let lines = stderr(&o).lines().filter(|l| l.contains("error")).count();
+        assert_eq!(lines, 1, "{}", stderr(&o));
     }
     // Zero and infinite limits are limits: the run is judged against them.
     let f = record(dir.path(), "run.mcap", "mock:free-swing", 1, "6", &[]);
