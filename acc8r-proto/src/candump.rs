@@ -222,6 +222,112 @@ pub fn parse_line_borrowed(
     }))
 }
 
+/// The line every candump writes, parsed straight from its bytes in one
+/// pass: `(SECS.FRAC) IFACE ID#HEX`, optionally ` R` or ` T`, then `\n`,
+/// with single spaces, 1–9 fraction digits, a printable ASCII interface, a
+/// 3-digit standard or 8-digit extended data-frame identifier and 0–8
+/// payload bytes. Returns the record and the bytes used (newline included),
+/// or `None` for anything else — another spacing, a remote or error frame,
+/// a raw DLC, a line not ended within `bytes`, any mistake — which then
+/// takes the general path ([`parse_line_borrowed`]), the one place errors
+/// are worded. Where this accepts a line it gives what the general path
+/// gives (tested on random and mutated lines).
+fn parse_plain(bytes: &[u8]) -> Option<(CandumpLine<'_>, usize)> {
+    let mut i = 0;
+    let at = |i: usize| bytes.get(i).copied();
+    if at(0)? != b'(' {
+        return None;
+    }
+    i += 1;
+    let mut secs = 0u64;
+    let start = i;
+    while let Some(d @ b'0'..=b'9') = at(i) {
+        secs = secs.checked_mul(10)?.checked_add(u64::from(d - b'0'))?;
+        i += 1;
+    }
+    if i == start || at(i)? != b'.' {
+        return None;
+    }
+    i += 1;
+    let (mut frac, start) = (0u64, i);
+    while let Some(d @ b'0'..=b'9') = at(i) {
+        frac = frac * 10 + u64::from(d - b'0');
+        i += 1;
+        if i - start > 9 {
+            return None;
+        }
+    }
+    let digits = i - start;
+    if digits == 0 || at(i)? != b')' || at(i + 1)? != b' ' {
+        return None;
+    }
+    let timestamp_ns = secs
+        .checked_mul(1_000_000_000)?
+        .checked_add(frac * 10u64.pow(9 - digits as u32))?;
+    i += 2;
+    let start = i;
+    while let Some(b'!'..=b'~') = at(i) {
+        i += 1;
+    }
+    if i == start || at(i)? != b' ' {
+        return None;
+    }
+    // Printable ASCII: valid UTF-8 by construction.
+    let interface = std::str::from_utf8(&bytes[start..i]).ok()?;
+    i += 1;
+    let (mut id, start) = (0u32, i);
+    while let Some(n) = at(i).and_then(nibble) {
+        id = id << 4 | u32::from(n);
+        i += 1;
+        if i - start > 8 {
+            return None;
+        }
+    }
+    let extended = match i - start {
+        3 if id <= STANDARD_ID_MAX => false,
+        8 if id <= EXTENDED_ID_MAX => true,
+        _ => return None,
+    };
+    if at(i)? != b'#' {
+        return None;
+    }
+    i += 1;
+    let mut data = [0u8; 8];
+    let mut len = 0;
+    while let Some(hi) = at(i).and_then(nibble) {
+        let lo = at(i + 1).and_then(nibble)?;
+        *data.get_mut(len)? = hi << 4 | lo;
+        len += 1;
+        i += 2;
+    }
+    let direction = match (at(i)?, at(i + 1)) {
+        (b'\n', _) => None,
+        (b' ', Some(b'R')) => Some(Direction::Received),
+        (b' ', Some(b'T')) => Some(Direction::Transmitted),
+        _ => return None,
+    };
+    if direction.is_some() {
+        i += 2;
+        if at(i)? != b'\n' {
+            return None;
+        }
+    }
+    let frame = CanFrame {
+        id,
+        extended,
+        kind: FrameKind::Data,
+        len: len as u8,
+        data,
+    };
+    let line = CandumpLine {
+        timestamp_ns,
+        interface,
+        frame,
+        direction,
+    };
+    Some((line, i + 1))
+}
+
 /// Whitespace as `char::is_whitespace` sees it, for ASCII bytes.
 fn is_ascii_space(b: u8) -> bool {
     matches!(b, b' ' | b'\t' | b'\n' | 0x0B | 0x0C | b'\r')
@@ -510,6 +616,17 @@ impl CandumpReader {
         }
         let mut rest = bytes;
         while !rest.is_empty() {
+            // The common line, whole in `bytes`: parsed in one pass.
+            if self.buf.is_empty() && !self.discarding {
+                if let Some((record, used)) = parse_plain(rest) {
+                    self.stats.consumed += used as u64;
+                    self.stats.frames += 1;
+                    self.line += 1;
+                    rest = &rest[used..];
+                    out(CandumpItem::Record(record));
+                    continue;
+                }
+            }
             let (seg, newline) = match rest.iter().position(|&b| b == b'\n') {
                 Some(i) => (&rest[..i], true),
                 None => (rest, false),
@@ -791,6 +908,90 @@ mod tests {
             let (na, nb) = (split_ascii(&line, &mut a), split_unicode(&line, &mut b));
             assert_eq!((na, &a[..na]), (nb, &b[..nb]), "{line:?}");
         }
+    }
+
+    #[test]
+    fn the_one_pass_parser_agrees_with_the_general_one() {
+        // Well-formed lines (every id width, payload length and direction)
+        // must take the fast path; those and random mutations of them,
+        // wherever the fast path accepts one, must give the general
+        // parser's record and use the whole line.
+        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let alphabet = b" \t\r()#._RT0123456789abcdefABCDEFxz\xC3\xA9";
+        let (mut fast, mut total) = (0, 0);
+        for n in 0..40_000 {
+            let r = next();
+            let secs = match r % 4 {
+                0 => "0".to_string(),
+                1 => ((r >> 8) % 10_000_000_000).to_string(),
+                2 => "18446744073".to_string(),
+                _ => "99999999999999999999".to_string(),
+            };
+            let frac = &"123456789"[..1 + (r >> 3) as usize % 9];
+            let iface = ["can0", "vcan12", "x", "é"][(r >> 12) as usize % 4];
+            let id = match (r >> 16) % 5 {
+                0 => format!("{:03X}", (r >> 20) % 0x800),
+                1 => format!("{:03x}", (r >> 20) % 0x1000),
+                2 => format!("{:08X}", (r >> 20) % 0x2000_0000),
+                3 => format!("{:08x}", r >> 32),
+                _ => format!("{:X}", (r >> 20) % 0x10_0000),
+            };
+            let payload: String = (0..(r >> 40) % 9)
+                .map(|k| format!("{:02X}", (r >> (k * 3)) as u8))
+                .collect();
+            let dir = ["", " R", " T"][(r >> 44) as usize % 3];
+            let good = format!("({secs}.{frac}) {iface} {id}#{payload}{dir}");
+            let mut bytes = good.clone().into_bytes();
+            // Half the lines: one to three random byte edits.
+            if n % 2 == 1 {
+                for _ in 0..1 + next() % 3 {
+                    let (at, b) = (next() as usize % (bytes.len() + 1), next());
+                    let c = alphabet[(b % alphabet.len() as u64) as usize];
+                    match b >> 60 {
+                        0..=5 if at < bytes.len() => bytes[at] = c,
+                        6..=10 => bytes.insert(at.min(bytes.len()), c),
+                        _ if at < bytes.len() => {
+                            bytes.remove(at);
+                        }
+                        _ => {}
+                    }
+                }
+            }
+            bytes.push(b'\n');
+            total += 1;
+            let general = std::str::from_utf8(&bytes[..bytes.len() - 1])
+                .ok()
+                .map(|t| parse_line_borrowed(t, 1));
+            match parse_plain(&bytes) {
+                Some((line, used)) => {
+                    fast += 1;
+                    assert_eq!(used, bytes.len(), "{:?}", String::from_utf8_lossy(&bytes));
+                    assert_eq!(
+                        general,
+                        Some(Ok(Some(line))),
+                        "{:?}",
+                        String::from_utf8_lossy(&bytes)
+                    );
+                }
+                None => {
+                    let plain = n % 2 == 0
+                        && iface != "é"
+                        && secs.len() < 20
+                        && secs != "18446744073"
+                        && (r >> 16) % 5 != 4
+                        && !((r >> 16) % 5 == 1 && (r >> 20) % 0x1000 > 0x7FF)
+                        && !((r >> 16) % 5 == 3 && (r >> 32) > 0x1FFF_FFFF);
+                    assert!(!plain, "well-formed {good:?} missed the fast path");
+                }
+            }
+        }
+        assert!(fast > total / 8, "{fast} of {total} on the fast path");
     }
 
     #[test]
