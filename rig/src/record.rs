@@ -268,7 +268,8 @@ struct Session {
     totals: Totals,
     ended_by: Ending,
     wall_start: Instant,
-    stall: crate::stall::StallWatch,
+    /// The stall watch (none for a file replayed without --stall-timeout).
+    stall: Option<crate::stall::StallWatch>,
     stalled: Option<String>,
 }
 
@@ -364,11 +365,12 @@ impl Session {
             totals: Totals::default(),
             ended_by: Ending::Duration,
             wall_start: Instant::now(),
-            // A file ends by itself; its pauses (--realtime) are its own.
-            stall: crate::stall::StallWatch::new(match (args.stall_timeout, spec) {
-                (None, SourceSpec::Candump { .. } | SourceSpec::Mcap { .. }) => f64::INFINITY,
-                _ => args.stall_timeout_s()?,
-            }),
+            // A file ends by itself; its pauses (--realtime) are its own: no
+            // watch (and no clock read per event) unless --stall-timeout asks.
+            stall: match (args.stall_timeout, spec) {
+                (None, SourceSpec::Candump { .. } | SourceSpec::Mcap { .. }) => None,
+                _ => Some(crate::stall::StallWatch::new(args.stall_timeout_s()?)),
+            },
             stalled: None,
         })
     }
@@ -381,7 +383,11 @@ impl Session {
                 self.ended_by = Ending::Interrupted;
                 return Ok(());
             }
-            if let Some(why) = self.stall.check(&*self.source, &self.source_name) {
+            if let Some(why) = self
+                .stall
+                .as_mut()
+                .and_then(|s| s.check(&*self.source, &self.source_name))
+            {
                 self.ended_by = Ending::Stall;
                 self.stalled = Some(why);
                 return Ok(());
@@ -392,8 +398,8 @@ impl Session {
                 Ok(None) => continue,
                 Err(e) => return Err(anyhow!("source {} failed: {e}", self.source_name)),
             };
-            if matches!(event, SourceEvent::Sample(_)) {
-                self.stall.sample(&*self.source);
+            if let (SourceEvent::Sample(_), Some(stall)) = (&event, self.stall.as_mut()) {
+                stall.sample(&*self.source);
             }
             self.drain_tap()?;
             if let Flow::End(why) = self.handle_event(event)? {
@@ -498,7 +504,7 @@ impl Session {
             .estimate;
         self.totals.samples += 1;
         self.totals.valid += u64::from(estimate.is_valid());
-        self.rec.write_knee(log_ns, &knee_msg(&estimate))?;
+        self.rec.write_knee_estimate(log_ns, &estimate)?;
         if let Some(truth) = &ev.truth {
             self.rec.write_truth(log_ns, &TruthMsg::from(truth))?;
         }

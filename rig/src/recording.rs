@@ -27,14 +27,17 @@ use std::sync::{Arc, Mutex};
 use acc8r_proto::{BoardStatus, RawSample};
 use anyhow::{anyhow, bail, Context, Result};
 use drivers::{BoardTimeProvenance, SampleEvent, SourceInfo};
-use estimator::{EstimatorConfig, PendulumState, Phase, N_CHANNELS};
+use estimator::{EstimatorConfig, KneeEstimate, PendulumState, Phase, N_CHANNELS};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
+pub mod json;
+
 pub use crate::mcap_read::ReadOptions;
 use crate::mcap_read::{read_mcap, Event, ReadReport};
 use crate::output::OutFile;
+use json::WriteJson;
 
 /// Topic of raw samples.
 pub const TOPIC_SAMPLE: &str = "/acc8r/sample";
@@ -565,6 +568,8 @@ pub struct Recorder<W: Write + Seek> {
     /// The file in messages: `r.mcap (as r.mcap.partial)`.
     path: String,
     buf: Vec<u8>,
+    /// Where an invalid estimate's reason is formatted.
+    scratch: String,
     /// The cause of the first I/O error, kept by an [`OutFile`] below.
     cause: Option<Arc<Mutex<Option<String>>>>,
     /// Set by the first failed write: the error every later call gives.
@@ -680,6 +685,7 @@ impl<W: Write + Seek> Recorder<W> {
             last_flush_ns: 0,
             path: name.to_string(),
             buf: Vec::with_capacity(256),
+            scratch: String::new(),
             cause: None,
             failed: None,
         })
@@ -715,27 +721,27 @@ impl<W: Write + Seek> Recorder<W> {
 
     /// A raw sample on `/acc8r/sample`, at `log_time_ns`.
     pub fn write_sample(&mut self, log_time_ns: u64, msg: &SampleMsg) -> Result<()> {
-        self.put(|c| &mut c.sample, log_time_ns, msg)
+        self.put_json(|c| &mut c.sample, log_time_ns, msg)
     }
 
     /// A knee estimate on `/knee`.
     pub fn write_knee(&mut self, log_time_ns: u64, msg: &KneeMsg) -> Result<()> {
-        self.put(|c| &mut c.knee, log_time_ns, msg)
+        self.put_json(|c| &mut c.knee, log_time_ns, msg)
     }
 
     /// A reference angle on `/reference`.
     pub fn write_reference(&mut self, log_time_ns: u64, msg: &ReferenceMsg) -> Result<()> {
-        self.put(|c| &mut c.reference, log_time_ns, msg)
+        self.put_json(|c| &mut c.reference, log_time_ns, msg)
     }
 
     /// The simulated truth on `/truth`.
     pub fn write_truth(&mut self, log_time_ns: u64, msg: &TruthMsg) -> Result<()> {
-        self.put(|c| &mut c.truth, log_time_ns, msg)
+        self.put_json(|c| &mut c.truth, log_time_ns, msg)
     }
 
     /// A board STATUS on `/acc8r/status`.
     pub fn write_status(&mut self, log_time_ns: u64, msg: &BoardStatus) -> Result<()> {
-        self.put(|c| &mut c.status, log_time_ns, msg)
+        self.put_json(|c| &mut c.status, log_time_ns, msg)
     }
 
     /// A decode problem on `/acc8r/problems`.
@@ -758,6 +764,24 @@ impl<W: Write + Seek> Recorder<W> {
         self.put(|c| &mut c.link, log_time_ns, msg)
     }
 
+    /// The `/knee` message of `estimate` (the bytes of its [`KneeMsg`]),
+    /// without building the message: its reason is formatted into a buffer
+    /// the recorder keeps.
+    pub fn write_knee_estimate(&mut self, log_time_ns: u64, estimate: &KneeEstimate) -> Result<()> {
+        self.check()?;
+        let (id, sequence) = self.next_sequence(|c| &mut c.knee);
+        self.buf.clear();
+        json::write_knee_estimate(estimate, &mut self.scratch, &mut self.buf);
+        self.send_buf(id, sequence, log_time_ns)
+    }
+
+    /// The channel's id and the sequence number of its next message.
+    fn next_sequence(&mut self, channel: fn(&mut Channels) -> &mut Channel) -> (u16, u32) {
+        let channel = channel(&mut self.channels);
+        channel.sequence = channel.sequence.wrapping_add(1);
+        (channel.id, channel.sequence)
+    }
+
     fn put<T: Serialize>(
         &mut self,
         channel: fn(&mut Channels) -> &mut Channel,
@@ -765,10 +789,23 @@ impl<W: Write + Seek> Recorder<W> {
         msg: &T,
     ) -> Result<()> {
         self.check()?;
-        let channel = channel(&mut self.channels);
-        channel.sequence = channel.sequence.wrapping_add(1);
-        let (id, sequence) = (channel.id, channel.sequence);
+        let (id, sequence) = self.next_sequence(channel);
         self.send(id, sequence, log_time_ns, msg)
+    }
+
+    /// [`put`](Self::put) for the per-sample topics: their JSON written
+    /// straight into the buffer (the same bytes as serde_json's).
+    fn put_json<T: WriteJson>(
+        &mut self,
+        channel: fn(&mut Channels) -> &mut Channel,
+        log_time_ns: u64,
+        msg: &T,
+    ) -> Result<()> {
+        self.check()?;
+        let (id, sequence) = self.next_sequence(channel);
+        self.buf.clear();
+        msg.write_json(&mut self.buf);
+        self.send_buf(id, sequence, log_time_ns)
     }
 
     /// A topic beyond the standard ones (a JSON schema titled `title`),
@@ -807,14 +844,19 @@ impl<W: Write + Seek> Recorder<W> {
         log_time_ns: u64,
         msg: &T,
     ) -> Result<()> {
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, msg)?;
+        self.send_buf(channel_id, sequence, log_time_ns)
+    }
+
+    /// Writes the message in `self.buf`.
+    fn send_buf(&mut self, channel_id: u16, sequence: u32, log_time_ns: u64) -> Result<()> {
         let header = mcap::records::MessageHeader {
             channel_id,
             sequence,
             log_time: log_time_ns,
             publish_time: log_time_ns,
         };
-        self.buf.clear();
-        serde_json::to_writer(&mut self.buf, msg)?;
         if let Err(e) = self.writer.write_to_known_channel(&header, &self.buf) {
             return Err(self.fail(e));
         }
