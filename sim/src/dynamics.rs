@@ -93,6 +93,7 @@
 
 use std::f64::consts::TAU;
 
+use estimator::forward::BarTrig;
 use estimator::{Geometry, PendulumState, G_MPS2};
 use serde::{Deserialize, Serialize};
 
@@ -575,10 +576,24 @@ impl Dynamics {
         hip_torque_nm: f64,
         pivot_accel_mps2: [f64; 2],
     ) -> (f64, f64) {
+        self.accelerations_with_trig(state, hip_torque_nm, pivot_accel_mps2, &BarTrig::of(state))
+    }
+
+    /// [`accelerations_on_moving_base`](Self::accelerations_on_moving_base)
+    /// with the angles' sines and cosines given (`trig` must be
+    /// `BarTrig::of(state)`): the simulator computes them once per
+    /// evaluation and hands the same to the forward model.
+    pub fn accelerations_with_trig(
+        &self,
+        state: &PendulumState,
+        hip_torque_nm: f64,
+        pivot_accel_mps2: [f64; 2],
+        trig: &BarTrig,
+    ) -> (f64, f64) {
         let (w1, w2) = (state.omega1_radps, state.omega2_radps);
-        // One sin_cos per angle; Δ = θ1 − θ2 from the difference formulas.
-        let (s1, c1) = state.theta1_rad.sin_cos();
-        let (s2, c2) = state.theta2_rad.sin_cos();
+        // One sin_cos per angle (shared); Δ = θ1 − θ2 from the difference formulas.
+        let (s1, c1) = trig.theta1;
+        let (s2, c2) = trig.theta2;
         let (s_delta, c_delta) = (s1 * c2 - c1 * s2, c1 * c2 + s1 * s2);
         let knee = self.knee_damping_nms * (w2 - w1);
         let mut rhs1 = hip_torque_nm - self.hip_damping_nms * w1 + knee

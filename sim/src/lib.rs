@@ -91,6 +91,7 @@ pub mod wire;
 
 use acc8r_proto::icd::{rate_allowed, MAX_RATE_HZ, MIN_RATE_HZ};
 use acc8r_proto::{MotorCommand, MotorFeedback, RawSample};
+use estimator::forward::BarTrig;
 use estimator::{Geometry, PendulumState, Phase, N_CHANNELS};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -272,6 +273,47 @@ pub enum MockError {
     },
 }
 
+/// Fine steps whose analog-noise deviates [`NoiseBlock`] draws at once.
+const NOISE_BLOCK_STEPS: usize = 64;
+
+/// Standard normal deviates for the fine steps, eight a step, drawn from
+/// the generator [`NOISE_BLOCK_STEPS`] steps at a time in one tight loop and
+/// handed out in the order drawn: the same numbers, in the same order, as
+/// drawing eight at every step (the generator draws nothing else after
+/// `initialise`), so the samples do not depend on the block size (tested).
+#[derive(Debug, Clone)]
+struct NoiseBlock {
+    z: Vec<[f64; N_CHANNELS]>,
+    next: usize,
+}
+
+impl NoiseBlock {
+    fn new() -> Self {
+        Self {
+            z: Vec::new(),
+            next: 0,
+        }
+    }
+
+    /// The next step's eight deviates.
+    fn next(&mut self, rng: &mut ChaCha8Rng) -> [f64; N_CHANNELS] {
+        self.next_of(rng, NOISE_BLOCK_STEPS)
+    }
+
+    fn next_of(&mut self, rng: &mut ChaCha8Rng, block_steps: usize) -> [f64; N_CHANNELS] {
+        if self.next == self.z.len() {
+            self.z.clear();
+            self.z.resize(block_steps, [0.0; N_CHANNELS]);
+            for z in self.z.iter_mut().flatten() {
+                *z = rng.sample(StandardNormal);
+            }
+            self.next = 0;
+        }
+        self.next += 1;
+        self.z[self.next - 1]
+    }
+}
+
 /// Cubic Hermite interpolation at fraction `s` of a step of `h` between
 /// `(x0, x0')` and `(x1, x1')`.
 fn hermite((x0, v0): (f64, f64), (x1, v1): (f64, f64), h: f64, s: f64) -> f64 {
@@ -311,6 +353,8 @@ pub struct Simulation {
     /// Any channel has a noise density: the fine steps draw noise.
     analog_noise: bool,
     rng: ChaCha8Rng,
+    /// The analog noise's deviates, drawn from `rng` in blocks.
+    noise: NoiseBlock,
     y: [f64; N_STATE],
     index: u64,
     last_hip_torque_nm: f64,
@@ -439,6 +483,7 @@ impl Simulation {
             noise_step_std,
             analog_noise: noise_step_std.iter().any(|&s| s != 0.0),
             rng: rng_stream::generator(config.seed, rng_stream::ANALOG_NOISE),
+            noise: NoiseBlock::new(),
             y: [0.0; N_STATE],
             index: 0,
             last_hip_torque_nm: 0.0,
@@ -494,17 +539,37 @@ impl Simulation {
 
     /// The full pendulum state (with accelerations) and hip torque at `t_s`.
     fn state_at(&self, t_s: f64, y: &[f64; N_STATE], regime: Regime) -> (PendulumState, f64) {
+        let (s, tau, _) = self.state_and_trig_at(t_s, y, regime);
+        (s, tau)
+    }
+
+    /// [`state_at`](Self::state_at) with the sines and cosines of the
+    /// state's angles, computed once (the dynamics use them, and the forward
+    /// model is handed the same).
+    fn state_and_trig_at(
+        &self,
+        t_s: f64,
+        y: &[f64; N_STATE],
+        regime: Regime,
+    ) -> (PendulumState, f64, BarTrig) {
         match regime {
-            Regime::Prescribed => (self.scenario.prescribed(t_s), 0.0),
+            Regime::Prescribed => {
+                let s = self.scenario.prescribed(t_s);
+                (s, 0.0, BarTrig::of(&s))
+            }
             Regime::Dynamic => {
                 let s = dynamics::joint_state(&y[..4]);
+                let trig = BarTrig::of(&s);
                 let tau = self.hip_torque_nm(t_s, &s);
                 let pivot = self.dynamics.base().at(t_s).accel_mps2;
-                (
-                    self.dynamics
-                        .with_accelerations_on_moving_base(&s, tau, pivot),
-                    tau,
-                )
+                let (alpha1_radps2, alpha2_radps2) =
+                    self.dynamics.accelerations_with_trig(&s, tau, pivot, &trig);
+                let s = PendulumState {
+                    alpha1_radps2,
+                    alpha2_radps2,
+                    ..s
+                };
+                (s, tau, trig)
             }
         }
     }
@@ -516,8 +581,8 @@ impl Simulation {
         regime: Regime,
         noise: &[f64; N_CHANNELS],
     ) -> [f64; N_STATE] {
-        let (s, _) = self.state_at(t_s, y, regime);
-        let f = self.truth.channels(&self.geometry, &s, t_s);
+        let (s, _, trig) = self.state_and_trig_at(t_s, y, regime);
+        let f = self.truth.channels_with(&self.geometry, &s, t_s, &trig);
         let mut dy = [0.0; N_STATE];
         dy[0] = s.omega1_radps;
         dy[1] = s.omega2_radps;
@@ -558,8 +623,8 @@ impl Simulation {
         // Nothing else draws from this generator after `initialise`, so with
         // every density zero the draws, all multiplied by zero, can go.
         if self.analog_noise {
-            for (n, s) in noise.iter_mut().zip(&self.noise_step_std) {
-                let z: f64 = self.rng.sample(StandardNormal);
+            let z = self.noise.next(&mut self.rng);
+            for ((n, s), z) in noise.iter_mut().zip(&self.noise_step_std).zip(z) {
                 *n = s * z;
             }
         }
@@ -1167,6 +1232,21 @@ mod tests {
         let tau = num / den;
         let want = SQRT_2 / (TAU * 40.0);
         assert!((tau / want - 1.0).abs() < 0.01, "delay {tau} s vs {want} s");
+    }
+
+    #[test]
+    fn noise_blocks_hand_out_the_deviates_of_one_draw_a_step() {
+        // Any block size gives the sequence of drawing eight a step.
+        let mut one_by_one = rng_stream::generator(9, rng_stream::ANALOG_NOISE);
+        let want: Vec<[f64; N_CHANNELS]> = (0..1000)
+            .map(|_| std::array::from_fn(|_| one_by_one.sample(StandardNormal)))
+            .collect();
+        for block in [1, 7, NOISE_BLOCK_STEPS] {
+            let mut rng = rng_stream::generator(9, rng_stream::ANALOG_NOISE);
+            let mut noise = NoiseBlock::new();
+            let got: Vec<_> = (0..1000).map(|_| noise.next_of(&mut rng, block)).collect();
+            assert_eq!(got, want, "block of {block}");
+        }
     }
 
     #[test]

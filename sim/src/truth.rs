@@ -67,7 +67,7 @@
 use std::f64::consts::TAU;
 use std::ops::{Add, Mul, Sub};
 
-use estimator::forward::{body_axes, ideal_channels};
+use estimator::forward::{body_axes, ideal_channels, ideal_channels_with, BarTrig};
 use estimator::{channel_layout, Axis, Bar, Geometry, PendulumState, Site, G_MPS2, N_CHANNELS};
 
 use crate::board::{BarTilt, BoardModel, BoardModelError, ImpactModel, SiteModel};
@@ -318,8 +318,21 @@ impl SensorTruth {
         state: &PendulumState,
         t_s: f64,
     ) -> [f64; N_CHANNELS] {
+        self.channels_with(geometry, state, t_s, &BarTrig::of(state))
+    }
+
+    /// [`channels`](Self::channels) with the angles' sines and cosines given
+    /// (`trig` must be `BarTrig::of(state)`); the ideal rig then takes no
+    /// trigonometry of its own.
+    pub fn channels_with(
+        &self,
+        geometry: &Geometry,
+        state: &PendulumState,
+        t_s: f64,
+        trig: &BarTrig,
+    ) -> [f64; N_CHANNELS] {
         if self.ideal {
-            return ideal_channels(geometry, state);
+            return ideal_channels_with(geometry, state, trig);
         }
         let pivot = self.base.at(t_s);
         let th1 = Jet::new(state.theta1_rad, state.omega1_radps, state.alpha1_radps2);
