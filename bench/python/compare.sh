@@ -7,14 +7,16 @@
 #    independent tests/python/encode_candump.py (cantools + python-can; about
 #    900 000 ACC frames plus TIME/STATUS once a second), cached under
 #    $CARGO_TARGET_DIR/bench-cache (default target/bench-cache);
-# 3. times `rig record --source candump:LOG --duration 1e9 --out X.mcap` and
+# 3. times `rig record --source candump:LOG --duration 604800 --out X.mcap` and
 #    `python3 bench/python/pipeline.py LOG fixtures/acc8r.dbc Y.mcap` with
-#    hyperfine (apt-get install hyperfine), else a loop of /usr/bin/time;
+#    hyperfine (apt-get install hyperfine), else a loop of /usr/bin/time
+#    (best and mean wall, and user+sys, of N runs after one warm-up);
 # 4. checks that the two recordings agree (check_same.py) and prints samples/s
 #    for each and the speed ratio.
 #
 # Options: --regen (rebuild the cached log), --duration S (default 600),
-# --rig-runs N (default 5), --py-runs N (default 3).
+# --rig-runs N (default 5), --py-runs N (default 3). Issue 14 asks for 30x,
+# best of three each.
 set -euo pipefail
 
 ROOT=$(cd "$(dirname "$0")/../.." && pwd)
@@ -62,19 +64,20 @@ echo "== log: $LOG, $SAMPLES samples, $FRAMES frames, $(du -h "$LOG" | cut -f1)"
 
 RIG_OUT=$CACHE/rig-out.mcap
 PY_OUT=$CACHE/py-out.mcap
-RIG_CMD="$RIG record --source candump:$LOG --duration 1e9 --out $RIG_OUT"
+RIG_CMD="$RIG record --source candump:$LOG --duration 604800 --out $RIG_OUT"
 PY_CMD="python3 $ROOT/bench/python/pipeline.py $LOG $ROOT/fixtures/acc8r.dbc $PY_OUT"
 
-# mean wall seconds of a command over N runs (after one warm-up run)
+# "mean best cpu" of a command's wall seconds over N runs (after one warm-up
+# run); cpu is the mean user+sys
 time_loop() {
     local n=$1; shift
     "$@" >/dev/null 2>&1
-    local total=0 t
+    local times="" t
     for _ in $(seq "$n"); do
-        t=$( { /usr/bin/time -f %e "$@" >/dev/null 2>/dev/null; } 2>&1 | tail -1)
-        total=$(python3 -c "print($total + $t)")
+        t=$( { /usr/bin/time -f "%e %U %S" "$@" >/dev/null 2>/dev/null; } 2>&1 | tail -1)
+        times="$times $t"
     done
-    python3 -c "print($total / $n)"
+    python3 -c "import sys; v=list(map(float, sys.argv[1:])); w=v[0::3]; c=[u+s for u,s in zip(v[1::3], v[2::3])]; print(sum(w)/len(w), min(w), sum(c)/len(c))" $times
 }
 
 if command -v hyperfine >/dev/null; then
@@ -86,8 +89,8 @@ if command -v hyperfine >/dev/null; then
     TOOL=hyperfine
 else
     echo "== hyperfine not found: /usr/bin/time loop" >&2
-    RIG_S=$(time_loop "$RIG_RUNS" $RIG_CMD); RIG_SD=0; RIG_CPU=nan; RIG_MIN=$RIG_S
-    PY_S=$(time_loop "$PY_RUNS" $PY_CMD); PY_SD=0; PY_CPU=nan; PY_MIN=$PY_S
+    read -r RIG_S RIG_MIN RIG_CPU < <(time_loop "$RIG_RUNS" $RIG_CMD); RIG_SD=0
+    read -r PY_S PY_MIN PY_CPU < <(time_loop "$PY_RUNS" $PY_CMD); PY_SD=0
     TOOL=/usr/bin/time
 fi
 
@@ -105,7 +108,9 @@ print(f"samples {samples}, frames {frames} ({tool}; rig {rig_runs} runs, python 
 print(f"                 wall mean ± sd      wall best   user+sys   samples/s (mean wall)")
 print(f"rig record : {rig_s:8.3f} s ± {rig_sd:6.3f}  {rig_min:8.3f} s  {rig_cpu:7.3f} s  {samples / rig_s:12,.0f}")
 print(f"pipeline.py: {py_s:8.3f} s ± {py_sd:6.3f}  {py_min:8.3f} s  {py_cpu:7.3f} s  {samples / py_s:12,.0f}")
-ratio = py_s / rig_s
-print(f"ratio (mean wall): rig is {ratio:.1f}x faster (target >= 10x: {'OK' if ratio >= 10 else 'MISSED'}); "
-      f"best wall {py_min / rig_min:.1f}x; user+sys CPU {py_cpu / rig_cpu:.1f}x")
+ratio = py_min / rig_min
+print(f"ratio (best wall): rig is {ratio:.1f}x faster (target >= 30x: {'OK' if ratio >= 30 else 'MISSED'}); "
+      f"mean wall {py_s / rig_s:.1f}x; user+sys CPU {py_cpu / rig_cpu:.1f}x")
+with open("/proc/loadavg") as f:
+    print(f"load average at the end: {f.read().split()[0]}")
 EOF
