@@ -14,7 +14,8 @@
 # 4. checks that the two recordings agree (check_same.py) and prints samples/s
 #    for each and the speed ratio.
 #
-# Options: --regen (rebuild the cached log), --duration S (default 600),
+# Options: --regen (rebuild the cached log), --no-build (time the rig binary
+# already in $CARGO_TARGET_DIR/release), --duration S (default 600),
 # --rig-runs N (default 5), --py-runs N (default 3). Issue 14 asks for 30x,
 # best of three each.
 set -euo pipefail
@@ -27,9 +28,11 @@ DURATION=600
 RIG_RUNS=5
 PY_RUNS=3
 REGEN=0
+BUILD=1
 while [ $# -gt 0 ]; do
     case "$1" in
         --regen) REGEN=1 ;;
+        --no-build) BUILD=0 ;;
         --duration) DURATION=$2; shift ;;
         --rig-runs) RIG_RUNS=$2; shift ;;
         --py-runs) PY_RUNS=$2; shift ;;
@@ -44,8 +47,10 @@ if ! python3 -c "import can, cantools, mcap, numpy, zstandard" 2>/dev/null; then
     python3 -m pip install -q -r bench/python/requirements.txt
 fi
 
-echo "== building rig (release)" >&2
-cargo build --release -q -p rig
+if [ "$BUILD" = 1 ]; then
+    echo "== building rig (release)" >&2
+    cargo build --release -q -p rig
+fi
 RIG=$TARGET/release/rig
 
 REC=$CACHE/forced-${DURATION}s.mcap
@@ -74,7 +79,8 @@ time_loop() {
     "$@" >/dev/null 2>&1
     local times="" t
     for _ in $(seq "$n"); do
-        t=$( { /usr/bin/time -f "%e %U %S" "$@" >/dev/null 2>/dev/null; } 2>&1 | tail -1)
+        /usr/bin/time -o "$CACHE/time.txt" -f "%e %U %S" "$@" >/dev/null 2>&1
+        t=$(tail -1 "$CACHE/time.txt")
         times="$times $t"
     done
     python3 -c "import sys; v=list(map(float, sys.argv[1:])); w=v[0::3]; c=[u+s for u,s in zip(v[1::3], v[2::3])]; print(sum(w)/len(w), min(w), sum(c)/len(c))" $times

@@ -721,27 +721,27 @@ impl<W: Write + Seek> Recorder<W> {
 
     /// A raw sample on `/acc8r/sample`, at `log_time_ns`.
     pub fn write_sample(&mut self, log_time_ns: u64, msg: &SampleMsg) -> Result<()> {
-        self.put_json(|c| &mut c.sample, log_time_ns, msg)
+        self.put_with(|c| &mut c.sample, log_time_ns, json::writer(msg))
     }
 
     /// A knee estimate on `/knee`.
     pub fn write_knee(&mut self, log_time_ns: u64, msg: &KneeMsg) -> Result<()> {
-        self.put_json(|c| &mut c.knee, log_time_ns, msg)
+        self.put_with(|c| &mut c.knee, log_time_ns, json::writer(msg))
     }
 
     /// A reference angle on `/reference`.
     pub fn write_reference(&mut self, log_time_ns: u64, msg: &ReferenceMsg) -> Result<()> {
-        self.put_json(|c| &mut c.reference, log_time_ns, msg)
+        self.put_with(|c| &mut c.reference, log_time_ns, json::writer(msg))
     }
 
     /// The simulated truth on `/truth`.
     pub fn write_truth(&mut self, log_time_ns: u64, msg: &TruthMsg) -> Result<()> {
-        self.put_json(|c| &mut c.truth, log_time_ns, msg)
+        self.put_with(|c| &mut c.truth, log_time_ns, json::writer(msg))
     }
 
     /// A board STATUS on `/acc8r/status`.
     pub fn write_status(&mut self, log_time_ns: u64, msg: &BoardStatus) -> Result<()> {
-        self.put_json(|c| &mut c.status, log_time_ns, msg)
+        self.put_with(|c| &mut c.status, log_time_ns, json::writer(msg))
     }
 
     /// A decode problem on `/acc8r/problems`.
@@ -768,18 +768,14 @@ impl<W: Write + Seek> Recorder<W> {
     /// without building the message: its reason is formatted into a buffer
     /// the recorder keeps.
     pub fn write_knee_estimate(&mut self, log_time_ns: u64, estimate: &KneeEstimate) -> Result<()> {
-        self.check()?;
-        let (id, sequence) = self.next_sequence(|c| &mut c.knee);
-        self.buf.clear();
-        json::write_knee_estimate(estimate, &mut self.scratch, &mut self.buf);
-        self.send_buf(id, sequence, log_time_ns)
-    }
-
-    /// The channel's id and the sequence number of its next message.
-    fn next_sequence(&mut self, channel: fn(&mut Channels) -> &mut Channel) -> (u16, u32) {
-        let channel = channel(&mut self.channels);
-        channel.sequence = channel.sequence.wrapping_add(1);
-        (channel.id, channel.sequence)
+        self.put_with(
+            |c| &mut c.knee,
+            log_time_ns,
+            |buf, scratch| {
+                json::write_knee_estimate(estimate, scratch, buf);
+                Ok(())
+            },
+        )
     }
 
     fn put<T: Serialize>(
@@ -788,23 +784,25 @@ impl<W: Write + Seek> Recorder<W> {
         log_time_ns: u64,
         msg: &T,
     ) -> Result<()> {
-        self.check()?;
-        let (id, sequence) = self.next_sequence(channel);
-        self.send(id, sequence, log_time_ns, msg)
+        self.put_with(channel, log_time_ns, |buf, _| {
+            serde_json::to_writer(buf, msg)
+        })
     }
 
-    /// [`put`](Self::put) for the per-sample topics: their JSON written
-    /// straight into the buffer (the same bytes as serde_json's).
-    fn put_json<T: WriteJson>(
+    /// The next message on `channel`, its JSON written into the buffer by
+    /// `write` (given the reason scratch space).
+    fn put_with(
         &mut self,
         channel: fn(&mut Channels) -> &mut Channel,
         log_time_ns: u64,
-        msg: &T,
+        write: impl FnOnce(&mut Vec<u8>, &mut String) -> serde_json::Result<()>,
     ) -> Result<()> {
         self.check()?;
-        let (id, sequence) = self.next_sequence(channel);
+        let channel = channel(&mut self.channels);
+        channel.sequence = channel.sequence.wrapping_add(1);
+        let (id, sequence) = (channel.id, channel.sequence);
         self.buf.clear();
-        msg.write_json(&mut self.buf);
+        write(&mut self.buf, &mut self.scratch)?;
         self.send_buf(id, sequence, log_time_ns)
     }
 

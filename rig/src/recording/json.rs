@@ -26,6 +26,17 @@ pub trait WriteJson {
     fn write_json(&self, out: &mut Vec<u8>);
 }
 
+/// `msg`'s JSON as the recorder's message writer takes it: into the
+/// buffer, never failing (the scratch space is for `/knee` reasons).
+pub(crate) fn writer<T: WriteJson>(
+    msg: &T,
+) -> impl FnOnce(&mut Vec<u8>, &mut String) -> serde_json::Result<()> + '_ {
+    move |buf, _| {
+        msg.write_json(buf);
+        Ok(())
+    }
+}
+
 /// Appends `v` in decimal (what serde_json's `itoa` writes).
 pub(crate) fn uint(out: &mut Vec<u8>, mut v: u64) {
     let mut digits = [0u8; 20];
@@ -162,35 +173,40 @@ impl WriteJson for ReferenceMsg {
     }
 }
 
+/// `{"k1":v1,"k2":v2,…}`: each field's key, then its value written by `value`.
+fn object<V: Copy>(out: &mut Vec<u8>, fields: &[(&str, V)], value: fn(&mut Vec<u8>, V)) {
+    for (i, (key, v)) in fields.iter().enumerate() {
+        out.extend_from_slice(if i == 0 { b"{\"" } else { b",\"" });
+        out.extend_from_slice(key.as_bytes());
+        out.extend_from_slice(b"\":");
+        value(out, *v);
+    }
+    out.push(b'}');
+}
+
 impl WriteJson for TruthMsg {
     fn write_json(&self, out: &mut Vec<u8>) {
-        out.extend_from_slice(br#"{"theta1":"#);
-        float(out, self.theta1);
-        out.extend_from_slice(br#","theta2":"#);
-        float(out, self.theta2);
-        out.extend_from_slice(br#","psi":"#);
-        float(out, self.psi);
-        out.extend_from_slice(br#","omega1":"#);
-        float(out, self.omega1);
-        out.extend_from_slice(br#","omega2":"#);
-        float(out, self.omega2);
-        out.push(b'}');
+        let fields = [
+            ("theta1", self.theta1),
+            ("theta2", self.theta2),
+            ("psi", self.psi),
+            ("omega1", self.omega1),
+            ("omega2", self.omega2),
+        ];
+        object(out, &fields, float);
     }
 }
 
 impl WriteJson for BoardStatus {
     fn write_json(&self, out: &mut Vec<u8>) {
-        out.extend_from_slice(br#"{"fw_major":"#);
-        uint(out, u64::from(self.fw_major));
-        out.extend_from_slice(br#","fw_minor":"#);
-        uint(out, u64::from(self.fw_minor));
-        out.extend_from_slice(br#","fs_hz":"#);
-        uint(out, u64::from(self.fs_hz));
-        out.extend_from_slice(br#","state":"#);
-        uint(out, u64::from(self.state));
-        out.extend_from_slice(br#","error_count":"#);
-        uint(out, u64::from(self.error_count));
-        out.push(b'}');
+        let fields = [
+            ("fw_major", u64::from(self.fw_major)),
+            ("fw_minor", u64::from(self.fw_minor)),
+            ("fs_hz", u64::from(self.fs_hz)),
+            ("state", u64::from(self.state)),
+            ("error_count", u64::from(self.error_count)),
+        ];
+        object(out, &fields, uint);
     }
 }
 
