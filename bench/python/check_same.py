@@ -42,6 +42,7 @@ def main() -> int:
     a, b = load(sys.argv[1]), load(sys.argv[2])
     bad = 0
     worst = {"host_time_ns": 0, "psi": 0.0, "theta1": 0.0, "reference": 0.0}
+    one_sided = {}
 
     def fail(topic, i, what):
         nonlocal bad
@@ -62,6 +63,13 @@ def main() -> int:
                     fail(topic, i, f"host_time_ns {hx} vs {hy}")
                 elif hx is not None:
                     worst["host_time_ns"] = max(worst["host_time_ns"], abs(hx - hy))
+                # `board_time` (where board_time_us came from) is rig's; the
+                # Python pipeline does not write it: compared when both have it.
+                bx, by = x.pop("board_time", None), y.pop("board_time", None)
+                if bx is not None and by is not None and bx != by:
+                    fail(topic, i, f"board_time {bx} vs {by}")
+                elif (bx is None) != (by is None):
+                    one_sided["board_time"] = one_sided.get("board_time", 0) + 1
                 if x != y:
                     fail(topic, i, f"{x} vs {y}")
             elif topic == "/knee":
@@ -82,7 +90,8 @@ def main() -> int:
     counts = ", ".join(f"{t} {len(a[t])}" for t in TOPICS)
     print(f"check_same: {counts}; largest differences: host_time_ns {worst['host_time_ns']} ns, "
           f"psi {worst['psi']:.3g} rad, theta1 {worst['theta1']:.3g} rad, "
-          f"reference {worst['reference']:.3g} rad; {bad} mismatches")
+          f"reference {worst['reference']:.3g} rad; {bad} mismatches"
+          + "".join(f"; `{k}` in one recording only: {n} messages" for k, n in one_sided.items()))
     return 1 if bad else 0
 
 

@@ -37,7 +37,6 @@ pub mod json;
 pub use crate::mcap_read::ReadOptions;
 use crate::mcap_read::{read_mcap, Event, ReadReport};
 use crate::output::OutFile;
-use json::WriteJson;
 
 /// Topic of raw samples.
 pub const TOPIC_SAMPLE: &str = "/acc8r/sample";
