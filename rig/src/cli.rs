@@ -255,13 +255,18 @@ pub struct RunArgs {
     /// `--source mock`: seed of the simulation (default 1).
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Calibration file: its SHA-256 is recorded in the run record (not
-    /// applied yet: calibration is issue 10).
+    /// Calibration file (`rig calibrate`): applied to every sample (channels
+    /// and sites corrected, its resolver zero), stored in the recording.
     #[arg(long, value_name = "FILE")]
     pub cal: Option<PathBuf>,
     /// `--source mock`: pace the simulated rig by the wall clock, so a person can watch.
     #[arg(long)]
     pub realtime: bool,
+    /// The rig has no hip drive: no MOTOR_CMD is sent; static poses are set
+    /// by the operator at a prompt (standard input must be a terminal);
+    /// free swings and forced motion are refused.
+    #[arg(long)]
+    pub no_drive: bool,
     /// `serial:` and `slcan:`: the serial line's baud rate (default 921600).
     #[arg(long, value_name = "BAUD")]
     pub baud: Option<u32>,

@@ -1,8 +1,13 @@
-//! `rig run`: the acceptance plan on the simulated rig (passes on the
-//! default board, fails on a board four times as noisy, naming the
-//! requirements), plan errors naming their line, motions beyond the safety
-//! limits refused before anything moves, the run record and the events
-//! journal, data quality, Ctrl-C.
+//! `rig run`: the acceptance plan on the simulated rig — one continuous
+//! simulation of the board with its hip drive, moved through MOTOR_CMD —
+//! (passes on the default board, fails on a board four times as noisy,
+//! naming the requirements), plan errors naming their line, motions beyond
+//! the rig file's safety limits refused before anything moves, the run
+//! record and the events journal, data quality, and fault injection: samples
+//! stop, a drive fault, a limit exceeded, Ctrl-C, `kill -9` — each time the
+//! recorded drive feedback shows the drive disabled within 50 ms of board
+//! time, the recording is readable, and the run record (or the journal)
+//! says why.
 
 mod common;
 
@@ -27,6 +32,29 @@ fn run_plan(plan: &Path, out: &Path, extra: &[&str]) -> Output {
     ];
     args.extend_from_slice(extra);
     run(&args)
+}
+
+/// The drive's watchdog (ICD section 6): every stop must beat it, ns.
+const WATCHDOG_NS: u64 = 50_000_000;
+
+/// One topic of a recording: (log time ns, message JSON).
+fn topic(recording: &Path, name: &str) -> Vec<(u64, Value)> {
+    let bytes = std::fs::read(recording).expect("recording");
+    mcap::MessageStream::new(&bytes)
+        .expect("mcap")
+        .map(|m| m.expect("a readable message"))
+        .filter(|m| m.channel.topic == name)
+        .map(|m| (m.log_time, serde_json::from_slice(&m.data).expect("json")))
+        .collect()
+}
+
+/// Log time of the first `/drive/feedback` at or after `from_ns` showing
+/// the drive disabled (state bit 0 clear), and its state.
+fn disabled_at(recording: &Path, from_ns: u64) -> Option<(u64, u64)> {
+    topic(recording, "/drive/feedback")
+        .into_iter()
+        .find(|(t, m)| *t >= from_ns && m["state"].as_u64().expect("state") & 1 == 0)
+        .map(|(t, m)| (t, m["state"].as_u64().expect("state")))
 }
 
 fn json(path: &Path) -> Value {
@@ -171,6 +199,54 @@ fn acceptance_passes_on_the_default_board_with_a_complete_run_record() {
     assert_eq!(v.status.code(), Some(0), "{}", stderr(&v));
     let report = String::from_utf8_lossy(&v.stdout);
     assert!(report.contains("phase forced-5hz"), "{report}");
+
+    // One continuous simulation moved by the drive: a command per sample
+    // with the watchdog counter stepping by one, the feedback at the
+    // sample rate, and the drive parked and disabled at the end.
+    assert!(
+        r["source"]["motion"]
+            .as_str()
+            .expect("motion")
+            .contains("mock:driven"),
+        "{}",
+        r["source"]["motion"]
+    );
+    let samples = topic(&recording, "/acc8r/sample");
+    let commands = topic(&recording, "/drive/command");
+    let feedback = topic(&recording, "/drive/feedback");
+    assert!(commands.len() >= samples.len() && feedback.len() + 2 >= samples.len());
+    for w in commands.windows(2) {
+        let (a, b) = (&w[0].1["counter"], &w[1].1["counter"]);
+        assert_eq!(
+            b.as_u64().expect("counter"),
+            (a.as_u64().expect("counter") + 1) % 256
+        );
+    }
+    // The sequence numbers run on without a restart: one simulation.
+    let seqs: Vec<u64> = samples
+        .iter()
+        .map(|(_, m)| m["seq"].as_u64().expect("seq"))
+        .collect();
+    assert!(seqs.windows(2).all(|w| w[1] == w[0] + 1));
+    // The forced phases move the hip: at 0.5 Hz, 20°, the feedback's θ1
+    // reaches the amplitude (within the servo's few mrad).
+    let peak = feedback
+        .iter()
+        .map(|(_, m)| m["hip_angle_rad"].as_f64().expect("θ1").abs())
+        .fold(0.0, f64::max);
+    assert!(peak > 40f64.to_radians() - 0.01, "peak θ1 {peak} rad");
+    let last = &feedback.last().expect("feedback").1;
+    assert_eq!(last["state"].as_u64(), Some(0), "{last}");
+    assert!(r["drive"]["stop"].is_null(), "{}", r["drive"]);
+    assert_eq!(r["drive"]["disabled_at_end"], true);
+    assert!(
+        r["safety"]["hip_velocity_max_radps"]
+            .as_f64()
+            .expect("safety")
+            > 0.0,
+        "{}",
+        r["safety"]
+    );
 }
 
 #[test]
@@ -347,10 +423,11 @@ fn a_motion_beyond_the_safety_limits_is_refused_before_anything_moves() {
         assert!(e.contains("refused before anything moves"), "{e}");
         assert!(!out.exists(), "nothing may be made: {e}");
     }
-    // A forced sine: 20° at 5 Hz peaks at 0.349·2π·5 = 11 rad/s.
+    // A forced sine: 25° at 5 Hz peaks at 0.436·2π·5 = 13.7 rad/s, beyond
+    // the default safety.hip_velocity_max_radps = 12.
     let forced = SMALL.replacen(
         "kind = \"free-swing\"\ntheta1_deg = 30\nswing_s = 1.0",
-        "kind = \"forced\"\nsines = [{ frequency_hz = 5, amplitude_deg = 20, duration_s = 2 }]",
+        "kind = \"forced\"\nsines = [{ frequency_hz = 5, amplitude_deg = 25, duration_s = 2 }]",
         1,
     );
     let (o, out) = run_text(dir.path(), &forced, &[]);
@@ -360,18 +437,256 @@ fn a_motion_beyond_the_safety_limits_is_refused_before_anything_moves() {
         e.contains(&format!("line {}:", line_of(&forced, "amplitude_deg"))),
         "{e}"
     );
-    assert!(e.contains("hip velocity"), "{e}");
+    assert!(
+        e.contains("hip velocity") && e.contains("safety.hip_velocity_max_radps"),
+        "{e}"
+    );
     assert!(!out.exists());
-    // A chirp: the simulated rig has no scenario for it, refused before anything moves.
+    // The rig file's [safety]: a pose of 30° beyond theta1_max_rad = 0.4 rad
+    // (22.9°), the key named with the plan's line.
+    let rig_file = dir.path().join("rig.toml");
+    std::fs::write(
+        &rig_file,
+        format!("{}\n[safety]\ntheta1_max_rad = 0.4\n", nominal_rig()),
+    )
+    .expect("rig file");
+    let (o, out) = run_text(
+        dir.path(),
+        SMALL,
+        &["--rig", rig_file.to_str().expect("utf-8")],
+    );
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{e}");
+    assert!(
+        e.contains(&format!("line {}:", line_of(SMALL, "theta1_deg = 30")))
+            && e.contains("safety.theta1_max_rad")
+            && e.contains("rig.toml")
+            && e.contains("refused before anything moves"),
+        "{e}"
+    );
+    assert!(!out.exists());
+}
+
+/// The nominal rig file's text (geometry and sites), to add sections to.
+fn nominal_rig() -> &'static str {
+    "[geometry]\nupper_length = 0.40\nlower_length = 0.40\n\n[sites]\ns1 = 0.10\ns2 = 0.30\ns3 = 0.10\ns4 = 0.30\n"
+}
+
+#[test]
+fn a_chirp_runs_on_the_simulated_drive() {
+    let dir = tempfile::tempdir().expect("tmp");
     let chirp = SMALL.replacen(
         "kind = \"free-swing\"\ntheta1_deg = 30\nswing_s = 1.0",
         "kind = \"forced\"\nchirp = { start_hz = 0.5, end_hz = 2, amplitude_deg = 10, duration_s = 4 }",
         1,
     );
     let (o, out) = run_text(dir.path(), &chirp, &[]);
-    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
-    assert!(stderr(&o).contains("chirp") && stderr(&o).contains("before anything moves"));
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    // The hip followed it: 10° reached (within the servo's few mrad).
+    let fb = topic(&out.join("recording.mcap"), "/drive/feedback");
+    let peak = fb
+        .iter()
+        .map(|(_, m)| m["hip_angle_rad"].as_f64().expect("θ1").abs())
+        .fold(0.0, f64::max);
+    assert!((peak - 10f64.to_radians()).abs() < 0.01, "peak {peak} rad");
+}
+
+/// A plan with a long forced phase, for fault injection.
+const FORCED: &str = r#"[plan]
+name = "faults"
+
+[[phase]]
+name = "rest"
+kind = "rest"
+duration_s = 1.0
+
+[[phase.measurement]]
+id = "REQ-DQ-001"
+what = "lost-fraction"
+units = "1"
+comparison = "LE"
+high = 0.001
+
+[[phase]]
+name = "forced"
+kind = "forced"
+sines = [{ frequency_hz = 1, amplitude_deg = 20, duration_s = 6 }]
+
+[[phase.measurement]]
+id = "REQ-ACC-001"
+what = "knee-rms"
+units = "rad"
+comparison = "LE"
+high = 0.01
+"#;
+
+/// A board file with `[drive]` `text`.
+fn drive_board(dir: &Path, text: &str) -> PathBuf {
+    let path = dir.join("board.toml");
+    std::fs::write(&path, format!("[drive]\n{text}\n")).expect("board file");
+    path
+}
+
+/// Checks an ERROR run stopped by the guard with `kind`, the recording
+/// readable; the stop's board time, ns.
+fn stopped_by(out: &Path, o: &Output, kind: &str) -> u64 {
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(o));
+    let r = json(&out.join("run.json"));
+    assert_eq!(r["outcome"], "ERROR", "{}", r["stopped"]);
+    assert_eq!(r["drive"]["stop"]["reason"]["kind"], kind, "{}", r["drive"]);
+    assert_eq!(r["drive"]["disabled_at_end"], true, "{}", r["drive"]);
+    let ev = events(out);
+    assert!(ev
+        .iter()
+        .any(|e| e["event"] == "drive_stopped" && e["kind"] == kind));
+    assert!(!out.join("recording.mcap.partial").exists());
+    let bytes = std::fs::read(out.join("recording.mcap")).expect("recording");
+    assert!(mcap::MessageStream::new(&bytes)
+        .expect("mcap")
+        .all(|m| m.is_ok()));
+    r["drive"]["stop"]["board_time_us"]
+        .as_u64()
+        .expect("board time")
+        * 1000
+}
+
+#[test]
+fn samples_stopping_disables_the_drive_within_50_ms() {
+    let dir = tempfile::tempdir().expect("tmp");
+    // 3 s into the 1 Hz sine (rest 1 s): the hip is moving.
+    let board = drive_board(dir.path(), "samples_stop_at_s = 4.0");
+    let (o, out) = run_text(
+        dir.path(),
+        FORCED,
+        &["--board", board.to_str().expect("utf-8")],
+    );
+    let t_stop = stopped_by(&out, &o, "samples_stopped");
+    let r = json(&out.join("run.json"));
+    assert!(
+        r["stopped"]
+            .as_str()
+            .expect("stopped")
+            .contains("samples stopped"),
+        "{}",
+        r["stopped"]
+    );
+    // The last sample is the one before 4 s of board time.
+    assert!((t_stop as f64 * 1e-9 - 4.0).abs() < 0.01, "{t_stop}");
+    let recording = out.join("recording.mcap");
+    let (t, state) = disabled_at(&recording, t_stop).expect("the drive disabled");
+    assert!(
+        t - t_stop <= WATCHDOG_NS,
+        "{} ms",
+        (t - t_stop) as f64 * 1e-6
+    );
+    // The host disabled it (no watchdog bit): before the watchdog could.
+    assert_eq!(state & 0b100, 0, "state {state:#b}");
+    // No motion command after the stop.
+    assert!(topic(&recording, "/drive/command")
+        .iter()
+        .filter(|(t, _)| *t > t_stop)
+        .all(|(_, m)| m["mode"] == "disabled"));
+}
+
+#[test]
+fn a_drive_fault_stops_the_run_and_the_drive() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let board = drive_board(dir.path(), "fault_at_s = 3.5");
+    let (o, out) = run_text(
+        dir.path(),
+        FORCED,
+        &["--board", board.to_str().expect("utf-8")],
+    );
+    stopped_by(&out, &o, "drive_fault");
+    let fault_ns = 3_500_000_000;
+    let recording = out.join("recording.mcap");
+    let (t, state) = disabled_at(&recording, fault_ns).expect("disabled");
+    assert!(
+        t - fault_ns <= WATCHDOG_NS && state & 0b10 != 0,
+        "{t} {state:#b}"
+    );
+    let first_fault = topic(&recording, "/drive/feedback")
+        .into_iter()
+        .find(|(_, m)| m["state"].as_u64().expect("state") & 0b10 != 0)
+        .expect("the fault bit")
+        .0;
+    assert!(topic(&recording, "/drive/command")
+        .iter()
+        .filter(|(t, _)| *t > first_fault)
+        .all(|(_, m)| m["mode"] == "disabled"));
+    let r = json(&out.join("run.json"));
+    assert!(
+        r["stopped"].as_str().expect("stopped").contains("fault"),
+        "{}",
+        r["stopped"]
+    );
+}
+
+#[test]
+fn a_limit_exceeded_while_running_stops_the_run() {
+    // The plan's moves are inside hip_velocity_max_radps = 1.5 rad/s (the
+    // 1 s move to 30° peaks at 15/8·0.524 = 0.98 rad/s), but the free
+    // swing from 30° passes the bottom at about √(2 g (1 − cos 30°)/l) ≈
+    // 2 rad/s for an effective length l of about 0.5 m: the guard sees it in
+    // the feedback and stops the run.
+    let dir = tempfile::tempdir().expect("tmp");
+    let rig_file = dir.path().join("rig.toml");
+    std::fs::write(
+        &rig_file,
+        format!(
+            "{}\n[safety]\nhip_velocity_max_radps = 1.5\n",
+            nominal_rig()
+        ),
+    )
+    .expect("rig file");
+    let (o, out) = run_text(
+        dir.path(),
+        SMALL,
+        &["--rig", rig_file.to_str().expect("utf-8")],
+    );
+    let t_stop = stopped_by(&out, &o, "limit_exceeded");
+    let r = json(&out.join("run.json"));
+    let stopped = r["stopped"].as_str().expect("stopped");
+    assert!(
+        stopped.contains("safety.hip_velocity_max_radps"),
+        "{stopped}"
+    );
+    let recording = out.join("recording.mcap");
+    let (t, _) = disabled_at(&recording, t_stop).expect("disabled");
+    assert!(t - t_stop <= WATCHDOG_NS);
+    // The feedback past the limit, and no motion command after it.
+    let over = topic(&recording, "/drive/feedback")
+        .into_iter()
+        .find(|(_, m)| m["hip_velocity_radps"].as_f64().expect("θ̇1").abs() > 1.5)
+        .expect("the limit exceeded")
+        .0;
+    assert!(topic(&recording, "/drive/command")
+        .iter()
+        .filter(|(t, _)| *t > over)
+        .all(|(_, m)| m["mode"] == "disabled"));
+}
+
+#[test]
+fn static_poses_without_a_drive_need_a_terminal() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let text = SMALL.replacen(
+        "kind = \"free-swing\"\ntheta1_deg = 30\nswing_s = 1.0",
+        "kind = \"static\"\nposes = [{ theta1_deg = 20, hold_s = 1 }]",
+        1,
+    );
+    // Standard input is not a terminal here (a null device).
+    let (o, out) = run_text(dir.path(), &text, &["--no-drive"]);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(
+        e.contains("phase `swing`") && e.contains("not a terminal"),
+        "{e}"
+    );
     assert!(!out.exists());
+    // A free swing needs the drive.
+    let (o, _) = run_text(dir.path(), SMALL, &["--no-drive"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("no hip drive"), "{}", stderr(&o));
 }
 
 #[test]
@@ -406,13 +721,18 @@ fn json_prints_the_events_on_stdout_and_an_existing_run_is_not_overwritten() {
     let (o, out) = run_text(dir.path(), SMALL, &["--json", "--cal", "plan.toml"]);
     // --cal names a file relative to the working directory: not there.
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    // A file that is no calibration: refused before anything is made.
     let cal = dir.path().join("cal.toml");
     std::fs::write(&cal, "# a calibration\n").expect("cal");
-    let (o, out2) = run_text(
+    let (o, _) = run_text(
         dir.path(),
         SMALL,
         &["--json", "--cal", cal.to_str().expect("utf-8")],
     );
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("cal.toml"), "{}", stderr(&o));
+    assert!(!out.exists());
+    let (o, out2) = run_text(dir.path(), SMALL, &["--json"]);
     assert_eq!(out, out2);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let lines: Vec<Value> = String::from_utf8_lossy(&o.stdout)
@@ -420,9 +740,6 @@ fn json_prints_the_events_on_stdout_and_an_existing_run_is_not_overwritten() {
         .map(|l| serde_json::from_str(l).expect("stdout is JSON lines"))
         .collect();
     assert_eq!(lines, events(&out));
-    let r = json(&out.join("run.json"));
-    assert_eq!(r["files"]["calibration"]["sha256"], sha256sum(&cal));
-    assert_eq!(r["files"]["calibration"]["applied"], false);
     // The same --out again: refused (exit 2), the first run untouched.
     let before = std::fs::read(out.join("run.json")).expect("run.json");
     let (o, _) = run_text(dir.path(), SMALL, &[]);
@@ -555,6 +872,56 @@ fn ctrl_c_aborts_with_teardown_a_finished_recording_and_a_run_record() {
     assert!(mcap::MessageStream::new(&bytes)
         .expect("mcap")
         .all(|m| m.is_ok()));
+    // The drive was moving (the static poses) and was disabled within 50 ms
+    // of board time of the interrupt, by a command (no watchdog bit).
+    assert_eq!(r["drive"]["stop"]["reason"]["kind"], "interrupted");
+    let t_stop = r["drive"]["stop"]["board_time_us"].as_u64().expect("t") * 1000;
+    let recording = out.join("recording.mcap");
+    let (t, state) = disabled_at(&recording, t_stop).expect("disabled");
+    assert!(
+        t - t_stop <= WATCHDOG_NS && state & 0b100 == 0,
+        "{t} {state:#b}"
+    );
+}
+
+#[test]
+fn a_calibration_is_applied_and_stored() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let d = dir.path();
+    let poses = common::record_from(d, "poses.mcap", "mock:static-poses", "24", &[]);
+    let cal = d.join("cal.toml");
+    let o = run(&[
+        "calibrate",
+        poses.to_str().expect("utf-8"),
+        "--out",
+        cal.to_str().expect("utf-8"),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let (o, out) = run_text(d, SMALL, &["--cal", cal.to_str().expect("utf-8")]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let r = json(&out.join("run.json"));
+    assert_eq!(r["files"]["calibration"]["sha256"], sha256sum(&cal));
+    assert_eq!(r["files"]["calibration"]["applied"], true);
+    // The calibration's resolver zero, not one from the rest phase.
+    assert!(events(&out).iter().all(|e| e["event"] != "resolver_zero"));
+    let text = std::fs::read_to_string(&cal).expect("cal");
+    let zero: f64 = text
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("resolver_zero_offset_rad"))
+        .and_then(|v| v.trim_start_matches([' ', '=']).split_whitespace().next())
+        .expect("resolver_zero_offset_rad in the file")
+        .parse()
+        .expect("a number");
+    assert_eq!(r["resolver_zero_rad"].as_f64(), Some(zero));
+    // Stored in the recording, as `rig record --cal` stores it.
+    let bytes = std::fs::read(out.join("recording.mcap")).expect("recording");
+    let summary = mcap::read::Summary::read(&bytes)
+        .expect("summary")
+        .expect("a summary");
+    assert!(summary
+        .metadata_indexes
+        .iter()
+        .any(|m| m.name == "rig.calibration"));
 }
 
 #[test]

@@ -110,6 +110,7 @@
 //! damping_ratio = 1.0       # position loop, 0 < · ≤ 10
 //! torque_limit_nm = 20.0    # N·m, > 0
 //! fault_at_s = 3.0          # s of board time: the drive reports a fault and disables (none without this key)
+//! samples_stop_at_s = 3.0   # s of board time: the board's samples stop, the drive's MOTOR_FB goes on (none without it)
 //! ```
 //!
 //! Displacements along a bar (`vibration_*`, `burst_*`, the knee's slide) are
@@ -636,6 +637,7 @@ struct DriveFile {
     damping_ratio: Option<Spanned<f64>>,
     torque_limit_nm: Option<Spanned<f64>>,
     fault_at_s: Option<Spanned<f64>>,
+    samples_stop_at_s: Option<Spanned<f64>>,
 }
 
 /// Line and column (both from 1) of byte `offset` in `text`: where a TOML
@@ -927,14 +929,14 @@ impl BoardModel {
                 *dst = *s.get_ref();
             }
         }
-        if let Some(s) = &d.fault_at_s {
-            model.drive.fault_at_s = Some(*s.get_ref());
-        }
+        model.drive.fault_at_s = d.fault_at_s.as_ref().map(|s| *s.get_ref());
+        model.drive.samples_stop_at_s = d.samples_stop_at_s.as_ref().map(|s| *s.get_ref());
         if let Err((key, value, reason)) = model.drive.check() {
             let span = match key {
                 "drive.bandwidth_hz" => &d.bandwidth_hz,
                 "drive.damping_ratio" => &d.damping_ratio,
                 "drive.torque_limit_nm" => &d.torque_limit_nm,
+                "drive.samples_stop_at_s" => &d.samples_stop_at_s,
                 _ => &d.fault_at_s,
             };
             let start = span.as_ref().map_or(0, |s| s.span().start);

@@ -27,6 +27,11 @@
 //! * **Fault**: from board time `fault_at_s` (board file `[drive]`) the fault
 //!   bit is set and the drive disabled, for good (a drive fault needs a
 //!   power cycle).
+//! * **Samples stop**: from board time `samples_stop_at_s` (board file
+//!   `[drive]`, fault injection) the board's sample stream stops on the link
+//!   (no SAMPLE, STATUS or TIME) while the drive keeps sending MOTOR_FB at
+//!   the sample rate, so a host's reaction — and the watchdog's — shows in
+//!   the feedback.
 //! * **Feedback** (MOTOR_FB, one per sample, with the sample): θ1 in µrad and
 //!   θ̇1 in mrad/s at the sample instant (rounded, saturated to the fields),
 //!   the state bits (enabled, fault, watchdog), and on CAN a counter that
@@ -61,6 +66,11 @@ pub struct DriveModel {
     /// Board time at which the drive reports a fault and disables, s (none by
     /// default).
     pub fault_at_s: Option<f64>,
+    /// Fault injection for the host's guard: from this board time, s, the
+    /// board sends no more samples (nor STATUS or TIME) while the drive, its
+    /// own node on the link, goes on answering with MOTOR_FB at the sample
+    /// rate (none by default; on the simulated links, not `--mock-link none`).
+    pub samples_stop_at_s: Option<f64>,
 }
 
 impl Default for DriveModel {
@@ -70,6 +80,7 @@ impl Default for DriveModel {
             damping_ratio: 1.0,
             torque_limit_nm: 20.0,
             fault_at_s: None,
+            samples_stop_at_s: None,
         }
     }
 }
@@ -106,10 +117,15 @@ impl DriveModel {
                 "must be at most 10",
             ));
         }
-        if let Some(t) = self.fault_at_s {
-            Rule::NonNegative
-                .check(t)
-                .map_err(|reason| ("drive.fault_at_s", t, reason))?;
+        for (key, t) in [
+            ("drive.fault_at_s", self.fault_at_s),
+            ("drive.samples_stop_at_s", self.samples_stop_at_s),
+        ] {
+            if let Some(t) = t {
+                Rule::NonNegative
+                    .check(t)
+                    .map_err(|reason| (key, t, reason))?;
+            }
         }
         Ok(())
     }

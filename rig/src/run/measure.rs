@@ -26,7 +26,8 @@ pub enum Quantity {
     ExcludedFraction,
     /// Samples with the resolver fault flag, count.
     ResolverFaults,
-    /// Calibration fit residuals, m/s² (needs the calibration of issue 10).
+    /// RMS residual of the static fit of the plan's static poses so far
+    /// (`calib::fit_static`, as `rig calibrate`), m/s².
     CalibrationResidual,
 }
 
@@ -484,7 +485,7 @@ impl Verdict {
 }
 
 /// What a phase's data give, SI: the statistics of its measured window.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct Figures {
     /// Raw error.
     pub raw: Option<Stats>,
@@ -506,6 +507,10 @@ pub struct Figures {
     pub resolver_faults: u64,
     /// Whether the resolver zero was known.
     pub zero_known: bool,
+    /// The static fit's rms residual, m/s².
+    pub calibration_residual: Option<f64>,
+    /// Why there is none.
+    pub calibration_why: Option<String>,
 }
 
 /// The value of `what` in `figures`, SI, with a note where it was taken
@@ -578,9 +583,17 @@ pub fn take(what: &What, f: &Figures) -> (Option<f64>, Option<String>) {
                 (Some(f.resolver_faults as f64), None)
             }
         }
-        Quantity::CalibrationResidual => {
-            (None, Some("calibration not applied in this build".into()))
-        }
+        Quantity::CalibrationResidual => match f.calibration_residual {
+            Some(v) => (Some(v), None),
+            None => (
+                None,
+                Some(
+                    f.calibration_why
+                        .clone()
+                        .unwrap_or_else(|| "no static poses before this measurement".into()),
+                ),
+            ),
+        },
     }
 }
 

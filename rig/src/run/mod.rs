@@ -16,10 +16,14 @@
 //! written ([`record`]). A progress display shows on a terminal
 //! ([`progress`]).
 //!
-//! `--cal FILE` is accepted and its SHA-256 recorded; the calibration
-//! itself (issue 10) is not applied yet: counts become m/s² by the ICD's
-//! nominal scale, and the resolver zero comes from the plan's first `rest`
-//! phase.
+//! `--cal FILE` is applied as `rig record --cal` applies it: every sample's
+//! channels and sites corrected before the estimator, the calibration's
+//! resolver zero, the file stored in the recording (`rig.calibration`).
+//! Without it counts become m/s² by the ICD's nominal scale and the
+//! resolver zero comes from the plan's first `rest` phase. Where the plan
+//! has static phases, their poses are fitted as `rig calibrate` fits rest
+//! poses (the `calib` crate) and the fit's residuals are the
+//! `calibration-residual` measurement ([`calibrate_static`]).
 
 pub mod journal;
 pub mod measure;
@@ -32,7 +36,7 @@ pub mod station;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant, SystemTime};
+use std::time::{Duration, SystemTime};
 
 use acc8r_proto::RawSample;
 use anyhow::{anyhow, bail, Result};
@@ -48,7 +52,7 @@ use crate::error::UsageError;
 use crate::output::{self, Named, OutFile};
 use crate::pipeline::{self, ResolverZero, SequenceCheck};
 use crate::recording::{
-    DriveFeedbackMsg, LinkMsg, ProblemMsg, Recorder, RunMeta, SampleMsg, TruthMsg,
+    DriveCommandMsg, DriveFeedbackMsg, LinkMsg, ProblemMsg, Recorder, RunMeta, SampleMsg, TruthMsg,
 };
 use crate::signal::StopFlag;
 use crate::spec::{SimSpec, SourceFlags, SourceSpec};
@@ -57,15 +61,15 @@ use crate::verdict::Outcome;
 
 use journal::Journal;
 use measure::{Figures, Verdict};
-use mover::{Segment, TrajectoryMover};
+use mover::Segment;
 use outcome::{Ending, Judgement, RunOutcome};
-use plan::{MotionLimits, Plan, PlanPhase};
+use plan::{Plan, PlanPhase};
 use progress::{LiveError, Progress, Shown};
 use record::{
     CalibrationRecord, FileRecord, Files, MeasurementRecord, PhaseRecord, PlanRef, RunRecord,
     SoftwareRecord, SourceRecord,
 };
-use station::{DriveStation, SimStation, Station, Step};
+use station::{DriveStation, Station, StationConfig, Step};
 
 /// Name of the run record in `--out DIR`.
 pub const RUN_JSON: &str = "run.json";
@@ -78,10 +82,9 @@ pub const META_PLAN: &str = "rig.plan";
 /// Metadata record of the measurements in the recording.
 pub const META_MEASUREMENTS: &str = "rig.measurements";
 
-/// Longest wait for one event before looking at the stop flag again.
-const EVENT_TIMEOUT: Duration = Duration::from_millis(100);
-/// No sample for this long (wall time) is a lost source: ERROR.
-const SILENCE_LIMIT: Duration = Duration::from_secs(3);
+/// Longest wait for one event before looking at the stop flag again (the
+/// guard's own sample timeout: the station judges silence).
+const EVENT_TIMEOUT: Duration = crate::drive::SAMPLE_TIMEOUT;
 
 /// `rig run`.
 pub fn run(args: &RunArgs, stop: &StopFlag) -> Result<Outcome> {
@@ -89,31 +92,57 @@ pub fn run(args: &RunArgs, stop: &StopFlag) -> Result<Outcome> {
     // Everything checked before anything moves or any file is made.
     let (plan, plan_text) = Plan::load(&args.plan)?;
     let rig = RigConfig::load_or_nominal(args.rig.as_deref())?;
-    let limits = MotionLimits::DEFAULT;
-    plan.check_motion(&plan_text, &limits)?;
+    let limits = rig.safety;
+    plan.check_motion(&plan_text, &limits, &rig.origin)?;
     let segments: Vec<Vec<Segment>> = plan.phases.iter().map(|p| Segment::of(&p.motion)).collect();
-    let (mut station, seed) = open_station(args, &plan, &rig, &limits)?;
+    let (mut station, seed, board_toml) = open_station(args, &plan, &rig)?;
     for (phase, segs) in plan.phases.iter().zip(&segments) {
         for seg in segs {
-            station.check(seg).map_err(|e| {
-                anyhow!(
-                    "plan {}, line {}: phase `{}`: {e}; refused before anything moves",
-                    plan.origin,
-                    phase.line,
-                    phase.name
-                )
-            })?;
+            if let Err(r) = station.check(seg) {
+                let msg = format!(
+                    "plan {}, line {}: phase `{}`: {}; refused before anything moves",
+                    plan.origin, phase.line, phase.name, r.message
+                );
+                return Err(if r.usage {
+                    UsageError::new(msg).into()
+                } else {
+                    anyhow!(msg)
+                });
+            }
         }
     }
+    // The calibration, checked against this board and rig before anything moves.
+    let cal = args
+        .cal
+        .as_deref()
+        .map(crate::calfile::Loaded::load)
+        .transpose()?;
+    let applied = match &cal {
+        Some(c) => {
+            let info = station.source_info();
+            let spec = if args.source == "mock" {
+                "mock:driven"
+            } else {
+                args.source.as_str()
+            };
+            let board =
+                crate::calfile::board_identity(info.as_ref(), Some(spec), board_toml.as_deref());
+            Some(c.applied(&board, &rig.geometry)?)
+        }
+        None => None,
+    };
     let dir = &args.out;
     let files = OutFiles::prepare(args)?;
-    let cal = match &args.cal {
-        Some(p) => Some(CalibrationRecord {
+    let cal_record = match (&args.cal, &applied) {
+        (Some(p), Some(a)) => Some(CalibrationRecord {
             file: FileRecord::of(p)?,
-            applied: false,
-            note: "recorded only: calibration (issue 10) is not applied by this build",
+            applied: true,
+            note: format!(
+                "applied: channels and sites corrected before the estimator, its resolver zero ({})",
+                a.note
+            ),
         }),
-        None => None,
+        _ => None,
     };
     let board = args.board.as_deref().map(FileRecord::of).transpose()?;
     let mut journal = Journal::create(&files.events, args.json)?;
@@ -132,12 +161,12 @@ pub fn run(args: &RunArgs, stop: &StopFlag) -> Result<Outcome> {
             "operator": args.operator, "software": SoftwareRecord::this(),
         }),
     )?;
-    let mut runner = Runner::new(&plan, &rig, journal, rec, args.json);
-    runner.write_meta(args, &plan, &plan_text, &rig, seed)?;
+    let mut runner = Runner::new(&plan, &rig, journal, rec, args.json, applied);
+    runner.write_meta(args, &plan, &plan_text, &rig, seed, cal.as_ref())?;
 
     // Setup has started: from here the teardown always runs.
-    let ending = runner.execute(&plan, &segments, station.as_mut(), stop);
-    let teardown = runner.teardown(station.as_mut());
+    let ending = runner.execute(&plan, &segments, &mut station, stop);
+    let teardown = runner.teardown(&mut station, &plan, stop);
     let ending = match (ending, teardown) {
         (Ok(e), Ok(())) => e,
         (Ok(Ending::Completed), Err(e)) => Ending::Error(format!("teardown: {e:#}")),
@@ -188,7 +217,7 @@ pub fn run(args: &RunArgs, stop: &StopFlag) -> Result<Outcome> {
                 sha256: record::sha256_hex(rig.text.as_bytes()),
             },
             board,
-            calibration: cal,
+            calibration: cal_record,
             recording: recording.as_ref().ok().cloned(),
             events: files.events.display().to_string(),
         },
@@ -199,6 +228,8 @@ pub fn run(args: &RunArgs, stop: &StopFlag) -> Result<Outcome> {
         measurements: measurements.clone(),
         resolver_zero_rad: runner.zero.map(|z| z.offset_rad),
         safety: limits,
+        drive: station.drive_record(),
+        calibration_fit: runner.calibration_fit.clone(),
     };
     let written = output::write_whole(
         &files.run_json,
@@ -295,17 +326,26 @@ impl OutFiles {
     }
 }
 
-/// The station `--source` names, and the simulation's seed.
+/// The station `--source` names, the simulation's seed and the board
+/// file's text.
 fn open_station(
     args: &RunArgs,
     plan: &Plan,
     rig: &RigConfig,
-    limits: &MotionLimits,
-) -> Result<(Box<dyn CheckedStation>, Option<u64>)> {
+) -> Result<(DriveStation, Option<u64>, Option<String>)> {
     let source = args.source.as_str();
+    let mut config = StationConfig {
+        limits: rig.safety,
+        rate_hz: plan.setup.rate_hz,
+        has_drive: !args.no_drive,
+        simulated: false,
+        realtime: args.realtime,
+    };
     if source == "mock" {
+        // The simulated board with its hip drive, one simulation for the
+        // whole run, through the simulated UART link and the real decoders.
         let sim = SimSpec {
-            scenario: sim::Scenario::parse("free-swing").map_err(|e| anyhow!("{e}"))?,
+            scenario: sim::Scenario::Driven,
             seed: args.seed.unwrap_or(crate::spec::DEFAULT_SEED),
             rate_hz: plan.setup.rate_hz,
             board: args.board.clone(),
@@ -313,12 +353,12 @@ fn open_station(
             faults: sim::wire::Faults::default(),
         };
         // The board file is read now, so a bad one is refused before anything moves.
-        crate::sources::sim_config(&sim, rig)?;
-        let seed = sim.seed;
-        return Ok((
-            Box::new(SimStation::new(sim, rig.clone(), args.realtime)),
-            Some(seed),
-        ));
+        let (mock, board_toml) = crate::sources::sim_config(&sim, rig)?;
+        let src = crate::sim_source::open(&mock, sim.link, sim.faults)
+            .map_err(|e| anyhow!("the simulated rig: {e}"))?;
+        config.simulated = true;
+        let station = DriveStation::new(src, "mock".into(), config)?;
+        return Ok((station, Some(sim.seed), board_toml));
     }
     if source.starts_with("mock:") {
         return Err(UsageError::new(format!(
@@ -351,32 +391,8 @@ fn open_station(
         .into());
     }
     let opened = crate::sources::open(&spec, rig)?;
-    let mover: Box<dyn mover::Mover> = Box::new(TrajectoryMover::new(*limits));
-    Ok((
-        Box::new(DriveStation::new(
-            opened.source,
-            source.to_string(),
-            Some(mover),
-        )),
-        None,
-    ))
-}
-
-/// A station that can say before the run whether it can do a segment.
-trait CheckedStation: Station {
-    fn check(&mut self, segment: &Segment) -> Result<(), String>;
-}
-
-impl CheckedStation for SimStation {
-    fn check(&mut self, segment: &Segment) -> Result<(), String> {
-        SimStation::check(segment)
-    }
-}
-
-impl CheckedStation for DriveStation {
-    fn check(&mut self, segment: &Segment) -> Result<(), String> {
-        DriveStation::check(self, segment)
-    }
+    let station = DriveStation::new(opened.source, source.to_string(), config)?;
+    Ok((station, None, None))
 }
 
 /// One sample of a phase, kept until the phase is measured.
@@ -402,7 +418,6 @@ struct PhaseBuf {
 struct Runner {
     journal: Journal,
     rec: Option<Recorder<OutFile>>,
-    rig: RigConfig,
     streaming: StreamingEstimator,
     lowpass_hz: f64,
     first_board_us: Option<u64>,
@@ -417,8 +432,17 @@ struct Runner {
     live: LiveError,
     progress: Progress,
     shown: Shown,
-    moving: bool,
     phase_records: Vec<PhaseRecord>,
+    /// `--cal`, applied to every sample.
+    cal: Option<crate::calfile::Applied>,
+    /// The fit of the static phases' poses (run.json `calibration_fit`).
+    calibration_fit: Option<serde_json::Value>,
+    /// Every static phase's samples, for the calibration fit (nominal m/s²
+    /// and the drive's latest hip angle).
+    static_samples: Vec<calib::Sample>,
+    /// The static fit's rms residual, m/s², or why there is none.
+    static_residual: Result<f64, String>,
+    last_hip_rad: Option<f64>,
     results: BTreeMap<String, MeasurementRecord>,
     pending_refs: Vec<(u64, RawSample)>,
 }
@@ -430,12 +454,15 @@ impl Runner {
         journal: Journal,
         rec: Recorder<OutFile>,
         json: bool,
+        cal: Option<crate::calfile::Applied>,
     ) -> Self {
+        let geometry = cal
+            .as_ref()
+            .map_or(rig.geometry, |a| a.corrector.geometry());
         Self {
             journal,
             rec: Some(rec),
-            rig: rig.clone(),
-            streaming: StreamingEstimator::new(KneeEstimator::new(rig.geometry, rig.estimator)),
+            streaming: StreamingEstimator::new(KneeEstimator::new(geometry, rig.estimator)),
             lowpass_hz: plan.setup.lowpass_hz,
             first_board_us: None,
             last_seq: None,
@@ -444,13 +471,17 @@ impl Runner {
             samples: 0,
             lost: 0,
             problems: 0,
-            zero: None,
+            zero: cal.as_ref().map(ResolverZero::of_calibration),
             firmware: None,
             live: LiveError::new(plan.setup.rate_hz as usize),
             progress: Progress::new(plan.duration_s(), !json),
             shown: Shown::default(),
-            moving: false,
             phase_records: Vec::new(),
+            cal,
+            calibration_fit: None,
+            static_samples: Vec::new(),
+            static_residual: Err("no static phase before this measurement".into()),
+            last_hip_rad: None,
             results: BTreeMap::new(),
             pending_refs: Vec::new(),
         }
@@ -479,6 +510,7 @@ impl Runner {
         plan_text: &str,
         rig: &RigConfig,
         seed: Option<u64>,
+        cal: Option<&crate::calfile::Loaded>,
     ) -> Result<()> {
         let mut phases = Vec::new();
         let mut t = plan.setup.settle_s;
@@ -507,12 +539,19 @@ impl Runner {
             duration_s: Some(t),
             phases,
             estimator_config: Some(rig.estimator),
-            calibration: Some(
-                "nominal ICD scale: counts / 4096 * 9.80665 m/s^2; resolver zero from the plan's first rest phase (--cal recorded, not applied)".into(),
-            ),
+            calibration: Some(match &self.cal {
+                Some(a) => format!(
+                    "calibration {}: corrected channels and sites, its resolver zero",
+                    a.note
+                ),
+                None => "nominal ICD scale: counts / 4096 * 9.80665 m/s^2; resolver zero from the plan's first rest phase".into(),
+            }),
         };
         let rec = self.rec()?;
         rec.run_meta(&meta)?;
+        if let Some(c) = cal {
+            rec.metadata(crate::calfile::META_CALIBRATION, c.metadata())?;
+        }
         rec.metadata(
             META_PLAN,
             BTreeMap::from([
@@ -529,7 +568,7 @@ impl Runner {
         &mut self,
         plan: &Plan,
         segments: &[Vec<Segment>],
-        station: &mut dyn CheckedStation,
+        station: &mut dyn Station,
         stop: &StopFlag,
     ) -> Result<Ending> {
         self.emit("setup_started", json!({"motion": station.motion()}))?;
@@ -539,12 +578,17 @@ impl Runner {
                 duration_s: plan.setup.settle_s,
             };
             let mut buf = PhaseBuf::default();
-            if let Some(end) = self.run_segment(&settle, None, &mut buf, station, stop)? {
+            if let (_, Some(end)) =
+                self.run_segment(&settle, false, &mut buf, station, stop, false)?
+            {
                 return Ok(end);
             }
             t_plan += plan.setup.settle_s;
         }
         self.emit("setup_done", json!({"firmware": self.firmware}))?;
+        // Plan time follows the station's segment starts (an operator
+        // prompt takes as long as the operator does).
+        t_plan = self.last_t_s.max(t_plan);
         for (index, (phase, segs)) in plan.phases.iter().zip(segments).enumerate() {
             self.shown.phase = format!("{}/{} {}", index + 1, plan.phases.len(), phase.name);
             self.emit(
@@ -555,16 +599,14 @@ impl Runner {
             let mut buf = PhaseBuf::default();
             let start_s = t_plan;
             let mut cut: Option<Ending> = None;
+            let statics = matches!(phase.motion, plan::Motion::Static { .. });
             for seg in segs {
-                let from = t_plan + seg.measured_from_s();
-                let window = (from, t_plan + seg.duration_s());
-                buf.windows.push(window);
-                let w = buf.windows.len() - 1;
-                if let Some(end) = self.run_segment(seg, Some(w), &mut buf, station, stop)? {
+                let (t0, end) = self.run_segment(seg, true, &mut buf, station, stop, statics)?;
+                t_plan = t0 + seg.duration_s();
+                if let Some(end) = end {
                     cut = Some(end);
                     break;
                 }
-                t_plan += seg.duration_s();
             }
             let completed = cut.is_none();
             self.phase_records.push(PhaseRecord {
@@ -596,59 +638,124 @@ impl Runner {
         Ok(Ending::Completed)
     }
 
-    /// One segment on the station; `Some(ending)` when the run must stop.
+    /// One segment on the station: its start (board time, s), and
+    /// `Some(ending)` when the run must stop. With `measured`, the
+    /// segment's measured window is added to `buf`; with `statics`, its
+    /// samples are kept for the calibration fit.
     fn run_segment(
         &mut self,
         seg: &Segment,
-        window: Option<usize>,
+        measured: bool,
         buf: &mut PhaseBuf,
-        station: &mut dyn CheckedStation,
+        station: &mut dyn Station,
         stop: &StopFlag,
-    ) -> Result<Option<Ending>> {
-        if station.restarts_per_segment() {
-            self.streaming =
-                StreamingEstimator::new(KneeEstimator::new(self.rig.geometry, self.rig.estimator));
-            self.live.clear();
-        }
-        self.moving = !matches!(seg, Segment::Rest { .. });
-        if let Err(e) = station.begin(seg) {
-            return self.fault("station", &format!("{e:#}")).map(Some);
-        }
-        let mut last_sample = Instant::now();
+        statics: bool,
+    ) -> Result<(f64, Option<Ending>)> {
+        let t0 = match station.begin(seg) {
+            Ok(t0) => t0,
+            Err(e) => {
+                let t = self.last_t_s;
+                return Ok((t, Some(self.fault("station", &format!("{e:#}"))?)));
+            }
+        };
+        let window = measured.then(|| {
+            buf.windows
+                .push((t0 + seg.measured_from_s(), t0 + seg.duration_s()));
+            buf.windows.len() - 1
+        });
         loop {
             if stop.is_set() {
+                let s = station.interrupt();
+                self.drain_queued(station)?;
                 let why = "interrupted (Ctrl-C, SIGTERM or SIGHUP)";
-                self.emit("stop", json!({"reason": why}))?;
-                return Ok(Some(Ending::Aborted(why.into())));
+                self.emit("stop", json!({"reason": why, "drive": s.to_string()}))?;
+                return Ok((t0, Some(Ending::Aborted(why.into()))));
             }
             let step = match station.next(EVENT_TIMEOUT) {
                 Ok(s) => s,
-                Err(e) => return self.fault("source", &format!("{e:#}")).map(Some),
+                Err(e) => return Ok((t0, Some(self.fault("source", &format!("{e:#}"))?))),
             };
             match step {
-                None => {
-                    if last_sample.elapsed() > SILENCE_LIMIT {
-                        let why = format!("no sample for {} s", SILENCE_LIMIT.as_secs());
-                        return self.fault("source", &why).map(Some);
-                    }
+                None => {}
+                Some(Step::SegmentDone) => return Ok((t0, None)),
+                Some(Step::Stopped(s)) => {
+                    let what = match s.reason {
+                        crate::drive::StopReason::SourceLost { .. }
+                        | crate::drive::StopReason::SamplesStopped { .. } => "source",
+                        _ => "drive",
+                    };
+                    self.emit("drive_stopped", json!({"kind": s.reason.kind(), "stop": s}))?;
+                    return Ok((t0, Some(self.fault(what, &s.to_string())?)));
                 }
-                Some(Step::SegmentDone) => return Ok(None),
                 Some(Step::Event(SourceEvent::Sample(ev))) => {
-                    last_sample = Instant::now();
                     let in_window = window.filter(|&w| {
                         let t = self.t_of(&ev);
                         let (a, b) = buf.windows[w];
                         t >= a && t < b
                     });
+                    if statics && in_window.is_some() {
+                        self.keep_static(&ev);
+                    }
                     self.sample(&ev, buf, in_window)?;
                 }
-                Some(Step::Event(other)) => {
-                    if let Some(why) = self.other_event(other, buf)? {
-                        return self.fault("drive", &why).map(Some);
-                    }
-                }
+                Some(Step::Command {
+                    command,
+                    board_time_us,
+                    host_time_ns,
+                }) => self.command(&command, board_time_us, host_time_ns)?,
+                Some(Step::Event(other)) => self.other_event(other, buf)?,
             }
         }
+    }
+
+    /// Records the commands an interrupt queued (the disable).
+    fn drain_queued(&mut self, station: &mut dyn Station) -> Result<()> {
+        // The queue holds at most the disable and its stop; read it without
+        // waiting on the source.
+        for _ in 0..4 {
+            match station.next(Duration::ZERO)? {
+                Some(Step::Command {
+                    command,
+                    board_time_us,
+                    host_time_ns,
+                }) => self.command(&command, board_time_us, host_time_ns)?,
+                Some(Step::Event(SourceEvent::Sample(ev))) => {
+                    let mut scratch = PhaseBuf::default();
+                    self.sample(&ev, &mut scratch, None)?;
+                }
+                Some(Step::Event(other)) => {
+                    let mut scratch = PhaseBuf::default();
+                    self.other_event(other, &mut scratch)?;
+                }
+                _ => break,
+            }
+        }
+        Ok(())
+    }
+
+    /// A MOTOR_CMD sent: on `/drive/command`.
+    fn command(
+        &mut self,
+        command: &acc8r_proto::MotorCommand,
+        board_time_us: Option<u64>,
+        host_time_ns: Option<u64>,
+    ) -> Result<()> {
+        let t = host_time_ns.unwrap_or(self.last_log_ns);
+        let msg = DriveCommandMsg::new(command, board_time_us);
+        self.rec()?.write_drive_command(t, &msg)
+    }
+
+    /// A sample of a static phase's measured window, for the calibration fit.
+    fn keep_static(&mut self, ev: &SampleEvent) {
+        let t_s = self.t_of(ev);
+        let a = ev.raw.to_accel_nominal();
+        self.static_samples.push(calib::Sample {
+            t_s,
+            accel_mps2: a.accel_mps2,
+            overrange: a.overrange,
+            resolver_rad: (!ev.raw.resolver_fault()).then(|| ev.raw.resolver_raw_rad()),
+            hip_rad: self.last_hip_rad,
+        });
     }
 
     /// A fault: journalled, the run ends in ERROR.
@@ -660,7 +767,7 @@ impl Runner {
 
     fn t_of(&self, ev: &SampleEvent) -> f64 {
         let t0 = self.first_board_us.unwrap_or(ev.raw.board_time_us);
-        ev.raw.board_time_us.saturating_sub(t0) as f64 * 1e-6
+        ev.raw.board_time_us.saturating_sub(t0) as f64 / 1e6
     }
 
     fn sample(
@@ -684,7 +791,12 @@ impl Runner {
             .unwrap_or(raw.board_time_us.saturating_mul(1000));
         self.last_log_ns = log_ns;
         self.last_t_s = t_s;
-        let estimate = self.streaming.update(&raw.to_accel_nominal()).estimate;
+        let nominal = raw.to_accel_nominal();
+        let accel = match &self.cal {
+            Some(c) => c.corrector.correct(&nominal),
+            None => nominal,
+        };
+        let estimate = self.streaming.update(&accel).estimate;
         let zero = self.zero;
         let rec = self.rec()?;
         rec.write_sample(log_ns, &SampleMsg::from_event(ev))?;
@@ -720,12 +832,10 @@ impl Runner {
         Ok(())
     }
 
-    /// Records a non-sample event; `Some(why)` for a drive fault.
-    fn other_event(&mut self, event: SourceEvent, buf: &mut PhaseBuf) -> Result<Option<String>> {
+    /// Records a non-sample event (the station has judged it already).
+    fn other_event(&mut self, event: SourceEvent, buf: &mut PhaseBuf) -> Result<()> {
         let log = |t: Option<u64>, last: u64| t.unwrap_or(last);
         let last = self.last_log_ns;
-        let moving = self.moving;
-        let mut fault = None;
         match event {
             SourceEvent::Status {
                 status,
@@ -744,15 +854,12 @@ impl Runner {
                 feedback,
                 host_time_ns,
             } => {
-                use acc8r_proto::icd::state_bits::{FAULT, WATCHDOG_TRIPPED};
                 let msg = DriveFeedbackMsg::new(&feedback, host_time_ns);
-                self.rec()?
-                    .write_drive_feedback(log(host_time_ns, last), &msg)?;
-                if feedback.state & FAULT != 0 {
-                    fault = Some("the hip drive reports a fault".to_string());
-                } else if moving && feedback.state & WATCHDOG_TRIPPED != 0 {
-                    fault = Some("the hip drive's command watchdog tripped".to_string());
-                }
+                self.last_hip_rad = Some(feedback.hip_angle_rad());
+                let t = log(host_time_ns, last);
+                // Feedback without samples moves the recording's clock on.
+                self.last_log_ns = self.last_log_ns.max(t);
+                self.rec()?.write_drive_feedback(t, &msg)?;
             }
             SourceEvent::MotorCommand {
                 command,
@@ -780,7 +887,7 @@ impl Runner {
             }
             SourceEvent::Sample(_) | SourceEvent::EndOfStream => {}
         }
-        Ok(fault)
+        Ok(())
     }
 
     /// A link event on `/acc8r/link`, at its host time or the latest sample's.
@@ -810,7 +917,17 @@ impl Runner {
                 }
             }
         }
-        let figures = self.figures(buf, &t, &est);
+        let mut figures = self.figures(buf, &t, &est);
+        if matches!(phase.motion, plan::Motion::Static { .. }) {
+            let (fit, residual) = calibrate_static(&self.static_samples);
+            self.emit("calibration_fit", json!({"phase": phase.name, "fit": fit}))?;
+            self.calibration_fit = Some(fit);
+            self.static_residual = residual;
+        }
+        match &self.static_residual {
+            Ok(v) => figures.calibration_residual = Some(*v),
+            Err(why) => figures.calibration_why = Some(why.clone()),
+        }
         for m in &phase.measurements {
             let (value_si, note) = measure::take(&m.what, &figures);
             let value = value_si.map(|v| v * m.units.per_si());
@@ -898,25 +1015,67 @@ impl Runner {
             lost,
             resolver_faults: faults,
             zero_known: zero.is_some(),
+            calibration_residual: None,
+            calibration_why: None,
         }
     }
 
-    /// Teardown: drive disabled, source stopped (always, once setup began).
-    fn teardown(&mut self, station: &mut dyn CheckedStation) -> Result<()> {
-        self.emit("teardown_started", json!({}))?;
-        let r = station.teardown();
+    /// Teardown (always, once setup began): the hip parked (normal end)
+    /// or disabled (after a stop), its feedback recorded until it shows
+    /// disabled, the source stopped.
+    fn teardown(&mut self, station: &mut dyn Station, plan: &Plan, stop: &StopFlag) -> Result<()> {
+        self.emit("teardown_started", json!({"park_s": plan.teardown.park_s}))?;
+        station.begin_teardown(plan.teardown.park_s);
+        let mut scratch = PhaseBuf::default();
+        let mut interrupted = false;
+        let mut problem: Option<String> = None;
+        for _ in 0..10_000_000u64 {
+            if stop.is_set() && !interrupted {
+                interrupted = true;
+                let s = station.interrupt();
+                problem.get_or_insert(format!("interrupted while parking: {s}"));
+            }
+            match station.next(EVENT_TIMEOUT) {
+                Ok(None) => {}
+                Ok(Some(Step::SegmentDone)) => break,
+                Ok(Some(Step::Stopped(s))) => {
+                    self.emit("drive_stopped", json!({"kind": s.reason.kind(), "stop": s}))?;
+                    problem.get_or_insert(s.to_string());
+                }
+                Ok(Some(Step::Event(SourceEvent::Sample(ev)))) => {
+                    self.sample(&ev, &mut scratch, None)?
+                }
+                Ok(Some(Step::Command {
+                    command,
+                    board_time_us,
+                    host_time_ns,
+                })) => self.command(&command, board_time_us, host_time_ns)?,
+                Ok(Some(Step::Event(other))) => self.other_event(other, &mut scratch)?,
+                Err(e) => {
+                    problem.get_or_insert(format!("{e:#}"));
+                    break;
+                }
+            }
+        }
+        let r = station.finish();
         // References that never got a zero are written null, as `rig record` does.
         let pending = std::mem::take(&mut self.pending_refs);
         for (log_ns, raw) in pending {
             let msg = crate::record::reference_msg(&raw, self.zero);
             self.rec()?.write_reference(log_ns, &msg)?;
         }
+        let drive = station.drive_record();
         self.emit(
             "teardown_done",
-            json!({"drive_disabled": r.is_ok(),
-            "error": r.as_ref().err().map(|e| format!("{e:#}"))}),
+            json!({"drive_disabled": drive.as_ref().and_then(|d| d.disabled_at_end),
+            "commands_sent": drive.as_ref().map(|d| d.commands_sent),
+            "error": r.as_ref().err().map(|e| format!("{e:#}")).or(problem.clone())}),
         )?;
-        r
+        r?;
+        match problem {
+            Some(p) => Err(anyhow!("{p}")),
+            None => Ok(()),
+        }
     }
 
     /// Every measurement of the plan: taken, or UNSET (not reached).
@@ -977,6 +1136,49 @@ impl Runner {
             .and_then(|()| rec.metadata(crate::recording::META_SUMMARY, summary))
             .and_then(|()| rec.finish())?;
         FileRecord::of(path)
+    }
+}
+
+/// The static fit of the poses held in the plan's static phases (their
+/// measured windows), as `rig calibrate` fits rest poses: poses found
+/// ([`calib::find_poses`]), per-channel bias, gain and misalignment, θ1
+/// per pose (the drive's feedback when recorded), the resolver zero
+/// ([`calib::fit_static`]). The record for run.json, and the rms residual
+/// (m/s²) or why there is none — a rig whose knee hangs in every pose
+/// holds the lower bar at one angle, which cannot determine its channels:
+/// the fit says so and names the poses to add.
+pub fn calibrate_static(samples: &[calib::Sample]) -> (serde_json::Value, Result<f64, String>) {
+    let poses = calib::find_poses(samples, &calib::RestConfig::default());
+    let pose_list: Vec<serde_json::Value> = poses
+        .poses
+        .iter()
+        .map(|p| {
+            json!({"number": p.number, "start_s": p.start_s, "end_s": p.end_s,
+                   "samples": p.samples, "hip_rad": p.hip_rad})
+        })
+        .collect();
+    match calib::fit_static(&poses.poses, &calib::FitConfig::default()) {
+        Ok(fit) => {
+            let record = json!({
+                "poses": pose_list,
+                "rejected": poses.rejected.len(),
+                "rms_residual_mps2": fit.rms_residual_mps2,
+                "theta1_rad": fit.theta1_rad,
+                "hip_from_feedback": fit.hip_from_feedback,
+                "resolver_zero_rad": fit.resolver_zero_rad,
+                "resolver_zero_sigma_rad": fit.resolver_zero_sigma_rad,
+                "channels": fit.channels,
+                "condition": fit.condition,
+                "dof": fit.dof,
+            });
+            (record, Ok(fit.rms_residual_mps2))
+        }
+        Err(e) => {
+            let why = format!("the static poses cannot be fitted: {e}");
+            let record =
+                json!({"poses": pose_list, "rejected": poses.rejected.len(), "error": why});
+            (record, Err(why))
+        }
     }
 }
 

@@ -1,29 +1,22 @@
 //! What moves the rig: a plan's phases cut into [`Segment`]s, the
-//! [`Mover`] trait the sequencer commands a hip drive through, and
-//! [`TrajectoryMover`], which turns a segment into θ1 position setpoints
-//! (MOTOR_CMD, one per sample, the watchdog counter incremented) on any
-//! source's [`Control`].
+//! [`Mover`] trait that turns a segment into hip setpoints, and
+//! [`TrajectoryMover`], θ1 position setpoints along each segment.
 //!
-//! # Plugging a drive in
-//!
-//! A hip drive with its own safety guard (issue 11 part A, `rig/src/drive.rs`)
-//! plugs in either as the [`Control`] that [`TrajectoryMover`] sends to (the
-//! guard wraps the source's `Control`, checks every command against the rig
-//! file's `[safety]` and refuses or disables), or as its own [`Mover`]
-//! (`begin` a segment, `tick` once per sample, `disable` at teardown and on
-//! any stop). The station ([`super::station::DriveStation`]) calls nothing
-//! else.
+//! A mover only says what it wants ([`Setpoint`]); it never sends. The
+//! station ([`super::station::DriveStation`]) puts every setpoint through
+//! the [`DriveGuard`](crate::drive::DriveGuard) — checked against the rig
+//! file's `[safety]`, the watchdog counter stepped — and sends the guard's
+//! MOTOR_CMD (one per sample) on the source's `Control`, or only disable
+//! commands once the guard has stopped.
 
 use std::f64::consts::TAU;
 
-use acc8r_proto::icd::MotorMode;
-use anyhow::Result;
-use drivers::{Control, MotorCommand};
 use serde::Serialize;
 use sim::scenario::min_jerk;
 use sim::ForcedParams;
 
-use super::plan::{Chirp, Motion, MotionLimits, Sine};
+use super::plan::{Chirp, Motion, Sine};
+use crate::drive::Setpoint;
 
 /// One stretch of motion: a phase is one or more segments (a static phase
 /// one per pose, a forced phase one per sine).
@@ -50,8 +43,6 @@ pub enum Segment {
     Swing {
         /// rad
         theta1_rad: f64,
-        /// rad (the simulated rig sets it; a hip drive cannot)
-        psi_rad: f64,
         /// s
         move_s: f64,
         /// s
@@ -70,6 +61,20 @@ pub enum Segment {
     Chirp {
         /// The chirp.
         chirp: Chirp,
+    },
+    /// The teardown's park: back to hanging (θ1 = 0, minimum jerk) over
+    /// `park_s`, then the drive disabled for `after_s` while the feedback
+    /// confirms it.
+    Park {
+        /// s
+        park_s: f64,
+        /// s
+        after_s: f64,
+    },
+    /// Disable commands only, for `duration_s` (the teardown after a stop).
+    Disable {
+        /// s
+        duration_s: f64,
     },
 }
 
@@ -95,13 +100,11 @@ impl Segment {
                 .collect(),
             Motion::FreeSwing {
                 theta1_rad,
-                psi_rad,
                 move_s,
                 hold_s,
                 swing_s,
             } => vec![Segment::Swing {
                 theta1_rad: *theta1_rad,
-                psi_rad: *psi_rad,
                 move_s: *move_s,
                 hold_s: *hold_s,
                 swing_s: *swing_s,
@@ -138,7 +141,14 @@ impl Segment {
             } => move_s + hold_s + swing_s,
             Segment::Sine { sine, .. } => sine.duration_s,
             Segment::Chirp { chirp } => chirp.duration_s,
+            Segment::Park { park_s, after_s } => park_s + after_s,
+            Segment::Disable { duration_s } => *duration_s,
         }
+    }
+
+    /// Whether the hip drive moves the rig in it.
+    pub fn moves(&self) -> bool {
+        !matches!(self, Segment::Rest { .. } | Segment::Disable { .. })
     }
 
     /// Where its measured window starts, s from its start: a pose after
@@ -146,7 +156,10 @@ impl Segment {
     /// rest and a chirp at once. The window ends with the segment.
     pub fn measured_from_s(&self) -> f64 {
         match self {
-            Segment::Rest { .. } | Segment::Chirp { .. } => 0.0,
+            Segment::Rest { .. }
+            | Segment::Chirp { .. }
+            | Segment::Park { .. }
+            | Segment::Disable { .. } => 0.0,
             Segment::Pose {
                 move_s, settle_s, ..
             } => move_s + settle_s,
@@ -163,7 +176,8 @@ impl Segment {
             from_rad + (target - from_rad) * s
         };
         match self {
-            Segment::Rest { .. } => None,
+            Segment::Rest { .. } | Segment::Disable { .. } => None,
+            Segment::Park { park_s, .. } => (t_s < *park_s).then(|| towards(0.0, *park_s)),
             Segment::Pose {
                 theta1_rad, move_s, ..
             } => Some(towards(*theta1_rad, *move_s)),
@@ -194,101 +208,67 @@ impl Segment {
     }
 }
 
-/// The hip drive as the sequencer commands it. See the module docs for
-/// how a drive plugs in.
+/// What the sequencer asks of the hip drive, segment by segment. The
+/// station guards and sends it (module docs).
 pub trait Mover {
     /// How the motion is produced, for the run record.
     fn describe(&self) -> String;
     /// Starts `segment` at board time `t0_s`.
-    fn begin(&mut self, segment: &Segment, t0_s: f64) -> Result<()>;
-    /// Sends what is due at board time `t_s` (called once per sample).
-    fn tick(&mut self, control: &mut dyn Control, t_s: f64) -> Result<()>;
-    /// Disables the drive. Called at teardown and on every stop; must be
-    /// safe to call at any time, more than once.
-    fn disable(&mut self, control: &mut dyn Control) -> Result<()>;
+    fn begin(&mut self, segment: &Segment, t0_s: f64);
+    /// The setpoint due at board time `t_s` (asked once per sample).
+    fn setpoint(&mut self, t_s: f64) -> Setpoint;
+    /// The drive was disabled (a stop, the end): nothing more is due, and
+    /// a later hold starts from hanging.
+    fn released(&mut self);
 }
 
-/// θ1 position setpoints along each segment, clamped to the safety limits,
-/// one MOTOR_CMD per sample with the watchdog counter incremented; the
-/// drive disabled (mode 0) where a segment has it free.
-#[derive(Debug, Clone)]
+/// θ1 position setpoints along each segment ([`Segment::setpoint_rad`]),
+/// `Disabled` where a segment has the hip free. Nothing is clamped: the
+/// guard refuses a setpoint beyond the limits and stops the run.
+#[derive(Debug, Clone, Default)]
 pub struct TrajectoryMover {
-    limits: MotionLimits,
     segment: Option<(Segment, f64, f64)>,
     last_setpoint_rad: f64,
-    counter: u8,
-    /// Commands sent.
-    pub sent: u64,
 }
 
 impl TrajectoryMover {
-    /// A mover within `limits`, starting from hanging (θ1 = 0).
-    pub fn new(limits: MotionLimits) -> Self {
-        Self {
-            limits,
-            segment: None,
-            last_setpoint_rad: 0.0,
-            counter: 0,
-            sent: 0,
-        }
-    }
-
-    /// The command due `t_s` of board time (mode and setpoint).
-    pub fn command_at(&self, t_s: f64) -> MotorCommand {
-        let setpoint = self
-            .segment
-            .and_then(|(seg, t0, from)| seg.setpoint_rad(t_s - t0, from));
-        match setpoint {
-            Some(theta) => {
-                let m = self.limits.max_theta1_rad;
-                MotorCommand {
-                    mode: MotorMode::Position,
-                    counter: self.counter,
-                    setpoint: (theta.clamp(-m, m) * 1e6).round() as i32,
-                }
-            }
-            None => MotorCommand {
-                mode: MotorMode::Disabled,
-                counter: self.counter,
-                setpoint: 0,
-            },
-        }
+    /// A mover starting from hanging (θ1 = 0).
+    pub fn new() -> Self {
+        Self::default()
     }
 }
 
 impl Mover for TrajectoryMover {
     fn describe(&self) -> String {
-        "hip drive in position mode: one MOTOR_CMD per sample along the plan's trajectory".into()
+        "hip drive in position mode: one MOTOR_CMD per sample along the plan's trajectory, \
+         each checked by the drive guard against the rig file's [safety]"
+            .into()
     }
 
-    fn begin(&mut self, segment: &Segment, t0_s: f64) -> Result<()> {
+    fn begin(&mut self, segment: &Segment, t0_s: f64) {
         self.segment = Some((*segment, t0_s, self.last_setpoint_rad));
-        Ok(())
     }
 
-    fn tick(&mut self, control: &mut dyn Control, t_s: f64) -> Result<()> {
-        let cmd = self.command_at(t_s);
-        control.send_motor(&cmd)?;
-        self.counter = self.counter.wrapping_add(1);
-        self.sent += 1;
-        self.last_setpoint_rad = match cmd.mode {
-            MotorMode::Position => f64::from(cmd.setpoint) * 1e-6,
-            // Released: the next hold starts from hanging.
-            _ => 0.0,
-        };
-        Ok(())
+    fn setpoint(&mut self, t_s: f64) -> Setpoint {
+        let theta = self
+            .segment
+            .and_then(|(seg, t0, from)| seg.setpoint_rad(t_s - t0, from));
+        match theta {
+            Some(theta1_rad) => {
+                self.last_setpoint_rad = theta1_rad;
+                Setpoint::Position { theta1_rad }
+            }
+            None => {
+                // Released: the next hold starts from hanging.
+                self.last_setpoint_rad = 0.0;
+                Setpoint::Disabled
+            }
+        }
     }
 
-    fn disable(&mut self, control: &mut dyn Control) -> Result<()> {
+    fn released(&mut self) {
         self.segment = None;
-        let cmd = MotorCommand {
-            mode: MotorMode::Disabled,
-            counter: self.counter,
-            setpoint: 0,
-        };
-        self.counter = self.counter.wrapping_add(1);
-        control.send_motor(&cmd)?;
-        Ok(())
+        self.last_setpoint_rad = 0.0;
     }
 }
 
@@ -312,7 +292,6 @@ mod tests {
         assert_eq!(pose.measured_from_s(), 1.5);
         let swing = Segment::Swing {
             theta1_rad: 0.5,
-            psi_rad: 0.0,
             move_s: 1.0,
             hold_s: 1.0,
             swing_s: 3.0,
@@ -333,39 +312,32 @@ mod tests {
         assert!((sine.setpoint_rad(t, 0.0).unwrap() - want).abs() < 1e-12);
     }
 
-    struct Log(Vec<MotorCommand>);
-    impl Control for Log {
-        fn send(&mut self, _: &drivers::Command) -> Result<(), drivers::SourceError> {
-            Ok(())
-        }
-        fn send_motor(&mut self, c: &MotorCommand) -> Result<(), drivers::SourceError> {
-            self.0.push(*c);
-            Ok(())
-        }
-    }
-
     #[test]
-    fn trajectory_mover_counts_clamps_and_disables() {
-        let mut m = TrajectoryMover::new(MotionLimits {
-            max_theta1_rad: 0.3,
-            ..MotionLimits::DEFAULT
-        });
-        let mut log = Log(Vec::new());
+    fn trajectory_mover_holds_releases_and_parks() {
+        let mut m = TrajectoryMover::new();
         let seg = Segment::Pose {
             theta1_rad: 0.5,
             move_s: 0.1,
             settle_s: 0.0,
             hold_s: 1.0,
         };
-        m.begin(&seg, 10.0).unwrap();
-        for k in 0..300 {
-            m.tick(&mut log, 10.0 + k as f64 * 0.002).unwrap();
-        }
-        m.disable(&mut log).unwrap();
-        let counters: Vec<u8> = log.0.iter().map(|c| c.counter).collect();
-        assert!(counters.windows(2).all(|w| w[1] == w[0].wrapping_add(1)));
-        assert!(log.0.iter().all(|c| c.setpoint.abs() <= 300_000));
-        assert_eq!(log.0[299].setpoint, 300_000);
-        assert_eq!(log.0.last().unwrap().mode, MotorMode::Disabled);
+        m.begin(&seg, 10.0);
+        // Not clamped: the guard, not the mover, refuses what is too far.
+        assert_eq!(m.setpoint(10.5), Setpoint::Position { theta1_rad: 0.5 });
+        // The park goes back from the last setpoint to hanging, then disables.
+        m.begin(
+            &Segment::Park {
+                park_s: 2.0,
+                after_s: 0.1,
+            },
+            11.0,
+        );
+        let Setpoint::Position { theta1_rad } = m.setpoint(12.0) else {
+            panic!("parking")
+        };
+        assert!((theta1_rad - 0.25).abs() < 1e-12);
+        assert_eq!(m.setpoint(13.05), Setpoint::Disabled);
+        m.released();
+        assert_eq!(m.setpoint(13.1), Setpoint::Disabled);
     }
 }

@@ -4,7 +4,8 @@
 //! impossible limits (NaN, infinite, low above high, negative or above-one
 //! fractions, negative counts), a measurement that needs the resolver zero
 //! before any `rest` phase, and — with [`Plan::check_motion`] — every motion
-//! against the rig's [`MotionLimits`]. Every error names the plan file and
+//! against the rig file's `[safety]` ([`SafetyLimits`], the same limits the
+//! drive guard enforces while the plan runs). Every error names the plan file and
 //! the line (toml spans).
 //!
 //! docs/sequencer.md has the format with a full example.
@@ -16,36 +17,7 @@ use serde::{Deserialize, Serialize};
 use toml::Spanned;
 
 use super::measure::{Comparison, Limit, Quantity, Units, What};
-
-/// The safety limits a plan's motions are checked against before anything
-/// moves. Part A of issue 11 reads them from the rig file's `[safety]`
-/// section (`rig/src/drive.rs`); until that lands on main, the defaults
-/// here are used and the lead maps the fields one to one:
-/// `max_theta1_rad` ↔ θ1 limit, `max_hip_velocity_radps` ↔ hip velocity
-/// limit, `max_hip_torque_nm` ↔ torque limit.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct MotionLimits {
-    /// Largest |θ1| any motion may reach, rad.
-    pub max_theta1_rad: f64,
-    /// Largest |θ̇1| any commanded motion may reach, rad/s.
-    pub max_hip_velocity_radps: f64,
-    /// Largest hip torque, N·m (checked while running by the drive guard;
-    /// recorded here).
-    pub max_hip_torque_nm: f64,
-    /// Where the limits came from, for messages.
-    pub origin: &'static str,
-}
-
-impl MotionLimits {
-    /// The defaults of this build (no `[safety]` section yet): |θ1| ≤ 75°,
-    /// |θ̇1| ≤ 10 rad/s, 20 N·m (the simulated servo's torque limit).
-    pub const DEFAULT: MotionLimits = MotionLimits {
-        max_theta1_rad: 75.0 * std::f64::consts::PI / 180.0,
-        max_hip_velocity_radps: 10.0,
-        max_hip_torque_nm: 20.0,
-        origin: "the default safety limits (the rig file has no [safety] section in this build)",
-    };
-}
+use crate::drive::SafetyLimits;
 
 /// Peak velocity of the minimum-jerk move over `distance` in `duration_s`:
 /// `15/8 · distance / duration`.
@@ -260,10 +232,8 @@ pub enum Motion {
     },
     /// Drive to a pose, hold, disable: the pendulum swings freely.
     FreeSwing {
-        /// θ1 at release, rad.
+        /// θ1 at release, rad (the knee hangs: a hip drive holds θ1 only).
         theta1_rad: f64,
-        /// ψ at release, rad.
-        psi_rad: f64,
         /// Move to the pose, s.
         move_s: f64,
         /// Held before release, s.
@@ -556,20 +526,54 @@ impl Plan {
                 .sum::<f64>()
     }
 
-    /// Every motion against `limits`, before anything moves; the error
-    /// names the line of the motion.
-    pub fn check_motion(&self, text: &str, limits: &MotionLimits) -> Result<(), PlanError> {
+    /// Every motion against the rig file's `[safety]` `limits` (from
+    /// `rig_origin`), before anything moves; the error names the plan line
+    /// of the motion and the rig file key it breaks: θ1 of every pose,
+    /// release pose, sine or chirp amplitude within `safety.theta1_min_rad`
+    /// .. `safety.theta1_max_rad`; the peak hip velocity of every move
+    /// (minimum jerk from hanging: 15/8·|θ|/move_s) and sine (A·2πf, a
+    /// chirp's highest frequency) within `safety.hip_velocity_max_radps`.
+    /// Torque is not commanded by plans (position mode): the drive's own
+    /// limit applies, and `safety.torque_max_nm` bounds torque setpoints.
+    pub fn check_motion(
+        &self,
+        text: &str,
+        limits: &SafetyLimits,
+        rig_origin: &str,
+    ) -> Result<(), PlanError> {
         let err = |line: usize, message: String| PlanError {
             origin: self.origin.clone(),
             line,
-            message: format!(
-                "{message}; refused before anything moves ({})",
-                limits.origin
-            ),
+            message: format!("{message} (rig file {rig_origin}); refused before anything moves"),
         };
         let deg = f64::to_degrees;
-        let theta_max = limits.max_theta1_rad;
-        let v_max = limits.max_hip_velocity_radps;
+        let v_max = limits.hip_velocity_max_radps;
+        // The θ1 limit an angle (or ±amplitude) breaks, as `key = value°`.
+        let theta_breaks = |theta: f64, symmetric: bool| -> Option<String> {
+            let (lo, hi) = if symmetric {
+                (-theta.abs(), theta.abs())
+            } else {
+                (theta, theta)
+            };
+            if !(hi.is_finite() && lo.is_finite()) || hi > limits.theta1_max_rad {
+                Some(format!(
+                    "safety.theta1_max_rad = {:.1}°",
+                    deg(limits.theta1_max_rad)
+                ))
+            } else if lo < limits.theta1_min_rad {
+                Some(format!(
+                    "safety.theta1_min_rad = {:.1}°",
+                    deg(limits.theta1_min_rad)
+                ))
+            } else {
+                None
+            }
+        };
+        let speed = |v: f64| {
+            format!(
+                "peaks at {v:.2} rad/s, beyond the hip velocity limit safety.hip_velocity_max_radps = {v_max} rad/s"
+            )
+        };
         for phase in &self.phases {
             let line_of = |key: &str, nth: usize| {
                 find_key_line(text, phase.line, key, nth).unwrap_or(phase.line)
@@ -580,17 +584,23 @@ impl Plan {
                 Motion::Static { move_s, poses, .. } => {
                     for (i, pose) in poses.iter().enumerate() {
                         let line = line_of("theta1_deg", i);
-                        if pose.theta1_rad.abs() > theta_max {
+                        if let Some(key) = theta_breaks(pose.theta1_rad, false) {
                             return Err(err(line, format!(
-                                "phase `{name}` pose {}: θ1 {:.1}° is beyond the safety limit ±{:.1}°",
-                                i + 1, deg(pose.theta1_rad), deg(theta_max))));
+                                "phase `{name}` pose {}: θ1 {:.1}° is beyond the safety limit {key}",
+                                i + 1, deg(pose.theta1_rad))));
                         }
                         // From hanging (θ1 = 0) to the pose: the drive's move.
                         let v = min_jerk_peak_velocity(pose.theta1_rad, *move_s);
                         if v > v_max {
-                            return Err(err(line, format!(
-                                "phase `{name}` pose {}: the {move_s} s move to {:.1}° peaks at {v:.2} rad/s, beyond the hip velocity limit {v_max} rad/s",
-                                i + 1, deg(pose.theta1_rad))));
+                            return Err(err(
+                                line,
+                                format!(
+                                    "phase `{name}` pose {}: the {move_s} s move to {:.1}° {}",
+                                    i + 1,
+                                    deg(pose.theta1_rad),
+                                    speed(v)
+                                ),
+                            ));
                         }
                     }
                 }
@@ -598,51 +608,68 @@ impl Plan {
                     theta1_rad, move_s, ..
                 } => {
                     let line = line_of("theta1_deg", 0);
-                    if theta1_rad.abs() > theta_max {
+                    if let Some(key) = theta_breaks(*theta1_rad, false) {
                         return Err(err(
                             line,
                             format!(
-                            "phase `{name}`: release θ1 {:.1}° is beyond the safety limit ±{:.1}°",
-                            deg(*theta1_rad), deg(theta_max)),
+                                "phase `{name}`: release θ1 {:.1}° is beyond the safety limit {key}",
+                                deg(*theta1_rad)
+                            ),
                         ));
                     }
                     let v = min_jerk_peak_velocity(*theta1_rad, *move_s);
                     if v > v_max {
-                        return Err(err(line, format!(
-                            "phase `{name}`: the {move_s} s move to {:.1}° peaks at {v:.2} rad/s, beyond the hip velocity limit {v_max} rad/s",
-                            deg(*theta1_rad))));
+                        return Err(err(
+                            line,
+                            format!(
+                                "phase `{name}`: the {move_s} s move to {:.1}° {}",
+                                deg(*theta1_rad),
+                                speed(v)
+                            ),
+                        ));
                     }
                 }
                 Motion::Forced { sines, .. } => {
                     for (i, s) in sines.iter().enumerate() {
                         let line = line_of("amplitude_deg", i);
-                        if s.amplitude_rad.abs() > theta_max {
+                        if let Some(key) = theta_breaks(s.amplitude_rad, true) {
                             return Err(err(line, format!(
-                                "phase `{name}` sine {}: amplitude {:.1}° is beyond the safety limit ±{:.1}°",
-                                i + 1, deg(s.amplitude_rad), deg(theta_max))));
+                                "phase `{name}` sine {}: amplitude ±{:.1}° is beyond the safety limit {key}",
+                                i + 1, deg(s.amplitude_rad.abs()))));
                         }
                         let v = s.amplitude_rad.abs() * std::f64::consts::TAU * s.frequency_hz;
                         if v > v_max {
-                            return Err(err(line, format!(
-                                "phase `{name}` sine {}: {:.1}° at {} Hz peaks at {v:.2} rad/s, beyond the hip velocity limit {v_max} rad/s",
-                                i + 1, deg(s.amplitude_rad), s.frequency_hz)));
+                            return Err(err(
+                                line,
+                                format!(
+                                    "phase `{name}` sine {}: {:.1}° at {} Hz {}",
+                                    i + 1,
+                                    deg(s.amplitude_rad),
+                                    s.frequency_hz,
+                                    speed(v)
+                                ),
+                            ));
                         }
                     }
                 }
                 Motion::Chirp { chirp } => {
                     let line = line_of("amplitude_deg", 0);
-                    if chirp.amplitude_rad.abs() > theta_max {
+                    if let Some(key) = theta_breaks(chirp.amplitude_rad, true) {
                         return Err(err(line, format!(
-                            "phase `{name}` chirp: amplitude {:.1}° is beyond the safety limit ±{:.1}°",
-                            deg(chirp.amplitude_rad), deg(theta_max))));
+                            "phase `{name}` chirp: amplitude ±{:.1}° is beyond the safety limit {key}",
+                            deg(chirp.amplitude_rad.abs()))));
                     }
-                    let v = chirp.amplitude_rad.abs()
-                        * std::f64::consts::TAU
-                        * chirp.start_hz.max(chirp.end_hz);
+                    let f = chirp.start_hz.max(chirp.end_hz);
+                    let v = chirp.amplitude_rad.abs() * std::f64::consts::TAU * f;
                     if v > v_max {
-                        return Err(err(line, format!(
-                            "phase `{name}` chirp: {:.1}° up to {} Hz peaks at {v:.2} rad/s, beyond the hip velocity limit {v_max} rad/s",
-                            deg(chirp.amplitude_rad), chirp.start_hz.max(chirp.end_hz))));
+                        return Err(err(
+                            line,
+                            format!(
+                                "phase `{name}` chirp: {:.1}° up to {f} Hz {}",
+                                deg(chirp.amplitude_rad),
+                                speed(v)
+                            ),
+                        ));
                     }
                 }
             }
@@ -767,12 +794,23 @@ fn parse_phase(cx: &Ctx<'_>, p: &PhaseToml) -> Result<PlanPhase, PlanError> {
             }
         }
         "free-swing" => Motion::FreeSwing {
-            theta1_rad: cx
-                .finite(&need(&p.theta1_deg, "theta1_deg")?, "theta1_deg")?
-                .to_radians(),
-            psi_rad: match &p.psi_deg {
-                Some(v) => cx.finite(v, "psi_deg")?.to_radians(),
-                None => 0.0,
+            theta1_rad: {
+                let theta1_rad = cx
+                    .finite(&need(&p.theta1_deg, "theta1_deg")?, "theta1_deg")?
+                    .to_radians();
+                if let Some(v) = &p.psi_deg {
+                    if cx.finite(v, "psi_deg")? != 0.0 {
+                        return Err(cx.err(
+                            v.span(),
+                            format!(
+                                "phase `{name}`: psi_deg = {}: a hip drive holds θ1 only, the knee hangs \
+                                 until release (ψ = −θ1); give 0 or leave the key out",
+                                v.get_ref()
+                            ),
+                        ));
+                    }
+                }
+                theta1_rad
             },
             move_s: match &p.move_s {
                 Some(v) => cx.duration(v, "move_s", true)?,
@@ -897,12 +935,6 @@ fn parse_measurement(cx: &Ctx<'_>, m: &MeasurementToml) -> Result<MeasurementSpe
             ),
         )
     })?;
-    if quantity == Quantity::CalibrationResidual {
-        return Err(cx.err(
-            m.what.span(),
-            format!("measurement {id}: calibration residuals need the calibration (issue 10), which this build records (--cal) but does not apply yet"),
-        ));
-    }
     let what = What::new(
         quantity,
         m.filter.as_ref().map(|f| (f.get_ref().as_str(), f.span())),
@@ -1019,14 +1051,17 @@ high = 0.02
     fn motion_beyond_limits_names_the_line() {
         let text = MINIMAL.replace("theta1_deg = 30", "theta1_deg = 80");
         let p = Plan::parse(&text, "m.toml").unwrap();
-        let e = p.check_motion(&text, &MotionLimits::DEFAULT).unwrap_err();
+        let e = p
+            .check_motion(&text, &SafetyLimits::default(), "nominal")
+            .unwrap_err();
         assert_eq!(e.line, 19, "{e}");
         assert!(
             e.to_string().contains("refused before anything moves"),
             "{e}"
         );
         let p = Plan::parse(MINIMAL, "m.toml").unwrap();
-        p.check_motion(MINIMAL, &MotionLimits::DEFAULT).unwrap();
+        p.check_motion(MINIMAL, &SafetyLimits::default(), "nominal")
+            .unwrap();
     }
 
     #[test]

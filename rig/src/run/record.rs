@@ -196,10 +196,26 @@ pub struct CalibrationRecord {
     /// The file.
     #[serde(flatten)]
     pub file: FileRecord,
-    /// Whether it was applied (not yet: issue 10).
+    /// Whether it was applied (it always is once accepted: channels and
+    /// sites corrected before the estimator, its resolver zero used).
     pub applied: bool,
-    /// Why not.
-    pub note: &'static str,
+    /// What was applied, in words.
+    pub note: String,
+}
+
+/// The hip drive during the run, as the guard saw it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DriveRecord {
+    /// Why the guard stopped the drive (null: it did not; the run ended
+    /// with the teardown's park and disable).
+    pub stop: Option<crate::drive::Stop>,
+    /// MOTOR_CMD messages sent (motion and disable).
+    pub commands_sent: u64,
+    /// The last MOTOR_FB's state bits (0 enabled, 1 fault, 2 watchdog
+    /// tripped); null without feedback.
+    pub last_feedback_state: Option<u8>,
+    /// The last MOTOR_FB showed the drive disabled (null without feedback).
+    pub disabled_at_end: Option<bool>,
 }
 
 /// The files of the run.
@@ -275,8 +291,14 @@ pub struct RunRecord {
     pub measurements: Vec<MeasurementRecord>,
     /// The resolver zero used, rad (None: no rest samples).
     pub resolver_zero_rad: Option<f64>,
-    /// The safety limits the plan was checked against.
-    pub safety: super::plan::MotionLimits,
+    /// The rig file's `[safety]` limits: the plan was checked against
+    /// them, and the drive guard enforced them while it ran.
+    pub safety: crate::drive::SafetyLimits,
+    /// The hip drive (null: the station has no drive).
+    pub drive: Option<DriveRecord>,
+    /// The calibration fitted from the plan's static phases and its
+    /// residuals (null: no static phase, or it could not be fitted).
+    pub calibration_fit: Option<serde_json::Value>,
 }
 
 /// The plan in the record.

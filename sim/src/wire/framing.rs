@@ -110,6 +110,10 @@ impl Framing {
         out: &mut Vec<u8>,
         down: &mut Downstream<'_>,
     ) -> bool {
+        if tick.samples_stopped {
+            self.put_uart_feedback(tick, out, down);
+            return false;
+        }
         if let Some(status) = &tick.status {
             self.scratch.clear();
             uart::encode_status(status, &mut self.scratch);
@@ -119,13 +123,23 @@ impl Framing {
         self.scratch.clear();
         uart::encode_sample(&tick.sample, &mut self.scratch);
         let damaged = self.put_scratch(out, down);
+        self.put_uart_feedback(tick, out, down);
+        damaged
+    }
+
+    /// The drive's MOTOR_FB packet of the tick, if any.
+    fn put_uart_feedback(
+        &mut self,
+        tick: &SampleTick,
+        out: &mut Vec<u8>,
+        down: &mut Downstream<'_>,
+    ) {
         if let Some(fb) = &tick.motor_feedback {
             self.scratch.clear();
             uart::encode_motor_feedback(fb, &mut self.scratch);
             self.put_scratch(out, down);
             down.stats.motor_feedback_sent += 1;
         }
-        damaged
     }
 
     /// The byte frame in `scratch` through the faults to `out`.
@@ -142,6 +156,10 @@ impl Framing {
     fn put_can(&mut self, tick: &SampleTick, out: &mut Out<'_>, down: &mut Downstream<'_>) -> bool {
         let sample = &tick.sample;
         let t_us = sample.board_time_us;
+        if tick.samples_stopped {
+            self.put_can_feedback(tick, t_us, out, down);
+            return false;
+        }
         if let Some(status) = &tick.status {
             if let Ok(frame) = self.can.encode_status(status) {
                 self.put_can_frame(frame, t_us, out, down);
@@ -159,13 +177,24 @@ impl Framing {
         for frame in frames {
             damaged |= self.put_can_frame(frame, t_us, out, down);
         }
+        self.put_can_feedback(tick, t_us, out, down);
+        damaged
+    }
+
+    /// The drive's MOTOR_FB frame of the tick, if any.
+    fn put_can_feedback(
+        &mut self,
+        tick: &SampleTick,
+        t_us: u64,
+        out: &mut Out<'_>,
+        down: &mut Downstream<'_>,
+    ) {
         if let Some(fb) = &tick.motor_feedback {
             if let Ok(frame) = self.can.encode_motor_feedback(fb) {
                 self.put_can_frame(frame, t_us, out, down);
                 down.stats.motor_feedback_sent += 1;
             }
         }
-        damaged
     }
 
     /// One CAN frame, at bus time `t_us`, through the faults: onto the bus,

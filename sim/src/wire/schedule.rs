@@ -32,6 +32,9 @@ pub(super) struct SampleTick {
     pub status: Option<BoardStatus>,
     /// The hip drive's MOTOR_FB for this sample (`driven` only), sent after it.
     pub motor_feedback: Option<MotorFeedback>,
+    /// The board's stream has stopped (`[drive] samples_stop_at_s`): only
+    /// the drive's MOTOR_FB goes out.
+    pub samples_stopped: bool,
 }
 
 /// A rate change waiting for the next sample: the new rate and its simulation.
@@ -150,6 +153,11 @@ impl Schedule {
             true_time_s,
             status: heartbeat.then(|| self.status()),
             motor_feedback: self.sim.last_drive_feedback(),
+            samples_stopped: self.sim.drive().is_some_and(|d| {
+                d.model()
+                    .samples_stop_at_s
+                    .is_some_and(|s| t_us as f64 * 1e-6 >= s)
+            }),
         }
     }
 
