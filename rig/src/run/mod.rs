@@ -162,7 +162,8 @@ pub fn run(args: &RunArgs, stop: &StopFlag) -> Result<Outcome> {
         }),
     )?;
     let mut runner = Runner::new(&plan, &rig, journal, rec, args.json, applied);
-    runner.write_meta(args, &plan, &plan_text, &rig, seed, cal.as_ref())?;
+    let info = station.source_info();
+    runner.write_meta(args, &plan, &plan_text, &rig, seed, cal.as_ref(), info)?;
 
     // Setup has started: from here the teardown always runs.
     let ending = runner.execute(&plan, &segments, &mut station, stop);
@@ -502,7 +503,8 @@ impl Runner {
         progress.suspend(|| journal.emit(rec, name, t, log_ns, fields))
     }
 
-    /// The `rig.run` and `rig.plan` records.
+    /// The `rig.run` and `rig.plan` records (and `rig.calibration` with `--cal`).
+    #[allow(clippy::too_many_arguments)]
     fn write_meta(
         &mut self,
         args: &RunArgs,
@@ -511,6 +513,7 @@ impl Runner {
         rig: &RigConfig,
         seed: Option<u64>,
         cal: Option<&crate::calfile::Loaded>,
+        source_info: Option<drivers::SourceInfo>,
     ) -> Result<()> {
         let mut phases = Vec::new();
         let mut t = plan.setup.settle_s;
@@ -531,7 +534,9 @@ impl Runner {
             software: Some(format!("rig {}", env!("CARGO_PKG_VERSION"))),
             command: Some(std::env::args().collect::<Vec<_>>().join(" ")),
             source: Some(args.source.clone()),
-            source_info: None,
+            // What the station's source says it is (the board's identity
+            // for a calibration read back from the recording).
+            source_info,
             rig_toml: Some(rig.text.clone()),
             rig_origin: Some(rig.origin.clone()),
             board_toml,

@@ -195,17 +195,27 @@ impl Segment {
                     ramp_periods: *ramp_periods,
                     ..ForcedParams::default()
                 };
-                Some(p.reference(t_s).0)
+                let ramp_s = ramp_periods / sine.frequency_hz;
+                Some(p.reference(t_s).0 + fade(from_rad, t_s, ramp_s))
             }
             Segment::Chirp { chirp } => {
                 let k = (chirp.end_hz - chirp.start_hz) / chirp.duration_s;
                 let phase = TAU * (chirp.start_hz * t_s + 0.5 * k * t_s * t_s);
                 // The amplitude ramps in over the first start period.
                 let (env, _, _) = min_jerk((t_s * chirp.start_hz).min(1.0));
-                Some(chirp.amplitude_rad * env * phase.sin())
+                let fade_s = 1.0 / chirp.start_hz;
+                Some(chirp.amplitude_rad * env * phase.sin() + fade(from_rad, t_s, fade_s))
             }
         }
     }
+}
+
+/// A sine or chirp starts where the hip was held (`from_rad`): that offset
+/// fades out along a minimum-jerk path over the ramp (at least 0.5 s), so
+/// the drive is never asked to jump.
+fn fade(from_rad: f64, t_s: f64, ramp_s: f64) -> f64 {
+    let (s, _, _) = min_jerk((t_s / ramp_s.max(0.5)).clamp(0.0, 1.0));
+    from_rad * (1.0 - s)
 }
 
 /// What the sequencer asks of the hip drive, segment by segment. The
