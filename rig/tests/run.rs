@@ -939,3 +939,34 @@ fn the_full_example_of_docs_sequencer_md_runs() {
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     assert_eq!(json(&out.join("run.json"))["outcome"], "PASS");
 }
+
+#[test]
+fn calibration_residual_says_why_drive_held_poses_cannot_be_fitted() {
+    // Held by the hip drive alone the knee hangs: the lower bar is plumb in
+    // every pose, one angle, which cannot determine its channels' bias,
+    // gain and misalignment (it takes three or more). The measurement is
+    // UNSET with that reason, and run.json keeps the poses found.
+    let dir = tempfile::tempdir().expect("tmp");
+    let text = SMALL.replacen(
+        "kind = \"free-swing\"\ntheta1_deg = 30\nswing_s = 1.0",
+        "kind = \"static\"\nmove_s = 3.0\nposes = [{ theta1_deg = 20, hold_s = 2 }, { theta1_deg = -20, hold_s = 2 }, { theta1_deg = 40, hold_s = 2 }, { theta1_deg = 0, hold_s = 2 }]",
+        1,
+    )
+    .replacen(
+        "what = \"knee-rms\"\nunits = \"rad\"\ncomparison = \"LE\"\nhigh = 0.01",
+        "what = \"calibration-residual\"\nunits = \"m/s^2\"\ncomparison = \"LE\"\nhigh = 0.01",
+        1,
+    );
+    let (o, out) = run_text(dir.path(), &text, &[]);
+    assert_eq!(o.status.code(), Some(4), "{}", stderr(&o));
+    let r = json(&out.join("run.json"));
+    let m = &r["measurements"][1];
+    assert_eq!(m["outcome"], "UNSET", "{m}");
+    assert!(
+        m["note"].as_str().expect("note").contains("lower bar"),
+        "{m}"
+    );
+    let fit = &r["calibration_fit"];
+    assert_eq!(fit["poses"].as_array().expect("poses").len(), 4, "{fit}");
+    assert!(fit["error"].is_string(), "{fit}");
+}

@@ -323,6 +323,24 @@ mod tests {
     }
 
     #[test]
+    fn a_sine_fades_in_from_the_held_pose() {
+        let sine = Segment::Sine {
+            sine: Sine {
+                frequency_hz: 5.0,
+                amplitude_rad: 0.1,
+                duration_s: 2.0,
+            },
+            ramp_periods: 1.0,
+        };
+        // Starts where the hip was, and from the ramp's end (0.5 s at
+        // least) is the sine alone.
+        assert_eq!(sine.setpoint_rad(0.0, 0.7), Some(0.7));
+        let t = 0.55;
+        let want = 0.1 * (TAU * 5.0 * t).sin();
+        assert!((sine.setpoint_rad(t, 0.7).unwrap() - want).abs() < 1e-12);
+    }
+
+    #[test]
     fn trajectory_mover_holds_releases_and_parks() {
         let mut m = TrajectoryMover::new();
         let seg = Segment::Pose {
