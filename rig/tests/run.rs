@@ -425,10 +425,8 @@ fn a_motion_beyond_the_safety_limits_is_refused_before_anything_moves() {
     }
     // A forced sine: 25° at 5 Hz peaks at 0.436·2π·5 = 13.7 rad/s, beyond
     // the default safety.hip_velocity_max_radps = 12.
-    let forced = SMALL.replacen(
-        "kind = \"free-swing\"\ntheta1_deg = 30\nswing_s = 1.0",
+    let forced = small_with(
         "kind = \"forced\"\nsines = [{ frequency_hz = 5, amplitude_deg = 25, duration_s = 2 }]",
-        1,
     );
     let (o, out) = run_text(dir.path(), &forced, &[]);
     let e = stderr(&o);
@@ -467,6 +465,15 @@ fn a_motion_beyond_the_safety_limits_is_refused_before_anything_moves() {
     assert!(!out.exists());
 }
 
+/// SMALL with its second phase's motion (kind and keys) replaced.
+fn small_with(motion: &str) -> String {
+    SMALL.replacen(
+        "kind = \"free-swing\"\ntheta1_deg = 30\nswing_s = 1.0",
+        motion,
+        1,
+    )
+}
+
 /// The nominal rig file's text (geometry and sites), to add sections to.
 fn nominal_rig() -> &'static str {
     "[geometry]\nupper_length = 0.40\nlower_length = 0.40\n\n[sites]\ns1 = 0.10\ns2 = 0.30\ns3 = 0.10\ns4 = 0.30\n"
@@ -475,11 +482,7 @@ fn nominal_rig() -> &'static str {
 #[test]
 fn a_chirp_runs_on_the_simulated_drive() {
     let dir = tempfile::tempdir().expect("tmp");
-    let chirp = SMALL.replacen(
-        "kind = \"free-swing\"\ntheta1_deg = 30\nswing_s = 1.0",
-        "kind = \"forced\"\nchirp = { start_hz = 0.5, end_hz = 2, amplitude_deg = 10, duration_s = 4 }",
-        1,
-    );
+    let chirp = small_with("kind = \"forced\"\nchirp = { start_hz = 0.5, end_hz = 2, amplitude_deg = 10, duration_s = 4 }");
     let (o, out) = run_text(dir.path(), &chirp, &[]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     // The hip followed it: 10° reached (within the servo's few mrad).
@@ -491,40 +494,31 @@ fn a_chirp_runs_on_the_simulated_drive() {
     assert!((peak - 10f64.to_radians()).abs() < 0.01, "peak {peak} rad");
 }
 
-/// A plan with a long forced phase, for fault injection.
-const FORCED: &str = r#"[plan]
-name = "faults"
+/// A plan with a long forced phase (1 Hz, 20°, 6 s after a 1 s rest), for
+/// fault injection.
+fn forced_plan() -> String {
+    small_with(
+        "kind = \"forced\"\nsines = [{ frequency_hz = 1, amplitude_deg = 20, duration_s = 6 }]",
+    )
+}
 
-[[phase]]
-name = "rest"
-kind = "rest"
-duration_s = 1.0
+/// [`forced_plan`] on a board file with `[drive]` `keys`.
+fn forced_on_board(dir: &Path, keys: &str) -> (Output, PathBuf) {
+    let board = dir.join("board.toml");
+    std::fs::write(&board, format!("[drive]\n{keys}\n")).expect("board file");
+    run_text(
+        dir,
+        &forced_plan(),
+        &["--board", board.to_str().expect("utf-8")],
+    )
+}
 
-[[phase.measurement]]
-id = "REQ-DQ-001"
-what = "lost-fraction"
-units = "1"
-comparison = "LE"
-high = 0.001
-
-[[phase]]
-name = "forced"
-kind = "forced"
-sines = [{ frequency_hz = 1, amplitude_deg = 20, duration_s = 6 }]
-
-[[phase.measurement]]
-id = "REQ-ACC-001"
-what = "knee-rms"
-units = "rad"
-comparison = "LE"
-high = 0.01
-"#;
-
-/// A board file with `[drive]` `text`.
-fn drive_board(dir: &Path, text: &str) -> PathBuf {
-    let path = dir.join("board.toml");
-    std::fs::write(&path, format!("[drive]\n{text}\n")).expect("board file");
-    path
+/// True when every command recorded after `t_ns` is a disable.
+fn only_disables_after(recording: &Path, t_ns: u64) -> bool {
+    topic(recording, "/drive/command")
+        .iter()
+        .filter(|(t, _)| *t > t_ns)
+        .all(|(_, m)| m["mode"] == "disabled")
 }
 
 /// Checks an ERROR run stopped by the guard with `kind`, the recording
@@ -554,12 +548,7 @@ fn stopped_by(out: &Path, o: &Output, kind: &str) -> u64 {
 fn samples_stopping_disables_the_drive_within_50_ms() {
     let dir = tempfile::tempdir().expect("tmp");
     // 3 s into the 1 Hz sine (rest 1 s): the hip is moving.
-    let board = drive_board(dir.path(), "samples_stop_at_s = 4.0");
-    let (o, out) = run_text(
-        dir.path(),
-        FORCED,
-        &["--board", board.to_str().expect("utf-8")],
-    );
+    let (o, out) = forced_on_board(dir.path(), "samples_stop_at_s = 4.0");
     let t_stop = stopped_by(&out, &o, "samples_stopped");
     let r = json(&out.join("run.json"));
     assert!(
@@ -582,21 +571,13 @@ fn samples_stopping_disables_the_drive_within_50_ms() {
     // The host disabled it (no watchdog bit): before the watchdog could.
     assert_eq!(state & 0b100, 0, "state {state:#b}");
     // No motion command after the stop.
-    assert!(topic(&recording, "/drive/command")
-        .iter()
-        .filter(|(t, _)| *t > t_stop)
-        .all(|(_, m)| m["mode"] == "disabled"));
+    assert!(only_disables_after(&recording, t_stop));
 }
 
 #[test]
 fn a_drive_fault_stops_the_run_and_the_drive() {
     let dir = tempfile::tempdir().expect("tmp");
-    let board = drive_board(dir.path(), "fault_at_s = 3.5");
-    let (o, out) = run_text(
-        dir.path(),
-        FORCED,
-        &["--board", board.to_str().expect("utf-8")],
-    );
+    let (o, out) = forced_on_board(dir.path(), "fault_at_s = 3.5");
     stopped_by(&out, &o, "drive_fault");
     let fault_ns = 3_500_000_000;
     let recording = out.join("recording.mcap");
@@ -610,10 +591,7 @@ fn a_drive_fault_stops_the_run_and_the_drive() {
         .find(|(_, m)| m["state"].as_u64().expect("state") & 0b10 != 0)
         .expect("the fault bit")
         .0;
-    assert!(topic(&recording, "/drive/command")
-        .iter()
-        .filter(|(t, _)| *t > first_fault)
-        .all(|(_, m)| m["mode"] == "disabled"));
+    assert!(only_disables_after(&recording, first_fault));
     let r = json(&out.join("run.json"));
     assert!(
         r["stopped"].as_str().expect("stopped").contains("fault"),
@@ -660,20 +638,13 @@ fn a_limit_exceeded_while_running_stops_the_run() {
         .find(|(_, m)| m["hip_velocity_radps"].as_f64().expect("θ̇1").abs() > 1.5)
         .expect("the limit exceeded")
         .0;
-    assert!(topic(&recording, "/drive/command")
-        .iter()
-        .filter(|(t, _)| *t > over)
-        .all(|(_, m)| m["mode"] == "disabled"));
+    assert!(only_disables_after(&recording, over));
 }
 
 #[test]
 fn static_poses_without_a_drive_need_a_terminal() {
     let dir = tempfile::tempdir().expect("tmp");
-    let text = SMALL.replacen(
-        "kind = \"free-swing\"\ntheta1_deg = 30\nswing_s = 1.0",
-        "kind = \"static\"\nposes = [{ theta1_deg = 20, hold_s = 1 }]",
-        1,
-    );
+    let text = small_with("kind = \"static\"\nposes = [{ theta1_deg = 20, hold_s = 1 }]");
     // Standard input is not a terminal here (a null device).
     let (o, out) = run_text(dir.path(), &text, &["--no-drive"]);
     let e = stderr(&o);
@@ -947,11 +918,7 @@ fn calibration_residual_says_why_drive_held_poses_cannot_be_fitted() {
     // gain and misalignment (it takes three or more). The measurement is
     // UNSET with that reason, and run.json keeps the poses found.
     let dir = tempfile::tempdir().expect("tmp");
-    let text = SMALL.replacen(
-        "kind = \"free-swing\"\ntheta1_deg = 30\nswing_s = 1.0",
-        "kind = \"static\"\nmove_s = 3.0\nposes = [{ theta1_deg = 20, hold_s = 2 }, { theta1_deg = -20, hold_s = 2 }, { theta1_deg = 40, hold_s = 2 }, { theta1_deg = 0, hold_s = 2 }]",
-        1,
-    )
+    let text = small_with("kind = \"static\"\nmove_s = 3.0\nposes = [{ theta1_deg = 20, hold_s = 2 }, { theta1_deg = -20, hold_s = 2 }, { theta1_deg = 40, hold_s = 2 }, { theta1_deg = 0, hold_s = 2 }]")
     .replacen(
         "what = \"knee-rms\"\nunits = \"rad\"\ncomparison = \"LE\"\nhigh = 0.01",
         "what = \"calibration-residual\"\nunits = \"m/s^2\"\ncomparison = \"LE\"\nhigh = 0.01",

@@ -241,6 +241,17 @@ impl DriveStation {
         }
     }
 
+    /// The source failed or ended: stopped, and the teardown (if it runs) over.
+    fn lost(&mut self, detail: String) -> Option<Step> {
+        self.guard.stop(StopReason::SourceLost { detail });
+        self.report_stop(true);
+        if self.tearing_down {
+            self.done()
+        } else {
+            self.queue.pop_front()
+        }
+    }
+
     /// The teardown is over.
     fn done(&mut self) -> Option<Step> {
         self.teardown_done = true;
@@ -434,29 +445,15 @@ impl Station for DriveStation {
                 Ok(Some(e)) => e,
                 Ok(None) => return Ok(self.on_silence()),
                 Err(e) => {
-                    self.guard.stop(StopReason::SourceLost {
-                        detail: format!("{}: {e}", self.spec),
-                    });
-                    self.report_stop(true);
-                    return Ok(if self.tearing_down {
-                        self.done()
-                    } else {
-                        self.queue.pop_front()
-                    });
+                    let detail = format!("{}: {e}", self.spec);
+                    return Ok(self.lost(detail));
                 }
             },
         };
         let step = match event {
             SourceEvent::EndOfStream => {
-                self.guard.stop(StopReason::SourceLost {
-                    detail: format!("{} ended before the plan did", self.spec),
-                });
-                self.report_stop(true);
-                return Ok(if self.tearing_down {
-                    self.done()
-                } else {
-                    self.queue.pop_front()
-                });
+                let detail = format!("{} ended before the plan did", self.spec);
+                return Ok(self.lost(detail));
             }
             SourceEvent::Sample(s) => {
                 let (b, h) = (s.raw.board_time_us, s.host_time_ns);
