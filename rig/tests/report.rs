@@ -221,14 +221,15 @@ fn run_report_regenerates_bit_for_bit_and_matches_the_run_record() {
             );
         }
     }
-    // The forced phases are plotted against their plan frequencies.
+    // The forced phases are plotted against their plan frequencies, in the
+    // plan's order (the acceptance plan forces 5, 2, 0.5, then 1 Hz).
     let f: Vec<f64> = report["record"]["forced"]
         .as_array()
         .unwrap()
         .iter()
         .map(|p| p["frequency_hz"].as_f64().unwrap())
         .collect();
-    assert_eq!(f, [0.5, 1.0, 2.0, 5.0]);
+    assert_eq!(f, [5.0, 2.0, 0.5, 1.0]);
 
     // Three plots per phase and the whole run, and error against frequency.
     self_contained(&html, 3 * 9 + 1);
