@@ -530,6 +530,11 @@ pub struct ReportArgs {
     /// Rig file (TOML): overrides the one stored in the recording.
     #[arg(long, value_name = "FILE")]
     pub rig: Option<PathBuf>,
+    /// Calibration file (TOML, from `rig calibrate`): channels and sites
+    /// corrected, its resolver zero used, as `rig validate --cal` does.
+    /// Overrides the one stored in the recording; the report names it.
+    #[arg(long, value_name = "FILE")]
+    pub cal: Option<PathBuf>,
     /// Zero-phase low-pass cutoff, Hz (default: the plan's, else 5).
     #[arg(long, value_name = "HZ")]
     pub lowpass_hz: Option<f64>,

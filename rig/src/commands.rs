@@ -263,7 +263,7 @@ fn validate_many(args: &ValidateArgs, limits: &Limits) -> Result<Outcome> {
 pub fn report_cmd(args: &ReportArgs) -> Result<Outcome> {
     let opts = report::gather::Options {
         rig: args.rig.clone(),
-        cal: None,
+        cal: args.cal.clone(),
         lowpass_hz: args.lowpass_hz,
         recover: args.recover,
         limits: args.limits.limits()?,

@@ -146,9 +146,36 @@ pub const PALETTE: [&str; 10] = [
 ];
 
 const MARGIN_LEFT: f64 = 78.0;
-const MARGIN_RIGHT: f64 = 150.0;
+const MARGIN_RIGHT: f64 = 24.0;
 const MARGIN_TOP: f64 = 36.0;
 const MARGIN_BOTTOM: f64 = 52.0;
+/// Height of one legend row, px.
+const LEGEND_ROW: f64 = 18.0;
+/// Width of a character of the 12 px sans-serif text, px: an upper bound
+/// of the common fonts' average, so that estimated widths do not overlap.
+const CHAR_W: f64 = 7.0;
+
+/// Estimated width of `text` at 12 px, px.
+fn text_width(text: &str) -> f64 {
+    text.chars().count() as f64 * CHAR_W
+}
+
+/// The legend's items laid out in rows below the plot: `(x, row)` of
+/// each, within `width` px starting at `left`.
+fn legend_layout(names: &[&str], left: f64, width: f64) -> Vec<(f64, usize)> {
+    let mut out = Vec::with_capacity(names.len());
+    let (mut x, mut row) = (left, 0);
+    for name in names {
+        let w = 40.0 + text_width(name) + 18.0;
+        if x > left && x + w > left + width {
+            x = left;
+            row += 1;
+        }
+        out.push((x, row));
+        x += w;
+    }
+    out
+}
 
 impl Plot {
     /// An empty plot of 800 × 500 px.
@@ -228,11 +255,11 @@ impl Plot {
         }
     }
 
-    /// The plot as an SVG document.
+    /// The plot as an SVG document: the frame of `width` × `height` px
+    /// with its axes, and below it the legend in as many rows as its names
+    /// need (the document is that much taller).
     pub fn to_svg(&self) -> String {
-        let (w, h) = (f64::from(self.width), f64::from(self.height));
-        let (x0, x1) = (MARGIN_LEFT, w - MARGIN_RIGHT);
-        let (y0, y1) = (h - MARGIN_BOTTOM, MARGIN_TOP);
+        let w = f64::from(self.width);
         let xr = self.extent(&self.x, |s| s.points.iter().map(|p| p.0).collect());
         let yr = self.extent(&self.y, |s| {
             let mut v: Vec<f64> = s.points.iter().map(|p| p.1).collect();
@@ -241,14 +268,30 @@ impl Plot {
             }
             v
         });
+        // Room on the left for the widest tick label beside the axis title.
+        let widest = ticks(self.y.scale, yr)
+            .iter()
+            .filter(|t| t.1)
+            .map(|t| text_width(&label(self.y.scale, t.0)))
+            .fold(0.0, f64::max);
+        let (x0, x1) = (MARGIN_LEFT.max(32.0 + widest + 9.0), w - MARGIN_RIGHT);
+        let names: Vec<&str> = self.series.iter().map(|s| s.name.as_str()).collect();
+        let legend = legend_layout(&names, x0, x1 - x0);
+        let rows = legend.last().map_or(0, |l| l.1 + 1);
+        let h = f64::from(self.height);
+        let (y0, y1) = (h - MARGIN_BOTTOM, MARGIN_TOP);
+        let total_h = h + rows as f64 * LEGEND_ROW + if rows > 0 { 8.0 } else { 0.0 };
         let px = |v: f64| x0 + (v - xr.0) / (xr.1 - xr.0) * (x1 - x0);
         let py = |v: f64| y0 + (v - yr.0) / (yr.1 - yr.0) * (y1 - y0);
         let mut out = String::new();
         let _ = write!(
             out,
-            r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-family="sans-serif" font-size="12">"#
+            r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{total_h}" viewBox="0 0 {w} {total_h}" font-family="sans-serif" font-size="12">"#
         );
-        let _ = write!(out, r#"<rect width="{w}" height="{h}" fill="white"/>"#);
+        let _ = write!(
+            out,
+            r#"<rect width="{w}" height="{total_h}" fill="white"/>"#
+        );
         let _ = write!(
             out,
             r#"<text x="{}" y="22" text-anchor="middle" font-size="15">{}</text>"#,
@@ -359,10 +402,10 @@ impl Plot {
             }
         }
         out.push_str("</g>");
-        // Legend.
-        for (i, s) in self.series.iter().enumerate() {
+        // Legend, below the axis label.
+        for (i, (s, &(lx, row))) in self.series.iter().zip(&legend).enumerate() {
             let color = s.color.as_deref().unwrap_or(PALETTE[i % PALETTE.len()]);
-            let y = y1 + 14.0 + 18.0 * i as f64;
+            let y = h + 6.0 + LEGEND_ROW * row as f64;
             let dash = if s.dashed {
                 r#" stroke-dasharray="6 4""#
             } else {
@@ -371,9 +414,9 @@ impl Plot {
             let _ = write!(
                 out,
                 r#"<line x1="{:.1}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="{color}" stroke-width="2"{dash}/><text x="{:.1}" y="{:.1}">{}</text>"#,
-                x1 + 10.0,
-                x1 + 34.0,
-                x1 + 40.0,
+                lx,
+                lx + 24.0,
+                lx + 30.0,
                 y + 4.0,
                 escape(&s.name)
             );

@@ -345,3 +345,222 @@ fn sha256_hex(b: &[u8]) -> String {
         .map(|x| format!("{x:02x}"))
         .collect()
 }
+
+/// Output noise of the default simulated channel, m/s², from the board
+/// model's documented figures (sim/src/board.rs): 2.45e-4 m/s²/√Hz white noise
+/// through the 4-pole anti-alias filter at 40 Hz (ENBW fc·(π/4)/sin(π/4))
+/// and the rounding to 4096 LSB/g (LSB/√12).
+fn default_channel_noise_mps2() -> f64 {
+    let g = 9.80665;
+    let density = 2.45e-4;
+    let fc = 40.0;
+    let enbw = fc * std::f64::consts::FRAC_PI_4 / std::f64::consts::FRAC_PI_4.sin();
+    let lsb = g / 4096.0;
+    (density * density * enbw + lsb * lsb / 12.0).sqrt()
+}
+
+#[test]
+fn sensitivity_and_budget_are_those_of_rig_sensitivity_and_rig_budget_and_predict_the_rest_noise() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    // At rest the knee error is the channels' noise propagated (eq. 9):
+    // the budget's std must predict what the validation measures.
+    let rec = record_from(d, "rest.mcap", "mock:rest", "20", &["--seed", "3"]);
+    let out = d.join("rep");
+    let o = run(&[
+        "report",
+        rec.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let a = json(&out.join("report.json"))["record"]["error_analysis"].clone();
+    assert_eq!(a["samples_seen"], a["samples_used"]);
+    assert_eq!(a["every"], 1);
+
+    // The sensitivities are `rig sensitivity`'s on the same recording.
+    let sj = d.join("s.json");
+    let o = run(&[
+        "sensitivity",
+        rec.to_str().unwrap(),
+        "--json",
+        sj.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s = json(&sj);
+    assert_eq!(a["sensitivity"]["per_unit"], s["per_unit"]);
+    assert_eq!(a["sensitivity"]["valid_samples"], s["valid_samples"]);
+
+    // The specification is the default board's noise, and with it written
+    // as a spec file `rig budget` predicts the same.
+    let noise = default_channel_noise_mps2();
+    let mut spec = String::new();
+    for row in a["spec"].as_array().unwrap() {
+        let src = row["source"].as_str().unwrap();
+        let std = row["std"].as_f64().unwrap();
+        if src.starts_with('a') {
+            assert!(
+                (std / noise - 1.0).abs() < 1e-9,
+                "{src} std {std} vs {noise}"
+            );
+            spec += &format!("[channels.{src}]\nstd = {std:e}\n");
+        } else {
+            assert_eq!(std, 0.0);
+        }
+        assert_eq!(row["mean"].as_f64(), Some(0.0));
+    }
+    let spec_path = d.join("spec.toml");
+    std::fs::write(&spec_path, spec).unwrap();
+    let bj = d.join("b.json");
+    let o = run(&[
+        "budget",
+        "--spec",
+        spec_path.to_str().unwrap(),
+        rec.to_str().unwrap(),
+        "--json",
+        bj.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let b = json(&bj);
+    let predicted = a["budget"]["predicted"]["std"].as_f64().unwrap();
+    let theirs = b["predicted"]["std"].as_f64().unwrap();
+    assert!(
+        (predicted / theirs - 1.0).abs() < 1e-12,
+        "{predicted} vs rig budget {theirs}"
+    );
+    // Physics: the measured raw std at rest is the predicted one (the
+    // resolver's own rounding, 2π/65536/√12 = 2.8e-5 rad, is negligible
+    // beside it; 20 s of 500 Hz samples make a 3 % estimate).
+    let report = json(&out.join("report.json"));
+    let measured = report["record"]["validation"]["raw"]["std"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        (measured / predicted - 1.0).abs() < 0.15,
+        "measured {measured} rad against predicted {predicted} rad"
+    );
+    let html = String::from_utf8(read(&out.join("report.html"))).unwrap();
+    for must in [
+        "id=\"sensitivity\"",
+        "id=\"budget\"",
+        "predicted knee error",
+    ] {
+        assert!(html.contains(must), "{must}");
+    }
+}
+
+#[test]
+fn report_cal_applies_the_calibration_as_validate_does_and_traces_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let rec = record_from(d, "swing.mcap", "mock:free-swing", "8", &["--seed", "4"]);
+    // A calibration of the default simulated board on the nominal rig,
+    // with a bias on a1 it "corrects" (so it changes the figures) and the
+    // uncertainties the budget takes.
+    let mut cal = String::from(
+        "format = 1\nresolver_zero_offset_rad = 0.3\n\n[identity]\nboard = \"sim-board default\"\nrig = \"upper 0.4 m, lower 0.4 m, sites 0.1 0.3 0.1 0.3 m\"\n",
+    );
+    for n in 1..=8 {
+        let bias = if n == 1 { 0.05 } else { 0.0 };
+        cal += &format!(
+            "\n[channels.a{n}]\nbias_mps2 = {bias}\ngain = 1.0\nmisalignment_rad = 0.0\nbias_sigma_mps2 = 0.004\ngain_sigma = 0.0\nmisalignment_sigma_rad = 0.0\n"
+        );
+    }
+    for (n, dist) in [(1, 0.1), (2, 0.3), (3, 0.1), (4, 0.3)] {
+        cal += &format!(
+            "\n[sites.s{n}]\ndistance_m = {dist}\noffset_m = 0.0\ndistance_sigma_m = 0.001\noffset_sigma_m = 0.0\n"
+        );
+    }
+    cal += "\n[provenance]\ndate = \"2026-01-01T00:00:00Z\"\nsoftware = \"hand\"\nrecordings = []\nposes = 0\nhip_from_feedback = false\nstatic_rms_residual_mps2 = 0.0\nstatic_max_residual_mps2 = 0.0\npose_rms_residual_mps2 = []\nresolver_zero_sigma_rad = 0.0\nforced = false\ngauge = \"\"\n";
+    let cal_path = d.join("hand-cal.toml");
+    std::fs::write(&cal_path, &cal).unwrap();
+
+    let out = d.join("rep");
+    let args = |o: &Path| {
+        vec![
+            "report".to_string(),
+            rec.to_str().unwrap().to_string(),
+            "--out".into(),
+            o.to_str().unwrap().to_string(),
+            "--cal".into(),
+            cal_path.to_str().unwrap().to_string(),
+        ]
+    };
+    let a: Vec<String> = args(&out);
+    let o = run(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(o.status.success(), "{}", stderr(&o));
+    // The figures are `rig validate --cal`'s.
+    let vj = d.join("v.json");
+    let o = run(&[
+        "validate",
+        rec.to_str().unwrap(),
+        "--cal",
+        cal_path.to_str().unwrap(),
+        "--json",
+        vj.to_str().unwrap(),
+    ]);
+    assert!(o.status.code().is_some(), "{}", stderr(&o));
+    let v = json(&vj);
+    let r = json(&out.join("report.json"));
+    let rv = &r["record"]["validation"];
+    for k in ["samples", "excluded", "raw", "lowpass", "aligned"] {
+        assert_eq!(rv[k], v[k], "validation {k}");
+    }
+    // Without --cal the figures differ (the a1 bias correction is applied).
+    let plain = d.join("plain");
+    let o = run(&[
+        "report",
+        rec.to_str().unwrap(),
+        "--out",
+        plain.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let p = json(&plain.join("report.json"));
+    assert_ne!(p["record"]["validation"]["raw"], rv["raw"]);
+    // Traced: the file's SHA-256 and name, its parameters shown.
+    let t = &r["record"]["trace"];
+    assert_eq!(
+        t["calibration_sha256"].as_str(),
+        Some(sha256_hex(cal.as_bytes()).as_str())
+    );
+    assert!(p["record"]["trace"]["calibration_sha256"].is_null());
+    let c = &r["record"]["calibration"];
+    assert!(c["origin"].as_str().unwrap().starts_with("hand-cal.toml"));
+    assert!(
+        c["parameters"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|p| p["key"] == "channels.a1.bias_mps2" && p["sigma"] == "0.004"),
+        "{c}"
+    );
+    // The budget takes the calibration's σ (⊕ the board's noise).
+    let ea = &r["record"]["error_analysis"];
+    let noise = default_channel_noise_mps2();
+    for row in ea["spec"].as_array().unwrap() {
+        let std = row["std"].as_f64().unwrap();
+        let want = if row["unit"] == "m" {
+            0.001
+        } else {
+            (0.004f64.powi(2) + noise * noise).sqrt()
+        };
+        assert!((std / want - 1.0).abs() < 1e-9, "{row}");
+    }
+    // Regenerated with --cal: the same bytes; an output onto --cal refused.
+    let again = d.join("again");
+    let a: Vec<String> = args(&again);
+    let o = run(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(o.status.success(), "{}", stderr(&o));
+    for f in FILES {
+        assert!(read(&out.join(f)) == read(&again.join(f)), "{f}");
+    }
+    let o = run(&[
+        "report",
+        rec.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--cal",
+        out.join("report.json").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+}

@@ -227,6 +227,8 @@ pub struct Record {
     pub calibration: CalDoc,
     /// Sensitivity and budget summaries stored in the recording.
     pub analysis: BTreeMap<String, BTreeMap<String, String>>,
+    /// Sensitivity and error budget computed for the recording.
+    pub error_analysis: super::budget::ErrorAnalysis,
 }
 
 /// A plot of the report.
@@ -264,10 +266,12 @@ struct Side {
     events: Vec<Value>,
     firmware: Option<String>,
     problems: BTreeMap<String, u64>,
+    samples: super::budget::Collector,
 }
 
 impl Side {
     fn see(&mut self, ev: &Event<'_>) {
+        self.samples.see(ev);
         match ev {
             Event::Metadata { name, entries } => {
                 self.meta
@@ -459,7 +463,11 @@ pub fn gather(recording: &Path, opts: &Options) -> Result<Doc> {
     let plan_ver = plan_toml
         .as_ref()
         .and_then(|p| p.get("plan")?.get("version")?.as_str().map(str::to_string));
-    let cal_meta = side.meta.get(META_CALIBRATION);
+    let cal_override = match &opts.cal {
+        Some(p) => Some(cal_override(p)?),
+        None => None,
+    };
+    let cal_meta = cal_override.as_ref().or(side.meta.get(META_CALIBRATION));
     let calibration = calibration(cal_meta, meta_str("calibration"));
     let trace = Trace {
         recording: recording
@@ -505,6 +513,13 @@ pub fn gather(recording: &Path, opts: &Options) -> Result<Doc> {
         start: side.events.first().and_then(|e| s(&e["time"])),
         end: side.events.last().and_then(|e| s(&e["time"])),
     };
+    let error_analysis = super::budget::analyse(
+        std::mem::take(&mut side.samples),
+        &side.meta,
+        opts.rig.as_deref(),
+        opts.cal.as_deref(),
+        &trace.recording,
+    );
     let analysis = META_ANALYSIS
         .iter()
         .filter_map(|k| Some((k.to_string(), side.meta.get(*k)?.clone())))
@@ -521,6 +536,7 @@ pub fn gather(recording: &Path, opts: &Options) -> Result<Doc> {
         quality,
         calibration,
         analysis,
+        error_analysis,
     };
     let record_json = serde_json::to_string(&serde_json::to_value(&record)?)?;
     let record_sha256 = sha256_hex(record_json.as_bytes());
@@ -534,6 +550,20 @@ pub fn gather(recording: &Path, opts: &Options) -> Result<Doc> {
         phase_plots,
         forced_plot,
     })
+}
+
+/// `--cal`'s file as a `rig.calibration` record, named by its file name.
+fn cal_override(path: &Path) -> Result<BTreeMap<String, String>> {
+    let mut m = crate::calfile::Loaded::load(path)?.metadata();
+    let file = path.file_name().map_or_else(
+        || path.display().to_string(),
+        |f| f.to_string_lossy().into_owned(),
+    );
+    m.insert(
+        "origin".into(),
+        format!("{file} (--cal, overrides the recording's)"),
+    );
+    Ok(m)
 }
 
 /// Where the evidence of a measurement is.

@@ -17,6 +17,7 @@
 //! templates are compiled in either way, and this keeps the dependency list
 //! (and what an auditor must trust) short.
 
+pub mod budget;
 pub mod gather;
 pub mod render;
 pub mod summary;
@@ -74,7 +75,10 @@ pub fn write(input: &Path, dir: &Path, opts: &gather::Options) -> Result<Written
         .zip(FILES)
         .map(|(p, f)| (format!("--out {f}"), p.as_path()))
         .collect();
-    output::refuse_same_files(&[("the recording".into(), recording.as_path())], &named)?;
+    let mut inputs: Vec<output::Named<'_>> = vec![("the recording".into(), recording.as_path())];
+    inputs.extend(opts.rig.as_deref().map(|p| ("--rig".to_string(), p)));
+    inputs.extend(opts.cal.as_deref().map(|p| ("--cal".to_string(), p)));
+    output::refuse_same_files(&inputs, &named)?;
     let doc = gather::gather(&recording, opts)?;
     let html = render::html(&doc);
     let md = render::markdown(&doc);

@@ -51,9 +51,9 @@ th{background:#eee}td.n{text-align:right;font-variant-numeric:tabular-nums}\
 .PASS{background:#d9f2d9}.FAIL{background:#f8d0d0}.UNSET,.DATA_QUALITY,.ERROR,.ABORTED{background:#fbe7c0}\
 .verdict{font-size:1.3em;padding:.5em;border:2px solid #333}\
 figure{margin:.8em 0;page-break-inside:avoid;break-inside:avoid}figure svg{max-width:100%;height:auto}figcaption{font-size:.85em;color:#333}\
-code{font-size:.85em;word-break:break-all}\
+code{font-family:monospace,monospace;font-size:.85em;word-break:break-all}\
 @media print{@page{size:A4;margin:15mm}body{max-width:none;margin:0;font-size:10pt}h2{page-break-after:avoid;break-after:avoid}\
-section.phase{page-break-before:always;break-before:page}a{color:inherit;text-decoration:none}}";
+section.phase{page-break-before:always;break-before:page}table{page-break-inside:avoid;break-inside:avoid}tr{break-inside:avoid}a{color:inherit;text-decoration:none}}";
 
 fn stats_rows(out: &mut String, rows: &[(&str, Option<&Stats>)]) {
     out.push_str("<table><tr><th></th><th>n</th><th>mean °</th><th>std °</th><th>rms °</th><th>max |e| °</th><th>p95 |e| °</th><th>rms rad</th></tr>");
@@ -145,7 +145,7 @@ pub fn html(doc: &Doc) -> String {
             escape(&q.evidence)
         );
     }
-    o.push_str("</table><p>Requirement values are the run's own measurements (over each phase's measured windows, as `rig run` took them); the figures below are the validation's over whole phases.</p>");
+    o.push_str("</table><p>Requirement values are the run's own measurements (over each phase's measured windows, as <code>rig run</code> took them); the figures below are the validation's over whole phases.</p>");
     // Traceability.
     o.push_str("<h2 id=\"traceability\">Traceability</h2><table>");
     let rows: Vec<(&str, String)> = vec![
@@ -315,9 +315,7 @@ pub fn html(doc: &Doc) -> String {
         o.push_str("</table>");
     }
     o.push_str("<h2 id=\"analysis\">Sensitivity and error budget</h2>");
-    if r.analysis.is_empty() {
-        o.push_str("<p>None stored in this recording (<code>rig sensitivity</code> and <code>rig budget</code> compute them on request).</p>");
-    }
+    error_analysis_html(&mut o, r);
     for (name, entries) in &r.analysis {
         let _ = write!(o, "<h3>{}</h3><table>", escape(name));
         for (k, v) in entries {
@@ -369,6 +367,116 @@ pub fn html(doc: &Doc) -> String {
         doc.record_sha256
     );
     o
+}
+
+/// `° (rad)` of an angle in rad.
+fn deg_rad(v: f64) -> String {
+    format!("{}° ({} rad)", num(v.to_degrees()), num(v))
+}
+
+/// The sensitivity and budget section ([`super::budget`]).
+fn error_analysis_html(o: &mut String, r: &super::gather::Record) {
+    let a = &r.error_analysis;
+    let _ = write!(
+        o,
+        "<p>Computed for this recording (<code>rig sensitivity</code> and <code>rig budget</code>, the paper's eqs. 9–13): rig {}; calibration {}; over {} of its {} samples{}.</p>",
+        escape(&a.rig),
+        escape(a.calibration.as_deref().unwrap_or("none")),
+        a.samples_used,
+        a.samples_seen,
+        if a.every > 1 {
+            format!(" (every {}th, uniformly: these are summaries of coefficients along the motion; every number of the knee error above is over all samples)", a.every)
+        } else {
+            String::new()
+        }
+    );
+    for n in &a.notes {
+        let _ = write!(o, "<p>{}</p>", escape(n));
+    }
+    if let Some(s) = &a.sensitivity {
+        let _ = write!(
+            o,
+            "<h3 id=\"sensitivity\">Sensitivity of the knee angle ψ</h3><p>Mean and std over {} valid samples of ∂ψ per unit error of each source (the paper's Fig. 8): closed form, and by {}. Site error = true distance minus the rig file's.</p><table><tr><th>source</th><th>unit</th><th>mean</th><th>std</th><th>numeric mean</th><th>numeric std</th></tr>",
+            s.valid_samples,
+            escape(&a.perturbation)
+        );
+        for name in estimator::sensitivity::SOURCE_NAMES {
+            if let Some(p) = s.per_unit.get(name) {
+                let _ = write!(
+                    o,
+                    "<tr><td>{name}</td><td>{}</td><td class=n>{}</td><td class=n>{}</td><td class=n>{}</td><td class=n>{}</td></tr>",
+                    if name.starts_with('a') { "rad per m/s²" } else { "rad per m" },
+                    num(p.analytic_mean),
+                    num(p.analytic_std),
+                    num(p.numeric_mean),
+                    num(p.numeric_std)
+                );
+            }
+        }
+        o.push_str("</table>");
+    }
+    let _ = write!(
+        o,
+        "<h3 id=\"budget\">Error budget</h3><p>Error specification: {}.</p>",
+        escape(&a.spec_origin)
+    );
+    if !a.spec.is_empty() {
+        o.push_str(
+            "<table><tr><th>source</th><th>mean</th><th>std</th><th>unit</th><th>from</th></tr>",
+        );
+        for s in &a.spec {
+            let _ = write!(
+                o,
+                "<tr><td>{}</td><td class=n>{}</td><td class=n>{}</td><td>{}</td><td>{}</td></tr>",
+                escape(&s.source),
+                num(s.mean),
+                num(s.std),
+                escape(&s.unit),
+                escape(&s.from)
+            );
+        }
+        o.push_str("</table>");
+    }
+    if let Some(b) = &a.budget {
+        let v = &r.validation;
+        let measured = |s: Option<&Stats>| {
+            s.map_or("—".into(), |s| {
+                format!("mean {}, std {}", deg_rad(s.mean), deg_rad(s.std))
+            })
+        };
+        let _ = write!(
+            o,
+            "<table><tr><th>predicted knee error (over {} samples)</th><td>mean {}, std {}</td></tr><tr><th>of which random</th><td>std {}</td></tr><tr><th>systematic (the means, as their cost changes)</th><td>std {}</td></tr><tr><th>measured, raw</th><td>{}</td></tr><tr><th>measured, raw, delay-compensated</th><td>{}</td></tr></table>",
+            b.samples,
+            deg_rad(b.predicted.mean_rad),
+            deg_rad(b.predicted.std_rad),
+            deg_rad(b.random_std_rad),
+            deg_rad(b.systematic_std_rad),
+            measured(v.raw.as_ref()),
+            measured(v.aligned.raw.as_ref())
+        );
+        o.push_str("<table><tr><th>source alone</th><th>mean °</th><th>std °</th></tr>");
+        for (k, p) in &b.per_source {
+            let _ = write!(
+                o,
+                "<tr><td>{}</td><td class=n>{}</td><td class=n>{}</td></tr>",
+                escape(k),
+                num(p.mean_rad.to_degrees()),
+                num(p.std_rad.to_degrees())
+            );
+        }
+        o.push_str("</table><p>The prediction covers the sensor errors of eq. 9 alone; the measured error also holds the estimator's delay and everything outside that model.</p>");
+    }
+    if !a.not_covered.is_empty() {
+        o.push_str("<p>Board errors outside the first-order budget (not predicted):</p><ul>");
+        for n in &a.not_covered {
+            let _ = write!(o, "<li>{}</li>", escape(n));
+        }
+        o.push_str("</ul>");
+    }
+    if r.analysis.is_empty() {
+        o.push_str("<p>The recording stores no <code>rig.sensitivity</code> or <code>rig.budget</code> record of its own.</p>");
+    }
 }
 
 /// `report.md`.
@@ -481,7 +589,31 @@ pub fn markdown(doc: &Doc) -> String {
     for f in &q.findings {
         let _ = writeln!(o, "- {}", md(f));
     }
-    let _ = writeln!(o, "\nThe plots are in report.html.");
+    let a = &r.error_analysis;
+    let _ = writeln!(
+        o,
+        "\n## Sensitivity and error budget\n\nOver {} of {} samples; error specification: {}.\n",
+        a.samples_used,
+        a.samples_seen,
+        md(&a.spec_origin)
+    );
+    if let Some(b) = &a.budget {
+        let _ = writeln!(
+            o,
+            "Predicted knee error: mean {}, std {} (random {}, systematic {}).\n",
+            deg_rad(b.predicted.mean_rad),
+            deg_rad(b.predicted.std_rad),
+            deg_rad(b.random_std_rad),
+            deg_rad(b.systematic_std_rad)
+        );
+    }
+    for n in &a.notes {
+        let _ = writeln!(o, "- {}", md(n));
+    }
+    let _ = writeln!(
+        o,
+        "\nThe plots and the sensitivity table are in report.html."
+    );
     o
 }
 
