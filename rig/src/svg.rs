@@ -435,27 +435,48 @@ impl Plot {
 pub struct Envelope {
     lo: f64,
     hi: f64,
+    /// Columns per unit of x.
+    scale: f64,
     cols: Vec<Option<[(f64, f64); 4]>>,
 }
 
 impl Envelope {
     /// An empty envelope of `columns` columns over `[lo, hi)`.
     pub fn new(lo: f64, hi: f64, columns: usize) -> Self {
+        let n = columns.max(1);
         Self {
             lo,
             hi,
-            cols: vec![None; columns.max(1)],
+            scale: n as f64 / (hi - lo),
+            cols: vec![None; n],
         }
     }
 
     /// One more point, in order of x.
     pub fn push(&mut self, x: f64, y: f64) {
-        if !(x.is_finite() && y.is_finite()) || x < self.lo || x > self.hi || self.hi <= self.lo {
+        if let Some(c) = self.column(x) {
+            self.push_in(c, x, y);
+        }
+    }
+
+    /// The column of `x`; `None` outside the range or not finite. Envelopes
+    /// of the same range and columns share it: [`Envelope::push_in`].
+    pub fn column(&self, x: f64) -> Option<usize> {
+        if !x.is_finite() || x < self.lo || x > self.hi || self.hi <= self.lo {
+            return None;
+        }
+        Some((((x - self.lo) * self.scale) as usize).min(self.cols.len() - 1))
+    }
+
+    /// One more point in column `c` (from [`Envelope::column`] of `x`);
+    /// a `y` not finite is left out.
+    pub fn push_in(&mut self, c: usize, x: f64, y: f64) {
+        if !y.is_finite() {
             return;
         }
-        let n = self.cols.len();
-        let c = (((x - self.lo) / (self.hi - self.lo)) * n as f64) as usize;
-        let slot = &mut self.cols[c.min(n - 1)];
+        let Some(slot) = self.cols.get_mut(c) else {
+            return;
+        };
         match slot {
             None => *slot = Some([(x, y); 4]),
             Some([_, lo, hi, last]) => {

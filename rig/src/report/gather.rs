@@ -826,8 +826,6 @@ const BINS: usize = 61;
 
 /// Accumulators of one time window.
 struct Acc {
-    lo: f64,
-    hi: f64,
     est: Envelope,
     reference: Envelope,
     est_lp: Envelope,
@@ -836,6 +834,8 @@ struct Acc {
     err_lp: Envelope,
     /// Half width of the histogram, deg.
     half_deg: f64,
+    /// Bins per degree.
+    bin_scale: f64,
     hist: [Vec<u64>; 2],
 }
 
@@ -843,8 +843,6 @@ impl Acc {
     fn new(lo: f64, hi: f64, cols: usize, half_deg: f64) -> Self {
         let e = || Envelope::new(lo, hi, cols);
         Self {
-            lo,
-            hi,
             est: e(),
             reference: e(),
             est_lp: e(),
@@ -852,6 +850,7 @@ impl Acc {
             err: e(),
             err_lp: e(),
             half_deg,
+            bin_scale: BINS as f64 / (2.0 * half_deg),
             hist: [vec![0; BINS], vec![0; BINS]],
         }
     }
@@ -860,36 +859,45 @@ impl Acc {
         if self.half_deg <= 0.0 || !e_deg.is_finite() {
             return;
         }
-        let k = ((e_deg + self.half_deg) / (2.0 * self.half_deg) * BINS as f64).floor();
-        let k = (k.max(0.0) as usize).min(BINS - 1);
+        // `as` saturates: below the range is bin 0, as floor-and-clamp.
+        let k = (((e_deg + self.half_deg) * self.bin_scale) as usize).min(BINS - 1);
         self.hist[which][k] += 1;
     }
 
     fn push(&mut self, p: &crate::validate::SeriesPoint) {
-        if p.t_s < self.lo || p.t_s > self.hi {
+        // All six envelopes share the range and columns: one column.
+        let Some(c) = self.est.column(p.t_s) else {
             return;
-        }
+        };
+        // Nearly every angle drawn is already in (−π, π]: no remainder.
+        let wrap_pi = |a: f64| {
+            if a > -std::f64::consts::PI && a <= std::f64::consts::PI {
+                a
+            } else {
+                wrap_pi(a)
+            }
+        };
         let t = p.t_s;
         if let Some(e) = p.estimate_rad {
-            self.est.push(t, e.to_degrees());
+            self.est.push_in(c, t, e.to_degrees());
         }
         if let Some(r) = p.reference_rad {
-            self.reference.push(t, r.to_degrees());
+            self.reference.push_in(c, t, r.to_degrees());
         }
         if let Some([e, r]) = p.lowpass_rad {
-            self.est_lp.push(t, wrap_pi(e).to_degrees());
-            self.ref_lp.push(t, wrap_pi(r).to_degrees());
+            self.est_lp.push_in(c, t, wrap_pi(e).to_degrees());
+            self.ref_lp.push_in(c, t, wrap_pi(r).to_degrees());
         }
         if !p.used {
             return;
         }
         if let (Some(e), Some(r)) = (p.estimate_rad, p.reference_rad) {
             let d = wrap_pi(e - r).to_degrees();
-            self.err.push(t, d);
+            self.err.push_in(c, t, d);
             self.bin(0, d);
             if let Some([el, rl]) = p.lowpass_rad {
                 let d = wrap_pi(el - rl).to_degrees();
-                self.err_lp.push(t, d);
+                self.err_lp.push_in(c, t, d);
                 self.bin(1, d);
             }
         }
@@ -975,8 +983,9 @@ impl Acc {
 }
 
 /// The envelopes and histograms of the whole run and each phase, in one
-/// pass over the store.
-fn plots(
+/// pass over the store: the report's drawing (public for its benchmark,
+/// `rig/benches/report.rs`).
+pub fn plots(
     store: &crate::validate::SampleStore,
     opts: &ValidationOptions,
     record: &Record,
