@@ -687,6 +687,41 @@ mod tests {
     }
 
     #[test]
+    fn legend_names_fit_the_width_without_overlapping() {
+        let names = [
+            "accelerometers, raw",
+            "resolver",
+            "accelerometers, low-pass",
+            "resolver, low-pass",
+            "a rather long legend name of forty chars",
+        ];
+        let mut p = Plot::new("t", Axis::linear("x"), Axis::linear("y")).size(800, 300);
+        for n in names {
+            p = p.series(Series::line(n, vec![(0.0, 1.0), (1.0, 2.0)]));
+        }
+        let svg = p.to_svg();
+        let (x0, x1) = (MARGIN_LEFT, 800.0 - MARGIN_RIGHT);
+        let layout = legend_layout(&names, x0, x1 - x0);
+        let rows = layout.last().unwrap().1 + 1;
+        assert!(rows >= 2, "{layout:?}");
+        for (k, (&(x, row), name)) in layout.iter().zip(names).enumerate() {
+            // The text (from x + 30) ends inside the document.
+            assert!(x + 30.0 + text_width(name) <= 800.0, "{name} at {x}");
+            if let Some(&(nx, nrow)) = layout.get(k + 1) {
+                if nrow == row {
+                    assert!(nx >= x + 30.0 + text_width(name), "{name} overlaps");
+                }
+            }
+        }
+        // The document is taller by the legend's rows, and names each.
+        let h = 300.0 + rows as f64 * LEGEND_ROW + 8.0;
+        assert!(svg.contains(&format!("height=\"{h}\"")), "{h}");
+        for n in names {
+            assert!(svg.contains(&format!(">{n}<")), "{n}");
+        }
+    }
+
+    #[test]
     fn plot_has_axes_labels_legend_and_escapes() {
         let p = Plot::new("PSD <a&b>", Axis::log("f (Hz)"), Axis::log("µg/√Hz"))
             .series(Series::line(

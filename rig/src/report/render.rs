@@ -145,7 +145,11 @@ pub fn html(doc: &Doc) -> String {
             escape(&q.evidence)
         );
     }
-    o.push_str("</table><p>Requirement values are the run's own measurements (over each phase's measured windows, as <code>rig run</code> took them); the figures below are the validation's over whole phases.</p>");
+    o.push_str(if t.plan.is_some() {
+        "</table><p>Requirement values are the run's own measurements (over each phase's measured windows, as <code>rig run</code> took them); the figures below are the validation's over whole phases.</p>"
+    } else {
+        "</table><p>A recording without a plan: the requirements are <code>rig validate</code>'s limits, the values its figures over the whole recording.</p>"
+    });
     // Traceability.
     o.push_str("<h2 id=\"traceability\">Traceability</h2><table>");
     let rows: Vec<(&str, String)> = vec![
@@ -379,7 +383,7 @@ fn error_analysis_html(o: &mut String, r: &super::gather::Record) {
     let a = &r.error_analysis;
     let _ = write!(
         o,
-        "<p>Computed for this recording (<code>rig sensitivity</code> and <code>rig budget</code>, the paper's eqs. 9–13): rig {}; calibration {}; over {} of its {} samples{}.</p>",
+        "<p>Computed for this recording (<code>rig sensitivity</code> and <code>rig budget</code>, the paper's eqs. 9–13) with the rig file: {}; calibration: {}; over {} of its {} samples{}.</p>",
         escape(&a.rig),
         escape(a.calibration.as_deref().unwrap_or("none")),
         a.samples_used,
