@@ -70,7 +70,7 @@ impl Collector {
             return;
         };
         let every = self.every.max(1);
-        if self.seen % every == 0 {
+        if self.seen.is_multiple_of(every) {
             // An invalid message fails the validation's own reading; here
             // it is only not kept.
             if let Ok(m) = parse_message::<SampleMsg>(data) {
@@ -256,12 +256,10 @@ pub fn spec_of(
 ) -> (Option<ErrorSpec>, String) {
     let mut spec = ErrorSpec::default();
     match (board, cal) {
-        (None, None) => {
-            return (
-                None,
-                "none: a recording from hardware without a calibration gives no error specification (`rig budget --spec` takes one)".into(),
-            )
-        }
+        (None, None) => (
+            None,
+            "none: a recording from hardware without a calibration gives no error specification (`rig budget --spec` takes one)".into(),
+        ),
         (Some(b), None) => {
             for (i, ch) in b.channels.iter().enumerate() {
                 spec.channels.insert(
