@@ -913,10 +913,14 @@ fn the_full_example_of_docs_sequencer_md_runs() {
 
 #[test]
 fn calibration_residual_says_why_drive_held_poses_cannot_be_fitted() {
-    // Held by the hip drive alone the knee hangs: the lower bar is plumb in
-    // every pose, one angle, which cannot determine its channels' bias,
-    // gain and misalignment (it takes three or more). The measurement is
-    // UNSET with that reason, and run.json keeps the poses found.
+    // Held by the hip drive alone the knee hangs free: the lower bar is
+    // plumb in every pose (one angle, which could not determine its
+    // channels' bias, gain and misalignment even if still), and with the
+    // simulated knee's light damping it is not still either: after each
+    // move it keeps swinging by more than the rest detector's 0.002 rad
+    // resolver range (0.0025–0.0054 rad seen in the holds). Either way
+    // the fit cannot be made: the measurement is UNSET with calib's reason,
+    // the run is exit 4, and run.json keeps what was found.
     let dir = tempfile::tempdir().expect("tmp");
     let text = small_with("kind = \"static\"\nmove_s = 3.0\nposes = [{ theta1_deg = 20, hold_s = 2 }, { theta1_deg = -20, hold_s = 2 }, { theta1_deg = 40, hold_s = 2 }, { theta1_deg = 0, hold_s = 2 }]")
     .replacen(
@@ -929,11 +933,14 @@ fn calibration_residual_says_why_drive_held_poses_cannot_be_fitted() {
     let r = json(&out.join("run.json"));
     let m = &r["measurements"][1];
     assert_eq!(m["outcome"], "UNSET", "{m}");
+    let note = m["note"].as_str().expect("note");
+    assert!(note.contains("cannot be fitted"), "{m}");
+    let fit = &r["calibration_fit"];
+    let found = fit["poses"].as_array().expect("poses").len();
+    assert!(found <= 4, "{fit}");
     assert!(
-        m["note"].as_str().expect("note").contains("lower bar"),
+        note.contains(&format!("{found} rest poses found")) || note.contains("lower bar"),
         "{m}"
     );
-    let fit = &r["calibration_fit"];
-    assert_eq!(fit["poses"].as_array().expect("poses").len(), 4, "{fit}");
-    assert!(fit["error"].is_string(), "{fit}");
+    assert!(fit["error"].as_str() == Some(note), "{fit}");
 }
