@@ -337,6 +337,16 @@ pub fn slug(name: &str) -> String {
 
 /// Reads `recording` and makes the report.
 pub fn gather(recording: &Path, opts: &Options) -> Result<Doc> {
+    // The recording's SHA-256 is a second read of the whole file: on a
+    // regular file it runs on its own thread beside the validation's pass
+    // (the page cache serves both; about 0.6 s of a 30-minute 2 kHz
+    // report). Anything else (a pipe) is hashed after, as before.
+    let hashing = std::fs::metadata(recording)
+        .is_ok_and(|m| m.is_file())
+        .then(|| {
+            let path = recording.to_path_buf();
+            std::thread::spawn(move || sha256_file(&path))
+        });
     let mut side = Side::default();
     let vin = input::for_validation_observed(
         recording,
@@ -474,7 +484,12 @@ pub fn gather(recording: &Path, opts: &Options) -> Result<Doc> {
             .file_name()
             .map(|f| f.to_string_lossy().into_owned())
             .unwrap_or_default(),
-        recording_sha256: sha256_file(recording)?,
+        recording_sha256: match hashing {
+            Some(h) => h
+                .join()
+                .map_err(|_| anyhow::anyhow!("hashing {} failed", recording.display()))??,
+            None => sha256_file(recording)?,
+        },
         software: sw
             .and_then(|s| {
                 Some(format!(
