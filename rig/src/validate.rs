@@ -680,7 +680,7 @@ impl SampleStore {
             }),
             _ => {
                 let us = (h * 1e6).round();
-                ((h * 1e6 - us).abs() < 1e-6 && us >= 1.0).then(|| Uniform {
+                ((h * 1e6 - us).abs() < 1e-6 && us >= 1.0).then_some(Uniform {
                     h: us * 1e-6,
                     us: Some(us as u64),
                     everywhere: false,

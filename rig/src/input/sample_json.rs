@@ -164,7 +164,7 @@ mod tests {
         }
         let edge = [0, 1, 9, 10, u64::MAX, u64::MAX / 10];
         SampleMsg {
-            seq: if k % 3 == 0 {
+            seq: if k.is_multiple_of(3) {
                 edge[(k / 3) as usize % 6]
             } else {
                 next() >> (k % 64)
@@ -172,12 +172,12 @@ mod tests {
             board_time_us: next() >> (next() % 64),
             counts,
             resolver: next() as u16,
-            flags: if k % 5 == 0 {
+            flags: if k.is_multiple_of(5) {
                 u16::MAX
             } else {
                 (next() % 4) as u16
             },
-            host_time_ns: (k % 2 == 0).then(|| next()),
+            host_time_ns: k.is_multiple_of(2).then(&mut next),
             board_time: match k % 4 {
                 0 => None,
                 1 => Some(BoardTimeProvenance::Native),
