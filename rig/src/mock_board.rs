@@ -78,6 +78,11 @@
 //!   — the port is closed at once, unread bytes are lost, as on an unplug.
 //! * Ctrl-C, SIGTERM or SIGHUP: stop at once and close the port.
 //!
+//! With `--scenario driven`, a run in which the drive's watchdog tripped
+//! ends with one more line ([`drive_watchdog_line`]): the board time of the
+//! last trip and how long after the last command it came, which shows from
+//! the board's side what a killed host left the drive to do.
+//!
 //! Closing the master side hangs up the pty: the reader's next read fails
 //! (or, with `serialport`, reports a broken pipe) and the path disappears.
 //! The slave side is held open by this process all along, without which the
@@ -216,6 +221,30 @@ pub fn summary(ending: Ending, s: &WireStats) -> String {
         f.garbage_bursts,
         f.damaged_samples
     )
+}
+
+/// The simulated drive's watchdog line for the end of a run (none when the
+/// board has no drive or its watchdog never tripped): when its last trip
+/// happened and how long after the last command took effect, board time.
+pub fn drive_watchdog_line(drive: &sim::DriveStats) -> Option<String> {
+    let at = drive.watchdog_tripped_at_us?;
+    let last = drive.watchdog_last_command_us?;
+    Some(format!(
+        "drive: watchdog tripped at board time {at} µs, {:.1} ms after the last command (at {last} µs), trips: {}",
+        at.saturating_sub(last) as f64 * 1e-3,
+        drive.watchdog_trips
+    ))
+}
+
+/// Prints [`drive_watchdog_line`] for `wire`'s drive, if any.
+fn report_drive(wire: &BoardWire) {
+    if let Some(line) = wire
+        .simulation()
+        .drive()
+        .and_then(|d| drive_watchdog_line(d.stats()))
+    {
+        crate::diag!("mock-board: {line}");
+    }
 }
 
 /// The line that says a board is up, on standard error.
@@ -382,6 +411,7 @@ pub fn serve(
         }
     };
     schedule.report();
+    report_drive(&wire);
     match ending {
         Ending::Duration => {
             port.send(&mut buf, stop)?;
@@ -585,6 +615,7 @@ pub fn send_frames_with_host(
         }
     };
     schedule.report();
+    report_drive(wire);
     Ok((ending, discarded))
 }
 

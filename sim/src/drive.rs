@@ -154,6 +154,12 @@ pub struct DriveStats {
     pub watchdog_trips: u64,
     /// Feedback messages produced.
     pub feedback: u64,
+    /// Board time of the last watchdog trip, µs (the sample instant at which
+    /// the drive disabled itself).
+    pub watchdog_tripped_at_us: Option<u64>,
+    /// Board time at which the last command before that trip took effect,
+    /// µs: the trip is [`WATCHDOG_US`] after it at the first sample instant.
+    pub watchdog_last_command_us: Option<u64>,
 }
 
 /// The position reference: setpoint, its rate, when it took effect and for
@@ -277,6 +283,8 @@ impl Drive {
         if self.enabled() && board_us.saturating_sub(self.last_command_us) >= WATCHDOG_US {
             self.watchdog = true;
             self.stats.watchdog_trips += 1;
+            self.stats.watchdog_tripped_at_us = Some(board_us);
+            self.stats.watchdog_last_command_us = Some(self.last_command_us);
             self.disable();
         }
     }
@@ -410,6 +418,8 @@ mod tests {
             acc8r_proto::icd::state_bits::WATCHDOG_TRIPPED
         );
         assert_eq!(d.stats().repeated_counter, 24);
+        assert_eq!(d.stats().watchdog_tripped_at_us, Some(50_000));
+        assert_eq!(d.stats().watchdog_last_command_us, Some(0));
         // Latched: enabling is refused until a disable command.
         d.receive(cmd(MotorMode::Torque, 2, 100));
         d.tick(52_000, 0.052);
