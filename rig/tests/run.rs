@@ -14,7 +14,7 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::Output;
 
-use common::{fixture, rig, run, stderr};
+use common::{events, fixture, rig, run, stderr, topic};
 use serde_json::Value;
 
 fn acceptance() -> PathBuf {
@@ -37,17 +37,6 @@ fn run_plan(plan: &Path, out: &Path, extra: &[&str]) -> Output {
 /// The drive's watchdog (ICD section 6): every stop must beat it, ns.
 const WATCHDOG_NS: u64 = 50_000_000;
 
-/// One topic of a recording: (log time ns, message JSON).
-fn topic(recording: &Path, name: &str) -> Vec<(u64, Value)> {
-    let bytes = std::fs::read(recording).expect("recording");
-    mcap::MessageStream::new(&bytes)
-        .expect("mcap")
-        .map(|m| m.expect("a readable message"))
-        .filter(|m| m.channel.topic == name)
-        .map(|m| (m.log_time, serde_json::from_slice(&m.data).expect("json")))
-        .collect()
-}
-
 /// Log time of the first `/drive/feedback` at or after `from_ns` showing
 /// the drive disabled (state bit 0 clear), and its state.
 fn disabled_at(recording: &Path, from_ns: u64) -> Option<(u64, u64)> {
@@ -60,14 +49,6 @@ fn disabled_at(recording: &Path, from_ns: u64) -> Option<(u64, u64)> {
 fn json(path: &Path) -> Value {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     serde_json::from_str(&text).expect("valid JSON")
-}
-
-fn events(dir: &Path) -> Vec<Value> {
-    std::fs::read_to_string(dir.join("events.jsonl"))
-        .expect("events.jsonl")
-        .lines()
-        .map(|l| serde_json::from_str(l).expect("one JSON object per line"))
-        .collect()
 }
 
 /// A board file with every channel's noise density `factor` times the

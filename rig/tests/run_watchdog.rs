@@ -12,12 +12,10 @@
 mod common;
 
 use std::io::{BufRead, BufReader, Read};
-use std::path::Path;
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 
-use common::{rig, run, stderr};
-use serde_json::Value;
+use common::{events, rig, run, stderr, topic};
 
 /// The drive's watchdog (ICD section 6), µs of board time.
 const WATCHDOG_US: u64 = 50_000;
@@ -46,25 +44,6 @@ units = "rad"
 comparison = "LE"
 high = 0.01
 "#;
-
-fn events(dir: &Path) -> Vec<Value> {
-    std::fs::read_to_string(dir.join("events.jsonl"))
-        .expect("events.jsonl")
-        .lines()
-        .map(|l| serde_json::from_str(l).expect("one JSON object per line"))
-        .collect()
-}
-
-/// One topic of a recording: (log time ns, message JSON).
-fn topic(recording: &Path, name: &str) -> Vec<(u64, Value)> {
-    let bytes = std::fs::read(recording).expect("recording");
-    mcap::MessageStream::new(&bytes)
-        .expect("mcap")
-        .map(|m| m.expect("a readable message"))
-        .filter(|m| m.channel.topic == name)
-        .map(|m| (m.log_time, serde_json::from_slice(&m.data).expect("json")))
-        .collect()
-}
 
 /// The number after `prefix` in `line` (digits, up to the next space).
 fn number_after(line: &str, prefix: &str) -> u64 {

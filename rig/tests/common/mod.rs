@@ -90,3 +90,23 @@ pub fn mock_board(args: &[&str]) -> (Child, String) {
         .expect("the port's path");
     (child, line.trim().to_string())
 }
+
+/// One topic of a recording: (log time ns, message JSON).
+pub fn topic(recording: &Path, name: &str) -> Vec<(u64, serde_json::Value)> {
+    let bytes = std::fs::read(recording).expect("recording");
+    mcap::MessageStream::new(&bytes)
+        .expect("mcap")
+        .map(|m| m.expect("a readable message"))
+        .filter(|m| m.channel.topic == name)
+        .map(|m| (m.log_time, serde_json::from_slice(&m.data).expect("json")))
+        .collect()
+}
+
+/// The events journal `dir/events.jsonl`, one JSON object a line.
+pub fn events(dir: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(dir.join("events.jsonl"))
+        .expect("events.jsonl")
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("one JSON object per line"))
+        .collect()
+}
