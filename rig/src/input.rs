@@ -36,7 +36,7 @@ use crate::validate::{Exclusions, SampleStore};
 
 /// An input opened: its bytes (the first ones put back) and its kind.
 struct Opened {
-    reader: Box<dyn Read + Send>,
+    reader: Box<dyn Read>,
     mcap: bool,
     name: String,
     /// The same open file (a duplicate descriptor): its offset is the bytes read.

@@ -16,18 +16,6 @@
 //! counting what would be recoverable). With it, the damaged chunks are
 //! skipped, everything else is handed on, and [`ReadReport`] lists what was
 //! lost, so the caller can mark the data incomplete.
-//!
-//! Two threads: a reading thread (`mcap-read`) reads the file's records,
-//! keeps the data section's CRC, and decompresses and checks each chunk;
-//! the caller's thread parses the records in the chunks and runs `visit`.
-//! Between them a bounded channel of `IN_FLIGHT` (3) items (decompressed chunk
-//! buffers, handed back to the reader for reuse), so memory stays bounded.
-//! Everything the reader finds (damage, truncation, an I/O error) travels
-//! through that channel as an item, so it arrives at its place in the
-//! stream: the events, errors and report are those of a single pass. When
-//! `visit` fails, the caller returns at once; the reading thread ends at
-//! its next hand-over (it is not joined, so a stalled pipe cannot hold the
-//! caller).
 
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::io::Read;
@@ -152,41 +140,12 @@ type Step = Result<Result<(), Problem>>;
 /// At most this many damage entries are listed; the rest are counted.
 const MAX_DAMAGE_LISTED: usize = 20;
 
-/// Items in flight from the reading thread to the parser. With the one each
-/// side holds, at most `IN_FLIGHT + 2` buffers exist beside the record buffer.
-const IN_FLIGHT: usize = 3;
-
-/// What the reading thread hands on, in file order.
-enum Item {
-    /// A record outside chunks and the summary.
-    Record { opcode: u8, at: u64, body: Vec<u8> },
-    /// A chunk, decompressed and its CRC checked.
-    Chunk { at: u64, data: Vec<u8> },
-    /// Damage found while reading (a chunk, the data section CRC, a record
-    /// too long to follow).
-    Damage(Problem),
-    /// The stream ended: the bytes read and how it ended.
-    End { bytes: u64, ending: Ending },
-    /// Reading failed (I/O): the error, at this point of the stream.
-    Failed(anyhow::Error),
-}
-
-/// How the stream ended.
-enum Ending {
-    /// At the footer with its end magic, or after damage already sent.
-    Done,
-    /// Cleanly between records at byte `at`, before any footer.
-    NoFooter { at: u64 },
-    /// Otherwise early: where and why.
-    Truncated(String),
-}
-
 /// Reads the MCAP stream `input` (named `name` in messages), handing every
 /// metadata record and message to `visit` in file order. See the module
 /// docs for what counts as damage and what `options` change. An error from
 /// `visit` ends the reading and is returned.
 pub fn read_mcap(
-    input: impl Read + Send + 'static,
+    input: impl Read,
     name: &str,
     options: ReadOptions,
     mut visit: impl FnMut(Event<'_>) -> Result<()>,
@@ -196,10 +155,9 @@ pub fn read_mcap(
         offset: 0,
         hasher: Some(crc32fast::Hasher::new()),
     };
+    let io = |e: std::io::Error| anyhow!("cannot read {name}: {e}");
     let mut magic = [0u8; 8];
-    let n = r
-        .fill(&mut magic)
-        .map_err(|e| anyhow!("cannot read {name}: {e}"))?;
+    let n = r.fill(&mut magic).map_err(io)?;
     if n < magic.len() || magic != *mcap::MAGIC {
         bail!(
             "{name} is not an MCAP file (it does not start with the MCAP magic bytes{})",
@@ -210,188 +168,105 @@ pub fn read_mcap(
             }
         );
     }
-    let (send, items) = std::sync::mpsc::sync_channel(IN_FLIGHT);
-    let (give_back, free) = std::sync::mpsc::channel();
-    let reader = Reader {
-        r,
-        name: name.to_string(),
-        zstd: None,
-        free,
-    };
-    // Not scoped: when the parser stops early (a visitor's error) it must
-    // not wait for a read that a pipe may never answer.
-    std::thread::Builder::new()
-        .name("mcap-read".into())
-        .spawn(move || reader.run(&send))
-        .map_err(|e| anyhow!("cannot start the thread reading {name}: {e}"))?;
     let mut st = State {
         name,
         options,
         topics: HashMap::new(),
         report: ReadReport::default(),
+        zstd: None,
+        decompressed: Vec::new(),
         refused: false,
         seen_messages: 0,
         samples_after_damage: 0,
         unlisted_damage: 0,
     };
+    let mut body = Vec::new();
+    let mut in_summary = false;
     loop {
-        let Ok(item) = items.recv() else {
-            bail!("reading {name} stopped: its reading thread ended without a word");
-        };
-        match item {
-            Item::Record { opcode, at, body } => {
+        let at = r.offset;
+        // The data section's CRC covers every byte before the DataEnd record.
+        let crc_before = r.hasher.clone().map(|h| h.finalize());
+        let mut head = [0u8; 9];
+        let got = r.fill(&mut head).map_err(io)?;
+        if got == 0 {
+            st.report.truncated = Some(format!(
+                "the file ends at byte {at} without its footer, after {} messages",
+                st.seen_messages
+            ));
+            break;
+        }
+        if got < head.len() {
+            st.report.truncated = Some(format!(
+                "the file ends at byte {} inside the header of the record at byte {at}",
+                r.offset
+            ));
+            break;
+        }
+        let opcode = head[0];
+        let len = u64::from_le_bytes([
+            head[1], head[2], head[3], head[4], head[5], head[6], head[7], head[8],
+        ]);
+        if len > MAX_RECORD_BYTES {
+            st.damage(Problem::Stop(format!(
+                "the record at byte {at} (opcode 0x{opcode:02x}) claims {} bytes, more than the \
+                 {} MiB a record may have; nothing after it can be read",
+                crate::text::count(len),
+                MAX_RECORD_BYTES >> 20
+            )));
+            break;
+        }
+        body.resize(len as usize, 0);
+        let got = r.fill(&mut body).map_err(io)?;
+        if got < body.len() {
+            st.report.truncated = Some(format!(
+                "the file ends at byte {} inside the record at byte {at} (opcode 0x{opcode:02x}, \
+                 {len} bytes)",
+                r.offset
+            ));
+            break;
+        }
+        match opcode {
+            op::DATA_END => {
+                in_summary = true;
+                r.hasher = None;
+                let saved = body
+                    .get(..4)
+                    .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                    .unwrap_or(0);
+                if let Some(calculated) = crc_before {
+                    if saved != 0 && saved != calculated {
+                        st.damage(Problem::Skip(format!(
+                            "the data section CRC does not match (stored 0x{saved:08x}, computed \
+                             0x{calculated:08x} over bytes 0 to {at}): something in the data \
+                             section is damaged"
+                        )));
+                    }
+                }
+            }
+            op::FOOTER => {
+                let mut end = [0u8; 8];
+                let got = r.fill(&mut end).map_err(io)?;
+                if got < end.len() || end != *mcap::MAGIC {
+                    st.report.truncated = Some(format!(
+                        "the footer at byte {at} is not followed by the MCAP end magic"
+                    ));
+                }
+                break;
+            }
+            op::CHUNK if !in_summary => st.chunk(at, &body, &mut visit)?,
+            _ if !in_summary => {
                 if let Err(p) = st.record(opcode, &body, at, &mut visit)? {
                     st.damage(p);
                 }
-                let _ = give_back.send(body);
             }
-            Item::Chunk { at, data } => {
-                st.chunk_records(at, &data, &mut visit)?;
-                let _ = give_back.send(data);
-            }
-            Item::Damage(p) => st.damage(p),
-            Item::End { bytes, ending } => {
-                match ending {
-                    Ending::Done => {}
-                    Ending::NoFooter { at } => {
-                        st.report.truncated = Some(format!(
-                            "the file ends at byte {at} without its footer, after {} messages",
-                            st.seen_messages
-                        ))
-                    }
-                    Ending::Truncated(what) => st.report.truncated = Some(what),
-                }
-                st.report.bytes = bytes;
-                break;
-            }
-            Item::Failed(e) => return Err(e),
+            _ => {}
+        }
+        if st.report.truncated.is_some() {
+            break;
         }
     }
+    st.report.bytes = r.offset;
     st.finish()
-}
-
-/// The reading thread: framing of the file's records, the data section
-/// CRC, and each chunk's decompression and CRC.
-struct Reader<R> {
-    r: Counted<R>,
-    name: String,
-    zstd: Option<zstd::bulk::Decompressor<'static>>,
-    /// Buffers the parser is done with.
-    free: std::sync::mpsc::Receiver<Vec<u8>>,
-}
-
-impl<R: Read> Reader<R> {
-    fn run(mut self, send: &std::sync::mpsc::SyncSender<Item>) {
-        let last = match self.records(send) {
-            Ok(Some(ending)) => Item::End {
-                bytes: self.r.offset,
-                ending,
-            },
-            // The parser has stopped.
-            Ok(None) => return,
-            Err(e) => Item::Failed(e),
-        };
-        let _ = send.send(last);
-    }
-
-    /// Reads records up to the end; `None` when the parser has stopped.
-    fn records(&mut self, send: &std::sync::mpsc::SyncSender<Item>) -> Result<Option<Ending>> {
-        let name = &self.name;
-        let io = |e: std::io::Error| anyhow!("cannot read {name}: {e}");
-        let r = &mut self.r;
-        let mut body = Vec::new();
-        let mut in_summary = false;
-        loop {
-            let at = r.offset;
-            // The data section's CRC covers every byte before the DataEnd record.
-            let crc_before = r.hasher.clone().map(|h| h.finalize());
-            let mut head = [0u8; 9];
-            let got = r.fill(&mut head).map_err(io)?;
-            if got == 0 {
-                return Ok(Some(Ending::NoFooter { at }));
-            }
-            if got < head.len() {
-                return Ok(Some(Ending::Truncated(format!(
-                    "the file ends at byte {} inside the header of the record at byte {at}",
-                    r.offset
-                ))));
-            }
-            let opcode = head[0];
-            let len = u64::from_le_bytes([
-                head[1], head[2], head[3], head[4], head[5], head[6], head[7], head[8],
-            ]);
-            if len > MAX_RECORD_BYTES {
-                let p = Problem::Stop(format!(
-                    "the record at byte {at} (opcode 0x{opcode:02x}) claims {} bytes, more than \
-                     the {} MiB a record may have; nothing after it can be read",
-                    crate::text::count(len),
-                    MAX_RECORD_BYTES >> 20
-                ));
-                return Ok(send.send(Item::Damage(p)).ok().map(|()| Ending::Done));
-            }
-            body.resize(len as usize, 0);
-            let got = r.fill(&mut body).map_err(io)?;
-            if got < body.len() {
-                return Ok(Some(Ending::Truncated(format!(
-                    "the file ends at byte {} inside the record at byte {at} (opcode \
-                     0x{opcode:02x}, {len} bytes)",
-                    r.offset
-                ))));
-            }
-            let item = match opcode {
-                op::DATA_END => {
-                    in_summary = true;
-                    r.hasher = None;
-                    let saved = body
-                        .get(..4)
-                        .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-                        .unwrap_or(0);
-                    match crc_before {
-                        Some(calculated) if saved != 0 && saved != calculated => {
-                            Some(Item::Damage(Problem::Skip(format!(
-                                "the data section CRC does not match (stored 0x{saved:08x}, \
-                                 computed 0x{calculated:08x} over bytes 0 to {at}): something \
-                                 in the data section is damaged"
-                            ))))
-                        }
-                        _ => None,
-                    }
-                }
-                op::FOOTER => {
-                    let mut end = [0u8; 8];
-                    let got = r.fill(&mut end).map_err(io)?;
-                    if got < end.len() || end != *mcap::MAGIC {
-                        return Ok(Some(Ending::Truncated(format!(
-                            "the footer at byte {at} is not followed by the MCAP end magic"
-                        ))));
-                    }
-                    return Ok(Some(Ending::Done));
-                }
-                op::CHUNK if !in_summary => {
-                    // A buffer the parser is done with, or a new one.
-                    let mut data = self.free.try_recv().unwrap_or_default();
-                    Some(match unpack_chunk(&mut self.zstd, at, &body, &mut data) {
-                        Ok(()) => Item::Chunk { at, data },
-                        Err(p) => Item::Damage(p),
-                    })
-                }
-                _ if !in_summary => {
-                    let next = self.free.try_recv().unwrap_or_default();
-                    Some(Item::Record {
-                        opcode,
-                        at,
-                        body: std::mem::replace(&mut body, next),
-                    })
-                }
-                _ => None,
-            };
-            if let Some(item) = item {
-                if send.send(item).is_err() {
-                    return Ok(None);
-                }
-            }
-        }
-    }
 }
 
 struct State<'n> {
@@ -399,6 +274,8 @@ struct State<'n> {
     options: ReadOptions,
     topics: HashMap<u16, String>,
     report: ReadReport,
+    zstd: Option<zstd::bulk::Decompressor<'static>>,
+    decompressed: Vec<u8>,
     /// Damage was found without `recover`: nothing more is handed on, the
     /// rest is only counted.
     refused: bool,
@@ -421,6 +298,90 @@ impl State<'_> {
         if !self.options.recover {
             self.refused = true;
         }
+    }
+
+    /// One chunk: decompressed whole, checked, then its records.
+    fn chunk(
+        &mut self,
+        at: u64,
+        body: &[u8],
+        visit: &mut impl FnMut(Event<'_>) -> Result<()>,
+    ) -> Result<()> {
+        let mut data = std::mem::take(&mut self.decompressed);
+        let outcome = match self.unpack_chunk(at, body, &mut data) {
+            Ok(()) => self.chunk_records(at, &data, visit),
+            Err(p) => {
+                self.damage(p);
+                Ok(())
+            }
+        };
+        self.decompressed = data;
+        outcome
+    }
+
+    fn unpack_chunk(&mut self, at: u64, body: &[u8], out: &mut Vec<u8>) -> Result<(), Problem> {
+        let what = |s: String| Problem::Skip(format!("the chunk at byte {at} {s}"));
+        let (header, compressed) = match mcap::parse_record(op::CHUNK, body) {
+            Ok(Record::Chunk { header, data }) => (header, data),
+            Ok(_) => return Err(what("is not a chunk".into())),
+            Err(e) => return Err(what(format!("has an unreadable header: {e}"))),
+        };
+        let size = header.uncompressed_size;
+        if size > MAX_RECORD_BYTES {
+            return Err(what(format!(
+                "claims {} bytes uncompressed, more than the {} MiB a chunk may have",
+                crate::text::count(size),
+                MAX_RECORD_BYTES >> 20
+            )));
+        }
+        out.clear();
+        match header.compression.as_str() {
+            "" => out.extend_from_slice(&compressed),
+            "zstd" => {
+                let z = match self.zstd.as_mut() {
+                    Some(z) => z,
+                    None => self
+                        .zstd
+                        .insert(zstd::bulk::Decompressor::new().map_err(|e| {
+                            what(format!("cannot be decompressed: no zstd decoder: {e}"))
+                        })?),
+                };
+                out.reserve_exact(size as usize);
+                z.decompress_to_buffer(&compressed[..], out)
+                    .map_err(|e| what(format!("cannot be decompressed (zstd): {e}")))?;
+            }
+            "lz4" => {
+                let decoder = lz4::Decoder::new(&compressed[..])
+                    .map_err(|e| what(format!("cannot be decompressed (lz4): {e}")))?;
+                decoder
+                    .take(size + 1)
+                    .read_to_end(out)
+                    .map_err(|e| what(format!("cannot be decompressed (lz4): {e}")))?;
+            }
+            other => {
+                return Err(what(format!(
+                    "uses the compression `{}`, which this reader does not know",
+                    crate::text::clip(other, 40)
+                )))
+            }
+        }
+        if out.len() as u64 != size {
+            return Err(what(format!(
+                "decompresses to {} bytes, not the {size} its header states",
+                out.len()
+            )));
+        }
+        if header.uncompressed_crc != 0 {
+            let calculated = crc32fast::hash(out);
+            if calculated != header.uncompressed_crc {
+                return Err(what(format!(
+                    "fails its CRC (stored 0x{:08x}, computed 0x{calculated:08x}; messages logged \
+                     {} to {} ns): its records are not used",
+                    header.uncompressed_crc, header.message_start_time, header.message_end_time
+                )));
+            }
+        }
+        Ok(())
     }
 
     fn chunk_records(
@@ -582,75 +543,4 @@ impl State<'_> {
         }
         Ok(self.report)
     }
-}
-
-/// Decompresses the chunk record `body` (at byte `at`) whole into `out` and
-/// checks its CRC.
-fn unpack_chunk(
-    zstd_dec: &mut Option<zstd::bulk::Decompressor<'static>>,
-    at: u64,
-    body: &[u8],
-    out: &mut Vec<u8>,
-) -> Result<(), Problem> {
-    let what = |s: String| Problem::Skip(format!("the chunk at byte {at} {s}"));
-    let (header, compressed) = match mcap::parse_record(op::CHUNK, body) {
-        Ok(Record::Chunk { header, data }) => (header, data),
-        Ok(_) => return Err(what("is not a chunk".into())),
-        Err(e) => return Err(what(format!("has an unreadable header: {e}"))),
-    };
-    let size = header.uncompressed_size;
-    if size > MAX_RECORD_BYTES {
-        return Err(what(format!(
-            "claims {} bytes uncompressed, more than the {} MiB a chunk may have",
-            crate::text::count(size),
-            MAX_RECORD_BYTES >> 20
-        )));
-    }
-    out.clear();
-    match header.compression.as_str() {
-        "" => out.extend_from_slice(&compressed),
-        "zstd" => {
-            let z =
-                match zstd_dec.as_mut() {
-                    Some(z) => z,
-                    None => zstd_dec.insert(zstd::bulk::Decompressor::new().map_err(|e| {
-                        what(format!("cannot be decompressed: no zstd decoder: {e}"))
-                    })?),
-                };
-            out.reserve_exact(size as usize);
-            z.decompress_to_buffer(&compressed[..], out)
-                .map_err(|e| what(format!("cannot be decompressed (zstd): {e}")))?;
-        }
-        "lz4" => {
-            let decoder = lz4::Decoder::new(&compressed[..])
-                .map_err(|e| what(format!("cannot be decompressed (lz4): {e}")))?;
-            decoder
-                .take(size + 1)
-                .read_to_end(out)
-                .map_err(|e| what(format!("cannot be decompressed (lz4): {e}")))?;
-        }
-        other => {
-            return Err(what(format!(
-                "uses the compression `{}`, which this reader does not know",
-                crate::text::clip(other, 40)
-            )))
-        }
-    }
-    if out.len() as u64 != size {
-        return Err(what(format!(
-            "decompresses to {} bytes, not the {size} its header states",
-            out.len()
-        )));
-    }
-    if header.uncompressed_crc != 0 {
-        let calculated = crc32fast::hash(out);
-        if calculated != header.uncompressed_crc {
-            return Err(what(format!(
-                "fails its CRC (stored 0x{:08x}, computed 0x{calculated:08x}; messages logged \
-                 {} to {} ns): its records are not used",
-                header.uncompressed_crc, header.message_start_time, header.message_end_time
-            )));
-        }
-    }
-    Ok(())
 }

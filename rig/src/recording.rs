@@ -960,7 +960,7 @@ pub fn read_recording_with(path: &Path, options: ReadOptions) -> Result<Recordin
 /// [`read_recording`] on bytes in memory.
 pub fn read_recording_bytes(buf: &[u8], name: &str, recover: bool) -> Result<Recording> {
     read_recording_from(
-        std::io::Cursor::new(buf.to_vec()),
+        buf,
         name,
         ReadOptions {
             recover,
@@ -971,7 +971,7 @@ pub fn read_recording_bytes(buf: &[u8], name: &str, recover: bool) -> Result<Rec
 
 /// A recording from any byte stream (a file, a pipe), every topic kept.
 pub fn read_recording_from(
-    input: impl Read + Send + 'static,
+    input: impl Read,
     name: &str,
     options: ReadOptions,
 ) -> Result<Recording> {
