@@ -16,6 +16,10 @@
 //! counting what would be recoverable). With it, the damaged chunks are
 //! skipped, everything else is handed on, and [`ReadReport`] lists what was
 //! lost, so the caller can mark the data incomplete.
+//!
+//! One thread on purpose: moving reading, CRC and decompression onto a
+//! second thread (bounded channel, recycled buffers) was tried and was
+//! slower here (docs/benchmarks.md, `rig report` of a 30-minute recording).
 
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::io::Read;
