@@ -40,6 +40,32 @@ pub fn fixed(v: f64, d: usize) -> String {
     }
 }
 
+/// The traceability block's rows, the same in the HTML and the Markdown.
+fn trace_rows(doc: &Doc) -> Vec<(&'static str, String)> {
+    let t = &doc.record.trace;
+    vec![
+        ("recording", t.recording.clone()),
+        ("SHA-256 recording", t.recording_sha256.clone()),
+        ("software (recording)", opt(&t.software)),
+        ("software commit", opt(&t.software_commit)),
+        ("report made by", t.report_software.clone()),
+        ("plan", opt(&t.plan)),
+        ("SHA-256 plan", opt(&t.plan_sha256)),
+        ("SHA-256 rig file", opt(&t.rig_sha256)),
+        ("SHA-256 calibration", opt(&t.calibration_sha256)),
+        ("SHA-256 board file (simulated)", opt(&t.board_sha256)),
+        ("board firmware", opt(&t.firmware)),
+        ("source", opt(&t.source)),
+        ("seed", t.seed.map_or("—".into(), |s| s.to_string())),
+        ("station", opt(&t.station)),
+        ("DUT", opt(&t.dut)),
+        ("operator", opt(&t.operator)),
+        ("start (UTC)", opt(&t.start)),
+        ("end (UTC)", opt(&t.end)),
+        ("SHA-256 canonical record", doc.record_sha256.clone()),
+    ]
+}
+
 fn opt(v: &Option<String>) -> String {
     v.clone().unwrap_or_else(|| "—".into())
 }
@@ -152,27 +178,7 @@ pub fn html(doc: &Doc) -> String {
     });
     // Traceability.
     o.push_str("<h2 id=\"traceability\">Traceability</h2><table>");
-    let rows: Vec<(&str, String)> = vec![
-        ("recording", t.recording.clone()),
-        ("SHA-256 recording", t.recording_sha256.clone()),
-        ("software (recording)", opt(&t.software)),
-        ("software commit", opt(&t.software_commit)),
-        ("report made by", t.report_software.clone()),
-        ("plan", opt(&t.plan)),
-        ("SHA-256 plan", opt(&t.plan_sha256)),
-        ("SHA-256 rig file", opt(&t.rig_sha256)),
-        ("SHA-256 calibration", opt(&t.calibration_sha256)),
-        ("SHA-256 board file (simulated)", opt(&t.board_sha256)),
-        ("board firmware", opt(&t.firmware)),
-        ("source", opt(&t.source)),
-        ("seed", t.seed.map_or("—".into(), |s| s.to_string())),
-        ("station", opt(&t.station)),
-        ("DUT", opt(&t.dut)),
-        ("operator", opt(&t.operator)),
-        ("start (UTC)", opt(&t.start)),
-        ("end (UTC)", opt(&t.end)),
-        ("SHA-256 canonical record", doc.record_sha256.clone()),
-    ];
+    let rows = trace_rows(doc);
     for (k, v) in rows {
         let _ = write!(
             o,
@@ -524,25 +530,7 @@ pub fn markdown(doc: &Doc) -> String {
         );
     }
     o.push_str("\n## Traceability\n\n| | |\n|---|---|\n");
-    for (k, v) in [
-        ("recording", t.recording.clone()),
-        ("SHA-256 recording", t.recording_sha256.clone()),
-        ("software (recording)", opt(&t.software)),
-        ("software commit", opt(&t.software_commit)),
-        ("report made by", t.report_software.clone()),
-        ("plan", opt(&t.plan)),
-        ("SHA-256 plan", opt(&t.plan_sha256)),
-        ("SHA-256 rig file", opt(&t.rig_sha256)),
-        ("SHA-256 calibration", opt(&t.calibration_sha256)),
-        ("SHA-256 board file", opt(&t.board_sha256)),
-        ("board firmware", opt(&t.firmware)),
-        ("station", opt(&t.station)),
-        ("DUT", opt(&t.dut)),
-        ("operator", opt(&t.operator)),
-        ("start (UTC)", opt(&t.start)),
-        ("end (UTC)", opt(&t.end)),
-        ("SHA-256 canonical record", doc.record_sha256.clone()),
-    ] {
+    for (k, v) in trace_rows(doc) {
         let _ = writeln!(o, "| {k} | `{}` |", md(&v));
     }
     let v = &r.validation;
