@@ -31,6 +31,7 @@ out=${CI_VM_OUT:-$root/target/ci-vm}
 vm_timeout=${CI_VM_TIMEOUT:-300}
 mem=${CI_VM_MEM:-512}
 smp=${CI_VM_SMP:-2}
+accel=${CI_VM_ACCEL:-tcg}
 scenarios=${CI_VM_SCENARIOS:-all}
 t_start=$(date +%s.%N)
 
@@ -307,7 +308,8 @@ initrd=$out/initrd.cpio
 say "initramfs $(du -h "$initrd" | cut -f1) ($(du -sh "$rootfs" | cut -f1) unpacked); kernel $(basename "$vmlinuz"); modules: ${order[*]}; prepared in $(elapsed) s"
 
 # ---------------------------------------------------------------------------
-# 5. Boot (TCG: KVM hung the guest here, and CI has none).
+# 5. Boot (TCG by default: CI has no KVM, and nested KVM hangs the guest here;
+#    CI_VM_ACCEL=kvm where KVM works).
 # ---------------------------------------------------------------------------
 log=$out/console.log
 art=$out/artifacts.b64
@@ -318,9 +320,9 @@ for v in CI_VM_DRIVE_RATE CI_VM_DRIVE_SAMPLE_TIMEOUT_S CI_VM_DRIVE_MAX_LAG_MS CI
   [ -n "${!v:-}" ] && cmdline="$cmdline $v=${!v}"
 done
 t_boot=$(date +%s.%N)
-say "booting: qemu-system-x86_64 -accel tcg -m $mem -smp $smp (timeout ${vm_timeout}s), console log $log"
+say "booting: qemu-system-x86_64 -accel $accel -m $mem -smp $smp (timeout ${vm_timeout}s), console log $log"
 set +e
-timeout --kill-after=10 "$vm_timeout" qemu-system-x86_64 -accel tcg -m "$mem" -smp "$smp" \
+timeout --kill-after=10 "$vm_timeout" qemu-system-x86_64 -accel "$accel" -m "$mem" -smp "$smp" \
   -nodefaults -no-user-config -display none -no-reboot \
   -kernel "$vmlinuz" -initrd "$initrd" -append "$cmdline" \
   -chardev stdio,id=con,signal=off -serial chardev:con -serial "file:$art" \
