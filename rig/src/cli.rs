@@ -93,6 +93,18 @@ pub enum Command {
     Drive(DriveArgs),
 }
 
+/// The link settings of `serial:` and `slcan:` sources, shared by the
+/// commands that open a real board.
+#[derive(Debug, Clone, Default, Args)]
+pub struct LineArgs {
+    /// `serial:` and `slcan:`: the serial line's baud rate (default 921600).
+    #[arg(long, value_name = "BAUD")]
+    pub baud: Option<u32>,
+    /// `slcan:`: the CAN bus bit rate the adapter is set to, bit/s (default 1000000).
+    #[arg(long, value_name = "BPS")]
+    pub bitrate: Option<u32>,
+}
+
 /// `rig drive`.
 #[derive(Debug, Args)]
 pub struct DriveArgs {
@@ -126,12 +138,9 @@ pub struct DriveArgs {
     /// Rig file (TOML): its `[safety]` limits apply; the nominal rig (default limits) without it.
     #[arg(long, value_name = "FILE")]
     pub rig: Option<PathBuf>,
-    /// `serial:` and `slcan:`: the serial line's baud rate (default 921600).
-    #[arg(long, value_name = "BAUD")]
-    pub baud: Option<u32>,
-    /// `slcan:`: the CAN bus bit rate, bit/s (default 1000000).
-    #[arg(long, value_name = "BPS")]
-    pub bitrate: Option<u32>,
+    /// Serial line and CAN bus settings of the real sources.
+    #[command(flatten)]
+    pub line: LineArgs,
     /// Simulated sources: seed (default 1).
     #[arg(long)]
     pub seed: Option<u64>,
@@ -151,8 +160,8 @@ impl DriveArgs {
     pub fn source_spec(&self) -> Result<SourceSpec, UsageError> {
         let flags = SourceFlags {
             realtime: false,
-            baud: self.baud,
-            bitrate_bps: self.bitrate,
+            baud: self.line.baud,
+            bitrate_bps: self.line.bitrate,
             candump_out: false,
             seed: self.seed,
             rate_hz: self.rate,
@@ -267,12 +276,9 @@ pub struct RunArgs {
     /// free swings and forced motion are refused.
     #[arg(long)]
     pub no_drive: bool,
-    /// `serial:` and `slcan:`: the serial line's baud rate (default 921600).
-    #[arg(long, value_name = "BAUD")]
-    pub baud: Option<u32>,
-    /// `slcan:`: the CAN bus bit rate, bit/s (default 1000000).
-    #[arg(long, value_name = "BPS")]
-    pub bitrate: Option<u32>,
+    /// Serial line and CAN bus settings of the real sources.
+    #[command(flatten)]
+    pub line: LineArgs,
     /// Output directory: run.json, events.jsonl, recording.mcap (created; must not hold a run).
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
@@ -361,12 +367,9 @@ pub struct RecordArgs {
     /// File sources: pace by board time instead of running as fast as possible.
     #[arg(long)]
     pub realtime: bool,
-    /// `serial:` and `slcan:`: the serial line's baud rate (default 921600).
-    #[arg(long, value_name = "BAUD")]
-    pub baud: Option<u32>,
-    /// `slcan:`: the CAN bus bit rate the adapter is set to, bit/s (default 1000000).
-    #[arg(long, value_name = "BPS")]
-    pub bitrate: Option<u32>,
+    /// Serial line and CAN bus settings of the real sources.
+    #[command(flatten)]
+    pub line: LineArgs,
     /// CAN sources: also log every raw frame received, in `candump -L` format.
     #[arg(long, value_name = "FILE")]
     pub candump_out: Option<PathBuf>,
@@ -691,8 +694,8 @@ impl RecordArgs {
     pub fn source_spec(&self) -> Result<SourceSpec, UsageError> {
         let flags = SourceFlags {
             realtime: self.realtime,
-            baud: self.baud,
-            bitrate_bps: self.bitrate,
+            baud: self.line.baud,
+            bitrate_bps: self.line.bitrate,
             candump_out: self.candump_out.is_some(),
             seed: self.seed,
             rate_hz: self.rate,

@@ -380,8 +380,8 @@ fn open_station(
     }
     let flags = SourceFlags {
         realtime: args.realtime,
-        baud: args.baud,
-        bitrate_bps: args.bitrate,
+        baud: args.line.baud,
+        bitrate_bps: args.line.bitrate,
         ..SourceFlags::default()
     };
     let spec = SourceSpec::parse(source, &flags)?;
