@@ -21,12 +21,13 @@ use serde_json::{json, Value};
 use crate::calfile::{self, Applied, Loaded, META_CALIBRATION};
 use crate::config::RigConfig;
 use crate::csvio::{self, CsvReader, CsvRun, EstimateRow};
-use crate::mcap_read::{read_mcap, Event, ReadOptions, ReadReport};
+use crate::mcap_read::{read_mcap_skipping, Event, ReadOptions, ReadReport, Unneeded};
 use crate::output::io_cause;
 use crate::pipeline::{Ingest, Ingested, ResolverZero, SequenceCheck, MAX_HELD};
 use crate::progress::{knee_error, Watch};
 use crate::recording::{
-    self, Recording, RunMeta, SampleMsg, META_RUN, META_SUMMARY, TOPIC_PROBLEMS, TOPIC_SAMPLE,
+    self, Recording, RunMeta, SampleMsg, META_RUN, META_SUMMARY, TOPIC_KNEE, TOPIC_PROBLEMS,
+    TOPIC_REFERENCE, TOPIC_SAMPLE, TOPIC_TRUTH,
 };
 
 mod sample_json;
@@ -41,7 +42,15 @@ struct Opened {
     name: String,
     /// The same open file (a duplicate descriptor): its offset is the bytes read.
     position: Option<std::fs::File>,
+    /// The same open file when it is a regular one (its summary can be read).
+    regular: Option<std::fs::File>,
 }
+
+/// The topics validation and the report do not use (the recorder's
+/// estimate, the resolver reference and the simulator's truth: validation
+/// computes its own from `/acc8r/sample`): chunks holding only these need
+/// not be decompressed ([`crate::mcap_read::read_mcap_skipping`]).
+pub const NOT_NEEDED_FOR_VALIDATION: &[&str] = &[TOPIC_KNEE, TOPIC_REFERENCE, TOPIC_TRUTH];
 
 /// Opens `path`: a recording when it starts with the MCAP magic or is named
 /// `.mcap`, else a CSV. Works on pipes and FIFOs (nothing is read twice).
@@ -68,6 +77,11 @@ fn open(path: &Path) -> Result<Opened> {
         .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
     let mcap = (got == head.len() && head == *mcap::MAGIC) || ext_mcap;
     let position = file.try_clone().ok();
+    let regular = file
+        .metadata()
+        .is_ok_and(|m| m.is_file())
+        .then(|| file.try_clone().ok())
+        .flatten();
     let reader = std::io::Cursor::new(head[..got].to_vec())
         .chain(std::io::BufReader::with_capacity(1 << 16, file));
     Ok(Opened {
@@ -75,6 +89,7 @@ fn open(path: &Path) -> Result<Opened> {
         mcap,
         name,
         position,
+        regular,
     })
 }
 
@@ -185,6 +200,8 @@ pub fn for_validation(
 
 /// [`for_validation`], handing every record of a recording to `side` as it
 /// is read (the report's metadata, events and problems, in the same pass).
+/// `side` does not see the messages of chunks that hold only
+/// [`NOT_NEEDED_FOR_VALIDATION`] topics: they are not decompressed.
 pub fn for_validation_observed(
     path: &Path,
     rig_path: Option<&Path>,
@@ -220,7 +237,9 @@ pub fn for_validation_watched(
             }
             side(e)
         };
-        let run = read_recording(opened, rig_path, cal_path, recover, side, &mut |s| {
+        let paths = (rig_path, cal_path);
+        let unneeded = NOT_NEEDED_FOR_VALIDATION;
+        let run = read_recording(opened, paths, recover, unneeded, side, &mut |s| {
             watch.problems_seen(problems.get());
             watch.sample(s.t_s, Some(s.raw.seq), || {
                 knee_error(&s.estimate, s.reference_rad)
@@ -328,9 +347,9 @@ pub fn for_estimate(
         })?;
         let run = read_recording(
             opened,
-            rig_path,
-            cal_path,
+            (rig_path, cal_path),
             recover,
+            &[],
             &mut |_| Ok(()),
             &mut |s| {
                 row(
@@ -518,12 +537,14 @@ pub(crate) fn rig_of(
     Ok((rig, rig_note, config))
 }
 
-/// Reads a recording, every sample through the pipeline to `out`.
+/// Reads a recording, every sample through the pipeline to `out`; chunks
+/// holding only `unneeded` topics may go undecompressed (`side` then does
+/// not see their messages).
 fn read_recording(
     opened: Opened,
-    rig_path: Option<&Path>,
-    cal_path: Option<&Path>,
+    (rig_path, cal_path): (Option<&Path>, Option<&Path>),
     recover: bool,
+    unneeded: &[&str],
     side: &mut dyn FnMut(&Event<'_>) -> Result<()>,
     out: &mut dyn FnMut(Ingested) -> Result<()>,
 ) -> Result<RecordingRun> {
@@ -550,7 +571,11 @@ fn read_recording(
         recover,
         offers_recover: true,
     };
-    let report = read_mcap(opened.reader, name, options, |event| {
+    let unneeded = opened.regular.as_ref().map(|file| Unneeded {
+        file,
+        topics: unneeded,
+    });
+    let report = read_mcap_skipping(opened.reader, name, options, unneeded, |event| {
         side(&event)?;
         match event {
             Event::Metadata { name: m, entries } => {

@@ -17,15 +17,42 @@
 //! skipped, everything else is handed on, and [`ReadReport`] lists what was
 //! lost, so the caller can mark the data incomplete.
 //!
+//! Chunks not needed ([`read_mcap_skipping`]): a caller that uses only
+//! some topics names the others, and when the input is a regular file whose
+//! summary is intact and agrees with the file (footer, summary CRC, every
+//! chunk the chunk index names found at its offset with the header the
+//! index states, the message indexes after it exactly those the index
+//! names, the statistics' counts their sums; `index` module), a chunk whose
+//! every channel (by its message indexes) is on a topic not needed is read
+//! past without being decompressed. Its messages are counted from its
+//! message indexes (16 bytes an entry), so [`ReadReport::per_topic`],
+//! [`ReadReport::messages`] and every message's number are those of a full
+//! read, and the summary's channel declarations stand in for the ones
+//! inside it. Such a chunk's integrity is not checked (its CRC is not
+//! computed): a reading that does not use it does not find its damage.
+//! The data section's CRC still covers every byte (the skipped chunks are
+//! read, not decompressed); when it fails, the skipped chunks are checked
+//! after all (read again, decompressed, their CRCs computed), and if one of
+//! them is damaged the failure is put down to it and not reported (damage
+//! outside chunks as well would then go unseen). A damaged chunk that is
+//! used is found as always. Without an intact summary (a pipe, a file being
+//! written or truncated, an index that does not match the file) or with
+//! `recover`, everything is read as always; [`ReadReport::index_unused`]
+//! says why. Byte offsets in every problem are the same either way.
+//!
 //! One thread on purpose: moving reading, CRC and decompression onto a
 //! second thread (bounded channel, recycled buffers) was tried and was
 //! slower here (docs/benchmarks.md, `rig report` of a 30-minute recording).
 
 use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::fs::File;
 use std::io::Read;
+use std::os::unix::fs::FileExt;
 
 use anyhow::{anyhow, bail, Result};
 use mcap::records::{op, Record};
+
+mod index;
 
 /// Longest record accepted, bytes: a chunk (compressed or decompressed), a
 /// message, a metadata record. `rig` writes chunks of about 1 MiB.
@@ -84,6 +111,12 @@ pub struct ReadReport {
     pub damage: Vec<String>,
     /// Set when the file ends early: where and why.
     pub truncated: Option<String>,
+    /// Chunks read past without being decompressed ([`read_mcap_skipping`]).
+    pub skipped_chunks: u64,
+    /// Why chunks not needed were decompressed all the same (no intact
+    /// summary, an index that does not match the file, `recover`); `None`
+    /// when none were named or the index was used.
+    pub index_unused: Option<String>,
 }
 
 impl ReadReport {
@@ -152,8 +185,49 @@ pub fn read_mcap(
     input: impl Read,
     name: &str,
     options: ReadOptions,
+    visit: impl FnMut(Event<'_>) -> Result<()>,
+) -> Result<ReadReport> {
+    read_mcap_skipping(input, name, options, None, visit)
+}
+
+/// Topics a reading does not need, and the file that tells where they are.
+#[derive(Debug, Clone, Copy)]
+pub struct Unneeded<'a> {
+    /// The file being read (the same one as the stream, which must start at
+    /// its first byte); read with `read_at`, so the stream's offset is not
+    /// moved.
+    pub file: &'a File,
+    /// The topics not needed.
+    pub topics: &'a [&'a str],
+}
+
+/// [`read_mcap`], reading past without decompressing the chunks that hold
+/// only `unneeded` topics when the file's summary allows it (module docs).
+/// Messages of those topics in chunks that are read are still handed on.
+pub fn read_mcap_skipping(
+    input: impl Read,
+    name: &str,
+    options: ReadOptions,
+    unneeded: Option<Unneeded<'_>>,
     mut visit: impl FnMut(Event<'_>) -> Result<()>,
 ) -> Result<ReadReport> {
+    let mut report = ReadReport::default();
+    let plan = match unneeded {
+        Some(u) if !u.topics.is_empty() && !options.recover => {
+            match index::plan(u.file, u.topics) {
+                Ok(p) => Some(p),
+                Err(why) => {
+                    report.index_unused = Some(why);
+                    None
+                }
+            }
+        }
+        Some(u) if !u.topics.is_empty() => {
+            report.index_unused = Some("--recover reads every chunk".into());
+            None
+        }
+        _ => None,
+    };
     let mut r = Counted {
         inner: input,
         offset: 0,
@@ -176,7 +250,11 @@ pub fn read_mcap(
         name,
         options,
         topics: HashMap::new(),
-        report: ReadReport::default(),
+        report,
+        unneeded: unneeded.map_or(&[][..], |u| u.topics),
+        file: unneeded.map(|u| u.file),
+        plan,
+        skipped: Vec::new(),
         zstd: None,
         decompressed: Vec::new(),
         refused: false,
@@ -238,7 +316,7 @@ pub fn read_mcap(
                     .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
                     .unwrap_or(0);
                 if let Some(calculated) = crc_before {
-                    if saved != 0 && saved != calculated {
+                    if saved != 0 && saved != calculated && !st.skipped_damaged() {
                         st.damage(Problem::Skip(format!(
                             "the data section CRC does not match (stored 0x{saved:08x}, computed \
                              0x{calculated:08x} over bytes 0 to {at}): something in the data \
@@ -257,7 +335,11 @@ pub fn read_mcap(
                 }
                 break;
             }
-            op::CHUNK if !in_summary => st.chunk(at, &body, &mut visit)?,
+            op::CHUNK if !in_summary => {
+                if !st.skip(at, len) {
+                    st.chunk(at, &body, &mut visit)?
+                }
+            }
             _ if !in_summary => {
                 if let Err(p) = st.record(opcode, &body, at, &mut visit)? {
                     st.damage(p);
@@ -278,6 +360,14 @@ struct State<'n> {
     options: ReadOptions,
     topics: HashMap<u16, String>,
     report: ReadReport,
+    /// Topics not needed.
+    unneeded: &'n [&'n str],
+    /// The file, to check skipped chunks after all.
+    file: Option<&'n File>,
+    /// The chunks that need not be decompressed.
+    plan: Option<index::Plan>,
+    /// Chunks skipped: offset and body length.
+    skipped: Vec<(u64, u64)>,
     zstd: Option<zstd::bulk::Decompressor<'static>>,
     decompressed: Vec<u8>,
     /// Damage was found without `recover`: nothing more is handed on, the
@@ -302,6 +392,80 @@ impl State<'_> {
         if !self.options.recover {
             self.refused = true;
         }
+    }
+
+    /// Reads past the chunk at `at` (body `len` bytes) when the plan names
+    /// it and every channel in it is on a topic not needed (by its
+    /// declaration in the file when one was read, else by the summary's),
+    /// counting its messages; false when it must be decompressed.
+    fn skip(&mut self, at: u64, len: u64) -> bool {
+        let Some(plan) = self.plan.take() else {
+            return false;
+        };
+        let skipped = self.skip_in(&plan, at, len);
+        self.plan = Some(plan);
+        skipped
+    }
+
+    fn skip_in(&mut self, plan: &index::Plan, at: u64, len: u64) -> bool {
+        let Some(unread) = plan.unread.get(&at).filter(|u| u.body_len == len) else {
+            return false;
+        };
+        let topic_of = |ch: &u16| self.topics.get(ch).or_else(|| plan.channels.get(ch));
+        let unneeded = unread
+            .counts
+            .iter()
+            .all(|(ch, _)| topic_of(ch).is_some_and(|t| self.unneeded.contains(&t.as_str())));
+        if !unneeded {
+            return false;
+        }
+        // The chunk may declare channels: the summary's declarations stand in.
+        for (&id, topic) in &plan.channels {
+            if !self.topics.contains_key(&id) {
+                self.report
+                    .channels
+                    .entry(topic.clone())
+                    .or_default()
+                    .insert(id);
+                self.topics.insert(id, topic.clone());
+            }
+        }
+        for &(ch, n) in &unread.counts {
+            self.seen_messages += n;
+            let Some(topic) = self.topics.get(&ch) else {
+                continue;
+            };
+            if self.refused {
+                if topic == crate::recording::TOPIC_SAMPLE {
+                    self.samples_after_damage += n;
+                }
+                continue;
+            }
+            self.report.messages += n;
+            *self.report.per_topic.entry(topic.clone()).or_default() += n;
+        }
+        self.report.skipped_chunks += 1;
+        self.skipped.push((at, len));
+        true
+    }
+
+    /// Whether a skipped chunk is damaged (read again and decompressed):
+    /// the data section's CRC then fails because of it.
+    fn skipped_damaged(&mut self) -> bool {
+        let Some(file) = self.file else {
+            return false;
+        };
+        let mut body = Vec::new();
+        let mut out = Vec::new();
+        for (at, len) in std::mem::take(&mut self.skipped) {
+            body.resize(len as usize, 0);
+            if file.read_exact_at(&mut body, at + 9).is_err()
+                || self.unpack_chunk(at, &body, &mut out).is_err()
+            {
+                return true;
+            }
+        }
+        false
     }
 
     /// One chunk: decompressed whole, checked, then its records.
