@@ -23,12 +23,13 @@
 //! chunk the chunk index names found at its offset with the header the
 //! index states, the message indexes after it exactly those the index
 //! names, the statistics' counts their sums; `index` module), a chunk whose
-//! every channel (by its message indexes) is on a topic not needed is read
-//! past without being decompressed. Its messages are counted from its
-//! message indexes (16 bytes an entry), so [`ReadReport::per_topic`],
-//! [`ReadReport::messages`] and every message's number are those of a full
-//! read, and the summary's channel declarations stand in for the ones
-//! inside it. Such a chunk's integrity is not checked (its CRC is not
+//! every channel (by its message indexes) is on a topic not needed — by the
+//! channel's declaration already read in the file, never by the summary's
+//! word alone — is read past without being decompressed. Its messages are
+//! counted from its message indexes (16 bytes an entry), so
+//! [`ReadReport::per_topic`], [`ReadReport::messages`] and every message's
+//! number are those of a full read; channels it may declare are named by
+//! the summary's declarations. Such a chunk's integrity is not checked (its CRC is not
 //! computed): a reading that does not use it does not find its damage.
 //! The data section's CRC still covers every byte (the skipped chunks are
 //! read, not decompressed); when it fails, the skipped chunks are checked
@@ -255,6 +256,7 @@ pub fn read_mcap_skipping(
         file: unneeded.map(|u| u.file),
         plan,
         skipped: Vec::new(),
+        stand_in: HashMap::new(),
         zstd: None,
         decompressed: Vec::new(),
         refused: false,
@@ -368,6 +370,8 @@ struct State<'n> {
     plan: Option<index::Plan>,
     /// Chunks skipped: offset and body length.
     skipped: Vec<(u64, u64)>,
+    /// Channels possibly declared in skipped chunks, from the summary.
+    stand_in: HashMap<u16, String>,
     zstd: Option<zstd::bulk::Decompressor<'static>>,
     decompressed: Vec<u8>,
     /// Damage was found without `recover`: nothing more is handed on, the
@@ -395,9 +399,11 @@ impl State<'_> {
     }
 
     /// Reads past the chunk at `at` (body `len` bytes) when the plan names
-    /// it and every channel in it is on a topic not needed (by its
-    /// declaration in the file when one was read, else by the summary's),
-    /// counting its messages; false when it must be decompressed.
+    /// it and every channel in it is on a topic not needed by its
+    /// declaration already read in the file (the summary's topics are not
+    /// trusted for this: the chunk holding a channel's declaration is
+    /// decompressed), counting its messages; false when it must be
+    /// decompressed.
     fn skip(&mut self, at: u64, len: u64) -> bool {
         let Some(plan) = self.plan.take() else {
             return false;
@@ -411,23 +417,24 @@ impl State<'_> {
         let Some(unread) = plan.unread.get(&at).filter(|u| u.body_len == len) else {
             return false;
         };
-        let topic_of = |ch: &u16| self.topics.get(ch).or_else(|| plan.channels.get(ch));
-        let unneeded = unread
-            .counts
-            .iter()
-            .all(|(ch, _)| topic_of(ch).is_some_and(|t| self.unneeded.contains(&t.as_str())));
+        let unneeded = unread.counts.iter().all(|(ch, _)| {
+            self.topics
+                .get(ch)
+                .is_some_and(|t| self.unneeded.contains(&t.as_str()))
+        });
         if !unneeded {
             return false;
         }
-        // The chunk may declare channels: the summary's declarations stand in.
+        // The chunk may declare other channels: the summary's declarations
+        // stand in for them (for naming messages, never for skipping).
         for (&id, topic) in &plan.channels {
-            if !self.topics.contains_key(&id) {
+            if !self.topics.contains_key(&id) && !self.stand_in.contains_key(&id) {
                 self.report
                     .channels
                     .entry(topic.clone())
                     .or_default()
                     .insert(id);
-                self.topics.insert(id, topic.clone());
+                self.stand_in.insert(id, topic.clone());
             }
         }
         for &(ch, n) in &unread.counts {
@@ -643,7 +650,8 @@ impl State<'_> {
                 let log_time_ns = u64::from_le_bytes([
                     head[6], head[7], head[8], head[9], head[10], head[11], head[12], head[13],
                 ]);
-                let Some(topic) = self.topics.get(&channel_id) else {
+                let declared = self.topics.get(&channel_id);
+                let Some(topic) = declared.or_else(|| self.stand_in.get(&channel_id)) else {
                     return Ok(Err(Problem::Skip(format!(
                         "message {number} (in the record at byte {at}) is on channel \
                          {channel_id}, which was never declared"
