@@ -3,7 +3,8 @@
 //! are not lost) and read once, a sample at a time, in bounded memory.
 //!
 //! A recording goes through [`crate::mcap_read`] (CRCs, record limits,
-//! `--recover`), its samples through [`Ingest`] (estimate, resolver zero,
+//! `--recover`; for validation, chunks holding only
+//! [`NOT_NEEDED_FOR_VALIDATION`] topics are not decompressed), its samples through [`Ingest`] (estimate, resolver zero,
 //! reference) and [`TimingCheck`]; what reading found that makes the data
 //! incomplete (damage, truncation, a recording that ended early or by an
 //! error, a second channel of samples) becomes data-quality problems for
@@ -772,6 +773,21 @@ mod tests {
         assert!(open(&b).unwrap().mcap);
         let e = format!("{:#}", for_validation(&b, None, None, false).unwrap_err());
         assert!(e.contains("not an MCAP file"), "{e}");
+    }
+
+    #[test]
+    fn validation_and_the_report_need_none_of_the_topics_not_read() {
+        // What validation (samples, problems) and the report's side pass
+        // (run events, STATUS, problems, samples for the budget) decode.
+        let used = [
+            TOPIC_SAMPLE,
+            TOPIC_PROBLEMS,
+            recording::TOPIC_STATUS,
+            crate::run::journal::TOPIC_RUN_EVENTS,
+        ];
+        for t in used {
+            assert!(!NOT_NEEDED_FOR_VALIDATION.contains(&t), "{t}");
+        }
     }
 
     #[test]

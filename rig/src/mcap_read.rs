@@ -337,11 +337,8 @@ pub fn read_mcap_skipping(
                 }
                 break;
             }
-            op::CHUNK if !in_summary => {
-                if !st.skip(at, len) {
-                    st.chunk(at, &body, &mut visit)?
-                }
-            }
+            op::CHUNK if !in_summary && st.skip(at, len) => {}
+            op::CHUNK if !in_summary => st.chunk(at, &body, &mut visit)?,
             _ if !in_summary => {
                 if let Err(p) = st.record(opcode, &body, at, &mut visit)? {
                     st.damage(p);

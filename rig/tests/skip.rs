@@ -47,7 +47,7 @@ fn synthetic(layout: Layout, seconds: u64) -> Vec<u8> {
     let sample = w.add_channel(0, SAMPLE, "json", &none).unwrap();
     let status = w.add_channel(0, STATUS, "json", &none).unwrap();
     let mut derived: Vec<u16> = Vec::new();
-    let mut declare = |w: &mut mcap::Writer<_>, derived: &mut Vec<u16>| {
+    let declare = |w: &mut mcap::Writer<_>, derived: &mut Vec<u16>| {
         if derived.is_empty() {
             for t in regroup::DERIVED {
                 derived.push(w.add_channel(0, t, "json", &none).unwrap());

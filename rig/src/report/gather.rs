@@ -270,6 +270,9 @@ struct Side {
 }
 
 impl Side {
+    /// Sees what the validation's pass hands on: chunks holding only
+    /// `input::NOT_NEEDED_FOR_VALIDATION` topics are not read, so nothing
+    /// here may need those topics.
     fn see(&mut self, ev: &Event<'_>) {
         self.samples.see(ev);
         match ev {
