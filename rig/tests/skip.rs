@@ -187,6 +187,20 @@ fn is_derived(ci: &mcap::records::ChunkIndex, topics: &BTreeMap<u16, String>) ->
             .all(|ch| regroup::DERIVED.contains(&topics[ch].as_str()))
 }
 
+/// The first chunk holding samples.
+fn sample_chunk<'a>(
+    ci: &'a [mcap::records::ChunkIndex],
+    topics: &BTreeMap<u16, String>,
+) -> &'a mcap::records::ChunkIndex {
+    ci.iter()
+        .find(|c| {
+            c.message_index_offsets
+                .keys()
+                .any(|ch| topics[ch] == SAMPLE)
+        })
+        .unwrap()
+}
+
 /// Flips a byte in the middle of the compressed data of the chunk `ci`.
 fn damage_chunk(bytes: &mut [u8], ci: &mcap::records::ChunkIndex) {
     let data_at = ci.chunk_start_offset + 9 + 40 + ci.compression.len() as u64;
@@ -226,15 +240,46 @@ fn fix_data_crc(bytes: &mut [u8]) {
     bytes[data_end + 9..data_end + 13].copy_from_slice(&crc.to_le_bytes());
 }
 
+/// A synthetic file read whole (`want`, `all`) and skipping (`got`, `seen`).
+struct Both {
+    _dir: tempfile::TempDir,
+    path: std::path::PathBuf,
+    bytes: Vec<u8>,
+    want: ReadReport,
+    all: Vec<Seen>,
+    got: ReadReport,
+    seen: Vec<Seen>,
+}
+
+fn both(layout: Layout, seconds: u64) -> Both {
+    let dir = tempfile::tempdir().unwrap();
+    let bytes = synthetic(layout, seconds);
+    let path = file_with(dir.path(), "f.mcap", &bytes);
+    let (want, all) = full(&bytes, ReadOptions::default());
+    let (got, seen) = skipping(&path, ReadOptions::default(), NOT_NEEDED_FOR_VALIDATION);
+    Both {
+        _dir: dir,
+        path,
+        bytes,
+        want: want.unwrap(),
+        all,
+        got: got.unwrap(),
+        seen,
+    }
+}
+
 #[test]
 fn a_grouped_file_skips_the_derived_chunks_and_counts_as_a_full_read() {
-    let dir = tempfile::tempdir().unwrap();
-    let bytes = synthetic(Layout::Grouped, 5);
-    let path = file_with(dir.path(), "g.mcap", &bytes);
-    let (want, all) = full(&bytes, ReadOptions::default());
-    let want = want.unwrap();
-    let (got, seen) = skipping(&path, ReadOptions::default(), NOT_NEEDED_FOR_VALIDATION);
-    let got = got.unwrap();
+    let Both {
+        path,
+        bytes,
+        want,
+        all,
+        got,
+        seen,
+        _dir: _keep,
+        ..
+    } = both(Layout::Grouped, 5);
     let (ci, topics) = chunks(&bytes);
     let derived = ci.iter().filter(|c| is_derived(c, &topics)).count() as u64;
     assert_eq!(derived, 5, "the layout has a derived chunk a second");
@@ -258,26 +303,23 @@ fn a_grouped_file_skips_the_derived_chunks_and_counts_as_a_full_read() {
 
 #[test]
 fn a_mixed_file_skips_nothing() {
-    let dir = tempfile::tempdir().unwrap();
-    let bytes = synthetic(Layout::Mixed, 4);
-    let path = file_with(dir.path(), "m.mcap", &bytes);
-    let (want, all) = full(&bytes, ReadOptions::default());
-    let (got, seen) = skipping(&path, ReadOptions::default(), NOT_NEEDED_FOR_VALIDATION);
-    let got = got.unwrap();
+    let b = both(Layout::Mixed, 4);
+    let (got, seen, all) = (b.got, b.seen, b.all);
     assert_eq!(got.skipped_chunks, 0);
-    assert_eq!(got, want.unwrap());
+    assert_eq!(got, b.want);
     assert_eq!(seen, all, "every message is handed on");
 }
 
 #[test]
 fn a_channel_declared_inside_a_derived_chunk_makes_that_chunk_read() {
-    let dir = tempfile::tempdir().unwrap();
-    let bytes = synthetic(Layout::GroupedLateDeclared, 4);
-    let path = file_with(dir.path(), "l.mcap", &bytes);
-    let (want, all) = full(&bytes, ReadOptions::default());
-    let want = want.unwrap();
-    let (got, seen) = skipping(&path, ReadOptions::default(), NOT_NEEDED_FOR_VALIDATION);
-    let got = got.unwrap();
+    let Both {
+        want,
+        all,
+        got,
+        seen,
+        _dir: _keep,
+        ..
+    } = both(Layout::GroupedLateDeclared, 4);
     // The first derived chunk declares the derived channels: it is read.
     assert_eq!(got.skipped_chunks, 3);
     assert_eq!(got.per_topic, want.per_topic);
@@ -291,14 +333,7 @@ fn a_damaged_derived_chunk_is_not_found_a_damaged_sample_chunk_is_refused_as_bef
     let clean = synthetic(Layout::Grouped, 4);
     let (ci, topics) = chunks(&clean);
     let derived = ci.iter().find(|c| is_derived(c, &topics)).unwrap();
-    let samples = ci
-        .iter()
-        .find(|c| {
-            c.message_index_offsets
-                .keys()
-                .any(|ch| topics[ch] == SAMPLE)
-        })
-        .unwrap();
+    let samples = sample_chunk(&ci, &topics);
 
     let mut bytes = clean.clone();
     damage_chunk(&mut bytes, derived);
@@ -560,15 +595,7 @@ fn validate_of_a_grouped_and_a_mixed_file_is_identical() {
     );
     // A damaged sample chunk is refused as before.
     let mut damaged = bytes;
-    let sample = ci
-        .iter()
-        .find(|c| {
-            c.message_index_offsets
-                .keys()
-                .any(|ch| topics[ch] == SAMPLE)
-        })
-        .unwrap();
-    damage_chunk(&mut damaged, sample);
+    damage_chunk(&mut damaged, sample_chunk(&ci, &topics));
     let spath = file_with(d, "gs.mcap", &damaged);
     let o = run(&["validate", s(&spath)]);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
