@@ -20,9 +20,8 @@
 
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::{Read, Seek, Write};
+use std::io::{Read, Write};
 use std::path::Path;
-use std::sync::{Arc, Mutex};
 
 use acc8r_proto::{BoardStatus, RawSample};
 use anyhow::{anyhow, bail, Context, Result};
@@ -33,10 +32,12 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 pub mod json;
+pub mod mcap_write;
 
 pub use crate::mcap_read::ReadOptions;
 use crate::mcap_read::{read_mcap, Event, ReadReport};
 use crate::output::OutFile;
+use mcap_write::McapWriter;
 
 /// Topic of raw samples.
 pub const TOPIC_SAMPLE: &str = "/acc8r/sample";
@@ -532,7 +533,7 @@ const TRUTH_SCHEMA: &str = r#"{"type":"object","title":"rig.Truth","properties":
 "omega2":{"type":["number","null"],"description":"rad/s"}},"required":["theta1","theta2","psi","omega1","omega2"]}"#;
 
 /// An MCAP channel: its id and the sequence number of its last message.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, Default)]
 struct Channel {
     id: u16,
     sequence: u32,
@@ -543,7 +544,7 @@ struct Channel {
 pub struct ExtraTopic(Channel);
 
 /// The recording's channels, one per topic.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, Default)]
 struct Channels {
     sample: Channel,
     knee: Channel,
@@ -556,53 +557,36 @@ struct Channels {
     link: Channel,
 }
 
-/// Writes a recording: one typed method per topic. Usually on an
-/// [`OutFile`] ([`Recorder::create`], [`Recorder::create_partial`]); a write
-/// that fails names the file and the cause (`no space left on device`,
-/// `not seekable`), and every later write gives the same error.
-pub struct Recorder<W: Write + Seek> {
-    writer: mcap::Writer<W>,
+/// Writes a recording: one typed method per topic, through rig's own MCAP
+/// writer ([`mcap_write`]: records appended to a chunk buffer, compression
+/// and file writes on a second thread, `/knee`, `/reference` and `/truth`
+/// in chunks of their own). Usually on an [`OutFile`]
+/// ([`Recorder::create`], [`Recorder::create_partial`]); a write that fails
+/// names the file and the cause (`no space left on device`), and every
+/// later write gives the same error.
+pub struct Recorder<W: Write + Send + 'static> {
+    writer: McapWriter<W>,
     channels: Channels,
+    /// The next schema and channel id.
+    next_id: u16,
+    /// Data time of the last chunk boundary, ns.
     last_flush_ns: u64,
-    /// The file in messages: `r.mcap (as r.mcap.partial)`.
-    path: String,
-    buf: Vec<u8>,
     /// Where an invalid estimate's reason is formatted.
     scratch: String,
-    /// The cause of the first I/O error, kept by an [`OutFile`] below.
-    cause: Option<Arc<Mutex<Option<String>>>>,
-    /// Set by the first failed write: the error every later call gives.
-    failed: Option<String>,
 }
 
-impl<W: Write + Seek> std::fmt::Debug for Recorder<W> {
+impl<W: Write + Send + 'static> std::fmt::Debug for Recorder<W> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Recorder")
-            .field("path", &self.path)
+            .field("writer", &self.writer)
             .finish_non_exhaustive()
     }
 }
 
-/// Flush a chunk at least this often (data time).
-const FLUSH_EVERY_NS: u64 = 1_000_000_000;
-
-/// How rig writes MCAP: zstd chunks of about 1 MiB, one thread. `seekable`
-/// false for a pipe: each chunk is then built in memory before it is
-/// written (the writer cannot go back to fill in its header).
-pub(crate) fn write_options(seekable: bool, library: String) -> mcap::WriteOptions {
-    mcap::WriteOptions::new()
-        .compression(Some(mcap::Compression::Zstd))
-        // One thread: with worker threads every small write takes a lock,
-        // which cost about 15 % of a candump replay's time (perf).
-        .compression_threads(0)
-        // Level 1, 1 MiB chunks: chosen by measurement (`examples/zstd_choice.rs`,
-        // docs/benchmarks.md): a third less time than level 3, the same size.
-        .compression_level(1)
-        .chunk_size(Some(1 << 20))
-        .disable_seeking(!seekable)
-        .profile("")
-        .library(library)
-}
+/// End the chunks at least this often (data time): each is written and
+/// flushed out by the writing thread, so a killed process loses about this
+/// much.
+pub const FLUSH_EVERY_NS: u64 = 1_000_000_000;
 
 /// The `library` of the MCAP header rig writes.
 pub(crate) fn library() -> String {
@@ -618,7 +602,8 @@ impl Recorder<OutFile> {
 
     /// A recording at `path`, written as `path.partial` and renamed by
     /// [`finish`](Self::finish); a recording cut short stays `.partial`.
-    /// Written straight to a device or a pipe (not seekable: streamed).
+    /// Written straight to a device or a pipe (streamed: nothing is ever
+    /// sought).
     pub fn create_partial(path: &Path) -> Result<Self> {
         Self::on(OutFile::partial(path)?)
     }
@@ -626,11 +611,7 @@ impl Recorder<OutFile> {
     /// A recording on an output file.
     pub fn on(out: OutFile) -> Result<Self> {
         let name = out.describe();
-        let cause = out.failure_cell();
-        let seekable = out.is_seekable();
-        let mut rec = Self::with_options(out, &name, write_options(seekable, library()))?;
-        rec.cause = Some(cause);
-        Ok(rec)
+        Self::new(out, &name)
     }
 
     /// Finishes the file (summary, footer), writes it out and gives it its
@@ -648,74 +629,67 @@ impl Recorder<OutFile> {
     }
 }
 
-impl<W: Write + Seek> Recorder<W> {
-    /// A recorder on any seekable writer; `name` appears in errors.
+impl<W: Write + Send + 'static> Recorder<W> {
+    /// A recorder on any writer (a file, a pipe, memory; never sought);
+    /// `name` appears in errors.
     pub fn new(w: W, name: &str) -> Result<Self> {
-        Self::with_options(w, name, write_options(true, library()))
-    }
-
-    fn with_options(w: W, name: &str, options: mcap::WriteOptions) -> Result<Self> {
-        let mut writer = options
-            .create(w)
-            .with_context(|| format!("cannot start MCAP file {name}"))?;
-        let mut channel = |topic: &str, title: &str, schema: &str| -> Result<Channel> {
-            let schema_id = writer.add_schema(title, "jsonschema", schema.as_bytes())?;
-            let id = writer.add_channel(schema_id, topic, "json", &BTreeMap::new())?;
-            Ok(Channel { id, sequence: 0 })
+        let naming = mcap_write::Naming {
+            what: format!("recording {name}"),
+            after: String::new(),
         };
-        let channels = Channels {
-            sample: channel(TOPIC_SAMPLE, "acc8r.Sample", SAMPLE_SCHEMA)?,
-            knee: channel(TOPIC_KNEE, "rig.Knee", KNEE_SCHEMA)?,
-            reference: channel(TOPIC_REFERENCE, "rig.Reference", REFERENCE_SCHEMA)?,
-            truth: channel(TOPIC_TRUTH, "rig.Truth", TRUTH_SCHEMA)?,
-            status: channel(TOPIC_STATUS, "acc8r.Status", STATUS_SCHEMA)?,
-            problems: channel(TOPIC_PROBLEMS, "acc8r.Problem", PROBLEM_SCHEMA)?,
-            drive_feedback: channel(
+        let writer = McapWriter::new(w, mcap_write::Options::new("", &library()), naming)?;
+        let mut rec = Self {
+            writer,
+            channels: Channels::default(),
+            next_id: 1,
+            last_flush_ns: 0,
+            scratch: String::new(),
+        };
+        rec.channels = Channels {
+            sample: rec.channel(TOPIC_SAMPLE, "acc8r.Sample", SAMPLE_SCHEMA)?,
+            knee: rec.channel(TOPIC_KNEE, "rig.Knee", KNEE_SCHEMA)?,
+            reference: rec.channel(TOPIC_REFERENCE, "rig.Reference", REFERENCE_SCHEMA)?,
+            truth: rec.channel(TOPIC_TRUTH, "rig.Truth", TRUTH_SCHEMA)?,
+            status: rec.channel(TOPIC_STATUS, "acc8r.Status", STATUS_SCHEMA)?,
+            problems: rec.channel(TOPIC_PROBLEMS, "acc8r.Problem", PROBLEM_SCHEMA)?,
+            drive_feedback: rec.channel(
                 TOPIC_DRIVE_FEEDBACK,
                 "drive.Feedback",
                 DRIVE_FEEDBACK_SCHEMA,
             )?,
-            drive_command: channel(TOPIC_DRIVE_COMMAND, "drive.Command", DRIVE_COMMAND_SCHEMA)?,
-            link: channel(TOPIC_LINK, "acc8r.Link", LINK_SCHEMA)?,
+            drive_command: rec.channel(
+                TOPIC_DRIVE_COMMAND,
+                "drive.Command",
+                DRIVE_COMMAND_SCHEMA,
+            )?,
+            link: rec.channel(TOPIC_LINK, "acc8r.Link", LINK_SCHEMA)?,
         };
-        Ok(Self {
-            writer,
-            channels,
-            last_flush_ns: 0,
-            path: name.to_string(),
-            buf: Vec::with_capacity(256),
-            scratch: String::new(),
-            cause: None,
-            failed: None,
-        })
+        Ok(rec)
+    }
+
+    /// A new JSON channel on `topic` with its own JSON schema titled `title`.
+    fn channel(&mut self, topic: &str, title: &str, schema: &str) -> Result<Channel> {
+        let id = self.next_id;
+        self.next_id = id
+            .checked_add(1)
+            .ok_or_else(|| anyhow!("too many topics in one recording"))?;
+        self.writer
+            .add_schema(id, title, "jsonschema", schema.as_bytes())?;
+        self.writer.add_channel(
+            id,
+            id,
+            topic,
+            "json",
+            &BTreeMap::new(),
+            mcap_write::group_of(topic),
+        )?;
+        Ok(Channel { id, sequence: 0 })
     }
 
     /// The error of the first failed write, if one failed: nothing more can
     /// be written (the file holds what was complete before it).
     pub fn failed(&self) -> Option<&str> {
-        self.failed.as_deref()
-    }
-
-    /// The error every call gives once a write has failed.
-    fn check(&self) -> Result<()> {
-        match &self.failed {
-            Some(f) => Err(anyhow!("{f}")),
-            None => Ok(()),
-        }
-    }
-
-    /// Records the first failure, with the cause the file kept (the MCAP
-    /// writer's own error says only "a write failed").
-    fn fail(&mut self, e: mcap::McapError) -> anyhow::Error {
-        let kept = self.cause.as_ref().and_then(|c| c.lock().ok()?.clone());
-        let cause = match (kept, &e) {
-            (Some(c), _) => c,
-            (None, mcap::McapError::Io(io)) => crate::output::io_cause(io),
-            (None, other) => other.to_string(),
-        };
-        let text = format!("cannot write recording {}: {cause}", self.path);
-        self.failed = Some(text.clone());
-        anyhow!(text)
+        self.writer.failed()
     }
 
     /// A raw sample on `/acc8r/sample`, at `log_time_ns`.
@@ -788,38 +762,45 @@ impl<W: Write + Seek> Recorder<W> {
         })
     }
 
-    /// The next message on `channel`, its JSON written into the buffer by
-    /// `write` (given the reason scratch space).
+    /// The next message on `channel`, its JSON written straight into the
+    /// chunk's buffer by `write` (given the reason scratch space).
     fn put_with(
         &mut self,
         channel: fn(&mut Channels) -> &mut Channel,
         log_time_ns: u64,
         write: impl FnOnce(&mut Vec<u8>, &mut String) -> serde_json::Result<()>,
     ) -> Result<()> {
-        self.check()?;
         let channel = channel(&mut self.channels);
         channel.sequence = channel.sequence.wrapping_add(1);
         let (id, sequence) = (channel.id, channel.sequence);
-        self.buf.clear();
-        write(&mut self.buf, &mut self.scratch)?;
-        self.send_buf(id, sequence, log_time_ns)
+        self.message(id, sequence, log_time_ns, write)
+    }
+
+    /// Writes a message; before it, at a second of data time since the
+    /// last boundary, the chunks of both groups end (at the same time, so
+    /// a sample and its derived messages fall on the same side).
+    fn message(
+        &mut self,
+        id: u16,
+        sequence: u32,
+        log_time_ns: u64,
+        write: impl FnOnce(&mut Vec<u8>, &mut String) -> serde_json::Result<()>,
+    ) -> Result<()> {
+        if log_time_ns >= self.last_flush_ns.saturating_add(FLUSH_EVERY_NS) {
+            self.writer.end_chunks()?;
+            self.last_flush_ns = log_time_ns;
+        }
+        let scratch = &mut self.scratch;
+        self.writer
+            .message_with(id, sequence, log_time_ns, log_time_ns, |buf| {
+                write(buf, scratch)
+            })
     }
 
     /// A topic beyond the standard ones (a JSON schema titled `title`),
     /// written with [`write_on`](Self::write_on); e.g. `rig run`'s `/run/events`.
     pub fn add_topic(&mut self, topic: &str, title: &str, schema: &str) -> Result<ExtraTopic> {
-        self.check()?;
-        let added = self
-            .writer
-            .add_schema(title, "jsonschema", schema.as_bytes())
-            .and_then(|schema_id| {
-                self.writer
-                    .add_channel(schema_id, topic, "json", &BTreeMap::new())
-            });
-        match added {
-            Ok(id) => Ok(ExtraTopic(Channel { id, sequence: 0 })),
-            Err(e) => Err(self.fail(e)),
-        }
+        Ok(ExtraTopic(self.channel(topic, title, schema)?))
     }
 
     /// A message on a topic of [`add_topic`](Self::add_topic).
@@ -829,48 +810,17 @@ impl<W: Write + Seek> Recorder<W> {
         log_time_ns: u64,
         msg: &T,
     ) -> Result<()> {
-        self.check()?;
         topic.0.sequence = topic.0.sequence.wrapping_add(1);
-        self.send(topic.0.id, topic.0.sequence, log_time_ns, msg)
+        self.message(topic.0.id, topic.0.sequence, log_time_ns, |buf, _| {
+            serde_json::to_writer(buf, msg)
+        })
     }
 
-    fn send<T: Serialize>(
-        &mut self,
-        channel_id: u16,
-        sequence: u32,
-        log_time_ns: u64,
-        msg: &T,
-    ) -> Result<()> {
-        self.buf.clear();
-        serde_json::to_writer(&mut self.buf, msg)?;
-        self.send_buf(channel_id, sequence, log_time_ns)
-    }
-
-    /// Writes the message in `self.buf`.
-    fn send_buf(&mut self, channel_id: u16, sequence: u32, log_time_ns: u64) -> Result<()> {
-        let header = mcap::records::MessageHeader {
-            channel_id,
-            sequence,
-            log_time: log_time_ns,
-            publish_time: log_time_ns,
-        };
-        if let Err(e) = self.writer.write_to_known_channel(&header, &self.buf) {
-            return Err(self.fail(e));
-        }
-        if log_time_ns >= self.last_flush_ns + FLUSH_EVERY_NS {
-            self.flush()?;
-            self.last_flush_ns = log_time_ns;
-        }
-        Ok(())
-    }
-
-    /// Ends the chunk being written and writes everything out: what was
-    /// recorded so far survives the process being killed.
-    fn flush(&mut self) -> Result<()> {
-        match self.writer.flush() {
-            Ok(()) => Ok(()),
-            Err(e) => Err(self.fail(e)),
-        }
+    /// Ends the chunks being built and writes everything out; returns when
+    /// it is written: what was recorded so far survives the process being
+    /// killed.
+    pub fn flush(&mut self) -> Result<()> {
+        self.writer.flush()
     }
 
     /// The `rig.run` record, written out at once (with the channels before
@@ -880,28 +830,15 @@ impl<W: Write + Seek> Recorder<W> {
         self.flush()
     }
 
-    /// Write a metadata record.
+    /// Write a metadata record (after the chunks being built, which it ends).
     pub fn metadata(&mut self, name: &str, entries: BTreeMap<String, String>) -> Result<()> {
-        self.check()?;
-        let record = mcap::records::Metadata {
-            name: name.to_string(),
-            metadata: entries,
-        };
-        match self.writer.write_metadata(&record) {
-            Ok(()) => Ok(()),
-            Err(e) => Err(self.fail(e)),
-        }
+        self.writer.metadata(name, &entries)
     }
 
     /// Finishes the file (summary, footer) and hands back the writer, its
-    /// bytes not yet flushed.
-    pub fn finish_into_inner(mut self) -> Result<W> {
-        self.check()?;
-        if let Err(e) = self.writer.finish() {
-            return Err(self.fail(e));
-        }
-        let Self { writer, .. } = self;
-        Ok(writer.into_inner())
+    /// bytes written and flushed.
+    pub fn finish_into_inner(self) -> Result<W> {
+        self.writer.finish()
     }
 }
 

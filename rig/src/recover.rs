@@ -30,6 +30,7 @@ use crate::cli::RecoverArgs;
 use crate::diag;
 use crate::output::{io_cause, refuse_same_files, OutFile};
 use crate::pipeline::SequenceCheck;
+use crate::recording::mcap_write::{group_of, McapWriter, Naming, Options};
 use crate::recording::{
     self, KneeMsg, SampleMsg, META_SUMMARY, TOPIC_KNEE, TOPIC_SAMPLE, TOPIC_STATUS,
 };
@@ -160,16 +161,12 @@ pub fn recover(input: &Path, output: &Path) -> Result<Scan> {
     let mut copy = Copy {
         out: output,
         writer: None,
-        failure: None,
-        describe: output.display().to_string(),
-        kept: String::new(),
         counts: Counts::default(),
     };
     let mut scan = walk(input, Some(&mut copy))?;
     let Some(mut writer) = copy.writer.take() else {
         bail!("{}: no MCAP header: nothing to recover", input.display());
     };
-    let io = |e: mcap::McapError, copy: &Copy<'_>| copy.error(e);
     if !scan.complete && !scan.metadata.iter().any(|m| m == META_SUMMARY) {
         let c = &copy.counts;
         let summary = BTreeMap::from([
@@ -186,12 +183,7 @@ pub fn recover(input: &Path, output: &Path) -> Result<Scan> {
             ),
             ("ended_by".to_string(), "truncated".to_string()),
         ]);
-        writer
-            .write_metadata(&records::Metadata {
-                name: META_SUMMARY.into(),
-                metadata: summary,
-            })
-            .map_err(|e| io(e, &copy))?;
+        writer.metadata(META_SUMMARY, &summary)?;
         scan.summary_added = true;
     }
     let recover = BTreeMap::from([
@@ -213,14 +205,8 @@ pub fn recover(input: &Path, output: &Path) -> Result<Scan> {
         ),
         ("software".to_string(), recording::library()),
     ]);
-    writer
-        .write_metadata(&records::Metadata {
-            name: META_RECOVER.into(),
-            metadata: recover,
-        })
-        .map_err(|e| io(e, &copy))?;
-    writer.finish().map_err(|e| io(e, &copy))?;
-    writer.into_inner().commit()?;
+    writer.metadata(META_RECOVER, &recover)?;
+    writer.finish()?.commit()?;
     Ok(scan)
 }
 
@@ -228,8 +214,6 @@ pub fn recover(input: &Path, output: &Path) -> Result<Scan> {
 pub fn scan(input: &Path) -> Result<Scan> {
     walk(input, None)
 }
-
-type CauseCell = std::sync::Arc<std::sync::Mutex<Option<String>>>;
 
 /// The counts a `rig.summary` holds, gathered while copying.
 #[derive(Debug, Default)]
@@ -242,34 +226,20 @@ struct Counts {
 /// The output of a recovery, opened at the input's header.
 struct Copy<'a> {
     out: &'a Path,
-    writer: Option<mcap::Writer<OutFile>>,
-    failure: Option<CauseCell>,
-    /// The output in messages, and what a failure leaves of it.
-    describe: String,
-    kept: String,
+    writer: Option<McapWriter<OutFile>>,
     counts: Counts,
 }
 
 impl Copy<'_> {
     fn start(&mut self, header: &records::Header) -> Result<()> {
         let out = OutFile::temp(self.out)?;
-        self.failure = Some(out.failure_cell());
-        self.describe = out.describe();
-        self.kept = out.kept();
-        let options = recording::write_options(out.is_seekable(), header.library.clone())
-            .profile(header.profile.clone());
-        let writer = options.create(out).map_err(|e| self.error(e))?;
-        self.writer = Some(writer);
+        let naming = Naming {
+            what: out.describe(),
+            after: out.kept(),
+        };
+        let options = Options::new(&header.profile, &header.library);
+        self.writer = Some(McapWriter::new(out, options, naming)?);
         Ok(())
-    }
-
-    fn error(&self, e: mcap::McapError) -> anyhow::Error {
-        let cause = self
-            .failure
-            .as_ref()
-            .and_then(|c| c.lock().ok()?.clone())
-            .unwrap_or_else(|| e.to_string());
-        anyhow!("cannot write {}: {cause}{}", self.describe, self.kept)
     }
 
     fn count(&mut self, topic: &str, data: &[u8]) {
@@ -504,22 +474,31 @@ impl Walk<'_, '_> {
                 if let Some(w) = copy.and_then(|c| c.writer.as_mut()) {
                     if header.id != 0 {
                         // A conflicting repeat is left out; the first one stands.
-                        let _ =
-                            w.add_schema_with_id(header.id, &header.name, &header.encoding, &data);
+                        if let Err(e) =
+                            w.add_schema(header.id, &header.name, &header.encoding, &data)
+                        {
+                            if w.failed().is_some() {
+                                return Err(e);
+                            }
+                        }
                     }
                 }
             }
             Record::Channel(ch) => {
                 let known = match copy.and_then(|c| c.writer.as_mut()) {
-                    Some(w) => w
-                        .add_channel_with_id(
-                            ch.id,
-                            ch.schema_id,
-                            &ch.topic,
-                            &ch.message_encoding,
-                            &ch.metadata,
-                        )
-                        .is_ok(),
+                    Some(w) => match w.add_channel(
+                        ch.id,
+                        ch.schema_id,
+                        &ch.topic,
+                        &ch.message_encoding,
+                        &ch.metadata,
+                        group_of(&ch.topic),
+                    ) {
+                        Ok(()) => true,
+                        Err(e) if w.failed().is_some() => return Err(e),
+                        // A conflicting repeat, or a channel on a schema never declared.
+                        Err(_) => false,
+                    },
                     None => true,
                 };
                 if known {
@@ -534,37 +513,32 @@ impl Walk<'_, '_> {
                 if let Some(c) = copy {
                     c.count(topic, &data);
                     if let Some(w) = c.writer.as_mut() {
-                        if let Err(e) = w.write_to_known_channel(&header, &data) {
-                            return Err(c.error(e));
-                        }
+                        w.message(
+                            header.channel_id,
+                            header.sequence,
+                            header.log_time,
+                            header.publish_time,
+                            &data,
+                        )?;
                     }
                 }
                 *self.scan.messages.entry(topic.clone()).or_insert(0) += 1;
             }
             Record::Metadata(m) => {
-                if let Some(c) = copy {
-                    if let Some(w) = c.writer.as_mut() {
-                        if let Err(e) = w.write_metadata(&m) {
-                            return Err(c.error(e));
-                        }
-                    }
+                if let Some(w) = copy.and_then(|c| c.writer.as_mut()) {
+                    w.metadata(&m.name, &m.metadata)?;
                 }
                 self.scan.metadata.push(m.name);
             }
             Record::Attachment { header, data, .. } => {
-                if let Some(c) = copy {
-                    if let Some(w) = c.writer.as_mut() {
-                        let a = mcap::Attachment {
-                            log_time: header.log_time,
-                            create_time: header.create_time,
-                            name: header.name,
-                            media_type: header.media_type,
-                            data,
-                        };
-                        if let Err(e) = w.attach(&a) {
-                            return Err(c.error(e));
-                        }
-                    }
+                if let Some(w) = copy.and_then(|c| c.writer.as_mut()) {
+                    w.attachment(
+                        header.log_time,
+                        header.create_time,
+                        &header.name,
+                        &header.media_type,
+                        &data,
+                    )?;
                 }
                 self.scan.attachments += 1;
             }
@@ -703,7 +677,8 @@ mod tests {
         let a = dir.path().join("a.mcap");
         recording(&a, 3);
         let bytes = std::fs::read(&a).unwrap();
-        let end = chunk_offsets(&bytes)[3];
+        // The third sample's chunk (schemas and channels are outside chunks).
+        let end = chunk_offsets(&bytes)[2];
         let mut cut = bytes[..end].to_vec();
         cut.push(records::op::CHUNK);
         cut.extend_from_slice(&u64::MAX.to_le_bytes());
@@ -729,7 +704,7 @@ mod tests {
         let mut bytes = std::fs::read(&a).unwrap();
         // Find the second sample chunk's stored CRC and alter it.
         let offsets = chunk_offsets(&bytes);
-        let at = offsets[2];
+        let at = offsets[1];
         // opcode(1) len(8) start(8) end(8) uncompressed_size(8) then the CRC.
         bytes[at + 33] ^= 0xff;
         let c = dir.path().join("crc.mcap");
