@@ -1,7 +1,8 @@
 //! The per-sample messages of a recording: their JSON written straight into
 //! a buffer (`recording::json`) against `serde_json::to_writer` of the same
 //! messages (the bytes are equal: unit tests), and the whole per-sample
-//! write through the `Recorder` (JSON, MCAP records, zstd) into memory.
+//! write through the `Recorder` (JSON, MCAP records, zstd on its writing
+//! thread) into memory.
 //!
 //! ```text
 //! cargo bench -p rig --bench messages -- --warm-up-time 1 --measurement-time 3

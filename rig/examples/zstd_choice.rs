@@ -1,6 +1,8 @@
 //! Which zstd level and chunk size for rig's MCAP recordings: every message
 //! of a recording (`rig record … --out X.mcap`) is written again into memory
-//! with `mcap::Writer`, single-threaded zstd as the recorder uses it, for
+//! with `mcap::Writer` and single-threaded zstd (as the recorder wrote before
+//! it had its own writer, `recording::mcap_write`; the level and chunk size
+//! chosen here are that writer's), for
 //! levels 1–5 and chunks of 256 KiB to 4 MiB; printed: the best of three
 //! wall times, the input rate (MB of uncompressed records per second) and the
 //! size relative to the uncompressed message data.

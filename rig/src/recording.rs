@@ -5,12 +5,15 @@
 //! Topics: `/acc8r/sample` (raw, as decoded), `/knee`, `/reference`, `/truth`
 //! (simulated rigs only), `/acc8r/status`; the [`Recorder`] writes each
 //! through its own typed method. The `rig.run` record is a [`RunMeta`],
-//! written and read in one place. The writer writes the header, channels and
-//! `rig.run` out at once and flushes a chunk every second of data, so a
-//! killed process loses at most about a second; it sits on an
-//! [`OutFile`] (`OUT.partial` until finished, or a pipe, streamed), and a
-//! write that fails names the file and the cause, the same on every later
-//! call. Reading goes through [`crate::mcap_read`] (any byte stream, chunk
+//! written and read in one place. The file is written by rig's own MCAP
+//! writer ([`mcap_write`]: records appended to a chunk buffer, zstd and the
+//! file writes on a second thread, the derived topics `/knee`,
+//! `/reference`, `/truth` in chunks of their own). The header, channels and
+//! `rig.run` are written out at once and the chunks end every second of
+//! data, so a killed process loses at most about a second; the recording
+//! sits on an [`OutFile`] (`OUT.partial` until finished, or a pipe,
+//! streamed), and a write that fails names the file and the cause, the same
+//! on every later call. Reading goes through [`crate::mcap_read`] (any byte stream, chunk
 //! and data-section CRCs checked, no record over 32 MiB); with `--recover`
 //! every intact chunk of a truncated or damaged file is used; `rig recover`
 //! makes such a file whole. What the writer writes the reader takes: a
