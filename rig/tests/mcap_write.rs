@@ -98,19 +98,7 @@ fn check_crcs(bytes: &[u8]) {
 /// order.
 fn read_independently(bytes: &[u8]) -> Vec<Msg> {
     check_crcs(bytes);
-    let messages: Vec<Msg> = mcap::MessageStream::new(bytes)
-        .unwrap()
-        .map(|m| {
-            let m = m.unwrap();
-            (
-                m.channel.topic.clone(),
-                m.sequence,
-                m.log_time,
-                m.publish_time,
-                m.data.into_owned(),
-            )
-        })
-        .collect();
+    let messages = messages_of(bytes);
     let summary = mcap::Summary::read(bytes).unwrap().expect("a summary");
     let stats = summary.stats.as_ref().expect("statistics");
     assert_eq!(stats.message_count, messages.len() as u64);
@@ -300,7 +288,7 @@ fn the_mcap_crate_reads_our_files_and_finds_the_messages_its_own_writer_writes()
             by_topic(&written),
             "chunk_bytes {chunk_bytes}"
         );
-        let theirs = read_independently_theirs(&write_theirs(&messages));
+        let theirs = messages_of(&write_theirs(&messages));
         assert_eq!(by_topic(&read), by_topic(&theirs));
         // Both groups' chunks start at the same data-time boundaries.
         let summary = mcap::Summary::read(&ours).unwrap().unwrap();
@@ -327,8 +315,8 @@ fn the_mcap_crate_reads_our_files_and_finds_the_messages_its_own_writer_writes()
     }
 }
 
-/// The messages of a file of the `mcap` crate's writer.
-fn read_independently_theirs(bytes: &[u8]) -> Vec<Msg> {
+/// The messages of a file, in file order, by the `mcap` crate's `MessageStream`.
+fn messages_of(bytes: &[u8]) -> Vec<Msg> {
     mcap::MessageStream::new(bytes)
         .unwrap()
         .map(|m| {
@@ -623,7 +611,7 @@ proptest! {
         let (bytes, written) = write_ours(&messages, chunk_bytes, boundary_ns);
         let read = read_independently(&bytes);
         prop_assert_eq!(by_topic(&read), by_topic(&written));
-        let theirs = read_independently_theirs(&write_theirs(&messages));
+        let theirs = messages_of(&write_theirs(&messages));
         prop_assert_eq!(by_topic(&read), by_topic(&theirs));
     }
 }

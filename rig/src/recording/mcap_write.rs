@@ -200,6 +200,25 @@ fn record(opcode: u8, body: impl FnOnce(&mut Vec<u8>)) -> Vec<u8> {
     out
 }
 
+/// Whether the record `bytes` of `id` is new (then kept); a repeat of a
+/// known one is not, another one under a known id is an error.
+fn is_new(
+    known: &mut BTreeMap<u16, Vec<u8>>,
+    id: u16,
+    bytes: &[u8],
+    kind: &str,
+    name: &str,
+) -> Result<bool> {
+    match known.get(&id) {
+        Some(k) if k == bytes => Ok(false),
+        Some(_) => bail!("{kind} {id} (`{name}`) conflicts with the {kind} of that id"),
+        None => {
+            known.insert(id, bytes.to_vec());
+            Ok(true)
+        }
+    }
+}
+
 // ------------------------------------------------------------ chunks
 
 /// A chunk being built: its records and, per channel, the index entries
@@ -422,12 +441,9 @@ impl<W: Write + Send + 'static> McapWriter<W> {
             put_str(b, encoding.as_bytes());
             put_str(b, data);
         });
-        match self.schemas.get(&id) {
-            Some(known) if *known == bytes => return Ok(()),
-            Some(_) => bail!("schema {id} (`{name}`) conflicts with the schema of that id"),
-            None => {}
+        if !is_new(&mut self.schemas, id, &bytes, "schema", name)? {
+            return Ok(());
         }
-        self.schemas.insert(id, bytes.clone());
         self.send(Job::Records(bytes, None))
     }
 
@@ -454,12 +470,9 @@ impl<W: Write + Send + 'static> McapWriter<W> {
             put_str(b, message_encoding.as_bytes());
             put_string_map(b, metadata);
         });
-        match self.channels.get(&id) {
-            Some(known) if *known == bytes => return Ok(()),
-            Some(_) => bail!("channel {id} (`{topic}`) conflicts with the channel of that id"),
-            None => {}
+        if !is_new(&mut self.channels, id, &bytes, "channel", topic)? {
+            return Ok(());
         }
-        self.channels.insert(id, bytes.clone());
         let at = usize::from(id);
         if self.lanes.len() <= at {
             self.lanes.resize(at + 1, None);
