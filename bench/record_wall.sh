@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Best wall time and best task-clock (perf stat, all threads) of
+# Best wall time (a run alone) and best task-clock (perf stat, all threads,
+# a second run) of
 #   BIN record --source mock:free-swing --duration 64 --out X.mcap
 # over RUNS runs, the binaries alternating (issue 14, item 3: >= 500x real
 # time, i.e. <= 128 ms wall for the 64 s).
@@ -17,11 +18,14 @@ trap 'rm -rf "$tmp"' EXIT
 declare -A wall cpu
 for _ in $(seq "$runs"); do
     for bin in "$@"; do
+        # Wall without perf (its start costs ~15 ms), then the task clock.
         s=$(date +%s%N)
-        perf stat -x, -e task-clock -o "$tmp/perf.txt" \
-            "$bin" record --source "$SOURCE" --duration "$DURATION" --out "$tmp/X.mcap" >/dev/null 2>&1
+        "$bin" record --source "$SOURCE" --duration "$DURATION" --out "$tmp/X.mcap" >/dev/null 2>&1
         e=$(date +%s%N)
         w=$(( (e - s) / 1000000 ))
+        rm -f "$tmp/X.mcap"
+        perf stat -x, -e task-clock -o "$tmp/perf.txt" \
+            "$bin" record --source "$SOURCE" --duration "$DURATION" --out "$tmp/X.mcap" >/dev/null 2>&1
         c=$(grep task-clock "$tmp/perf.txt" | cut -d, -f1 | cut -d. -f1)
         if [ -z "${wall[$bin]:-}" ] || [ "$w" -lt "${wall[$bin]}" ]; then wall[$bin]=$w; fi
         if [ -z "${cpu[$bin]:-}" ] || [ "$c" -lt "${cpu[$bin]}" ]; then cpu[$bin]=$c; fi
