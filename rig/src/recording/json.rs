@@ -229,6 +229,31 @@ mod tests {
         );
     }
 
+    #[test]
+    fn integers_at_every_digit_count_are_written_as_rust_prints_them() {
+        let mut values = vec![0u64, u64::MAX, u64::MAX - 1];
+        let mut p = 1u64;
+        while let Some(next) = p.checked_mul(10) {
+            values.extend([p - 1, p, p + 1, next - 1]);
+            p = next;
+        }
+        values.extend([p - 1, p, p + 1]);
+        for v in values {
+            let mut out = b"x".to_vec();
+            uint(&mut out, v);
+            assert_eq!(String::from_utf8(out).unwrap(), format!("x{v}"));
+            let mut out = Vec::new();
+            int(&mut out, -(v.min(i64::MAX as u64) as i64));
+            assert_eq!(
+                String::from_utf8(out).unwrap(),
+                (-(v.min(i64::MAX as u64) as i64)).to_string()
+            );
+        }
+        let mut out = Vec::new();
+        int(&mut out, i64::MIN);
+        assert_eq!(String::from_utf8(out).unwrap(), i64::MIN.to_string());
+    }
+
     /// Floats that stress the formatter: signs, zeros, non-finite, the
     /// extremes, subnormals, values at the switch to exponent form.
     const EDGE: [f64; 18] = [
