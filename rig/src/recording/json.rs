@@ -37,19 +37,11 @@ pub(crate) fn writer<T: WriteJson>(
     }
 }
 
-/// Appends `v` in decimal (what serde_json's `itoa` writes).
-pub(crate) fn uint(out: &mut Vec<u8>, mut v: u64) {
-    let mut digits = [0u8; 20];
-    let mut i = digits.len();
-    loop {
-        i -= 1;
-        digits[i] = b'0' + (v % 10) as u8;
-        v /= 10;
-        if v == 0 {
-            break;
-        }
-    }
-    out.extend_from_slice(&digits[i..]);
+/// Appends `v` in decimal, by serde_json's own integer formatter (`itoa`:
+/// four digits a step from a table; a digit at a time was ~7 % of a candump
+/// replay's instructions, callgrind).
+pub(crate) fn uint(out: &mut Vec<u8>, v: u64) {
+    out.extend_from_slice(itoa::Buffer::new().format(v).as_bytes());
 }
 
 /// Appends `v` in decimal, with a minus sign when negative.
