@@ -37,19 +37,11 @@ pub(crate) fn writer<T: WriteJson>(
     }
 }
 
-/// Appends `v` in decimal (what serde_json's `itoa` writes).
-pub(crate) fn uint(out: &mut Vec<u8>, mut v: u64) {
-    let mut digits = [0u8; 20];
-    let mut i = digits.len();
-    loop {
-        i -= 1;
-        digits[i] = b'0' + (v % 10) as u8;
-        v /= 10;
-        if v == 0 {
-            break;
-        }
-    }
-    out.extend_from_slice(&digits[i..]);
+/// Appends `v` in decimal, by serde_json's own integer formatter (`itoa`:
+/// four digits a step from a table; a digit at a time was ~7 % of a candump
+/// replay's instructions, callgrind).
+pub(crate) fn uint(out: &mut Vec<u8>, v: u64) {
+    out.extend_from_slice(itoa::Buffer::new().format(v).as_bytes());
 }
 
 /// Appends `v` in decimal, with a minus sign when negative.
@@ -227,6 +219,31 @@ mod tests {
             String::from_utf8_lossy(&theirs),
             "{msg:?}"
         );
+    }
+
+    #[test]
+    fn integers_at_every_digit_count_are_written_as_rust_prints_them() {
+        let mut values = vec![0u64, u64::MAX, u64::MAX - 1];
+        let mut p = 1u64;
+        while let Some(next) = p.checked_mul(10) {
+            values.extend([p - 1, p, p + 1, next - 1]);
+            p = next;
+        }
+        values.extend([p - 1, p, p + 1]);
+        for v in values {
+            let mut out = b"x".to_vec();
+            uint(&mut out, v);
+            assert_eq!(String::from_utf8(out).unwrap(), format!("x{v}"));
+            let mut out = Vec::new();
+            int(&mut out, -(v.min(i64::MAX as u64) as i64));
+            assert_eq!(
+                String::from_utf8(out).unwrap(),
+                (-(v.min(i64::MAX as u64) as i64)).to_string()
+            );
+        }
+        let mut out = Vec::new();
+        int(&mut out, i64::MIN);
+        assert_eq!(String::from_utf8(out).unwrap(), i64::MIN.to_string());
     }
 
     /// Floats that stress the formatter: signs, zeros, non-finite, the
