@@ -29,14 +29,15 @@
 //! counted from its message indexes (16 bytes an entry), so
 //! [`ReadReport::per_topic`], [`ReadReport::messages`] and every message's
 //! number are those of a full read; channels it may declare are named by
-//! the summary's declarations. Such a chunk's integrity is not checked (its CRC is not
-//! computed): a reading that does not use it does not find its damage.
-//! The data section's CRC still covers every byte (the skipped chunks are
+//! the summary's declarations. Such a chunk's own CRC is not computed;
+//! its damage is still found through the data section's CRC, which rig's
+//! writer always stores (a file without one keeps a skipped chunk's damage
+//! unseen). The data section's CRC still covers every byte (the skipped chunks are
 //! read, not decompressed); when it fails, the skipped chunks are checked
-//! after all (read again, decompressed, their CRCs computed), and if one of
-//! them is damaged the failure is put down to it and not reported (damage
-//! outside chunks as well would then go unseen). A damaged chunk that is
-//! used is found as always. Without an intact summary (a pipe, a file being
+//! after all (read again, decompressed, their CRCs computed) and each
+//! damaged one is named as a full read names it: a damaged file is refused
+//! (or, with `recover`, read whole) whichever topics the reading needs. A
+//! damaged chunk that is used is found as always. Without an intact summary (a pipe, a file being
 //! written or truncated, an index that does not match the file) or with
 //! `recover`, everything is read as always; [`ReadReport::index_unused`]
 //! says why. Byte offsets in every problem are the same either way.
@@ -318,7 +319,8 @@ pub fn read_mcap_skipping(
                     .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
                     .unwrap_or(0);
                 if let Some(calculated) = crc_before {
-                    if saved != 0 && saved != calculated && !st.skipped_damaged() {
+                    if saved != 0 && saved != calculated {
+                        st.check_skipped();
                         st.damage(Problem::Skip(format!(
                             "the data section CRC does not match (stored 0x{saved:08x}, computed \
                              0x{calculated:08x} over bytes 0 to {at}): something in the data \
@@ -453,23 +455,27 @@ impl State<'_> {
         true
     }
 
-    /// Whether a skipped chunk is damaged (read again and decompressed):
-    /// the data section's CRC then fails because of it.
-    fn skipped_damaged(&mut self) -> bool {
+    /// The data section's CRC failed: the skipped chunks are read again and
+    /// decompressed, and each damaged one is named as a full read names it
+    /// (the damage is the file's, whether or not this reading uses it).
+    fn check_skipped(&mut self) {
         let Some(file) = self.file else {
-            return false;
+            return;
         };
         let mut body = Vec::new();
         let mut out = Vec::new();
         for (at, len) in std::mem::take(&mut self.skipped) {
             body.resize(len as usize, 0);
-            if file.read_exact_at(&mut body, at + 9).is_err()
-                || self.unpack_chunk(at, &body, &mut out).is_err()
-            {
-                return true;
+            let problem = match file.read_exact_at(&mut body, at + 9) {
+                Err(e) => Some(Problem::Skip(format!(
+                    "the chunk at byte {at} cannot be read again: {e}"
+                ))),
+                Ok(()) => self.unpack_chunk(at, &body, &mut out).err(),
+            };
+            if let Some(p) = problem {
+                self.damage(p);
             }
         }
-        false
     }
 
     /// One chunk: decompressed whole, checked, then its records.

@@ -328,7 +328,7 @@ fn a_channel_declared_inside_a_derived_chunk_makes_that_chunk_read() {
 }
 
 #[test]
-fn a_damaged_derived_chunk_is_not_found_a_damaged_sample_chunk_is_refused_as_before() {
+fn a_damaged_derived_chunk_is_found_by_the_data_crc_a_damaged_sample_chunk_is_refused_as_before() {
     let dir = tempfile::tempdir().unwrap();
     let clean = synthetic(Layout::Grouped, 4);
     let (ci, topics) = chunks(&clean);
@@ -341,12 +341,12 @@ fn a_damaged_derived_chunk_is_not_found_a_damaged_sample_chunk_is_refused_as_bef
     let e = format!("{:#}", full(&bytes, ReadOptions::default()).0.unwrap_err());
     let named = format!("the chunk at byte {}", derived.chunk_start_offset);
     assert!(e.contains(&named), "a full read finds it: {e}");
-    let (got, seen) = skipping(&path, ReadOptions::default(), NOT_NEEDED_FOR_VALIDATION);
-    let got = got.unwrap();
-    assert!(got.problems().is_empty(), "{:?}", got.problems());
-    let (want, all) = full(&clean, ReadOptions::default());
-    assert_eq!(got.per_topic, want.unwrap().per_topic);
-    assert_eq!(seen, needed(&all));
+    // Skipped, but the data section's CRC fails, the skipped chunks are
+    // checked and the damaged one is named: refused as a full read refuses it.
+    let got = skipping(&path, ReadOptions::default(), NOT_NEEDED_FOR_VALIDATION).0;
+    let got = format!("{:#}", got.unwrap_err());
+    assert_eq!(got, e, "refused as a full read refuses it, same offsets");
+    assert!(got.contains("data section CRC"), "{got}");
 
     let mut bytes = clean.clone();
     damage_chunk(&mut bytes, samples);
@@ -563,18 +563,23 @@ fn validate_of_a_grouped_and_a_mixed_file_is_identical() {
     assert_eq!(gj, rj, "the same as the recorder's own file");
     assert_eq!(gt, rt);
 
-    // A damaged derived chunk: validation does not use it, so passes the same.
+    // A damaged derived chunk: validation does not use it, but the file is
+    // damaged, so it is refused (naming the chunk) as before the skipping;
+    // with --recover (everything read) the figures are the same.
     let mut damaged = bytes.clone();
-    damage_chunk(
-        &mut damaged,
-        ci.iter().find(|c| is_derived(c, &topics)).unwrap(),
-    );
+    let derived = ci.iter().find(|c| is_derived(c, &topics)).unwrap();
+    damage_chunk(&mut damaged, derived);
     let dpath = file_with(d, "gd.mcap", &damaged);
-    let (dj, dt) = validate(&dpath, &d.join("d.json"));
-    assert_eq!((dj, dt), (gj, gt));
+    let o = run(&["validate", s(&dpath)]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let named = format!("chunk at byte {}", derived.chunk_start_offset);
+    assert!(stderr(&o).contains(&named), "{}", stderr(&o));
+    assert!(stderr(&o).contains("--recover"), "{}", stderr(&o));
+    let o = run(&["report", s(&dpath), "--out", s(&d.join("rep-refused"))]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     // The report reads through the same path (its side pass needs no
-    // derived topic): it is made from the damaged file too.
-    let o = run(&["report", s(&dpath), "--out", s(&d.join("rep"))]);
+    // derived topic): the grouped file's equals the mixed file's.
+    let o = run(&["report", s(&mixed), "--out", s(&d.join("rep"))]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let o = run(&["report", s(&grouped), "--out", s(&d.join("rep-g"))]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
@@ -590,7 +595,7 @@ fn validate_of_a_grouped_and_a_mixed_file_is_identical() {
             .join("\n")
     };
     assert_eq!(
-        strip_sha(md("rep", &dpath)),
+        strip_sha(md("rep", &mixed)),
         strip_sha(md("rep-g", &grouped))
     );
     // A damaged sample chunk is refused as before.
