@@ -214,8 +214,10 @@ impl Exclusions {
 }
 
 /// Validate the run in `store`: the figures of [`validate`], from passes
-/// over the compact store (the low-passed series are recomputed block by
-/// block for each pass, never held whole). `excluded_by_reason` as counted
+/// over the compact store and the low-passed series computed once (the
+/// statistics of each kind and the delay search's candidate delays on the
+/// machine's cores, each sum still taken in sample order, so the figures do
+/// not depend on the number of threads). `excluded_by_reason` as counted
 /// when the store was filled ([`Exclusions`]).
 pub fn validate_store(
     store: &SampleStore,
@@ -224,11 +226,11 @@ pub fn validate_store(
     opts: &ValidationOptions,
 ) -> Validation {
     let n = store.len();
-    let samples = (0..n).filter(|&i| store.used(i)).count();
     let fs_hz = store.sample_rate_hz();
     let streams = Streams::new(store, fs_hz, opts);
     // The low-passed series, computed once for the delay search and the
-    // statistics (16 bytes a sample).
+    // statistics (16 bytes a sample), with the unfiltered unwrapped
+    // reference the aligned raw error interpolates (8 more).
     let series = streams.series();
     let delay_s = match (fs_hz, &series) {
         (Some(fs), Some(series)) if store.strictly_increasing() => {
@@ -238,71 +240,51 @@ pub fn validate_store(
     };
 
     // One set of statistics per kind (raw, low-pass, aligned raw, aligned
-    // low-pass) and selection (whole run, then each phase).
+    // low-pass) and selection (whole run, then each phase); the kinds are
+    // independent, so they run in parallel.
+    let errors = Errors {
+        store,
+        series: series.as_ref(),
+        delay_s,
+    };
     let sel = 1 + phases.len();
-    let set = |kind: usize, s: usize| kind * sel + s;
-    let ts = (store.t_first(), store.t_last());
-    let stats = stats_of_sets(4 * sel, &mut |add: &mut dyn FnMut(usize, f64)| {
-        let lp = series.as_ref();
-        let mut ref_uw = streams.reference_unwrapped().map(Window::new);
-        let (mut hint_raw, mut hint_lp) = (0usize, 0usize);
-        let taps = match (delay_s, lp) {
-            (Some(d), Some(s)) => s.uniform.map(|u| Taps::new(d, u)),
-            _ => None,
-        };
-        for i in 0..n {
-            // Nothing before this sample, or before the last bracket found,
-            // is needed again (a long run of unused samples is not kept).
-            if let Some(w) = ref_uw.as_mut() {
-                w.trim(i.min(hint_raw.saturating_sub(1)));
-            }
-            if !store.used(i) {
-                continue;
-            }
-            let t = store.t_s(i);
-            let inside: &dyn Fn(usize) -> bool = &|p: usize| p == 0 || phases[p - 1].contains(t);
-            let mut put = |kind: usize, e: f64| {
-                for p in 0..sel {
-                    if inside(p) {
-                        add(set(kind, p), e);
-                    }
-                }
-            };
-            let (est, reference) = match (store.estimate_rad(i), store.reference_rad(i)) {
-                (Some(e), Some(r)) => (e, r),
-                _ => continue,
-            };
-            put(0, wrap(est - reference));
-            let here = lp.map(|s| s.lp[i]);
-            if let Some([e_lp, r_lp]) = here {
-                put(1, wrap(e_lp - r_lp));
-            }
-            let Some(d) = delay_s else { continue };
-            let x = t - d;
-            if let Some(w) = ref_uw.as_mut() {
-                let mut y = |k: usize| w.get(k).unwrap_or(f64::NAN);
-                if let Some(ri) = hermite(store, ts, &mut y, x, &mut hint_raw, true) {
-                    put(2, wrap(est - ri));
-                }
-            }
-            if let (Some(s), Some([e_lp, _])) = (lp, here) {
-                if let Some(ri) = s.reference_at(taps.as_ref(), i, x, &mut hint_lp, true) {
-                    put(3, wrap(e_lp - ri));
-                }
-            }
-        }
-    });
-    let get = |kind: usize, s: usize| stats[set(kind, s)];
+    let stats: Vec<Vec<Option<Stats>>> = {
+        use rayon::prelude::*;
+        (0..4)
+            .into_par_iter()
+            .map(|kind| {
+                stats_of_sets(
+                    sel,
+                    &mut KindErrors {
+                        errors: &errors,
+                        kind,
+                        phases,
+                    },
+                )
+            })
+            .collect()
+    };
+    let get = |kind: usize, s: usize| stats[kind][s];
 
-    let mut phase_reports = BTreeMap::new();
-    for (p, phase) in phases.iter().enumerate() {
-        let (mut total_in, mut used_in) = (0usize, 0usize);
-        for i in 0..n {
-            if phase.contains(store.t_s(i)) {
-                total_in += 1;
-                used_in += usize::from(store.used(i));
+    // Samples, and per phase samples in it and used, in one pass.
+    let mut samples = 0usize;
+    let mut counts = vec![(0usize, 0usize); phases.len()];
+    for i in 0..n {
+        let used = store.used(i);
+        samples += usize::from(used);
+        if phases.is_empty() {
+            continue;
+        }
+        let t = store.t_s(i);
+        for (c, phase) in counts.iter_mut().zip(phases) {
+            if phase.contains(t) {
+                c.0 += 1;
+                c.1 += usize::from(used);
             }
         }
+    }
+    let mut phase_reports = BTreeMap::new();
+    for (p, (phase, &(total_in, used_in))) in phases.iter().zip(&counts).enumerate() {
         let s = p + 1;
         phase_reports.insert(
             phase.name.clone(),
@@ -338,6 +320,86 @@ pub fn validate_store(
     }
 }
 
+/// The errors of one kind, sample by sample: raw, low-passed, and both
+/// after shifting the reference by the delay.
+struct Errors<'s, 'a> {
+    store: &'a SampleStore,
+    series: Option<&'s Series<'a>>,
+    delay_s: Option<f64>,
+}
+
+impl Errors<'_, '_> {
+    /// Hands `(t, error)` of every sample that has one of `kind` (0 raw,
+    /// 1 low-pass, 2 aligned raw, 3 aligned low-pass), in sample order.
+    #[inline]
+    fn each(&self, kind: usize, mut f: impl FnMut(f64, f64)) {
+        let store = self.store;
+        let n = store.len();
+        let ts = (store.t_first(), store.t_last());
+        // Used: the estimate and the reference both valid.
+        let used = (0..n).filter(|&i| store.used(i));
+        match (kind, self.series, self.delay_s) {
+            (0, _, _) => {
+                for i in 0..n {
+                    if let Some(e) = store.raw_error(i) {
+                        f(store.t_s(i), e);
+                    }
+                }
+            }
+            (1, Some(s), _) => {
+                for i in used {
+                    f(store.t_s(i), wrap(s.est[i] - s.reference[i]));
+                }
+            }
+            (2, Some(s), Some(d)) => {
+                let mut hint = 0usize;
+                let mut y = |k: usize| s.ref_unwrapped[k];
+                for i in used {
+                    let (Some(est), t) = (store.estimate_rad(i), store.t_s(i)) else {
+                        continue;
+                    };
+                    if let Some(ri) = hermite(store, ts, &mut y, t - d, &mut hint, true) {
+                        f(t, wrap(est - ri));
+                    }
+                }
+            }
+            (3, Some(s), Some(d)) => {
+                let mut hint = 0usize;
+                let taps = s.uniform.map(|u| Taps::new(d, u));
+                for i in used {
+                    let t = store.t_s(i);
+                    if let Some(ri) = s.reference_at(taps.as_ref(), i, t - d, &mut hint, true) {
+                        f(t, wrap(s.est[i] - ri));
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+}
+
+/// The errors of one kind as the sets of [`stats_of_sets`]: the whole run
+/// (set 0), then each phase.
+struct KindErrors<'e, 's, 'a> {
+    errors: &'e Errors<'s, 'a>,
+    kind: usize,
+    phases: &'e [Phase],
+}
+
+impl SetErrors for KindErrors<'_, '_, '_> {
+    fn run(&mut self, add: &mut impl FnMut(usize, f64)) {
+        let phases = self.phases;
+        self.errors.each(self.kind, |t, e| {
+            add(0, e);
+            for (p, phase) in phases.iter().enumerate() {
+                if phase.contains(t) {
+                    add(p + 1, e);
+                }
+            }
+        })
+    }
+}
+
 /// One sample as the validation sees it, for drawing it: the estimate and
 /// the reference (rad, wrapped), and both after the validation's own
 /// zero-phase low-pass (unwrapped), `None` where there is none.
@@ -356,13 +418,16 @@ pub struct SeriesPoint {
 }
 
 /// Walks the run in `store` once, a sample at a time, with the same
-/// series [`validate_store`] computes its figures from (the low-pass in
-/// blocks, never held whole): reports draw from it without keeping it.
+/// series [`validate_store`] computes its figures from (the two low-passed
+/// series computed at once, on two threads, 16 bytes a sample while it
+/// walks): reports draw from it without keeping it.
 pub fn visit_series(store: &SampleStore, opts: &ValidationOptions, f: &mut dyn FnMut(SeriesPoint)) {
     let streams = Streams::new(store, store.sample_rate_hz(), opts);
-    let mut lp = streams.lowpass();
+    let lp = streams.lowpass_pair(false);
     for i in 0..store.len() {
-        let lowpass_rad = lp.as_mut().and_then(Iterator::next);
+        let lowpass_rad = lp
+            .as_ref()
+            .and_then(|(e, r, _)| Some([*e.get(i)?, *r.get(i)?]));
         f(SeriesPoint {
             t_s: store.t_s(i),
             used: store.used(i),
@@ -648,6 +713,32 @@ impl SampleStore {
         }
     }
 
+    /// `wrap(estimate − reference)` of sample `i` from [`SampleStore::estimate_rad`]
+    /// and [`SampleStore::reference_rad`], the resolver's angle computed once.
+    #[inline]
+    fn raw_error(&self, i: usize) -> Option<f64> {
+        if let (
+            RefStore::Resolver {
+                counts,
+                fault,
+                offset_rad: Some(z),
+            },
+            EstStore::F32(v),
+        ) = (&self.reference, &self.est)
+        {
+            let e = v[i];
+            if e.is_nan() || fault[i / 64] & (1 << (i % 64)) != 0 {
+                return None;
+            }
+            let base = wrap(resolver_rad(counts[i]) + z);
+            return Some(wrap(wrap(base + f64::from(e)) - base));
+        }
+        match (self.estimate_rad(i), self.reference_rad(i)) {
+            (Some(e), Some(r)) => Some(wrap(e - r)),
+            _ => None,
+        }
+    }
+
     /// Estimate and reference both valid.
     pub fn used(&self, i: usize) -> bool {
         !self.est.get(i).is_nan() && self.reference_valid(i)
@@ -655,23 +746,58 @@ impl SampleStore {
 
     /// Sample rate from the median interval, Hz ([`sample_rate_hz`]).
     pub fn sample_rate_hz(&self) -> Option<f64> {
+        let med = self.median_interval()?;
+        (med > 0.0 && med.is_finite()).then(|| 1.0 / med)
+    }
+
+    /// The median (lower, for an even count) of the intervals `t(i) − t(i−1)`
+    /// as computed in `f64`: their distinct values counted in one pass (a
+    /// recording's intervals take a few dozen: the nominal step, rounded
+    /// differently at different times, and the gaps), radix selection over
+    /// them when there are more than [`Distinct::MAX`].
+    fn median_interval(&self) -> Option<f64> {
         let n = self.len();
         if n < 2 {
             return None;
         }
-        let med = select_rank(((n - 1) / 2) as u64, n as u64 - 1, &mut |add| {
+        let rank = ((n - 1) / 2) as u64;
+        let mut distinct = Distinct::new();
+        let mut prev = self.t_s(0);
+        let mut few = true;
+        for i in 1..n {
+            let t = self.t_s(i);
+            if !distinct.add((t - prev).to_bits()) {
+                few = false;
+                break;
+            }
+            prev = t;
+        }
+        if few {
+            return distinct.select(rank);
+        }
+        self.median_interval_radix()
+    }
+
+    /// [`SampleStore::median_interval`] by radix selection over the
+    /// intervals (a few passes).
+    fn median_interval_radix(&self) -> Option<f64> {
+        let n = self.len();
+        if n < 2 {
+            return None;
+        }
+        select_rank(((n - 1) / 2) as u64, n as u64 - 1, &mut |add| {
             for i in 1..n {
                 add(self.t_s(i) - self.t_s(i - 1));
             }
-        })?;
-        (med > 0.0 && med.is_finite()).then(|| 1.0 / med)
+        })
     }
 
-    /// The nominal step of the times when every interval is a whole number
-    /// of it (lost samples leave gaps of several): the median interval,
-    /// exact in µs for a recording's integer-µs times.
-    fn uniform_step(&self) -> Option<Uniform> {
-        let h = 1.0 / self.sample_rate_hz()?;
+    /// The nominal step of the times (of sample rate `fs_hz`, the median
+    /// interval's) when every interval is a whole number of it (lost
+    /// samples leave gaps of several): exact in µs for a recording's
+    /// integer-µs times.
+    fn uniform_step(&self, fs_hz: f64) -> Option<Uniform> {
+        let h = 1.0 / fs_hz;
         match self.time {
             TimeStore::Seconds(_) => Some(Uniform {
                 h,
@@ -679,7 +805,7 @@ impl SampleStore {
                 everywhere: false,
             }),
             _ => {
-                let us = (h * 1e6).round();
+                let us = round(h * 1e6);
                 ((h * 1e6 - us).abs() < 1e-6 && us >= 1.0).then_some(Uniform {
                     h: us * 1e-6,
                     us: Some(us as u64),
@@ -695,7 +821,7 @@ impl SampleStore {
         match &self.time {
             TimeStore::Micros32(v) => u64::from(v[i]),
             TimeStore::Micros64(v) => v[i],
-            TimeStore::Seconds(v) => (v[i] * 1e6).round() as u64,
+            TimeStore::Seconds(v) => round(v[i] * 1e6) as u64,
         }
     }
 
@@ -729,6 +855,93 @@ fn wrap(a: f64) -> f64 {
         }
     } else {
         wrap_pi(a)
+    }
+}
+
+/// [`f64::round`], bit for bit, without the library call it compiles to
+/// on the baseline x86-64 target (no `roundsd`): the truncation by an
+/// integer conversion, exact for `|x| < 2⁵²`, then half away from zero.
+#[inline]
+fn round(x: f64) -> f64 {
+    if !(x.abs() < 4_503_599_627_370_496.0) {
+        // Already an integer (or NaN, ±∞).
+        return x.round();
+    }
+    let t = (x as i64) as f64;
+    let r = x - t;
+    let y = if r >= 0.5 {
+        t + 1.0
+    } else if r <= -0.5 {
+        t - 1.0
+    } else {
+        t
+    };
+    y.copysign(x)
+}
+
+/// Counts of distinct `u64` keys (the bits of `f64` values), up to
+/// [`Distinct::MAX`] of them, in a small open-addressing table.
+struct Distinct {
+    keys: Vec<u64>,
+    counts: Vec<u64>,
+    used: usize,
+}
+
+impl Distinct {
+    /// Distinct keys kept at most.
+    const MAX: usize = 512;
+    const SLOTS: usize = 1024;
+
+    fn new() -> Self {
+        Self {
+            keys: vec![0; Self::SLOTS],
+            counts: vec![0; Self::SLOTS],
+            used: 0,
+        }
+    }
+
+    /// Counts `key`; `false` (and nothing counted) once it would be more
+    /// than [`Distinct::MAX`] distinct keys.
+    #[inline]
+    fn add(&mut self, key: u64) -> bool {
+        let mut slot = ((key ^ (key >> 31)).wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 54) as usize;
+        loop {
+            if self.counts[slot] == 0 {
+                if self.used == Self::MAX {
+                    return false;
+                }
+                self.used += 1;
+                self.keys[slot] = key;
+                self.counts[slot] = 1;
+                return true;
+            }
+            if self.keys[slot] == key {
+                self.counts[slot] += 1;
+                return true;
+            }
+            slot = (slot + 1) % Self::SLOTS;
+        }
+    }
+
+    /// The `rank`-th smallest (from 0, in [`f64::total_cmp`] order) of the
+    /// values counted, as `f64` bits.
+    fn select(&self, rank: u64) -> Option<f64> {
+        let mut seen: Vec<(u64, u64)> = self
+            .keys
+            .iter()
+            .zip(&self.counts)
+            .filter(|(_, &c)| c > 0)
+            .map(|(&k, &c)| (order_key(f64::from_bits(k)), c))
+            .collect();
+        seen.sort_unstable();
+        let mut before = 0u64;
+        for (k, c) in seen {
+            if before + c > rank {
+                return Some(from_order_key(k));
+            }
+            before += c;
+        }
+        None
     }
 }
 
@@ -768,7 +981,7 @@ impl GridMap {
         let mut last: Option<usize> = None;
         for i in 0..n {
             let g = (store.t_s(i) - t0) * fs;
-            let k = g.round();
+            let k = round(g);
             // Off the grid by more than a fifth of a sample, or going back: not a grid.
             if (g - k).abs() > 0.2 || k < 0.0 || last.is_some_and(|p| k as usize <= p) {
                 return sequential;
@@ -791,14 +1004,15 @@ impl GridMap {
     fn k(&self, store: &SampleStore, i: usize) -> usize {
         match *self {
             Self::Sequential { .. } => i,
-            Self::Regular { t0, fs, .. } => ((store.t_s(i) - t0) * fs).round() as usize,
+            Self::Regular { t0, fs, .. } => round((store.t_s(i) - t0) * fs) as usize,
         }
     }
 }
 
-/// The per-sample series of a pass, rebuilt from the store each time.
+/// The per-sample series validation needs, computed from the store.
 struct Streams<'a> {
     store: &'a SampleStore,
+    fs_hz: Option<f64>,
     map: GridMap,
     design: Option<Butterworth>,
     est_any: bool,
@@ -810,6 +1024,7 @@ impl<'a> Streams<'a> {
         let n = store.len();
         Self {
             store,
+            fs_hz,
             map: GridMap::new(store, fs_hz),
             design: fs_hz
                 .and_then(|fs| Butterworth::lowpass(opts.lowpass_order, opts.lowpass_hz, fs).ok()),
@@ -822,43 +1037,108 @@ impl<'a> Streams<'a> {
         self.design.is_some() && self.est_any && self.ref_any
     }
 
-    fn grid(&self, value: fn(&SampleStore, usize) -> Option<f64>) -> GridSeries<'a> {
-        GridSeries::new(self.store, self.map, value)
-    }
-
-    /// Per sample: `[estimate, reference]` unwrapped, bridged and
-    /// zero-phase low-passed on the grid.
-    fn lowpass(&self) -> Option<impl Iterator<Item = [f64; 2]> + 'a> {
+    /// Per sample: the estimate and the reference unwrapped, bridged and
+    /// zero-phase low-passed on the grid, and (with `unwrapped`) the
+    /// reference unwrapped and bridged but not filtered; the estimate's on
+    /// a second thread.
+    fn lowpass_pair(&self, unwrapped: bool) -> Option<(Vec<f64>, Vec<f64>, Vec<f64>)> {
         let design = self.design?;
         if !self.has_lowpass() {
             return None;
         }
-        let n = self.map.len();
-        let est = ZeroPhase::new(self.grid(SampleStore::estimate_rad), n, design);
-        let reference = ZeroPhase::new(self.grid(SampleStore::reference_rad), n, design);
-        let both = est.zip(reference).map(|(e, r)| [e, r]);
-        Some(Gather::new(both, self.store, self.map))
+        let (store, map) = (self.store, self.map);
+        let ((est, _), (reference, ref_unwrapped)) = rayon::join(
+            || lowpass_of(store, map, design, SampleStore::estimate_rad, false),
+            || lowpass_of(store, map, design, SampleStore::reference_rad, unwrapped),
+        );
+        let n = store.len();
+        (est.len() == n && reference.len() == n).then_some((est, reference, ref_unwrapped))
     }
 
-    /// [`Streams::lowpass`] computed once, with what the delay search
-    /// needs beside it.
+    /// [`Streams::lowpass_pair`] with what the delay search needs beside it.
     fn series(&self) -> Option<Series<'a>> {
-        let lp: Vec<[f64; 2]> = self.lowpass()?.collect();
+        let (est, reference, ref_unwrapped) = self.lowpass_pair(true)?;
+        let store = self.store;
         Some(Series {
-            store: self.store,
-            lp,
+            store,
+            est,
+            reference,
+            ref_unwrapped,
             cutoff_hz: self.design.map(|d| d.cutoff_hz()),
-            uniform: self.store.uniform_step().map(|u| Uniform {
-                everywhere: (1..self.store.len()).all(|i| self.store.spans(i - 1, i, 1, u)),
-                ..u
-            }),
+            uniform: self
+                .fs_hz
+                .and_then(|fs| store.uniform_step(fs))
+                .map(|u| Uniform {
+                    everywhere: (1..store.len()).all(|i| store.spans(i - 1, i, 1, u)),
+                    ..u
+                }),
         })
     }
+}
 
-    /// Per sample: the reference unwrapped and bridged (not filtered).
-    fn reference_unwrapped(&self) -> Option<impl Iterator<Item = f64> + 'a> {
-        self.ref_any
-            .then(|| Gather::new(self.grid(SampleStore::reference_rad), self.store, self.map))
+/// One series zero-phase low-passed on the grid, per sample; with
+/// `unwrapped`, also its unwrapped, bridged input per sample (else empty).
+fn lowpass_of(
+    store: &SampleStore,
+    map: GridMap,
+    design: Butterworth,
+    value: fn(&SampleStore, usize) -> Option<f64>,
+    unwrapped: bool,
+) -> (Vec<f64>, Vec<f64>) {
+    let n = store.len();
+    let mut tee = Tee {
+        src: GridSeries::new(store, map, value),
+        store,
+        map,
+        next_sample: 0,
+        next_k: if n > 0 { map.k(store, 0) } else { usize::MAX },
+        g: 0,
+        keep: unwrapped,
+        kept: Vec::with_capacity(if unwrapped { n } else { 0 }),
+    };
+    let mut lp = Vec::with_capacity(n);
+    lp.extend(Gather::new(
+        ZeroPhase::new(&mut tee, map.len(), design),
+        store,
+        map,
+    ));
+    if unwrapped {
+        // Whatever of the grid the filter did not read (nothing, normally).
+        for _ in tee.by_ref() {}
+    }
+    (lp, tee.kept)
+}
+
+/// Passes a grid series through, keeping (with `keep`) the value of each
+/// sample's grid point, as [`Gather`] would pick them.
+struct Tee<'a, I> {
+    src: I,
+    store: &'a SampleStore,
+    map: GridMap,
+    next_sample: usize,
+    next_k: usize,
+    g: usize,
+    keep: bool,
+    kept: Vec<f64>,
+}
+
+impl<I: Iterator<Item = f64>> Iterator for Tee<'_, I> {
+    type Item = f64;
+
+    #[inline]
+    fn next(&mut self) -> Option<f64> {
+        let v = self.src.next()?;
+        if self.keep && self.g == self.next_k {
+            self.kept.push(v);
+            self.next_sample += 1;
+            self.next_k = if self.next_sample < self.store.len() {
+                self.map.k(self.store, self.next_sample)
+            } else {
+                usize::MAX
+            };
+        }
+        self.g += 1;
+        Some(v)
     }
 }
 
@@ -953,7 +1233,7 @@ impl<'a> GridSeries<'a> {
             Some(raw) if raw.is_finite() => {
                 if let Some(p) = self.prev {
                     let d = raw + self.offset - p;
-                    self.offset -= TAU * (d / TAU).round();
+                    self.offset -= TAU * round(d / TAU);
                 }
                 let a = raw + self.offset;
                 self.prev = Some(a);
@@ -1262,45 +1542,6 @@ fn pole_radius(a1: f64, a2: f64) -> f64 {
     }
 }
 
-/// A sliding window over a per-sample stream: values are read once, in
-/// order, and dropped once no later sample needs them.
-struct Window<T, I> {
-    src: I,
-    buf: VecDeque<T>,
-    base: usize,
-}
-
-impl<T: Copy, I: Iterator<Item = T>> Window<T, I> {
-    fn new(src: I) -> Self {
-        Self {
-            src,
-            buf: VecDeque::new(),
-            base: 0,
-        }
-    }
-
-    /// The value of sample `i` (`None` once dropped or past the end).
-    fn get(&mut self, i: usize) -> Option<T> {
-        if i < self.base {
-            return None;
-        }
-        while self.base + self.buf.len() <= i {
-            self.buf.push_back(self.src.next()?);
-        }
-        self.buf.get(i - self.base).copied()
-    }
-
-    /// Drops every value before sample `lo`.
-    fn trim(&mut self, lo: usize) {
-        while self.base < lo {
-            if self.buf.pop_front().is_none() && self.src.next().is_none() {
-                break;
-            }
-            self.base += 1;
-        }
-    }
-}
-
 /// The index `j` with `t[j] ≤ x < t[j+1]` (clamped to `[0, n−2]`) for
 /// strictly increasing times, found by galloping from `hint` (the previous
 /// answer); `hint` becomes the answer.
@@ -1394,11 +1635,192 @@ type Pass<'a> = dyn FnMut(&mut dyn FnMut(f64)) + 'a;
 /// One pass over the values of several sets: hands each as `(set, value)`.
 type SetPass<'a> = dyn FnMut(&mut dyn FnMut(usize, f64)) + 'a;
 
-/// The [`Stats`] of several sets of errors that one pass yields together:
-/// `pass` is called a few times (the sums, then the 95th-percentile
-/// selection by radix, whose first pass also sums the deviations), each time handing every error of
-/// every set, in the same order, to its argument as `(set, error)`.
-fn stats_of_sets(sets: usize, pass: &mut SetPass<'_>) -> Vec<Option<Stats>> {
+/// A pass over the values of several sets, run as often as needed: each
+/// run hands every value, in the same order, to `add` as `(set, value)`
+/// ([`SetPass`] without the dynamic call per value).
+trait SetErrors {
+    fn run(&mut self, add: &mut impl FnMut(usize, f64));
+}
+
+/// A [`SetPass`] as [`SetErrors`].
+#[cfg(test)]
+struct Dyn<'p, 'a>(&'p mut SetPass<'a>);
+
+#[cfg(test)]
+impl SetErrors for Dyn<'_, '_> {
+    fn run(&mut self, add: &mut impl FnMut(usize, f64)) {
+        (self.0)(&mut |s, e| add(s, e))
+    }
+}
+
+/// The [`Stats`] of several sets of errors that one pass yields together,
+/// in two passes (`pass` hands every error of every set, in the same order
+/// each time, to its argument as `(set, error)`):
+/// 1. the count, sums and largest |error|, and a histogram of |error| by
+///    [`abs_bin`] (1/256 of an octave wide);
+/// 2. the squared deviations from the mean, and the values in the bin that
+///    holds the 95th percentile's rank, which is then selected among them:
+///    the same order statistic, exactly. A set whose bin holds more than
+///    [`COLLECT_MAX`] values (ties, or errors below 2⁻⁴⁰ rad) has its
+///    percentile found by radix selection instead ([`select_ranks`], a few
+///    more passes).
+///
+/// Every sum is taken in the order of the pass, as before: the figures are
+/// those of [`stats_of_sets_radix`], the computation this replaced, bit for
+/// bit (tested).
+fn stats_of_sets(sets: usize, pass: &mut impl SetErrors) -> Vec<Option<Stats>> {
+    struct Sums {
+        n: u64,
+        sum: f64,
+        sum_sq: f64,
+        max_abs: Option<f64>,
+        dev_sq: f64,
+        hist: Vec<u64>,
+    }
+    enum Pick {
+        /// No value.
+        Empty,
+        /// The rank's bin, the rank within it, the bin's values.
+        Bin(usize, usize, Vec<f64>),
+        /// Too many values in the bin: radix selection of this rank.
+        Radix(u64),
+    }
+    let mut sums: Vec<Sums> = (0..sets)
+        .map(|_| Sums {
+            n: 0,
+            sum: 0.0,
+            sum_sq: 0.0,
+            max_abs: None,
+            dev_sq: 0.0,
+            hist: vec![0; ABS_BINS],
+        })
+        .collect();
+    pass.run(&mut |s, e| {
+        let a = &mut sums[s];
+        a.n += 1;
+        a.sum += e;
+        a.sum_sq += e * e;
+        let abs = e.abs();
+        a.max_abs = Some(match a.max_abs {
+            Some(m) if m.total_cmp(&abs).is_ge() => m,
+            _ => abs,
+        });
+        a.hist[abs_bin(abs)] += 1;
+    });
+    let means: Vec<f64> = sums.iter().map(|a| a.sum / a.n.max(1) as f64).collect();
+    let mut picks: Vec<Pick> = sums
+        .iter_mut()
+        .map(|a| {
+            let hist = std::mem::take(&mut a.hist);
+            if a.n == 0 {
+                return Pick::Empty;
+            }
+            // Nearest rank: the ⌈0.95·n⌉-th smallest |error|.
+            let rank = (((0.95 * a.n as f64).ceil() as u64).clamp(1, a.n)) - 1;
+            let mut before = 0u64;
+            for (bin, &c) in hist.iter().enumerate() {
+                if before + c > rank {
+                    return if c <= COLLECT_MAX {
+                        Pick::Bin(
+                            bin,
+                            (rank - before) as usize,
+                            Vec::with_capacity(c as usize),
+                        )
+                    } else {
+                        Pick::Radix(rank)
+                    };
+                }
+                before += c;
+            }
+            Pick::Empty
+        })
+        .collect();
+    pass.run(&mut |s, e| {
+        sums[s].dev_sq += (e - means[s]) * (e - means[s]);
+        if let Pick::Bin(bin, _, values) = &mut picks[s] {
+            let abs = e.abs();
+            if abs_bin(abs) == *bin {
+                values.push(abs);
+            }
+        }
+    });
+    let mut p95: Vec<Option<f64>> = picks
+        .iter_mut()
+        .map(|p| match p {
+            Pick::Bin(_, r, values) if *r < values.len() => {
+                Some(*values.select_nth_unstable_by(*r, f64::total_cmp).1)
+            }
+            _ => None,
+        })
+        .collect();
+    if picks.iter().any(|p| matches!(p, Pick::Radix(_))) {
+        let ranks: Vec<Option<u64>> = picks
+            .iter()
+            .map(|p| match p {
+                Pick::Radix(r) => Some(*r),
+                _ => None,
+            })
+            .collect();
+        let radix: Vec<bool> = ranks.iter().map(Option::is_some).collect();
+        let counts: Vec<u64> = sums.iter().map(|a| a.n).collect();
+        let found = select_ranks(&ranks, &counts, &mut |add| {
+            pass.run(&mut |s, e| {
+                if radix[s] {
+                    add(s, e.abs());
+                }
+            })
+        });
+        for (s, x) in found.into_iter().enumerate() {
+            if radix[s] {
+                p95[s] = x;
+            }
+        }
+    }
+    sums.iter()
+        .zip(p95)
+        .map(|(a, p95)| {
+            if a.n == 0 {
+                return None;
+            }
+            let nf = a.n as f64;
+            Some(Stats {
+                n: a.n as usize,
+                mean: a.sum / nf,
+                std: (a.dev_sq / nf).sqrt(),
+                rms: (a.sum_sq / nf).sqrt(),
+                max_abs: a.max_abs.unwrap_or(f64::NAN),
+                p95_abs: p95.unwrap_or(f64::NAN),
+            })
+        })
+        .collect()
+}
+
+/// Bins of [`abs_bin`].
+const ABS_BINS: usize = 2 + ((ABS_BIN_TOP - ABS_BIN_BOTTOM + 1) << 8) as usize;
+/// The biased exponents binned finely: |x| in [2⁻⁴⁰, 2⁴).
+const ABS_BIN_BOTTOM: u64 = 1023 - 40;
+const ABS_BIN_TOP: u64 = 1023 + 3;
+
+/// The histogram bin of `x ≥ 0` (or NaN): 256 per octave from 2⁻⁴⁰ to 2⁴
+/// (the exponent and the top 8 bits of the mantissa), one below, one above;
+/// increasing with `x` in [`f64::total_cmp`] order.
+#[inline]
+fn abs_bin(x: f64) -> usize {
+    let bits = x.to_bits() & !(1 << 63);
+    let exp = bits >> 52;
+    if exp < ABS_BIN_BOTTOM {
+        0
+    } else if exp > ABS_BIN_TOP {
+        ABS_BINS - 1
+    } else {
+        1 + (((exp - ABS_BIN_BOTTOM) << 8) | ((bits >> 44) & 0xFF)) as usize
+    }
+}
+
+/// The computation [`stats_of_sets`] replaced (the sums, then radix
+/// selection whose first pass also sums the deviations), kept for the tests.
+#[cfg(test)]
+fn stats_of_sets_radix(sets: usize, pass: &mut SetPass<'_>) -> Vec<Option<Stats>> {
     #[derive(Clone, Copy, Default)]
     struct Sums {
         n: u64,
@@ -1710,31 +2132,28 @@ fn estimate_delay(series: &Series<'_>, fs_hz: f64, max_delay_s: f64) -> Option<f
     }
     let ts = (store.t_first(), store.t_last());
     let (t0, t1) = (ts.0 + max_delay_s, ts.1 - max_delay_s);
-    let in_range = |i: usize| {
+    let in_range = Bits::from_fn(n, |i| {
         let t = store.t_s(i);
         store.used(i) && t >= t0 && t <= t1
-    };
+    });
     let step = 1.0 / fs_hz;
     let steps = (max_delay_s / step).floor() as i64;
     let grid: Vec<f64> = (-steps..=steps).map(|k| k as f64 * step).collect();
     let every = decimation(fs_hz, series.cutoff_hz);
-    // Pass 1: spread (Welford) and the decimated grid.
-    let (mut count, mut mean, mut m2) = (0usize, 0.0f64, 0.0f64);
-    let mut kept = 0usize;
-    let coarse = delay_costs_where(
-        series,
-        &|i| in_range(i),
-        &grid,
-        &mut |r| {
-            count += 1;
-            let d = r - mean;
-            mean += d / count as f64;
-            m2 += d * (r - mean);
+    // Pass 1: spread (Welford) and the decimated grid, side by side.
+    let ((count, m2), coarse) = rayon::join(
+        || {
+            let (mut count, mut mean, mut m2) = (0usize, 0.0f64, 0.0f64);
+            for i in in_range.iter() {
+                let r = series.reference[i];
+                count += 1;
+                let d = r - mean;
+                mean += d / count as f64;
+                m2 += d * (r - mean);
+            }
+            (count, m2)
         },
-        &mut || {
-            kept += 1;
-            (kept - 1).is_multiple_of(every)
-        },
+        || delay_sums(series, &in_range.every(every), &grid),
     );
     if count < 10 {
         return None;
@@ -1758,7 +2177,7 @@ fn estimate_delay(series: &Series<'_>, fs_hz: f64, max_delay_s: f64) -> Option<f
         .filter(|k| k.abs() <= steps)
         .map(|k| k as f64 * step)
         .collect();
-    let full = delay_costs(series, &in_range, &local, &mut |_| {});
+    let full = delay_sums(series, &in_range, &local);
     let best_d = local[best_of(&local, &full)];
     // Passes 3…: narrow the bracket one step either side.
     let (mut a, mut b) = (
@@ -1768,7 +2187,7 @@ fn estimate_delay(series: &Series<'_>, fs_hz: f64, max_delay_s: f64) -> Option<f
     loop {
         let h = (b - a) / (BRACKET_POINTS + 1) as f64;
         let probes: Vec<f64> = (1..=BRACKET_POINTS).map(|j| a + j as f64 * h).collect();
-        let acc = delay_costs(series, &in_range, &probes, &mut |_| {});
+        let acc = delay_sums(series, &in_range, &probes);
         let m = best_of(&probes, &acc);
         if 2.0 * h <= DELAY_TOLERANCE_S {
             // The vertex of the parabola through the best and its neighbours
@@ -1788,6 +2207,157 @@ fn estimate_delay(series: &Series<'_>, fs_hz: f64, max_delay_s: f64) -> Option<f
         }
         (a, b) = ((probes[m] - h).max(a), (probes[m] + h).min(b));
     }
+}
+
+/// A set of sample indices as a bitmap (an eighth of a byte a sample).
+struct Bits {
+    words: Vec<u64>,
+}
+
+impl Bits {
+    /// The indices `0..n` for which `keep` holds.
+    fn from_fn(n: usize, keep: impl Fn(usize) -> bool) -> Self {
+        let mut words = vec![0u64; n.div_ceil(64)];
+        for (w, word) in words.iter_mut().enumerate() {
+            let base = w * 64;
+            for b in 0..(n - base).min(64) {
+                *word |= u64::from(keep(base + b)) << b;
+            }
+        }
+        Self { words }
+    }
+
+    /// The first, the `every + 1`-th, … of the indices.
+    fn every(&self, every: usize) -> Self {
+        let mut words = vec![0u64; self.words.len()];
+        for i in self.iter().step_by(every.max(1)) {
+            words[i / 64] |= 1 << (i % 64);
+        }
+        Self { words }
+    }
+
+    /// The indices, in increasing order.
+    fn iter(&self) -> BitsIter<'_> {
+        BitsIter {
+            words: &self.words,
+            w: 0,
+            word: self.words.first().copied().unwrap_or(0),
+        }
+    }
+}
+
+/// [`Bits::iter`].
+struct BitsIter<'a> {
+    words: &'a [u64],
+    /// The index of `word`.
+    w: usize,
+    /// What is left of word `w`.
+    word: u64,
+}
+
+impl Iterator for BitsIter<'_> {
+    type Item = usize;
+
+    #[inline]
+    fn next(&mut self) -> Option<usize> {
+        while self.word == 0 {
+            self.w += 1;
+            self.word = *self.words.get(self.w)?;
+        }
+        let i = self.w * 64 + self.word.trailing_zeros() as usize;
+        self.word &= self.word - 1;
+        Some(i)
+    }
+}
+
+/// For each delay in `delays`, the sums `(Σx, Σx², n)` of
+/// `x = est(t) − ref(t − d)` (both low-passed) over the samples of
+/// `in_range`, each in sample order: what [`delay_costs_where`] sums, bit
+/// for bit. The delays are costed a few
+/// at a time in one sweep each (their sums in registers), the sweeps shared
+/// among the cores; each sum is one sweep's, so the result does not depend
+/// on how many there are.
+fn delay_sums(series: &Series<'_>, in_range: &Bits, delays: &[f64]) -> Vec<Acc> {
+    use rayon::prelude::*;
+    let k = delays.len();
+    // An even number of sweeps (for two cores), of at most SWEEP_DELAYS.
+    let sweeps = k.div_ceil(SWEEP_DELAYS).next_multiple_of(2).min(k);
+    (0..sweeps)
+        .into_par_iter()
+        .map(|c| {
+            let part = &delays[c * k / sweeps..(c + 1) * k / sweeps];
+            match part.len() {
+                1 => sweep::<1>(series, in_range, part).to_vec(),
+                2 => sweep::<2>(series, in_range, part).to_vec(),
+                3 => sweep::<3>(series, in_range, part).to_vec(),
+                _ => sweep::<SWEEP_DELAYS>(series, in_range, part).to_vec(),
+            }
+        })
+        .flatten_iter()
+        .collect()
+}
+
+/// Delays costed together in one sweep of [`delay_sums`].
+const SWEEP_DELAYS: usize = 4;
+
+/// `(Σx, Σx², n)` of a delay's differences.
+type Acc = (f64, f64, f64);
+
+/// [`delay_sums`] of `K` delays in one sweep over the samples.
+fn sweep<const K: usize>(series: &Series<'_>, in_range: &Bits, delays: &[f64]) -> [Acc; K] {
+    let store = series.store;
+    let n = store.len();
+    let (est, y) = (&series.est[..], &series.reference[..]);
+    let d: [f64; K] = std::array::from_fn(|c| delays[c]);
+    let taps: [Option<Taps>; K] = d.map(|d| series.uniform.map(|u| Taps::new(d, u)));
+    // Where every delay's four taps lie inside the series on a grid without
+    // a gap: `j = i − a − 1` in `1..n − 2`, i.e. `i` in `a + 2..n + a − 1`.
+    let (mut lo, mut hi) = (0i64, 0i64);
+    if series.uniform.is_some_and(|u| u.everywhere) {
+        (lo, hi) = (i64::MIN, i64::MAX);
+        for t in &taps {
+            let a = t.map_or(0, |t| t.a);
+            lo = lo.max(a.saturating_add(2));
+            hi = hi.min((n as i64).saturating_add(a).saturating_sub(1));
+        }
+    }
+    let a: [i64; K] = taps.map(|t| t.map_or(0, |t| t.a));
+    let w: [[f64; 4]; K] = taps.map(|t| t.map_or([0.0; 4], |t| t.w));
+    let mut acc = [(0.0f64, 0.0f64, 0.0f64); K];
+    let mut hints = [0usize; K];
+    // Samples every delay counted on the fast path (the counts are exact
+    // integers in f64, so adding them at the end is the same as one by one).
+    let mut fast = 0u64;
+    for i in in_range.iter() {
+        let e = est[i];
+        if (i as i64) >= lo && (i as i64) < hi {
+            fast += 1;
+            for c in 0..K {
+                let j = (i as i64 - a[c] - 1) as usize;
+                let (w, y) = (&w[c], &y[j - 1..j + 3]);
+                let ri = w[0] * y[0] + w[1] * y[1] + w[2] * y[2] + w[3] * y[3];
+                let x = e - ri;
+                acc[c].0 += x;
+                acc[c].1 += x * x;
+            }
+        } else {
+            let t = store.t_s(i);
+            for c in 0..K {
+                if let Some(ri) =
+                    series.reference_at(taps[c].as_ref(), i, t - d[c], &mut hints[c], false)
+                {
+                    let x = e - ri;
+                    acc[c].0 += x;
+                    acc[c].1 += x * x;
+                    acc[c].2 += 1.0;
+                }
+            }
+        }
+    }
+    for a in &mut acc {
+        a.2 += fast as f64;
+    }
+    acc
 }
 
 /// Grid steps either side of the decimated best costed on every sample.
@@ -1839,7 +2409,7 @@ fn estimate_delay_exhaustive(series: &Series<'_>, fs_hz: f64, max_delay_s: f64) 
     };
     // The reference's spread over those samples.
     let (mut count, mut sum) = (0usize, 0.0);
-    for (i, &[_, r]) in series.lp.iter().enumerate() {
+    for (i, &r) in series.reference.iter().enumerate() {
         if in_range(i) {
             count += 1;
             sum += r;
@@ -1890,6 +2460,8 @@ fn estimate_delay_exhaustive(series: &Series<'_>, fs_hz: f64, max_delay_s: f64) 
 /// One pass: for each delay in `delays`, the sums `(Σx, Σx², n)` of
 /// `x = est(t) − ref(t − d)` (both low-passed) over the samples `in_range`
 /// keeps, in sample order; `each` sees the reference at each such sample.
+/// (The computation [`delay_sums`] replaced, kept for the tests.)
+#[cfg(test)]
 fn delay_costs(
     series: &Series<'_>,
     in_range: &dyn Fn(usize) -> bool,
@@ -1901,6 +2473,7 @@ fn delay_costs(
 
 /// [`delay_costs`] summing only over the in-range samples `take` accepts
 /// (called once per in-range sample, in order); `each` still sees them all.
+#[cfg(test)]
 fn delay_costs_where(
     series: &Series<'_>,
     in_range: &dyn Fn(usize) -> bool,
@@ -1918,7 +2491,7 @@ fn delay_costs_where(
         if !in_range(i) {
             continue;
         }
-        let [e, r] = series.lp[i];
+        let (e, r) = (series.est[i], series.reference[i]);
         each(r);
         if !take() {
             continue;
@@ -1937,12 +2510,18 @@ fn delay_costs_where(
     acc
 }
 
-/// The low-passed `[estimate, reference]` of every sample (computed once
-/// per validation), and what interpolating it needs.
+/// The low-passed estimate and reference of every sample (computed once
+/// per validation), the unfiltered unwrapped reference, and what
+/// interpolating them needs.
 #[derive(Debug, Clone)]
 struct Series<'a> {
     store: &'a SampleStore,
-    lp: Vec<[f64; 2]>,
+    /// The estimate, low-passed.
+    est: Vec<f64>,
+    /// The reference, low-passed.
+    reference: Vec<f64>,
+    /// The reference unwrapped and bridged (not filtered).
+    ref_unwrapped: Vec<f64>,
     cutoff_hz: Option<f64>,
     /// The nominal sample step when the times are those of a grid
     /// ([`SampleStore::uniform_step`]): interpolation at a fixed delay is
@@ -1971,14 +2550,21 @@ impl Series<'_> {
                 {
                     return None;
                 }
-                let y = |m: usize| self.lp[m][1];
+                let y = |m: usize| self.reference[m];
                 return Some(
                     k.w[0] * y(j - 1) + k.w[1] * y(j) + k.w[2] * y(j + 1) + k.w[3] * y(j + 2),
                 );
             }
         }
         let ts = (self.store.t_first(), self.store.t_last());
-        hermite(self.store, ts, &mut |m| self.lp[m][1], x, hint, check_valid)
+        hermite(
+            self.store,
+            ts,
+            &mut |m| self.reference[m],
+            x,
+            hint,
+            check_valid,
+        )
     }
 
     /// The same series without the uniform-grid shortcut (tests compare
@@ -2361,5 +2947,237 @@ mod tests {
             (store.used(0), store.used(1), store.used(2)),
             (true, false, false)
         );
+    }
+
+    #[test]
+    fn round_is_f64_round_bit_for_bit() {
+        let w = noise(100_000, 11);
+        let special = [
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.5,
+            -1.5,
+            2.5,
+            -2.5,
+            0.49999999999999994,
+            -0.49999999999999994,
+            4_503_599_627_370_495.5,
+            4_503_599_627_370_496.0,
+            -4_503_599_627_370_497.0,
+            1e300,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+            f64::MIN_POSITIVE,
+        ];
+        let scaled = w
+            .iter()
+            .flat_map(|&x| [x, x * 7.5, x * 1e6, x * 3e15, x * 1e-3]);
+        for x in scaled.chain(special) {
+            assert_eq!(round(x).to_bits(), x.round().to_bits(), "{x:e}");
+        }
+    }
+
+    /// Stores of several kinds: a recording's (µs, resolver) on a uniform
+    /// grid, with lost samples and with jitter; times in s, uniform and
+    /// irregular. The estimate a delayed, noisy sine.
+    fn stores() -> Vec<SampleStore> {
+        let f = |x: f64| 0.6 * (TAU * 1.1 * x).sin() + 0.2 * (TAU * 0.37 * x).sin();
+        let w = noise(200_000, 21);
+        let mut out = Vec::new();
+        for (drop_every, jitter_us) in [(0usize, 0u64), (53, 0), (0, 3)] {
+            let mut store = SampleStore::resolver(Some(0.3));
+            for i in 0..60_000usize {
+                if drop_every > 0 && i % drop_every == 7 {
+                    continue;
+                }
+                let t_us = i as u64 * 500 + jitter_us * (i as u64 % 5);
+                let t = t_us as f64 * 1e-6;
+                let counts = ((f(t) + 4.0 * PI).rem_euclid(TAU) / TAU * 65536.0) as u16;
+                let raw = RawSample {
+                    seq: 0,
+                    board_time_us: 0,
+                    counts: [0; 8],
+                    resolver: counts,
+                    flags: if i % 997 == 3 {
+                        acc8r_proto::flags::LOT
+                    } else {
+                        0
+                    },
+                };
+                let est = (i % 1201 != 9).then(|| f(t - 0.0056) + 0.3 + 1e-3 * w[i]);
+                store.push_raw(t_us, &raw, est);
+            }
+            out.push(store);
+        }
+        for irregular in [false, true] {
+            let mut store = SampleStore::radians();
+            let mut t = 0.0;
+            for i in 0..20_000usize {
+                t += if irregular {
+                    0.002 * (1.0 + 0.3 * w[i])
+                } else {
+                    0.002
+                };
+                let r = (i % 401 != 5).then(|| f(t));
+                store.push(t, Some(f(t - 0.011) + 1e-3 * w[i + 1]), r);
+            }
+            out.push(store);
+        }
+        out
+    }
+
+    #[test]
+    fn median_interval_is_the_radix_selections() {
+        for (k, store) in stores().iter().enumerate() {
+            let fast = store.median_interval().map(f64::to_bits);
+            assert_eq!(
+                fast,
+                store.median_interval_radix().map(f64::to_bits),
+                "store {k}"
+            );
+            assert!(fast.is_some());
+        }
+        // More distinct intervals than the table keeps: radix selection.
+        let mut store = SampleStore::radians();
+        let w = noise(5_000, 4);
+        let mut t = 0.0;
+        for x in &w {
+            t += 1.5 + x;
+            store.push(t, Some(0.0), Some(0.0));
+        }
+        let want = store.median_interval_radix().unwrap();
+        assert_eq!(store.median_interval().unwrap().to_bits(), want.to_bits());
+        assert_eq!(SampleStore::radians().median_interval(), None);
+    }
+
+    #[test]
+    fn delay_sums_are_the_costs_they_replaced_bit_for_bit() {
+        let opts = ValidationOptions::default();
+        for (k, store) in stores().iter().enumerate() {
+            let fs = store.sample_rate_hz().unwrap();
+            let series = Streams::new(store, Some(fs), &opts).series().unwrap();
+            let (t0, t1) = (store.t_first() + 0.05, store.t_last() - 0.05);
+            let in_range = |i: usize| store.used(i) && store.t_s(i) >= t0 && store.t_s(i) <= t1;
+            let bits = Bits::from_fn(store.len(), in_range);
+            // Near the true delay, either side of zero, and at the ends.
+            let delays: Vec<f64> = [-0.05, -0.0131, -1e-4, 0.0, 0.0031, 0.0056, 0.01123, 0.05]
+                .into_iter()
+                .chain((0..9).map(|j| 0.0055 + j as f64 * 2.3e-5))
+                .collect();
+            let bits_of = |v: Vec<(f64, f64, f64)>| -> Vec<[u64; 3]> {
+                v.iter()
+                    .map(|a| [a.0.to_bits(), a.1.to_bits(), a.2.to_bits()])
+                    .collect()
+            };
+            for n in [1, 2, 3, 4, 5, 7, 9, delays.len()] {
+                let d = &delays[..n];
+                let want = delay_costs(&series, &in_range, d, &mut |_| {});
+                let got = delay_sums(&series, &bits, d);
+                assert_eq!(bits_of(got), bits_of(want), "store {k}, {n} delays");
+                // Decimated, as the coarse grid is costed.
+                let mut kept = 0usize;
+                let want = delay_costs_where(&series, &in_range, d, &mut |_| {}, &mut || {
+                    kept += 1;
+                    (kept - 1).is_multiple_of(20)
+                });
+                let got = delay_sums(&series, &bits.every(20), d);
+                assert_eq!(
+                    bits_of(got),
+                    bits_of(want),
+                    "store {k}, {n} delays, decimated"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn histogram_statistics_are_the_radix_ones_bit_for_bit() {
+        let w = noise(300_000, 9);
+        let sets: Vec<Vec<f64>> = vec![
+            // Errors of several sizes, some tiny, some above the bins.
+            w.iter().map(|x| 3e-4 * x).collect(),
+            w[..50_000].iter().map(|x| 2.0 * x * x * x).collect(),
+            w[..40_000].iter().map(|x| 1e-13 * x).collect(),
+            w[..30_000].iter().map(|x| 40.0 * x).collect(),
+            // More ties in the 95th percentile's bin than are collected.
+            (0..200_000)
+                .map(|i| if i % 10 == 0 { 1e-3 * w[i] } else { 0.0 })
+                .collect(),
+            (0..150_000)
+                .map(|i| if i % 3 == 0 { -0.25 } else { 0.25 })
+                .collect(),
+            vec![-0.0, 0.0, -0.0],
+            vec![1.5],
+            vec![],
+        ];
+        let mut pass = |add: &mut dyn FnMut(usize, f64)| {
+            // Interleaved, as the selections of a run are.
+            let longest = sets.iter().map(Vec::len).max().unwrap_or(0);
+            for i in 0..longest {
+                for (k, s) in sets.iter().enumerate() {
+                    if let Some(&x) = s.get(i) {
+                        add(k, x);
+                    }
+                }
+            }
+        };
+        let want = stats_of_sets_radix(sets.len(), &mut pass);
+        let got = stats_of_sets(sets.len(), &mut Dyn(&mut pass));
+        let bits = |v: &[Option<Stats>]| -> Vec<Option<[u64; 6]>> {
+            v.iter()
+                .map(|s| {
+                    s.map(|s| {
+                        [
+                            s.n as u64,
+                            s.mean.to_bits(),
+                            s.std.to_bits(),
+                            s.rms.to_bits(),
+                            s.max_abs.to_bits(),
+                            s.p95_abs.to_bits(),
+                        ]
+                    })
+                })
+                .collect()
+        };
+        assert_eq!(bits(&got), bits(&want));
+        // And both are the in-memory definition.
+        for (k, s) in sets.iter().enumerate() {
+            let of = Stats::of(s);
+            assert_eq!(got[k].map(|s| s.p95_abs), of.map(|s| s.p95_abs), "set {k}");
+            assert_eq!(got[k].map(|s| s.max_abs), of.map(|s| s.max_abs), "set {k}");
+        }
+    }
+
+    #[test]
+    fn figures_do_not_depend_on_the_number_of_threads() {
+        let phases = [
+            Phase {
+                name: "a".into(),
+                start_s: 0.0,
+                end_s: Some(11.0),
+            },
+            Phase {
+                name: "b".into(),
+                start_s: 9.0,
+                end_s: None,
+            },
+        ];
+        let opts = ValidationOptions::default();
+        for store in stores() {
+            let run = || validate_store(&store, BTreeMap::new(), &phases, &opts);
+            let pool = |n: usize| {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(n)
+                    .build()
+                    .expect("a thread pool")
+            };
+            let one = pool(1).install(run);
+            let three = pool(3).install(run);
+            assert!(one.aligned.delay_s.is_some());
+            assert_eq!(format!("{one:?}"), format!("{three:?}"));
+        }
     }
 }
