@@ -336,44 +336,33 @@ impl Errors<'_, '_> {
         let store = self.store;
         let n = store.len();
         let ts = (store.t_first(), store.t_last());
-        // Used: the estimate and the reference both valid.
-        let used = (0..n).filter(|&i| store.used(i));
-        match (kind, self.series, self.delay_s) {
-            (0, _, _) => {
-                for i in 0..n {
-                    if let Some(e) = store.raw_error(i) {
-                        f(store.t_s(i), e);
-                    }
-                }
+        let (series, d) = match (kind, self.series, self.delay_s) {
+            (0, s, d) => (s, d.unwrap_or(0.0)),
+            (1, Some(s), d) => (Some(s), d.unwrap_or(0.0)),
+            (2 | 3, Some(s), Some(d)) => (Some(s), d),
+            _ => return,
+        };
+        let taps = series.and_then(|s| s.uniform.map(|u| Taps::new(d, u)));
+        let mut hint = 0usize;
+        let mut y = |k: usize| series.map_or(f64::NAN, |s| s.ref_unwrapped[k]);
+        for i in 0..n {
+            // Used: the estimate and the reference both valid.
+            let e = match (kind, series) {
+                (0, _) => store.raw_error(i),
+                _ if !store.used(i) => None,
+                (1, Some(s)) => Some(wrap(s.est[i] - s.reference[i])),
+                (2, Some(_)) => store.estimate_rad(i).and_then(|est| {
+                    hermite(store, ts, &mut y, store.t_s(i) - d, &mut hint, true)
+                        .map(|ri| wrap(est - ri))
+                }),
+                (3, Some(s)) => s
+                    .reference_at(taps.as_ref(), i, store.t_s(i) - d, &mut hint, true)
+                    .map(|ri| wrap(s.est[i] - ri)),
+                _ => None,
+            };
+            if let Some(e) = e {
+                f(store.t_s(i), e);
             }
-            (1, Some(s), _) => {
-                for i in used {
-                    f(store.t_s(i), wrap(s.est[i] - s.reference[i]));
-                }
-            }
-            (2, Some(s), Some(d)) => {
-                let mut hint = 0usize;
-                let mut y = |k: usize| s.ref_unwrapped[k];
-                for i in used {
-                    let (Some(est), t) = (store.estimate_rad(i), store.t_s(i)) else {
-                        continue;
-                    };
-                    if let Some(ri) = hermite(store, ts, &mut y, t - d, &mut hint, true) {
-                        f(t, wrap(est - ri));
-                    }
-                }
-            }
-            (3, Some(s), Some(d)) => {
-                let mut hint = 0usize;
-                let taps = s.uniform.map(|u| Taps::new(d, u));
-                for i in used {
-                    let t = store.t_s(i);
-                    if let Some(ri) = s.reference_at(taps.as_ref(), i, t - d, &mut hint, true) {
-                        f(t, wrap(s.est[i] - ri));
-                    }
-                }
-            }
-            _ => {}
         }
     }
 }
@@ -390,10 +379,10 @@ impl SetErrors for KindErrors<'_, '_, '_> {
     fn run(&mut self, add: &mut impl FnMut(usize, f64)) {
         let phases = self.phases;
         self.errors.each(self.kind, |t, e| {
-            add(0, e);
-            for (p, phase) in phases.iter().enumerate() {
-                if phase.contains(t) {
-                    add(p + 1, e);
+            // One call of `add` (inlined once).
+            for s in 0..=phases.len() {
+                if s == 0 || phases[s - 1].contains(t) {
+                    add(s, e);
                 }
             }
         })
