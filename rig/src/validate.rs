@@ -241,30 +241,33 @@ pub fn validate_store(
 
     // One set of statistics per kind (raw, low-pass, aligned raw, aligned
     // low-pass) and selection (whole run, then each phase); the kinds are
-    // independent, so they run in parallel.
+    // independent, so they run in parallel, each set's sums in sample order.
     let errors = Errors {
         store,
         series: series.as_ref(),
         delay_s,
     };
     let sel = 1 + phases.len();
+    // The raw and aligned raw errors read the store, the low-passed ones
+    // the low-passed series: a pass over each pair on each core.
+    const PAIRS: [[usize; 2]; 2] = [[0, 2], [1, 3]];
     let stats: Vec<Vec<Option<Stats>>> = {
         use rayon::prelude::*;
-        (0..4)
+        PAIRS
             .into_par_iter()
-            .map(|kind| {
+            .map(|kinds| {
                 stats_of_sets(
-                    sel,
+                    2 * sel,
                     &mut KindErrors {
                         errors: &errors,
-                        kind,
+                        kinds,
                         phases,
                     },
                 )
             })
             .collect()
     };
-    let get = |kind: usize, s: usize| stats[kind][s];
+    let get = |kind: usize, s: usize| stats[kind % 2][kind / 2 * sel + s];
 
     // Samples, and per phase samples in it and used, in one pass.
     let mut samples = 0usize;
@@ -328,61 +331,107 @@ struct Errors<'s, 'a> {
     delay_s: Option<f64>,
 }
 
-impl Errors<'_, '_> {
-    /// Hands `(t, error)` of every sample that has one of `kind` (0 raw,
-    /// 1 low-pass, 2 aligned raw, 3 aligned low-pass), in sample order.
+impl<'s, 'a> Errors<'s, 'a> {
+    /// Hands `(slot, t, error)` of every sample that has an error of
+    /// `kinds[slot]` (0 raw, 1 low-pass, 2 aligned raw, 3 aligned
+    /// low-pass), in sample order: two kinds in one pass over the samples.
     #[inline]
-    fn each(&self, kind: usize, mut f: impl FnMut(f64, f64)) {
+    fn each(&self, kinds: [usize; 2], mut f: impl FnMut(usize, f64, f64)) {
         let store = self.store;
-        let n = store.len();
-        let ts = (store.t_first(), store.t_last());
-        let (series, d) = match (kind, self.series, self.delay_s) {
-            (0, s, d) => (s, d.unwrap_or(0.0)),
-            (1, Some(s), d) => (Some(s), d.unwrap_or(0.0)),
-            (2 | 3, Some(s), Some(d)) => (Some(s), d),
-            _ => return,
-        };
-        let taps = series.and_then(|s| s.uniform.map(|u| Taps::new(d, u)));
-        let mut hint = 0usize;
-        let mut y = |k: usize| series.map_or(f64::NAN, |s| s.ref_unwrapped[k]);
-        for i in 0..n {
-            // Used: the estimate and the reference both valid.
-            let e = match (kind, series) {
-                (0, _) => store.raw_error(i),
-                _ if !store.used(i) => None,
-                (1, Some(s)) => Some(wrap(s.est[i] - s.reference[i])),
-                (2, Some(_)) => store.estimate_rad(i).and_then(|est| {
-                    hermite(store, ts, &mut y, store.t_s(i) - d, &mut hint, true)
-                        .map(|ri| wrap(est - ri))
-                }),
-                (3, Some(s)) => s
-                    .reference_at(taps.as_ref(), i, store.t_s(i) - d, &mut hint, true)
-                    .map(|ri| wrap(s.est[i] - ri)),
-                _ => None,
-            };
-            if let Some(e) = e {
-                f(store.t_s(i), e);
+        let mut kinds = kinds.map(|k| KindState::new(self, k));
+        for i in 0..store.len() {
+            for (slot, k) in kinds.iter_mut().enumerate() {
+                if let Some(e) = k.error(store, i) {
+                    f(slot, store.t_s(i), e);
+                }
             }
         }
     }
 }
 
-/// The errors of one kind as the sets of [`stats_of_sets`]: the whole run
-/// (set 0), then each phase.
+/// What one kind of error needs from sample to sample.
+struct KindState<'s, 'a> {
+    /// The kind (0 raw, 1 low-pass, 2 aligned raw, 3 aligned low-pass);
+    /// `None` when the run has none of it.
+    kind: Option<usize>,
+    series: Option<&'s Series<'a>>,
+    delay_s: f64,
+    taps: Option<Taps>,
+    hint: usize,
+    ts: (f64, f64),
+}
+
+impl<'s, 'a> KindState<'s, 'a> {
+    fn new(errors: &Errors<'s, 'a>, kind: usize) -> Self {
+        let (kind, series, d) = match (kind, errors.series, errors.delay_s) {
+            (0, s, d) => (Some(0), s, d.unwrap_or(0.0)),
+            (1, Some(s), d) => (Some(1), Some(s), d.unwrap_or(0.0)),
+            (2 | 3, Some(s), Some(d)) => (Some(kind), Some(s), d),
+            _ => (None, None, 0.0),
+        };
+        Self {
+            kind,
+            series,
+            delay_s: d,
+            taps: series.and_then(|s| s.uniform.map(|u| Taps::new(d, u))),
+            hint: 0,
+            ts: (errors.store.t_first(), errors.store.t_last()),
+        }
+    }
+
+    /// The error of sample `i`, if it has one.
+    #[inline(always)]
+    fn error(&mut self, store: &SampleStore, i: usize) -> Option<f64> {
+        let d = self.delay_s;
+        // Used: the estimate and the reference both valid.
+        match (self.kind?, self.series) {
+            (0, _) => store.raw_error(i),
+            _ if !store.used(i) => None,
+            (1, Some(s)) => Some(wrap(s.est[i] - s.reference[i])),
+            (2, Some(s)) => {
+                let est = store.estimate_rad(i)?;
+                let mut y = |k: usize| s.ref_unwrapped[k];
+                hermite(
+                    store,
+                    self.ts,
+                    &mut y,
+                    store.t_s(i) - d,
+                    &mut self.hint,
+                    true,
+                )
+                .map(|ri| wrap(est - ri))
+            }
+            (3, Some(s)) => s
+                .reference_at(
+                    self.taps.as_ref(),
+                    i,
+                    store.t_s(i) - d,
+                    &mut self.hint,
+                    true,
+                )
+                .map(|ri| wrap(s.est[i] - ri)),
+            _ => None,
+        }
+    }
+}
+
+/// The errors of two kinds as the sets of [`stats_of_sets`]: of the first
+/// kind the whole run (set 0), then each phase; then the same of the second.
 struct KindErrors<'e, 's, 'a> {
     errors: &'e Errors<'s, 'a>,
-    kind: usize,
+    kinds: [usize; 2],
     phases: &'e [Phase],
 }
 
 impl SetErrors for KindErrors<'_, '_, '_> {
     fn run(&mut self, add: &mut impl FnMut(usize, f64)) {
         let phases = self.phases;
-        self.errors.each(self.kind, |t, e| {
+        let sel = 1 + phases.len();
+        self.errors.each(self.kinds, |slot, t, e| {
             // One call of `add` (inlined once).
-            for s in 0..=phases.len() {
+            for s in 0..sel {
                 if s == 0 || phases[s - 1].contains(t) {
-                    add(s, e);
+                    add(slot * sel + s, e);
                 }
             }
         })
@@ -1649,9 +1698,11 @@ impl SetErrors for Dyn<'_, '_> {
 ///    [`abs_bin`] (1/256 of an octave wide);
 /// 2. the squared deviations from the mean, and the values in the bin that
 ///    holds the 95th percentile's rank, which is then selected among them:
-///    the same order statistic, exactly. A set whose bin holds more than
-///    [`COLLECT_MAX`] values (ties, or errors below 2⁻⁴⁰ rad) has its
-///    percentile found by radix selection instead ([`select_ranks`], a few
+///    the same order statistic, exactly. Where the bin holds more than
+///    [`COLLECT_MAX`] values (a run at rest: the same error many times),
+///    its distinct values are counted instead; only a bin of more than
+///    [`COLLECT_MAX`] values of more than [`Distinct::MAX`] distinct ones
+///    has its percentile found by radix selection ([`select_ranks`], a few
 ///    more passes).
 ///
 /// Every sum is taken in the order of the pass, as before: the figures are
@@ -1671,6 +1722,9 @@ fn stats_of_sets(sets: usize, pass: &mut impl SetErrors) -> Vec<Option<Stats>> {
         Empty,
         /// The rank's bin, the rank within it, the bin's values.
         Bin(usize, usize, Vec<f64>),
+        /// The rank's bin, the rank within it and overall, the bin's
+        /// distinct values counted (a bin of many ties).
+        Counted(usize, u64, u64, Box<Distinct>),
         /// Too many values in the bin: radix selection of this rank.
         Radix(u64),
     }
@@ -1716,7 +1770,7 @@ fn stats_of_sets(sets: usize, pass: &mut impl SetErrors) -> Vec<Option<Stats>> {
                             Vec::with_capacity(c as usize),
                         )
                     } else {
-                        Pick::Radix(rank)
+                        Pick::Counted(bin, rank - before, rank, Box::new(Distinct::new()))
                     };
                 }
                 before += c;
@@ -1726,11 +1780,21 @@ fn stats_of_sets(sets: usize, pass: &mut impl SetErrors) -> Vec<Option<Stats>> {
         .collect();
     pass.run(&mut |s, e| {
         sums[s].dev_sq += (e - means[s]) * (e - means[s]);
-        if let Pick::Bin(bin, _, values) = &mut picks[s] {
-            let abs = e.abs();
-            if abs_bin(abs) == *bin {
-                values.push(abs);
+        match &mut picks[s] {
+            Pick::Bin(bin, _, values) => {
+                let abs = e.abs();
+                if abs_bin(abs) == *bin {
+                    values.push(abs);
+                }
             }
+            Pick::Counted(bin, _, rank, distinct) => {
+                let abs = e.abs();
+                if abs_bin(abs) == *bin && !distinct.add(abs.to_bits()) {
+                    crate::diag!("T radix fallback");
+                    picks[s] = Pick::Radix(*rank);
+                }
+            }
+            _ => {}
         }
     });
     let mut p95: Vec<Option<f64>> = picks
@@ -1739,6 +1803,7 @@ fn stats_of_sets(sets: usize, pass: &mut impl SetErrors) -> Vec<Option<Stats>> {
             Pick::Bin(_, r, values) if *r < values.len() => {
                 Some(*values.select_nth_unstable_by(*r, f64::total_cmp).1)
             }
+            Pick::Counted(_, r, _, distinct) => distinct.select(*r),
             _ => None,
         })
         .collect();
@@ -2225,12 +2290,25 @@ impl Bits {
         Self { words }
     }
 
+    /// The indices in `b0..b1`, in increasing order (`b0` a multiple of 64).
+    fn iter_within(&self, b0: usize, b1: usize) -> BitsIter<'_> {
+        let words =
+            &self.words[(b0 / 64).min(self.words.len())..b1.div_ceil(64).min(self.words.len())];
+        BitsIter {
+            words,
+            w: 0,
+            word: words.first().copied().unwrap_or(0),
+            base: b0 / 64 * 64,
+        }
+    }
+
     /// The indices, in increasing order.
     fn iter(&self) -> BitsIter<'_> {
         BitsIter {
             words: &self.words,
             w: 0,
             word: self.words.first().copied().unwrap_or(0),
+            base: 0,
         }
     }
 }
@@ -2242,6 +2320,8 @@ struct BitsIter<'a> {
     w: usize,
     /// What is left of word `w`.
     word: u64,
+    /// The index of bit 0 of word 0.
+    base: usize,
 }
 
 impl Iterator for BitsIter<'_> {
@@ -2253,7 +2333,7 @@ impl Iterator for BitsIter<'_> {
             self.w += 1;
             self.word = *self.words.get(self.w)?;
         }
-        let i = self.w * 64 + self.word.trailing_zeros() as usize;
+        let i = self.base + self.w * 64 + self.word.trailing_zeros() as usize;
         self.word &= self.word - 1;
         Some(i)
     }
@@ -2262,25 +2342,34 @@ impl Iterator for BitsIter<'_> {
 /// For each delay in `delays`, the sums `(Σx, Σx², n)` of
 /// `x = est(t) − ref(t − d)` (both low-passed) over the samples of
 /// `in_range`, each in sample order: what [`delay_costs_where`] sums, bit
-/// for bit. The delays are costed a few
-/// at a time in one sweep each (their sums in registers), the sweeps shared
-/// among the cores; each sum is one sweep's, so the result does not depend
-/// on how many there are.
+/// for bit. The delays are costed a few at a time ([`SWEEP_DELAYS`], their
+/// sums in registers), in blocks of [`SWEEP_BLOCK`] samples that stay in
+/// the cache while every group of delays passes over them; the groups are
+/// shared between two threads. Each sum is one thread's, in sample order,
+/// so the result does not depend on how many threads there are.
 fn delay_sums(series: &Series<'_>, in_range: &Bits, delays: &[f64]) -> Vec<Acc> {
     use rayon::prelude::*;
     let k = delays.len();
-    // An even number of sweeps (for two cores), of at most SWEEP_DELAYS.
-    let sweeps = k.div_ceil(SWEEP_DELAYS).next_multiple_of(2).min(k);
-    (0..sweeps)
-        .into_par_iter()
-        .map(|c| {
-            let part = &delays[c * k / sweeps..(c + 1) * k / sweeps];
-            match part.len() {
-                1 => sweep::<1>(series, in_range, part).to_vec(),
-                2 => sweep::<2>(series, in_range, part).to_vec(),
-                3 => sweep::<3>(series, in_range, part).to_vec(),
-                _ => sweep::<SWEEP_DELAYS>(series, in_range, part).to_vec(),
+    if k == 0 {
+        return Vec::new();
+    }
+    // An even number of groups (for two cores), of at most SWEEP_DELAYS.
+    let groups = k.div_ceil(SWEEP_DELAYS).next_multiple_of(2).min(k);
+    let parts: Vec<&[f64]> = (0..groups)
+        .map(|c| &delays[c * k / groups..(c + 1) * k / groups])
+        .collect();
+    let n = series.store.len();
+    parts
+        .par_chunks(groups.div_ceil(2))
+        .map(|mine| {
+            let mut sweeps: Vec<Sweep> = mine.iter().map(|d| Sweep::new(series, d)).collect();
+            for b0 in (0..n).step_by(SWEEP_BLOCK) {
+                let b1 = (b0 + SWEEP_BLOCK).min(n);
+                for sweep in &mut sweeps {
+                    sweep.run(series, in_range, b0, b1);
+                }
             }
+            sweeps.iter().flat_map(Sweep::sums).collect::<Vec<Acc>>()
         })
         .flatten_iter()
         .collect()
@@ -2288,65 +2377,123 @@ fn delay_sums(series: &Series<'_>, in_range: &Bits, delays: &[f64]) -> Vec<Acc> 
 
 /// Delays costed together in one sweep of [`delay_sums`].
 const SWEEP_DELAYS: usize = 4;
+/// Samples a block of [`delay_sums`] (a multiple of 64).
+const SWEEP_BLOCK: usize = 1 << 13;
 
 /// `(Σx, Σx², n)` of a delay's differences.
 type Acc = (f64, f64, f64);
 
-/// [`delay_sums`] of `K` delays in one sweep over the samples.
-fn sweep<const K: usize>(series: &Series<'_>, in_range: &Bits, delays: &[f64]) -> [Acc; K] {
-    let store = series.store;
-    let n = store.len();
-    let (est, y) = (&series.est[..], &series.reference[..]);
-    let d: [f64; K] = std::array::from_fn(|c| delays[c]);
-    let taps: [Option<Taps>; K] = d.map(|d| series.uniform.map(|u| Taps::new(d, u)));
-    // Where every delay's four taps lie inside the series on a grid without
-    // a gap: `j = i − a − 1` in `1..n − 2`, i.e. `i` in `a + 2..n + a − 1`.
-    let (mut lo, mut hi) = (0i64, 0i64);
-    if series.uniform.is_some_and(|u| u.everywhere) {
-        (lo, hi) = (i64::MIN, i64::MAX);
-        for t in &taps {
-            let a = t.map_or(0, |t| t.a);
-            lo = lo.max(a.saturating_add(2));
-            hi = hi.min((n as i64).saturating_add(a).saturating_sub(1));
+/// The sums of up to [`SWEEP_DELAYS`] delays, carried from block to block.
+struct Sweep<'d> {
+    delays: &'d [f64],
+    taps: [Option<Taps>; SWEEP_DELAYS],
+    acc: [Acc; SWEEP_DELAYS],
+    hints: [usize; SWEEP_DELAYS],
+    /// Samples every delay counted on the fast path (the counts are exact
+    /// integers in f64, so adding them at the end is the same as one by one).
+    fast: u64,
+    /// Where every delay's four taps lie inside the series on a grid
+    /// without a gap: `j = i − a − 1` in `1..n − 2`, i.e. `i` in
+    /// `a + 2..n + a − 1`.
+    lo: i64,
+    hi: i64,
+}
+
+impl<'d> Sweep<'d> {
+    fn new(series: &Series<'_>, delays: &'d [f64]) -> Self {
+        let n = series.store.len() as i64;
+        let taps: [Option<Taps>; SWEEP_DELAYS] = std::array::from_fn(|c| {
+            let u = series.uniform?;
+            delays.get(c).map(|&d| Taps::new(d, u))
+        });
+        let (mut lo, mut hi) = (0i64, 0i64);
+        if series.uniform.is_some_and(|u| u.everywhere) {
+            (lo, hi) = (i64::MIN, i64::MAX);
+            for t in &taps[..delays.len()] {
+                let a = t.map_or(0, |t| t.a);
+                lo = lo.max(a.saturating_add(2));
+                hi = hi.min(n.saturating_add(a).saturating_sub(1));
+            }
+        }
+        Self {
+            delays,
+            taps,
+            acc: [(0.0, 0.0, 0.0); SWEEP_DELAYS],
+            hints: [0; SWEEP_DELAYS],
+            fast: 0,
+            lo,
+            hi,
         }
     }
-    let a: [i64; K] = taps.map(|t| t.map_or(0, |t| t.a));
-    let w: [[f64; 4]; K] = taps.map(|t| t.map_or([0.0; 4], |t| t.w));
-    let mut acc = [(0.0f64, 0.0f64, 0.0f64); K];
-    let mut hints = [0usize; K];
-    // Samples every delay counted on the fast path (the counts are exact
-    // integers in f64, so adding them at the end is the same as one by one).
-    let mut fast = 0u64;
-    for i in in_range.iter() {
-        let e = est[i];
-        if (i as i64) >= lo && (i as i64) < hi {
-            fast += 1;
-            for c in 0..K {
-                let j = (i as i64 - a[c] - 1) as usize;
-                let (w, y) = (&w[c], &y[j - 1..j + 3]);
-                let ri = w[0] * y[0] + w[1] * y[1] + w[2] * y[2] + w[3] * y[3];
-                let x = e - ri;
-                acc[c].0 += x;
-                acc[c].1 += x * x;
-            }
-        } else {
-            let t = store.t_s(i);
-            for c in 0..K {
-                if let Some(ri) =
-                    series.reference_at(taps[c].as_ref(), i, t - d[c], &mut hints[c], false)
-                {
+
+    /// Adds the samples of `in_range` in `b0..b1`.
+    fn run(&mut self, series: &Series<'_>, in_range: &Bits, b0: usize, b1: usize) {
+        match self.delays.len() {
+            1 => self.run_k::<1>(series, in_range, b0, b1),
+            2 => self.run_k::<2>(series, in_range, b0, b1),
+            3 => self.run_k::<3>(series, in_range, b0, b1),
+            _ => self.run_k::<SWEEP_DELAYS>(series, in_range, b0, b1),
+        }
+    }
+
+    fn run_k<const K: usize>(
+        &mut self,
+        series: &Series<'_>,
+        in_range: &Bits,
+        b0: usize,
+        b1: usize,
+    ) {
+        let store = series.store;
+        let (est, y) = (&series.est[..], &series.reference[..]);
+        let d: [f64; K] = std::array::from_fn(|c| self.delays[c]);
+        let a: [i64; K] = std::array::from_fn(|c| self.taps[c].map_or(0, |t| t.a));
+        let w: [[f64; 4]; K] = std::array::from_fn(|c| self.taps[c].map_or([0.0; 4], |t| t.w));
+        let mut acc: [Acc; K] = std::array::from_fn(|c| self.acc[c]);
+        let mut hints: [usize; K] = std::array::from_fn(|c| self.hints[c]);
+        let (lo, hi) = (self.lo, self.hi);
+        let mut fast = 0u64;
+        for i in in_range.iter_within(b0, b1) {
+            let e = est[i];
+            if (i as i64) >= lo && (i as i64) < hi {
+                fast += 1;
+                for c in 0..K {
+                    let j = (i as i64 - a[c] - 1) as usize;
+                    let (w, y) = (&w[c], &y[j - 1..j + 3]);
+                    let ri = w[0] * y[0] + w[1] * y[1] + w[2] * y[2] + w[3] * y[3];
                     let x = e - ri;
                     acc[c].0 += x;
                     acc[c].1 += x * x;
-                    acc[c].2 += 1.0;
+                }
+            } else {
+                let t = store.t_s(i);
+                for c in 0..K {
+                    if let Some(ri) = series.reference_at(
+                        self.taps[c].as_ref(),
+                        i,
+                        t - d[c],
+                        &mut hints[c],
+                        false,
+                    ) {
+                        let x = e - ri;
+                        acc[c].0 += x;
+                        acc[c].1 += x * x;
+                        acc[c].2 += 1.0;
+                    }
                 }
             }
         }
+        self.acc[..K].copy_from_slice(&acc);
+        self.hints[..K].copy_from_slice(&hints);
+        self.fast += fast;
     }
-    for a in &mut acc {
-        a.2 += fast as f64;
+
+    /// The sums of each delay.
+    fn sums(&self) -> Vec<Acc> {
+        self.acc[..self.delays.len()]
+            .iter()
+            .map(|&(s, s2, k)| (s, s2, k + self.fast as f64))
+            .collect()
     }
-    acc
 }
 
 /// Grid steps either side of the decimated best costed on every sample.
@@ -3097,6 +3244,11 @@ mod tests {
                 .collect(),
             (0..150_000)
                 .map(|i| if i % 3 == 0 { -0.25 } else { 0.25 })
+                .collect(),
+            // More values in one bin than are collected, and more distinct
+            // ones than are counted: radix selection.
+            (0..140_000)
+                .map(|i| 1.0 + (0.5 + 0.5 * w[i]) / 512.0)
                 .collect(),
             vec![-0.0, 0.0, -0.0],
             vec![1.5],
