@@ -1790,7 +1790,6 @@ fn stats_of_sets(sets: usize, pass: &mut impl SetErrors) -> Vec<Option<Stats>> {
             Pick::Counted(bin, _, rank, distinct) => {
                 let abs = e.abs();
                 if abs_bin(abs) == *bin && !distinct.add(abs.to_bits()) {
-                    crate::diag!("T radix fallback");
                     picks[s] = Pick::Radix(*rank);
                 }
             }
