@@ -21,14 +21,19 @@
 //! Memory and speed: a run is held in a [`SampleStore`] (about 10 bytes per
 //! sample of a recording); [`validate_store`] low-passes it once (the
 //! zero-phase filter in blocks whose backward pass starts far enough past
-//! their end to agree with `filtfilt` of the whole series to rounding) and
-//! keeps the two low-passed series (16 bytes a sample). On a uniform grid
-//! (no sample lost, integer-µs steps) the Hermite interpolation at a fixed
-//! delay is a four-tap filter with the same weights for every sample, so the
-//! delay search costs each candidate delay in a few operations a sample;
-//! elsewhere each point is located and interpolated as before. The 95th
-//! percentile is found by radix selection. An hour at 2 kHz validates in
-//! about 190 MB (docs/benchmarks.md).
+//! their end to agree with `filtfilt` of the whole series to rounding; the
+//! estimate's and the reference's on two threads) and keeps the two
+//! low-passed series and the unwrapped reference (24 bytes a sample). On a
+//! uniform grid (no sample lost, integer-µs steps) the Hermite interpolation
+//! at a fixed delay is a four-tap filter with the same weights for every
+//! sample, so the delay search costs each candidate delay in a few
+//! operations a sample, four delays a sweep over cache-sized blocks;
+//! elsewhere each point is located and interpolated as before. The
+//! statistics take two passes (the 95th percentile selected within its
+//! histogram bin). Work is shared between cores by kinds of figure and by
+//! groups of delays, never by samples, so every sum is taken in sample
+//! order and the figures are the same bits on any number of cores. An hour
+//! at 2 kHz validates in about 255 MB (docs/benchmarks.md).
 
 use std::collections::{BTreeMap, VecDeque};
 use std::f64::consts::{PI, TAU};
