@@ -906,7 +906,7 @@ fn wrap(a: f64) -> f64 {
 /// integer conversion, exact for `|x| < 2⁵²`, then half away from zero.
 #[inline]
 fn round(x: f64) -> f64 {
-    if !(x.abs() < 4_503_599_627_370_496.0) {
+    if x.is_nan() || x.abs() >= 4_503_599_627_370_496.0 {
         // Already an integer (or NaN, ±∞).
         return x.round();
     }
@@ -1715,11 +1715,7 @@ impl SetErrors for Dyn<'_, '_> {
 /// bit (tested).
 fn stats_of_sets(sets: usize, pass: &mut impl SetErrors) -> Vec<Option<Stats>> {
     struct Sums {
-        n: u64,
-        sum: f64,
-        sum_sq: f64,
-        max_abs: Option<f64>,
-        dev_sq: f64,
+        m: Moments,
         hist: Vec<u64>,
     }
     enum Pick {
@@ -1735,36 +1731,23 @@ fn stats_of_sets(sets: usize, pass: &mut impl SetErrors) -> Vec<Option<Stats>> {
     }
     let mut sums: Vec<Sums> = (0..sets)
         .map(|_| Sums {
-            n: 0,
-            sum: 0.0,
-            sum_sq: 0.0,
-            max_abs: None,
-            dev_sq: 0.0,
+            m: Moments::default(),
             hist: vec![0; ABS_BINS],
         })
         .collect();
     pass.run(&mut |s, e| {
         let a = &mut sums[s];
-        a.n += 1;
-        a.sum += e;
-        a.sum_sq += e * e;
-        let abs = e.abs();
-        a.max_abs = Some(match a.max_abs {
-            Some(m) if m.total_cmp(&abs).is_ge() => m,
-            _ => abs,
-        });
-        a.hist[abs_bin(abs)] += 1;
+        a.m.add(e);
+        a.hist[abs_bin(e.abs())] += 1;
     });
-    let means: Vec<f64> = sums.iter().map(|a| a.sum / a.n.max(1) as f64).collect();
+    let means: Vec<f64> = sums.iter().map(|a| a.m.mean()).collect();
     let mut picks: Vec<Pick> = sums
         .iter_mut()
         .map(|a| {
             let hist = std::mem::take(&mut a.hist);
-            if a.n == 0 {
+            let Some(rank) = a.m.p95_rank() else {
                 return Pick::Empty;
-            }
-            // Nearest rank: the ⌈0.95·n⌉-th smallest |error|.
-            let rank = (((0.95 * a.n as f64).ceil() as u64).clamp(1, a.n)) - 1;
+            };
             let mut before = 0u64;
             for (bin, &c) in hist.iter().enumerate() {
                 if before + c > rank {
@@ -1784,7 +1767,7 @@ fn stats_of_sets(sets: usize, pass: &mut impl SetErrors) -> Vec<Option<Stats>> {
         })
         .collect();
     pass.run(&mut |s, e| {
-        sums[s].dev_sq += (e - means[s]) * (e - means[s]);
+        sums[s].m.dev_sq += (e - means[s]) * (e - means[s]);
         match &mut picks[s] {
             Pick::Bin(bin, _, values) => {
                 let abs = e.abs();
@@ -1820,7 +1803,7 @@ fn stats_of_sets(sets: usize, pass: &mut impl SetErrors) -> Vec<Option<Stats>> {
             })
             .collect();
         let radix: Vec<bool> = ranks.iter().map(Option::is_some).collect();
-        let counts: Vec<u64> = sums.iter().map(|a| a.n).collect();
+        let counts: Vec<u64> = sums.iter().map(|a| a.m.n).collect();
         let found = select_ranks(&ranks, &counts, &mut |add| {
             pass.run(&mut |s, e| {
                 if radix[s] {
@@ -1836,21 +1819,58 @@ fn stats_of_sets(sets: usize, pass: &mut impl SetErrors) -> Vec<Option<Stats>> {
     }
     sums.iter()
         .zip(p95)
-        .map(|(a, p95)| {
-            if a.n == 0 {
-                return None;
-            }
-            let nf = a.n as f64;
-            Some(Stats {
-                n: a.n as usize,
-                mean: a.sum / nf,
-                std: (a.dev_sq / nf).sqrt(),
-                rms: (a.sum_sq / nf).sqrt(),
-                max_abs: a.max_abs.unwrap_or(f64::NAN),
-                p95_abs: p95.unwrap_or(f64::NAN),
-            })
-        })
+        .map(|(a, p95)| a.m.stats(p95))
         .collect()
+}
+
+/// A set's count, sums and largest |error|, summed in the order given.
+#[derive(Clone, Copy, Default)]
+struct Moments {
+    n: u64,
+    sum: f64,
+    sum_sq: f64,
+    max_abs: Option<f64>,
+    /// Σ(e − mean)², from a second pass.
+    dev_sq: f64,
+}
+
+impl Moments {
+    #[inline]
+    fn add(&mut self, e: f64) {
+        self.n += 1;
+        self.sum += e;
+        self.sum_sq += e * e;
+        let abs = e.abs();
+        self.max_abs = Some(match self.max_abs {
+            Some(m) if m.total_cmp(&abs).is_ge() => m,
+            _ => abs,
+        });
+    }
+
+    fn mean(&self) -> f64 {
+        self.sum / self.n.max(1) as f64
+    }
+
+    /// Nearest rank: the ⌈0.95·n⌉-th smallest |error| (from 0); `None`
+    /// when empty.
+    fn p95_rank(&self) -> Option<u64> {
+        (self.n > 0).then(|| (((0.95 * self.n as f64).ceil() as u64).clamp(1, self.n)) - 1)
+    }
+
+    fn stats(&self, p95: Option<f64>) -> Option<Stats> {
+        if self.n == 0 {
+            return None;
+        }
+        let nf = self.n as f64;
+        Some(Stats {
+            n: self.n as usize,
+            mean: self.sum / nf,
+            std: (self.dev_sq / nf).sqrt(),
+            rms: (self.sum_sq / nf).sqrt(),
+            max_abs: self.max_abs.unwrap_or(f64::NAN),
+            p95_abs: p95.unwrap_or(f64::NAN),
+        })
+    }
 }
 
 /// Bins of [`abs_bin`].
@@ -1879,37 +1899,10 @@ fn abs_bin(x: f64) -> usize {
 /// selection whose first pass also sums the deviations), kept for the tests.
 #[cfg(test)]
 fn stats_of_sets_radix(sets: usize, pass: &mut SetPass<'_>) -> Vec<Option<Stats>> {
-    #[derive(Clone, Copy, Default)]
-    struct Sums {
-        n: u64,
-        sum: f64,
-        sum_sq: f64,
-        max_abs: Option<f64>,
-        dev_sq: f64,
-    }
-    let mut sums = vec![Sums::default(); sets];
-    pass(&mut |s, e| {
-        let a = &mut sums[s];
-        a.n += 1;
-        a.sum += e;
-        a.sum_sq += e * e;
-        let abs = e.abs();
-        a.max_abs = Some(match a.max_abs {
-            Some(m) if m.total_cmp(&abs).is_ge() => m,
-            _ => abs,
-        });
-    });
-    let means: Vec<f64> = sums.iter().map(|a| a.sum / a.n.max(1) as f64).collect();
-    // Nearest rank: the ⌈0.95·n⌉-th smallest |error|.
-    let ranks: Vec<Option<u64>> = sums
-        .iter()
-        .map(|a| {
-            (a.n > 0).then(|| {
-                let nf = a.n as f64;
-                (((0.95 * nf).ceil() as u64).clamp(1, a.n)) - 1
-            })
-        })
-        .collect();
+    let mut sums = vec![Moments::default(); sets];
+    pass(&mut |s, e| sums[s].add(e));
+    let means: Vec<f64> = sums.iter().map(Moments::mean).collect();
+    let ranks: Vec<Option<u64>> = sums.iter().map(Moments::p95_rank).collect();
     let counts: Vec<u64> = sums.iter().map(|a| a.n).collect();
     // The deviations are summed in the selection's first pass (which needs
     // only the counts), in the same order as a pass of their own would.
@@ -1928,23 +1921,7 @@ fn stats_of_sets_radix(sets: usize, pass: &mut SetPass<'_>) -> Vec<Option<Stats>
         // No selection pass ran (every set empty).
         pass(&mut |s, e| sums[s].dev_sq += (e - means[s]) * (e - means[s]));
     }
-    sums.iter()
-        .zip(p95)
-        .map(|(a, p95)| {
-            if a.n == 0 {
-                return None;
-            }
-            let nf = a.n as f64;
-            Some(Stats {
-                n: a.n as usize,
-                mean: a.sum / nf,
-                std: (a.dev_sq / nf).sqrt(),
-                rms: (a.sum_sq / nf).sqrt(),
-                max_abs: a.max_abs.unwrap_or(f64::NAN),
-                p95_abs: p95.unwrap_or(f64::NAN),
-            })
-        })
-        .collect()
+    sums.iter().zip(p95).map(|(a, p95)| a.stats(p95)).collect()
 }
 
 /// `f64` → a `u64` in [`f64::total_cmp`] order.
@@ -3129,7 +3106,7 @@ mod tests {
         let mut out = Vec::new();
         for (drop_every, jitter_us) in [(0usize, 0u64), (53, 0), (0, 3)] {
             let mut store = SampleStore::resolver(Some(0.3));
-            for i in 0..60_000usize {
+            for (i, &wi) in w.iter().enumerate().take(60_000) {
                 if drop_every > 0 && i % drop_every == 7 {
                     continue;
                 }
@@ -3147,7 +3124,7 @@ mod tests {
                         0
                     },
                 };
-                let est = (i % 1201 != 9).then(|| f(t - 0.0056) + 0.3 + 1e-3 * w[i]);
+                let est = (i % 1201 != 9).then(|| f(t - 0.0056) + 0.3 + 1e-3 * wi);
                 store.push_raw(t_us, &raw, est);
             }
             out.push(store);
