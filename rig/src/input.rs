@@ -47,10 +47,10 @@ struct Opened {
     regular: Option<std::fs::File>,
 }
 
-/// The topics validation and the report do not use (the recorder's
-/// estimate, the resolver reference and the simulator's truth: validation
-/// computes its own from `/acc8r/sample`): chunks holding only these need
-/// not be decompressed ([`crate::mcap_read::read_mcap_skipping`]).
+/// The topics validation, the report and `rig estimate` do not use (the
+/// recorder's estimate, the resolver reference and the simulator's truth:
+/// each computes its own from `/acc8r/sample`): chunks holding only these
+/// need not be decompressed ([`crate::mcap_read::read_mcap_skipping`]).
 pub const NOT_NEEDED_FOR_VALIDATION: &[&str] = &[TOPIC_KNEE, TOPIC_REFERENCE, TOPIC_TRUTH];
 
 /// Opens `path`: a recording when it starts with the MCAP magic or is named
@@ -350,7 +350,7 @@ pub fn for_estimate(
             opened,
             (rig_path, cal_path),
             recover,
-            &[],
+            NOT_NEEDED_FOR_VALIDATION,
             &mut |_| Ok(()),
             &mut |s| {
                 row(

@@ -2506,12 +2506,13 @@ fn delay_variance((s, s2, k): (f64, f64, f64)) -> f64 {
 /// The search issue 8 shipped: the whole one-sample grid on every sample,
 /// then golden section, one pass per cost; the reference the tests hold
 /// [`estimate_delay`] to.
-#[cfg(test)]
+///
 /// The delay `d` (s) minimising the variance of `est(t) − ref(t − d)` over the
 /// used samples at least `max_delay_s` from either end, both low-passed.
 /// `None` when there is too little motion (reference std below 1 mrad) or
 /// too few samples. Each cost is one pass over the store: the grid of
 /// one-sample steps in one pass together, then golden-section refinement.
+#[cfg(test)]
 fn estimate_delay_exhaustive(series: &Series<'_>, fs_hz: f64, max_delay_s: f64) -> Option<f64> {
     let store = series.store;
     let n = store.len();
