@@ -312,6 +312,11 @@ fn parse_plain(bytes: &[u8]) -> Option<(CandumpLine<'_>, usize)> {
             return None;
         }
     }
+    // A line longer than the general path accepts is its to refuse
+    // (`Oversize`), whichever way it would otherwise parse.
+    if i > MAX_LINE_LEN {
+        return None;
+    }
     let frame = CanFrame {
         id,
         extended,
@@ -1049,6 +1054,17 @@ mod tests {
         let (events, stats) = read_all(&long);
         assert_eq!(stats.count(ProblemKind::Oversize), 1);
         assert!(matches!(events.last(), Some(CandumpEvent::Record(_))));
+        // A well-formed line that is too long (a 600-byte interface name)
+        // is oversize too, not taken by the one-pass parser.
+        let mut long = b"(1.0) ".to_vec();
+        long.extend(vec![b'c'; 600]);
+        long.extend(b" 123#01\n(2.0) can0 123#\n");
+        let (events, stats) = read_all(&long);
+        assert_eq!(stats.count(ProblemKind::Oversize), 1, "{events:?}");
+        let records = events
+            .iter()
+            .filter(|e| matches!(e, CandumpEvent::Record(_)));
+        assert_eq!(records.count(), 1, "only the short line is a record");
         // Chunking does not matter.
         for size in 1..log.len() {
             let mut r = CandumpReader::new();
