@@ -287,7 +287,15 @@ pub struct DriveGuard {
     enabled_since_us: Option<u64>,
     commands_sent: u64,
     last_feedback: Option<MotorFeedback>,
+    /// The wait for a sample after which the drive stops: the limits'
+    /// `sample_timeout_s`, or [`SIMULATED_SILENCE`] on an unpaced simulation.
+    silence: std::time::Duration,
 }
+
+/// No sample for this long of host time stops the drive on the simulated
+/// rig when it is not paced by the wall clock: its samples come as fast as
+/// the machine makes them, so a busy machine is not a lost board.
+pub const SIMULATED_SILENCE: std::time::Duration = std::time::Duration::from_millis(500);
 
 impl DriveGuard {
     /// A guard for `limits` at the sample rate `rate_hz` (the ICD's
@@ -309,7 +317,14 @@ impl DriveGuard {
             enabled_since_us: None,
             commands_sent: 0,
             last_feedback: None,
+            silence: std::time::Duration::from_secs_f64(limits.sample_timeout_s),
         })
+    }
+
+    /// The source is the simulation run unpaced: the wait for a sample is
+    /// [`SIMULATED_SILENCE`] instead of `sample_timeout_s`.
+    pub fn unpaced_simulation(&mut self) {
+        self.silence = SIMULATED_SILENCE;
     }
 
     /// The limits in force.
@@ -368,18 +383,19 @@ impl DriveGuard {
         self.check(lost.then_some(StopReason::FeedbackLost))
     }
 
-    /// No sample came within [`SafetyLimits::sample_timeout_s`] (the caller's
-    /// wait): the run stops.
+    /// No sample came within [`sample_timeout`](Self::sample_timeout) (the
+    /// caller's wait): the run stops.
     pub fn on_no_sample(&mut self) -> Stop {
         self.stop(StopReason::SamplesStopped {
-            detail: format!("none for {} ms", self.limits.sample_timeout_s * 1e3),
+            detail: format!("none for {} ms", self.silence.as_secs_f64() * 1e3),
         })
     }
 
     /// The wait for the next sample after which [`DriveGuard::on_no_sample`]
-    /// applies (`safety.sample_timeout_s`).
+    /// applies: `safety.sample_timeout_s`, or [`SIMULATED_SILENCE`] after
+    /// [`unpaced_simulation`](Self::unpaced_simulation).
     pub fn sample_timeout(&self) -> std::time::Duration {
-        std::time::Duration::from_secs_f64(self.limits.sample_timeout_s)
+        self.silence
     }
 
     /// Feedback from the drive: fault and watchdog bits, θ1 and |θ̇1|
@@ -618,11 +634,10 @@ pub fn drive_cmd(
     let mut guard = DriveGuard::new(&rig.safety, rate_hz).map_err(|e| anyhow!(e))?;
     // In process the simulation never goes quiet; a wall-clock timeout there
     // would only say the machine is busy.
-    let timeout = if mock {
-        std::time::Duration::from_millis(500)
-    } else {
-        guard.sample_timeout()
-    };
+    if mock {
+        guard.unpaced_simulation();
+    }
+    let timeout = guard.sample_timeout();
     let duration_us = (duration_s * 1e6).round() as u64;
     let mut start_us = None;
     let mut first_counter = None;
@@ -846,5 +861,10 @@ mod tests {
         let mut g = DriveGuard::new(&l, 500.0).unwrap();
         assert_eq!(g.sample_timeout(), std::time::Duration::from_millis(250));
         assert!(g.on_no_sample().to_string().contains("none for 250 ms"));
+        assert_eq!(g.sample_timeout(), std::time::Duration::from_millis(250));
+        let mut g = DriveGuard::new(&l, 500.0).unwrap();
+        g.unpaced_simulation();
+        assert_eq!(g.sample_timeout(), SIMULATED_SILENCE);
+        assert!(g.on_no_sample().to_string().contains("none for 500 ms"));
     }
 }

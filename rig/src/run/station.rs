@@ -11,10 +11,10 @@
 //! commands. The station stops the drive (one disable command at once,
 //! then one per sample) and hands the runner a [`Step::Stopped`] when:
 //!
-//! * samples stop: no sample for [`SAMPLE_TIMEOUT`] of host time (half a
-//!   second on the simulated rig not paced by the wall clock, whose samples
-//!   come as fast as the machine makes them: a busy machine is not a lost
-//!   board), a board-time gap of `SAMPLE_GAP_US` between two samples, or
+//! * samples stop: no sample for the rig file's `safety.sample_timeout_s`
+//!   of host time ([`crate::drive::SIMULATED_SILENCE`] on the simulated rig
+//!   not paced by the wall clock, whose samples come as fast as the machine
+//!   makes them: a busy machine is not a lost board), a board-time gap of `SAMPLE_GAP_US` between two samples, or
 //!   that much of the drive's feedback (one per sample period) without a
 //!   sample;
 //! * the feedback reports a fault or a tripped watchdog, or θ1 or θ̇1
@@ -47,15 +47,12 @@ use drivers::{Source, SourceEvent};
 use super::mover::{Mover, Segment, TrajectoryMover};
 use super::record::DriveRecord;
 use crate::drive::{
-    DriveGuard, SafetyLimits, Stop, StopReason, FIRST_SAMPLE_TIMEOUT, SAMPLE_GAP_US, SAMPLE_TIMEOUT,
+    DriveGuard, SafetyLimits, Stop, StopReason, FIRST_SAMPLE_TIMEOUT, SAMPLE_GAP_US,
 };
 
 /// The teardown reads on this long of board time after the last motion
 /// command, so the recorded feedback shows the drive disabled, s.
 pub const CONFIRM_S: f64 = 0.1;
-/// No sample for this long of host time stops the run on the simulated rig
-/// when it is not paced by the wall clock (see the module docs).
-pub const SIMULATED_SILENCE: Duration = Duration::from_millis(500);
 
 /// What a station yields.
 #[derive(Debug, Clone, PartialEq)]
@@ -133,7 +130,6 @@ pub struct DriveStation {
     mover: TrajectoryMover,
     guard: DriveGuard,
     pacer: Option<Pacer>,
-    silence: Duration,
     started_at: Option<Instant>,
     first_board_us: Option<u64>,
     last_board_us: Option<u64>,
@@ -158,12 +154,10 @@ impl DriveStation {
     /// `source` (opened, not started) named `spec`.
     pub fn new(source: Box<dyn Source>, spec: String, config: StationConfig) -> Result<Self> {
         let rate_hz = source.info().sample_rate_hz.unwrap_or(config.rate_hz);
-        let guard = DriveGuard::new(&config.limits, rate_hz).map_err(|e| anyhow!(e))?;
-        let silence = if config.simulated && !config.realtime {
-            SIMULATED_SILENCE
-        } else {
-            SAMPLE_TIMEOUT
-        };
+        let mut guard = DriveGuard::new(&config.limits, rate_hz).map_err(|e| anyhow!(e))?;
+        if config.simulated && !config.realtime {
+            guard.unpaced_simulation();
+        }
         Ok(Self {
             source,
             spec,
@@ -171,7 +165,6 @@ impl DriveStation {
             config: StationConfig { rate_hz, ..config },
             mover: TrajectoryMover::new(),
             guard,
-            silence,
             started_at: None,
             first_board_us: None,
             last_board_us: None,
@@ -261,7 +254,7 @@ impl DriveStation {
     /// Nothing from the source within the timeout.
     fn on_silence(&mut self) -> Option<Step> {
         let (limit, since) = match (self.last_sample_at, self.started_at) {
-            (Some(at), _) => (self.silence, at),
+            (Some(at), _) => (self.guard.sample_timeout(), at),
             (None, Some(at)) => (FIRST_SAMPLE_TIMEOUT, at),
             (None, None) => return None,
         };
@@ -729,6 +722,79 @@ mod tests {
             st.drive_record().unwrap().stop.unwrap().reason.kind(),
             "drive_fault"
         );
+    }
+
+    /// A source that gives `n` samples, then nothing.
+    struct Falls {
+        inner: Fake,
+        left: u64,
+    }
+
+    impl Source for Falls {
+        fn start(&mut self) -> Result<(), SourceError> {
+            Ok(())
+        }
+        fn next_event(&mut self, t: Duration) -> Result<Option<SourceEvent>, SourceError> {
+            if self.left == 0 {
+                std::thread::sleep(t.min(Duration::from_millis(5)));
+                return Ok(None);
+            }
+            self.left -= 1;
+            self.inner.next_event(t)
+        }
+        fn stop(&mut self) -> Result<(), SourceError> {
+            Ok(())
+        }
+        fn info(&self) -> SourceInfo {
+            SourceInfo::default()
+        }
+        fn control(&mut self) -> Option<&mut dyn Control> {
+            self.inner.control()
+        }
+    }
+
+    #[test]
+    fn silence_is_judged_by_the_rig_files_sample_timeout() {
+        for timeout_s in [0.04, 0.3] {
+            let sent = Arc::new(Mutex::new(Vec::new()));
+            let mut f = fake(&sent);
+            f.with_control = false;
+            let config = StationConfig {
+                limits: SafetyLimits {
+                    sample_timeout_s: timeout_s,
+                    ..SafetyLimits::default()
+                },
+                rate_hz: 500.0,
+                has_drive: false,
+                simulated: false,
+                realtime: false,
+            };
+            let falls = Falls { inner: f, left: 10 };
+            let mut st = DriveStation::new(Box::new(falls), "fake:".into(), config).unwrap();
+            st.begin(&Segment::Rest { duration_s: 10.0 }).unwrap();
+            let mut silent_from = None;
+            let stop = loop {
+                match st.next(Duration::from_millis(5)).unwrap() {
+                    Some(Step::Stopped(s)) => break s,
+                    Some(Step::Event(SourceEvent::Sample(_))) => silent_from = None,
+                    _ => {
+                        silent_from.get_or_insert_with(Instant::now);
+                    }
+                }
+            };
+            let waited = silent_from.unwrap().elapsed().as_secs_f64();
+            assert_eq!(stop.reason.kind(), "samples_stopped");
+            assert!(
+                stop.to_string()
+                    .contains(&format!("none for {} ms", timeout_s * 1e3)),
+                "{stop}"
+            );
+            // Not before the limit; within a few polls after it.
+            assert!(
+                waited >= timeout_s - 0.006 && waited < timeout_s + 1.0,
+                "{timeout_s}: stopped after {waited} s"
+            );
+        }
     }
 
     #[test]
