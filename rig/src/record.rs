@@ -33,8 +33,8 @@ use crate::output::{self, io_cause, with_suffix, Named, OutFile, PARTIAL_SUFFIX}
 use crate::pipeline::{self, ResolverZero, SequenceCheck};
 use crate::progress::{knee_error_raw, Watch};
 use crate::recording::{
-    DriveFeedbackMsg, KneeMsg, LinkMsg, ProblemMsg, Recorder, ReferenceMsg, RunMeta, SampleMsg,
-    TruthMsg, META_DECODE, META_RESOLVER_ZERO, META_SUMMARY,
+    DriveFeedbackMsg, LinkMsg, ProblemMsg, Recorder, ReferenceMsg, RunMeta, SampleMsg, TruthMsg,
+    META_DECODE, META_RESOLVER_ZERO, META_SUMMARY,
 };
 use crate::signal::StopFlag;
 use crate::spec::SourceSpec;
@@ -928,8 +928,11 @@ impl FrameLog {
     }
 }
 
-pub(crate) fn knee_msg(est: &KneeEstimate) -> KneeMsg {
-    KneeMsg {
+/// The `/knee` message of `est` as a value: the reference the hand-written
+/// JSON of `Recorder::write_knee_estimate` is held to.
+#[cfg(test)]
+pub(crate) fn knee_msg(est: &KneeEstimate) -> crate::recording::KneeMsg {
+    crate::recording::KneeMsg {
         psi: est.valid_psi_rad(),
         valid: est.is_valid(),
         theta1: est.is_valid().then_some(est.theta1_rad),

@@ -41,7 +41,6 @@ use std::time::{Duration, SystemTime};
 use acc8r_proto::RawSample;
 use anyhow::{anyhow, bail, Result};
 use drivers::{SampleEvent, SourceEvent};
-use estimator::angle::wrap_pi;
 use estimator::{KneeEstimate, KneeEstimator, Phase, StreamingEstimator};
 use serde_json::json;
 
@@ -796,27 +795,20 @@ impl Runner {
             .unwrap_or(raw.board_time_us.saturating_mul(1000));
         self.last_log_ns = log_ns;
         self.last_t_s = t_s;
-        let nominal = raw.to_accel_nominal();
-        let accel = match &self.cal {
-            Some(c) => c.corrector.correct(&nominal),
-            None => nominal,
-        };
+        let accel = pipeline::accel(&raw, self.cal.as_ref());
         let estimate = self.streaming.update(&accel).estimate;
         let zero = self.zero;
         let rec = self.rec()?;
         rec.write_sample(log_ns, &SampleMsg::from_event(ev))?;
-        rec.write_knee(log_ns, &crate::record::knee_msg(&estimate))?;
+        rec.write_knee_estimate(log_ns, &estimate)?;
         if let Some(truth) = &ev.truth {
             rec.write_truth(log_ns, &TruthMsg::from(truth))?;
         }
         match zero {
             Some(z) => {
                 rec.write_reference(log_ns, &crate::record::reference_msg(&raw, Some(z)))?;
-                if let (Some(r), Some(e)) = (
-                    pipeline::reference_rad(&raw, z.offset_rad),
-                    estimate.valid_psi_rad(),
-                ) {
-                    self.live.push(wrap_pi(e - r));
+                if let Some(e) = crate::progress::knee_error_raw(&estimate, &raw, Some(z)) {
+                    self.live.push(e);
                 }
             }
             None => self.pending_refs.push((log_ns, raw)),
