@@ -54,9 +54,8 @@ use anyhow::{anyhow, bail, Result};
 
 use super::{TOPIC_KNEE, TOPIC_REFERENCE, TOPIC_TRUTH};
 use crate::output::io_cause;
-
-/// The magic bytes at both ends of an MCAP file.
-pub const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
+use mcap::records::op;
+use mcap::MAGIC;
 
 /// A chunk ends when its records reach this many bytes (uncompressed).
 pub const CHUNK_BYTES: usize = 1 << 20;
@@ -67,25 +66,6 @@ pub const ZSTD_LEVEL: i32 = 1;
 
 /// Finished chunks that may wait for the writing thread.
 pub const QUEUE_DEPTH: usize = 2;
-
-/// MCAP opcodes.
-mod op {
-    pub const HEADER: u8 = 0x01;
-    pub const FOOTER: u8 = 0x02;
-    pub const SCHEMA: u8 = 0x03;
-    pub const CHANNEL: u8 = 0x04;
-    pub const MESSAGE: u8 = 0x05;
-    pub const CHUNK: u8 = 0x06;
-    pub const MESSAGE_INDEX: u8 = 0x07;
-    pub const CHUNK_INDEX: u8 = 0x08;
-    pub const ATTACHMENT: u8 = 0x09;
-    pub const ATTACHMENT_INDEX: u8 = 0x0A;
-    pub const STATISTICS: u8 = 0x0B;
-    pub const METADATA: u8 = 0x0C;
-    pub const METADATA_INDEX: u8 = 0x0D;
-    pub const SUMMARY_OFFSET: u8 = 0x0E;
-    pub const DATA_END: u8 = 0x0F;
-}
 
 /// Which chunks a channel's messages go into.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
