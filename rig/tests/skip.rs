@@ -555,6 +555,16 @@ fn validate_of_a_grouped_and_a_mixed_file_is_identical() {
     let bytes = std::fs::read(&grouped).unwrap();
     let (ci, topics) = chunks(&bytes);
     assert!(ci.iter().filter(|c| is_derived(c, &topics)).count() >= 8);
+    // The recorder's own file is grouped: a derived chunk a second of data
+    // (8 s), every one read past, the counts those of a full read.
+    let (own, _) = skipping(&rec, ReadOptions::default(), NOT_NEEDED_FOR_VALIDATION);
+    let own = own.unwrap();
+    assert!(own.skipped_chunks >= 8, "{own:?}");
+    let whole = std::fs::read(&rec).unwrap();
+    assert_eq!(
+        own.per_topic,
+        full(&whole, ReadOptions::default()).0.unwrap().per_topic
+    );
     let (gj, gt) = validate(&grouped, &d.join("g.json"));
     let (mj, mt) = validate(&mixed, &d.join("m.json"));
     let (rj, rt) = validate(&rec, &d.join("r.json"));
@@ -590,7 +600,7 @@ fn validate_of_a_grouped_and_a_mixed_file_is_identical() {
     };
     let strip_sha = |t: String| -> String {
         t.lines()
-            .filter(|l| !l.to_lowercase().contains("sha"))
+            .filter(|l| !l.contains("SHA-256"))
             .collect::<Vec<_>>()
             .join("\n")
     };
