@@ -787,13 +787,13 @@ impl SampleStore {
         !self.est.get(i).is_nan() && self.reference_valid(i)
     }
 
-    /// Sample rate from the median interval, Hz ([`sample_rate_hz`]).
+    /// Sample rate from the median interval, Hz.
     pub fn sample_rate_hz(&self) -> Option<f64> {
         let med = self.median_interval()?;
         (med > 0.0 && med.is_finite()).then(|| 1.0 / med)
     }
 
-    /// The median (lower, for an even count) of the intervals `t(i) − t(i−1)`
+    /// The median (the upper middle one, for an even count) of the intervals `t(i) − t(i−1)`
     /// as computed in `f64`: their distinct values counted in one pass (a
     /// recording's intervals take a few dozen: the nominal step, rounded
     /// differently at different times, and the gaps), radix selection over
@@ -2092,8 +2092,10 @@ pub fn check_lowpass(
     }
 }
 
-/// Sample rate from the median interval, Hz; `None` with fewer than 2 samples.
-pub fn sample_rate_hz(t: &[f64]) -> Option<f64> {
+/// Sample rate from the median interval, Hz; `None` with fewer than 2
+/// samples: the definition [`SampleStore::sample_rate_hz`] is held to.
+#[cfg(test)]
+fn sample_rate_hz(t: &[f64]) -> Option<f64> {
     if t.len() < 2 {
         return None;
     }
@@ -3169,6 +3171,17 @@ mod tests {
         let want = store.median_interval_radix().unwrap();
         assert_eq!(store.median_interval().unwrap().to_bits(), want.to_bits());
         assert_eq!(SampleStore::radians().median_interval(), None);
+        // And the definition: the intervals sorted, the middle one.
+        let mut all = stores();
+        all.push(store);
+        for (k, store) in all.iter().enumerate() {
+            let t: Vec<f64> = (0..store.len()).map(|i| store.t_s(i)).collect();
+            assert_eq!(
+                store.sample_rate_hz().map(f64::to_bits),
+                sample_rate_hz(&t).map(f64::to_bits),
+                "store {k}"
+            );
+        }
     }
 
     #[test]
@@ -3267,10 +3280,24 @@ mod tests {
         };
         assert_eq!(bits(&got), bits(&want));
         // And both are the in-memory definition.
+        // The in-memory definition (sort, sums in sample order) is held to
+        // every field: the order statistics exactly, the moments to
+        // rounding (summation order may differ in the last bits).
         for (k, s) in sets.iter().enumerate() {
             let of = Stats::of(s);
+            assert_eq!(got[k].map(|s| s.n), of.map(|s| s.n), "set {k}");
             assert_eq!(got[k].map(|s| s.p95_abs), of.map(|s| s.p95_abs), "set {k}");
             assert_eq!(got[k].map(|s| s.max_abs), of.map(|s| s.max_abs), "set {k}");
+            if let (Some(g), Some(o)) = (got[k], of) {
+                for (name, a, b) in [
+                    ("mean", g.mean, o.mean),
+                    ("std", g.std, o.std),
+                    ("rms", g.rms, o.rms),
+                ] {
+                    let tol = 1e-12 * o.rms.max(f64::MIN_POSITIVE);
+                    assert!((a - b).abs() <= tol, "set {k} {name}: {a} vs {b}");
+                }
+            }
         }
     }
 
