@@ -431,12 +431,6 @@ impl OutFile {
         self.naming == Naming::Partial
     }
 
-    /// The cause of the first write error, shared: it stays readable after
-    /// the file has moved into a writer that hides it.
-    pub fn failure_cell(&self) -> Arc<Mutex<Option<String>>> {
-        Arc::clone(&self.failure)
-    }
-
     /// The cause of the first write error, if one happened.
     pub fn failure(&self) -> Option<String> {
         self.failure.lock().ok().and_then(|f| f.clone())

@@ -317,7 +317,7 @@ impl Session {
         if !out.is_seekable() {
             diag!(
                 "rig record: --out {} is not seekable (a pipe or terminal): the recording is \
-                 streamed to it, each chunk built in memory first",
+                 streamed to it as its chunks complete, not written under a temporary name",
                 args.out.display()
             );
         }
