@@ -51,7 +51,12 @@ fn main() -> Result<(), Failure> {
         _ => "unknown".into(),
     };
     if let Some(out) = args.get(3) {
-        std::fs::write(out, serde_json::to_string_pretty(&v)?)?;
+        let out = std::path::Path::new(out);
+        rig::output::refuse_same_files(
+            &[("the recording".into(), std::path::Path::new(path))],
+            &[("OUT.json".into(), out)],
+        )?;
+        rig::output::write_whole(out, &serde_json::to_string_pretty(&v)?)?;
     }
     let n = input.store.len();
     rig::output::print(&format!(
