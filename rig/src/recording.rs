@@ -678,14 +678,8 @@ impl<W: Write + Send + 'static> Recorder<W> {
             .ok_or_else(|| anyhow!("too many topics in one recording"))?;
         self.writer
             .add_schema(id, title, "jsonschema", schema.as_bytes())?;
-        self.writer.add_channel(
-            id,
-            id,
-            topic,
-            "json",
-            &BTreeMap::new(),
-            mcap_write::group_of(topic),
-        )?;
+        self.writer
+            .add_channel(id, id, topic, "json", &BTreeMap::new())?;
         Ok(Channel { id, sequence: 0 })
     }
 

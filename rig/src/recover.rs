@@ -30,7 +30,7 @@ use crate::cli::RecoverArgs;
 use crate::diag;
 use crate::output::{io_cause, refuse_same_files, OutFile};
 use crate::pipeline::SequenceCheck;
-use crate::recording::mcap_write::{group_of, McapWriter, Naming, Options};
+use crate::recording::mcap_write::{McapWriter, Naming, Options};
 use crate::recording::{
     self, KneeMsg, SampleMsg, META_SUMMARY, TOPIC_KNEE, TOPIC_SAMPLE, TOPIC_STATUS,
 };
@@ -492,7 +492,6 @@ impl Walk<'_, '_> {
                         &ch.topic,
                         &ch.message_encoding,
                         &ch.metadata,
-                        group_of(&ch.topic),
                     ) {
                         Ok(()) => true,
                         Err(e) if w.failed().is_some() => return Err(e),

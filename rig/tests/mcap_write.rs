@@ -191,7 +191,7 @@ fn write_ours(
     for (i, topic) in TOPICS.iter().enumerate() {
         let id = i as u16 + 1;
         w.add_schema(id, topic, "jsonschema", b"{}").unwrap();
-        w.add_channel(id, id, topic, "json", &BTreeMap::new(), group_of(topic))
+        w.add_channel(id, id, topic, "json", &BTreeMap::new())
             .unwrap();
     }
     w.metadata("rig.run", &BTreeMap::from([("k".into(), "v".into())]))

@@ -428,7 +428,8 @@ impl<W: Write + Send + 'static> McapWriter<W> {
     }
 
     /// Adds a channel with its id, on schema `schema_id` (0: none), its
-    /// messages in `group`'s chunks. The same channel again is no error;
+    /// messages in its topic's group of chunks ([`group_of`]). The same
+    /// channel again is no error;
     /// another one under a known id, or an unknown schema, is.
     pub fn add_channel(
         &mut self,
@@ -437,7 +438,6 @@ impl<W: Write + Send + 'static> McapWriter<W> {
         topic: &str,
         message_encoding: &str,
         metadata: &BTreeMap<String, String>,
-        group: Group,
     ) -> Result<()> {
         self.check()?;
         if schema_id != 0 && !self.schemas.contains_key(&schema_id) {
@@ -457,7 +457,10 @@ impl<W: Write + Send + 'static> McapWriter<W> {
         if self.lanes.len() <= at {
             self.lanes.resize(at + 1, None);
         }
-        self.lanes[at] = Some(Lane { group, messages: 0 });
+        self.lanes[at] = Some(Lane {
+            group: group_of(topic),
+            messages: 0,
+        });
         self.send(Job::Records(bytes, None))
     }
 
